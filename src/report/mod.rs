@@ -1,0 +1,1 @@
+//! SVG plots (plotters) and the self-contained HTML report of an identified model.
