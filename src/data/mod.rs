@@ -55,4 +55,5 @@ impl Dataset {
         self.channels.iter().map(|c| c.name.as_str()).collect()
     }
 }
+pub mod csv;
 pub mod tlog;

@@ -1,13 +1,468 @@
 //! The pure numeric core: multivariable fuzzy Takagi-Sugeno identification by Fuzzy C-Means
-//! antecedents and batch fuzzy OKID/ERA consequents (Silveira Júnior, Costa, Torres; the paper in
-//! `docs/` cites it). No tokio, no mavlink, no files, no clock: matrices in, matrices out.
+//! antecedents and batch fuzzy OKID/ERA consequents (Silveira Júnior, Costa, Torres,
+//! "Multivariable fuzzy identification of unmanned aerial vehicles"; equation numbers refer to
+//! it). No tokio, no mavlink, no files, no clock: matrices in, matrices out.
 //!
 //! # Layout
-//! - `fcm`: Fuzzy C-Means (eq. 6–10), seeded and deterministic
-//! - `antecedent`: scheduling variables, normalisation, memberships γ (eq. 2–3)
-//! - `okid`: batch fuzzy observer Markov parameters (eq. 17–22)
-//! - `markov`: system Markov parameters from observer ones (eq. 23–24)
-//! - `era`: fuzzy ERA (eq. 27–40), Hankel singular values for order choice
-//! - `model`: FuzzyModel / StateSpace, one-step prediction and free-run simulation (eq. 1–5)
-//! - `metrics`: VAF (eq. 44), fit % (NRMSE), RMSE, DaISy relative error
-//! - `error`: one error variant per way user data or settings can be wrong
+//! - [`fcm`]: Fuzzy C-Means (eq. 6–10), seeded and deterministic
+//! - [`antecedent`]: scheduling variables, normalisation, memberships γ (eq. 2–3)
+//! - [`okid`]: batch fuzzy observer Markov parameters (eq. 17–22)
+//! - [`markov`]: system Markov parameters from observer ones (eq. 23–24)
+//! - [`era`]: fuzzy ERA (eq. 27–40), Hankel singular values for order choice
+//! - [`model`]: FuzzyModel / StateSpace, one-step prediction and free-run simulation (eq. 1–5)
+//! - [`metrics`]: VAF (eq. 44), fit % (NRMSE), RMSE, DaISy relative error
+//! - [`error`]: one error variant per way user data or settings can be wrong
+//!
+//! # Entry points
+//! [`identify`] turns a [`Dataset`] and the names of its input and output channels into a
+//! [`FuzzyModel`]; [`validate`] evaluates a model on a dataset (one-step and free-run metrics
+//! and the predictions themselves).
+
+pub mod antecedent;
+pub mod era;
+pub mod error;
+pub mod fcm;
+pub mod markov;
+pub mod metrics;
+pub mod model;
+pub mod okid;
+pub mod serde_rowmajor;
+
+use nalgebra::DMatrix;
+use serde::{Deserialize, Serialize};
+
+pub use antecedent::{Antecedent, AntecedentStructure};
+pub use error::{IdentError, Result};
+pub use fcm::FcmSettings;
+pub use metrics::OutputMetrics;
+pub use model::{FuzzyModel, IoData, Rule, SimulationMode, StateSpace, TrainingSummary};
+
+use crate::data::Dataset;
+
+/// Which variables form the antecedent and how.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AntecedentSpec {
+    /// Structure: per-variable (paper), joint, or linear (single rule).
+    pub structure: AntecedentStructure,
+    /// The antecedent vectors z^j as channel names (inputs or outputs). Empty means: one joint
+    /// vector of all outputs (the default).
+    pub groups: Vec<Vec<String>>,
+    /// z-score the antecedent variables before clustering (default true). Without it FCM sees
+    /// raw values, so variables with larger spread dominate the distances.
+    #[serde(default = "yes")]
+    pub normalise: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+impl Default for AntecedentSpec {
+    fn default() -> Self {
+        Self {
+            structure: AntecedentStructure::Joint,
+            groups: Vec::new(),
+            normalise: true,
+        }
+    }
+}
+
+/// Settings of [`identify`]. Defaults: 2 rules, η = 1.25, ξ = 0.001, 300 FCM iterations, seed 0,
+/// s = 1, α = β = 5, order chosen automatically, joint antecedent on the outputs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct IdentifySettings {
+    /// Number of rules R = FCM clusters c (≥ 2; ignored by the linear structure).
+    pub rules: usize,
+    /// FCM fuzziness η (> 1).
+    pub fuzziness: f64,
+    /// FCM tolerance ξ (eq. 9–10).
+    pub tolerance: f64,
+    /// FCM iteration cap.
+    pub max_iterations: usize,
+    /// FCM initialisation seed.
+    pub seed: u64,
+    /// Number of observer Markov parameters s (≥ 1).
+    pub s: usize,
+    /// Hankel block rows α (≥ 1).
+    pub alpha: usize,
+    /// Hankel block columns β (≥ 1).
+    pub beta: usize,
+    /// Model order n; `None` chooses it from the Hankel singular values (largest gap).
+    pub order: Option<usize>,
+    /// Antecedent variables and structure.
+    pub antecedent: AntecedentSpec,
+    /// How free-run simulation blends the rules.
+    pub simulation: SimulationMode,
+    /// Rank-deficient OKID regressor: reject (strict, default) or minimum-norm solution.
+    #[serde(default)]
+    pub least_squares: okid::LeastSquares,
+}
+
+impl Default for IdentifySettings {
+    fn default() -> Self {
+        Self {
+            rules: 2,
+            fuzziness: 1.25,
+            tolerance: 1e-3,
+            max_iterations: 300,
+            seed: 0,
+            s: 1,
+            alpha: 5,
+            beta: 5,
+            order: None,
+            antecedent: AntecedentSpec::default(),
+            simulation: SimulationMode::default(),
+            least_squares: okid::LeastSquares::Strict,
+        }
+    }
+}
+
+impl IdentifySettings {
+    /// Number of rules actually used (1 for the linear structure).
+    pub fn rule_count(&self) -> usize {
+        if self.antecedent.structure == AntecedentStructure::Linear {
+            1
+        } else {
+            self.rules
+        }
+    }
+
+    /// FCM settings derived from these.
+    pub fn fcm(&self) -> FcmSettings {
+        FcmSettings {
+            clusters: self.rules,
+            fuzziness: self.fuzziness,
+            tolerance: self.tolerance,
+            max_iterations: self.max_iterations,
+            seed: self.seed,
+        }
+    }
+
+    /// Check the settings that do not depend on data.
+    pub fn validate(&self) -> Result<()> {
+        if self.antecedent.structure != AntecedentStructure::Linear {
+            self.fcm().validate()?;
+        }
+        if self.s == 0 {
+            return Err(IdentError::InvalidSetting(
+                "s (observer Markov parameters) must be at least 1".into(),
+            ));
+        }
+        if self.alpha == 0 || self.beta == 0 {
+            return Err(IdentError::InvalidSetting(
+                "alpha and beta (Hankel block rows and columns) must be at least 1".into(),
+            ));
+        }
+        if self.order == Some(0) {
+            return Err(IdentError::InvalidSetting("model order n must be at least 1".into()));
+        }
+        Ok(())
+    }
+}
+
+/// Columns of `data` named `names`, as an N × names.len() matrix; errors on unknown names
+/// (listing the channels that exist) and on non-finite values.
+pub fn select_columns(data: &Dataset, names: &[&str], role: &str) -> Result<DMatrix<f64>> {
+    let mut idx = Vec::with_capacity(names.len());
+    for name in names {
+        match data.index_of(name) {
+            Some(i) => idx.push(i),
+            None => {
+                return Err(IdentError::UnknownChannel {
+                    name: (*name).to_string(),
+                    role: role.to_string(),
+                    available: data.channel_names().join(", "),
+                })
+            }
+        }
+    }
+    let n = data.len();
+    let mut out = DMatrix::zeros(n, idx.len());
+    for (j, &c) in idx.iter().enumerate() {
+        let src = data.values.column(c);
+        for (k, v) in src.iter().enumerate() {
+            if !v.is_finite() {
+                return Err(IdentError::NonFinite {
+                    channel: names[j].to_string(),
+                    sample: k,
+                    value: format!("{v}"),
+                });
+            }
+        }
+        out.column_mut(j).copy_from(&src);
+    }
+    Ok(out)
+}
+
+fn check_varies(m: &DMatrix<f64>, names: &[&str], role: &str) -> Result<()> {
+    for (j, name) in names.iter().enumerate() {
+        let col = m.column(j);
+        let first = col[0];
+        if col.iter().all(|v| *v == first) {
+            return Err(IdentError::ConstantChannel {
+                channel: (*name).to_string(),
+                value: first,
+                context: "the training data".into(),
+                why: format!(
+                    "a constant {role} carries no information about the dynamics{}",
+                    if role == "output" { " (its VAF is undefined)" } else { "" }
+                ),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Identify a fuzzy TS model (the paper's whole method): FCM antecedent (eq. 6–10, 2–3), batch
+/// fuzzy OKID (eq. 17–22), system Markov parameters (eq. 23–24) and ERA per rule (eq. 25–40).
+///
+/// `inputs` and `outputs` name channels of `data`. The training summary holds the one-step and
+/// free-run metrics on the training data itself.
+pub fn identify(
+    data: &Dataset,
+    inputs: &[&str],
+    outputs: &[&str],
+    settings: &IdentifySettings,
+) -> Result<FuzzyModel> {
+    settings.validate()?;
+    if inputs.is_empty() || outputs.is_empty() {
+        return Err(IdentError::InvalidSetting(
+            "at least one input and one output channel are needed".into(),
+        ));
+    }
+    if !(data.sample_time > 0.0 && data.sample_time.is_finite()) {
+        return Err(IdentError::InvalidSetting(format!(
+            "the sample time must be positive (got {})",
+            data.sample_time
+        )));
+    }
+    let u = select_columns(data, inputs, "inputs")?;
+    let y = select_columns(data, outputs, "outputs")?;
+    let (n, r, m) = (data.len(), inputs.len(), outputs.len());
+    let rules = settings.rule_count();
+    let needed = okid::min_samples(r, m, settings.s, rules).max(settings.alpha + settings.beta);
+    if n < needed {
+        return Err(IdentError::TooFewSamples {
+            what: format!(
+                "identification with s = {}, {rules} rule(s), {r} input(s), {m} output(s) ({} unknowns per output)",
+                settings.s,
+                rules * okid::regressor_len(r, m, settings.s)
+            ),
+            needed,
+            got: n,
+        });
+    }
+    check_varies(&u, inputs, "input")?;
+    check_varies(&y, outputs, "output")?;
+
+    // Antecedent.
+    let groups: Vec<Vec<String>> = if settings.antecedent.groups.is_empty() {
+        vec![outputs.iter().map(|s| s.to_string()).collect()]
+    } else {
+        settings.antecedent.groups.clone()
+    };
+    let channel_of = |name: &str| -> Result<DMatrix<f64>> {
+        if inputs.contains(&name) || outputs.contains(&name) {
+            select_columns(data, &[name], "the antecedent")
+        } else {
+            Err(IdentError::UnknownChannel {
+                name: name.to_string(),
+                role: "the antecedent (it must be one of the inputs or outputs)".into(),
+                available: inputs.iter().chain(outputs).copied().collect::<Vec<_>>().join(", "),
+            })
+        }
+    };
+    let antecedent = match settings.antecedent.structure {
+        AntecedentStructure::Linear => Antecedent::linear(),
+        structure => {
+            if structure == AntecedentStructure::Joint && groups.len() != 1 {
+                return Err(IdentError::InvalidSetting(
+                    "a joint antecedent takes one list of variables".into(),
+                ));
+            }
+            let mut mats = Vec::with_capacity(groups.len());
+            for g in &groups {
+                if g.is_empty() {
+                    return Err(IdentError::InvalidSetting("an antecedent group is empty".into()));
+                }
+                let mut mat = DMatrix::zeros(n, g.len());
+                for (j, name) in g.iter().enumerate() {
+                    mat.column_mut(j).copy_from(&channel_of(name)?.column(0));
+                }
+                mats.push(mat);
+            }
+            Antecedent::fit(structure, &mats, &groups, &settings.fcm(), settings.antecedent.normalise)?
+        }
+    };
+    let io = IoData { u, y };
+    let mut model = FuzzyModel {
+        schema_version: model::SCHEMA_VERSION,
+        sample_time: data.sample_time,
+        inputs: channels(data, inputs),
+        outputs: channels(data, outputs),
+        antecedent,
+        rules: Vec::new(),
+        order: 0,
+        order_auto: settings.order.is_none(),
+        simulation: settings.simulation,
+        settings: settings.clone(),
+        training: TrainingSummary {
+            samples: n,
+            regression_rows: 0,
+            unknowns_per_output: 0,
+            rcond: 0.0,
+            refined: false,
+            residual_rms: 0.0,
+            fcm_iterations: Vec::new(),
+            one_step: Vec::new(),
+            free_run: Vec::new(),
+        },
+    };
+    model.training.fcm_iterations = model.antecedent.groups.iter().map(|g| g.iterations).collect();
+    let gamma = model.activations(&io)?;
+    let ok = okid::observer_markov_parameters(&io.u, &io.y, &gamma, settings.s, settings.least_squares)?;
+
+    // Markov parameters, Hankel singular values, order, ERA.
+    let count = settings.alpha + settings.beta;
+    let mut markovs = Vec::with_capacity(rules);
+    let mut svs = Vec::with_capacity(rules);
+    let mut ranks = Vec::with_capacity(rules);
+    for th in &ok.theta {
+        let mk = markov::system_markov_parameters(th, r, settings.s, count)?;
+        let sv = era::hankel_singular_values(&mk, settings.alpha, settings.beta)?;
+        ranks.push(era::numerical_rank(&sv, settings.alpha * m, settings.beta * r));
+        svs.push(sv);
+        markovs.push(mk);
+    }
+    let max_order = (settings.alpha * m).min(settings.beta * r);
+    let order = match settings.order {
+        Some(n) => n,
+        None => era::choose_order(&svs, &ranks, max_order),
+    };
+    for (i, (mk, th)) in markovs.iter().zip(&ok.theta).enumerate() {
+        let real = era::era(mk, settings.alpha, settings.beta, order, i)?;
+        model.rules.push(Rule {
+            state_space: real.state_space,
+            observer_markov: th.clone(),
+            hankel_singular_values: real.singular_values,
+            hankel_rank: real.rank,
+        });
+    }
+    model.order = order;
+    model.training.regression_rows = ok.rows;
+    model.training.unknowns_per_output = ok.unknowns;
+    model.training.rcond = ok.rcond;
+    model.training.refined = ok.refined;
+    model.training.residual_rms = ok.residual_rms;
+    let v = evaluate(&model, &io)?;
+    model.training.one_step = v.one_step;
+    model.training.free_run = v.free_run;
+    Ok(model)
+}
+
+fn channels(data: &Dataset, names: &[&str]) -> Vec<crate::data::Channel> {
+    names
+        .iter()
+        .map(|n| {
+            data.index_of(n)
+                .map(|i| data.channels[i].clone())
+                .unwrap_or(crate::data::Channel {
+                    name: (*n).to_string(),
+                    unit: String::new(),
+                })
+        })
+        .collect()
+}
+
+/// Result of [`validate`]: metrics per output and the predictions behind them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Validation {
+    /// Metrics of the one-step prediction (eq. 19) per output.
+    pub one_step: Vec<OutputMetrics>,
+    /// Metrics of the free-run simulation (eq. 5) per output; empty when it diverged.
+    pub free_run: Vec<OutputMetrics>,
+    /// Why free-run metrics are missing, if they are.
+    pub free_run_error: Option<String>,
+    /// First sample included in the metrics (= s: the one-step predictor needs s past samples).
+    pub first_sample: usize,
+    /// Measured outputs (N × m).
+    pub measured: DMatrix<f64>,
+    /// One-step predictions (N × m; rows < s are NaN).
+    pub one_step_prediction: DMatrix<f64>,
+    /// Free-run predictions (N × m), if the simulation stayed finite.
+    pub free_run_prediction: Option<DMatrix<f64>>,
+}
+
+/// Validate `model` on `data`: one-step prediction and free-run simulation with metrics per
+/// output over samples k ≥ s (the same samples for both, so the numbers are comparable).
+pub fn validate(model: &FuzzyModel, data: &Dataset) -> Result<Validation> {
+    let io = model.io_data(data)?;
+    evaluate(model, &io)
+}
+
+/// [`validate`] on already selected inputs/outputs.
+pub fn evaluate(model: &FuzzyModel, io: &IoData) -> Result<Validation> {
+    let s = model.s();
+    let n = io.u.nrows();
+    if n < s + 2 {
+        return Err(IdentError::TooFewSamples {
+            what: format!("validation with s = {s}"),
+            needed: s + 2,
+            got: n,
+        });
+    }
+    let one = model.predict_one_step(io)?;
+    let one_step = metrics_of(model, &io.y, &one, s)?;
+    let (free_run, free_pred, free_err) = match model.simulate(&io.u) {
+        Ok(p) => match metrics_of(model, &io.y, &p, s) {
+            Ok(mt) => (mt, Some(p), None),
+            Err(e) => (Vec::new(), Some(p), Some(e.to_string())),
+        },
+        Err(e) => (Vec::new(), None, Some(e.to_string())),
+    };
+    Ok(Validation {
+        one_step,
+        free_run,
+        free_run_error: free_err,
+        first_sample: s,
+        measured: io.y.clone(),
+        one_step_prediction: one,
+        free_run_prediction: free_pred,
+    })
+}
+
+fn metrics_of(model: &FuzzyModel, y: &DMatrix<f64>, yhat: &DMatrix<f64>, from: usize) -> Result<Vec<OutputMetrics>> {
+    (0..y.ncols())
+        .map(|j| {
+            let a: Vec<f64> = y.column(j).iter().skip(from).copied().collect();
+            let b: Vec<f64> = yhat.column(j).iter().skip(from).copied().collect();
+            metrics::output_metrics(&a, &b, &model.outputs[j].name)
+        })
+        .collect()
+}
+
+/// Split a dataset in time: the first `fraction` of the samples and the rest (no shuffling).
+pub fn split_dataset(data: &Dataset, fraction: f64) -> Result<(Dataset, Dataset)> {
+    if !(fraction > 0.0 && fraction < 1.0) {
+        return Err(IdentError::InvalidSetting(format!(
+            "split fraction must be strictly between 0 and 1 (got {fraction})"
+        )));
+    }
+    let n = data.len();
+    let k = ((n as f64) * fraction).round() as usize;
+    if k == 0 || k >= n {
+        return Err(IdentError::TooFewSamples {
+            what: format!("a {fraction} split"),
+            needed: 2,
+            got: n,
+        });
+    }
+    let part = |r0: usize, len: usize, tag: &str| Dataset {
+        sample_time: data.sample_time,
+        start_time: data.start_time + r0 as f64 * data.sample_time,
+        channels: data.channels.clone(),
+        values: data.values.rows(r0, len).into_owned(),
+        provenance: format!("{} [{tag} samples {r0}..{}]", data.provenance, r0 + len),
+    };
+    Ok((part(0, k, "identification"), part(k, n - k, "validation")))
+}

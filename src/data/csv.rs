@@ -1,0 +1,308 @@
+//! CSV ⇄ [`Dataset`]: a header row of channel names, one row per sample, numbers only.
+//!
+//! A column called `t` or `time` (seconds) gives the sample time (mean spacing; it must be
+//! uniform within 1 %) and the start time, and is not a channel. Without it the sample time
+//! must be given (`--sample-time`). The file is streamed: rows are parsed as they are read and
+//! no strings are kept. Units may be written in the header as `name[unit]`.
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::path::Path;
+
+use nalgebra::DMatrix;
+use thiserror::Error;
+
+use super::{Channel, Dataset};
+
+/// What can be wrong with a CSV file.
+#[derive(Debug, Error)]
+pub enum CsvError {
+    /// The file could not be opened or read.
+    #[error("cannot read {path}: {source}")]
+    Io {
+        /// File name.
+        path: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The first line is missing or has no column names.
+    #[error("{path}: no header row; the first line must name the columns, e.g. `t,u1,y1`")]
+    NoHeader {
+        /// File name.
+        path: String,
+    },
+    /// A field that is not a number.
+    #[error("{path}: line {line}, column `{column}`: `{text}` is not a number")]
+    NotANumber {
+        /// File name.
+        path: String,
+        /// 1-based line number.
+        line: usize,
+        /// Column name.
+        column: String,
+        /// The field as found.
+        text: String,
+    },
+    /// A row with a different number of fields than the header.
+    #[error("{path}: line {line} has {got} fields, the header has {expected}")]
+    Ragged {
+        /// File name.
+        path: String,
+        /// 1-based line number.
+        line: usize,
+        /// Fields found.
+        got: usize,
+        /// Fields in the header.
+        expected: usize,
+    },
+    /// Fewer than two data rows.
+    #[error("{path}: {rows} data row(s); at least 2 are needed")]
+    TooShort {
+        /// File name.
+        path: String,
+        /// Rows found.
+        rows: usize,
+    },
+    /// No time column and no sample time given.
+    #[error("{path}: no `t`/`time` column; give the sample time in seconds (--sample-time)")]
+    NoSampleTime {
+        /// File name.
+        path: String,
+    },
+    /// The time column is not uniformly spaced or not increasing.
+    #[error("{path}: the time column is not uniform ({detail}); resample the data first")]
+    NonUniformTime {
+        /// File name.
+        path: String,
+        /// What was found.
+        detail: String,
+    },
+    /// A given sample time that is not a positive number.
+    #[error("sample time must be a positive number of seconds (got {0})")]
+    BadSampleTime(f64),
+    /// Two columns with the same name.
+    #[error("{path}: column `{name}` appears twice")]
+    DuplicateColumn {
+        /// File name.
+        path: String,
+        /// The name.
+        name: String,
+    },
+}
+
+/// Read a CSV file into a dataset (see the module docs). `sample_time` (seconds) is used when
+/// the file has no time column and overrides nothing otherwise.
+pub fn read_csv(path: &Path, sample_time: Option<f64>) -> Result<Dataset, CsvError> {
+    let name = path.display().to_string();
+    let file = std::fs::File::open(path).map_err(|source| CsvError::Io {
+        path: name.clone(),
+        source,
+    })?;
+    read_csv_from(file, &name, sample_time)
+}
+
+fn split_unit(h: &str) -> Channel {
+    let h = h.trim();
+    if let (Some(a), true) = (h.find('['), h.ends_with(']')) {
+        Channel {
+            name: h[..a].trim().to_string(),
+            unit: h[a + 1..h.len() - 1].trim().to_string(),
+        }
+    } else {
+        Channel {
+            name: h.to_string(),
+            unit: String::new(),
+        }
+    }
+}
+
+/// [`read_csv`] from any reader; `name` is used in error messages and the provenance.
+pub fn read_csv_from<R: Read>(reader: R, name: &str, sample_time: Option<f64>) -> Result<Dataset, CsvError> {
+    if let Some(dt) = sample_time {
+        if !(dt > 0.0 && dt.is_finite()) {
+            return Err(CsvError::BadSampleTime(dt));
+        }
+    }
+    let io_err = |source| CsvError::Io {
+        path: name.to_string(),
+        source,
+    };
+    let mut rd = BufReader::with_capacity(1 << 16, reader);
+    let mut line = Vec::with_capacity(256);
+    if rd.read_until(b'\n', &mut line).map_err(io_err)? == 0 {
+        return Err(CsvError::NoHeader { path: name.into() });
+    }
+    let header = String::from_utf8_lossy(&line).trim_start_matches('\u{feff}').trim().to_string();
+    let cols: Vec<Channel> = header.split(',').map(split_unit).collect();
+    if header.is_empty() || cols.iter().any(|c| c.name.is_empty()) {
+        return Err(CsvError::NoHeader { path: name.into() });
+    }
+    for (i, c) in cols.iter().enumerate() {
+        if cols[..i].iter().any(|d| d.name == c.name) {
+            return Err(CsvError::DuplicateColumn {
+                path: name.into(),
+                name: c.name.clone(),
+            });
+        }
+    }
+    let ncol = cols.len();
+    let time_col = cols.iter().position(|c| c.name == "t" || c.name == "time");
+    let mut values: Vec<f64> = Vec::new();
+    let mut lineno = 1;
+    loop {
+        line.clear();
+        if rd.read_until(b'\n', &mut line).map_err(io_err)? == 0 {
+            break;
+        }
+        lineno += 1;
+        let mut l: &[u8] = &line;
+        while let Some((&last, rest)) = l.split_last() {
+            if last == b'\n' || last == b'\r' {
+                l = rest;
+            } else {
+                break;
+            }
+        }
+        if l.iter().all(|b| b.is_ascii_whitespace()) {
+            continue;
+        }
+        let mut got = 0;
+        for field in l.split(|&b| b == b',') {
+            if got < ncol {
+                values.push(parse_field(field).ok_or_else(|| CsvError::NotANumber {
+                    path: name.into(),
+                    line: lineno,
+                    column: cols[got].name.clone(),
+                    text: String::from_utf8_lossy(field).into_owned(),
+                })?);
+            }
+            got += 1;
+        }
+        if got != ncol {
+            return Err(CsvError::Ragged {
+                path: name.into(),
+                line: lineno,
+                got,
+                expected: ncol,
+            });
+        }
+    }
+    let rows = values.len() / ncol;
+    if rows < 2 {
+        return Err(CsvError::TooShort { path: name.into(), rows });
+    }
+    let (dt, t0) = match time_col {
+        Some(tc) => {
+            let t = |k: usize| values[k * ncol + tc];
+            let t0 = t(0);
+            let dt = (t(rows - 1) - t0) / (rows - 1) as f64;
+            if !(dt > 0.0 && dt.is_finite()) {
+                return Err(CsvError::NonUniformTime {
+                    path: name.into(),
+                    detail: "it does not increase".into(),
+                });
+            }
+            for k in 1..rows {
+                let d = t(k) - t(k - 1);
+                if !((d - dt).abs() <= 0.01 * dt) {
+                    return Err(CsvError::NonUniformTime {
+                        path: name.into(),
+                        detail: format!(
+                            "step {d} s at line {} against a mean of {dt} s",
+                            k + 2
+                        ),
+                    });
+                }
+            }
+            (dt, t0)
+        }
+        None => (
+            sample_time.ok_or_else(|| CsvError::NoSampleTime { path: name.into() })?,
+            0.0,
+        ),
+    };
+    let keep: Vec<usize> = (0..ncol).filter(|&j| Some(j) != time_col).collect();
+    let mut m = DMatrix::zeros(rows, keep.len());
+    for (jj, &j) in keep.iter().enumerate() {
+        let col = m.column_mut(jj);
+        for (k, v) in col.into_iter().enumerate() {
+            *v = values[k * ncol + j];
+        }
+    }
+    drop(values);
+    Ok(Dataset {
+        sample_time: dt,
+        start_time: t0,
+        channels: keep.iter().map(|&j| cols[j].clone()).collect(),
+        values: m,
+        provenance: name.to_string(),
+    })
+}
+
+#[inline]
+fn parse_field(f: &[u8]) -> Option<f64> {
+    let s = std::str::from_utf8(f).ok()?.trim();
+    let s = s.strip_prefix('"').and_then(|x| x.strip_suffix('"')).unwrap_or(s);
+    if s.is_empty() {
+        return Some(f64::NAN);
+    }
+    s.parse::<f64>().ok()
+}
+
+/// Write a dataset as CSV with a leading `t` column (seconds) and `name[unit]` headers where a
+/// unit is known. Values are written with full round-trip precision.
+pub fn write_csv<W: Write>(mut w: W, data: &Dataset) -> std::io::Result<()> {
+    let mut header = String::from("t");
+    for c in &data.channels {
+        header.push(',');
+        header.push_str(&c.name);
+        if !c.unit.is_empty() {
+            header.push('[');
+            header.push_str(&c.unit);
+            header.push(']');
+        }
+    }
+    writeln!(w, "{header}")?;
+    for k in 0..data.len() {
+        write!(w, "{}", data.start_time + k as f64 * data.sample_time)?;
+        for j in 0..data.channels.len() {
+            write!(w, ",{}", data.values[(k, j)])?;
+        }
+        writeln!(w)?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reads_time_column_and_units() {
+        let text = "t,u1,y1[rad]\n0,1,2\n0.01,3,4\n0.02,5,6\n";
+        let d = read_csv_from(text.as_bytes(), "x", None).unwrap();
+        assert!((d.sample_time - 0.01).abs() < 1e-12);
+        assert_eq!(d.channel_names(), vec!["u1", "y1"]);
+        assert_eq!(d.channels[1].unit, "rad");
+        assert_eq!(d.values[(2, 1)], 6.0);
+    }
+
+    #[test]
+    fn errors_are_specific() {
+        assert!(matches!(
+            read_csv_from("a,b\n1,2\n3\n".as_bytes(), "x", Some(1.0)),
+            Err(CsvError::Ragged { line: 3, .. })
+        ));
+        assert!(matches!(
+            read_csv_from("a,b\n1,2\n3,x\n".as_bytes(), "x", Some(1.0)),
+            Err(CsvError::NotANumber { line: 3, .. })
+        ));
+        assert!(matches!(
+            read_csv_from("a,b\n1,2\n3,4\n".as_bytes(), "x", None),
+            Err(CsvError::NoSampleTime { .. })
+        ));
+        assert!(matches!(
+            read_csv_from("t,b\n0,2\n1,4\n5,4\n".as_bytes(), "x", None),
+            Err(CsvError::NonUniformTime { .. })
+        ));
+    }
+}

@@ -1,0 +1,111 @@
+//! Typed errors of the identification core: one variant per way user data or settings can be
+//! wrong. Every message says what was wrong and what to do about it.
+
+use thiserror::Error;
+
+/// Everything that can go wrong when identifying or evaluating a fuzzy model.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum IdentError {
+    /// Fewer samples than the settings need.
+    #[error(
+        "too few samples: {what} needs at least {needed} samples, the data has {got}; \
+         record longer data or lower s / alpha / beta / rules"
+    )]
+    TooFewSamples {
+        /// What needs them, e.g. "OKID with s = 10 and 4 rules (252 unknowns per output)".
+        what: String,
+        /// Minimum number of samples.
+        needed: usize,
+        /// Samples available.
+        got: usize,
+    },
+    /// A NaN or infinite value in the data.
+    #[error(
+        "channel `{channel}` has a non-finite value ({value}) at sample {sample}; \
+         remove or interpolate the bad samples before identification"
+    )]
+    NonFinite {
+        /// Channel name.
+        channel: String,
+        /// Sample (row) index, 0-based.
+        sample: usize,
+        /// The value as printed.
+        value: String,
+    },
+    /// A channel that does not vary: VAF/fit are undefined and z-scores divide by zero.
+    #[error(
+        "channel `{channel}` is constant (value {value}) in {context}: {why}; \
+         use a channel that varies or a longer/other window"
+    )]
+    ConstantChannel {
+        /// Channel name.
+        channel: String,
+        /// Its constant value.
+        value: f64,
+        /// Where it was constant, e.g. "the validation data".
+        context: String,
+        /// Why that is a problem here.
+        why: String,
+    },
+    /// The least-squares regressor does not have full column rank (or is numerically so).
+    #[error(
+        "rank-deficient regressor in {what}: reciprocal condition number {rcond:.3e} \
+         (limit {limit:.1e}); the data do not excite all {unknowns} unknowns — use a richer \
+         input, fewer rules or a smaller s, and check for duplicated or constant channels"
+    )]
+    RankDeficient {
+        /// Which regression.
+        what: String,
+        /// Estimated reciprocal condition number (1-norm) of the equilibrated normal matrix.
+        rcond: f64,
+        /// Threshold below which the problem is rejected.
+        limit: f64,
+        /// Number of unknowns per output.
+        unknowns: usize,
+    },
+    /// Invalid number of clusters/rules.
+    #[error("number of clusters/rules must be at least 2 (got {0}); use --rules 2 or more (use the linear baseline for one rule)")]
+    InvalidClusters(usize),
+    /// Invalid fuzziness exponent.
+    #[error("fuzziness eta must be a finite number greater than 1 (got {0}); 1.25 or 2 are common")]
+    InvalidFuzziness(f64),
+    /// Requested order larger than the Hankel matrix supports.
+    #[error(
+        "order n = {order} is larger than rule {rule}'s Hankel matrix allows (numerical rank {rank}, \
+         size {rows}x{cols}); choose n <= {rank} or increase alpha/beta"
+    )]
+    OrderTooLarge {
+        /// Requested order.
+        order: usize,
+        /// Rule index (0-based).
+        rule: usize,
+        /// Numerical rank of H0.
+        rank: usize,
+        /// Rows of H0 (alpha·m).
+        rows: usize,
+        /// Columns of H0 (beta·r).
+        cols: usize,
+    },
+    /// A channel name that is not in the data.
+    #[error("unknown channel `{name}` for {role}; the data has: {available}")]
+    UnknownChannel {
+        /// The requested name.
+        name: String,
+        /// inputs / outputs / antecedent.
+        role: String,
+        /// Comma-separated list of the channels that exist.
+        available: String,
+    },
+    /// Any other impossible setting, with the reason.
+    #[error("invalid setting: {0}")]
+    InvalidSetting(String),
+    /// Matrices/data of inconsistent sizes (a model applied to data it does not fit, ...).
+    #[error("dimension mismatch: {0}")]
+    DimensionMismatch(String),
+    /// A model file that cannot be parsed or has an unsupported schema.
+    #[error("model JSON: {0}")]
+    ModelFormat(String),
+}
+
+/// Result alias of the identification core.
+pub type Result<T> = std::result::Result<T, IdentError>;

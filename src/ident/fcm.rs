@@ -1,0 +1,442 @@
+//! Fuzzy C-Means clustering (paper eq. 6–10), seeded and deterministic.
+//!
+//! Given points z_k ∈ ℝᵖ (k = 1..N) FCM minimises
+//! $$J_m = \sum_{k=1}^{N}\sum_{i=1}^{c} (\mu^i(z_k))^{\eta}\,\|z_k - v_i\|^2 \quad\text{(eq. 6)}$$
+//! by alternating the centre update (eq. 8) and the membership update (eq. 7, in its standard
+//! form $\mu^i(z) = 1/\sum_j (\|z-v_i\|/\|z-v_j\|)^{2/(\eta-1)}$) until the largest membership
+//! change (eq. 9, max-norm) or the change of the objective (eq. 10) is below ξ.
+//!
+//! Convention: points are the **columns** of a p × N matrix; memberships are a c × N matrix
+//! (the paper's U), each column summing to one.
+
+use nalgebra::DMatrix;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::error::{IdentError, Result};
+
+/// Settings of Fuzzy C-Means, checked by [`FcmSettings::validate`] before fitting.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FcmSettings {
+    /// Number of clusters c (≥ 2).
+    pub clusters: usize,
+    /// Fuzziness exponent η (> 1); 1.25 in the paper.
+    pub fuzziness: f64,
+    /// Tolerance ξ of both stopping rules (eq. 9 and eq. 10); 0.001 in the paper.
+    pub tolerance: f64,
+    /// Iteration cap (the result records whether it converged before the cap).
+    pub max_iterations: usize,
+    /// Seed of the initialisation (recorded in the result and the model).
+    pub seed: u64,
+}
+
+impl Default for FcmSettings {
+    fn default() -> Self {
+        Self {
+            clusters: 2,
+            fuzziness: 1.25,
+            tolerance: 1e-3,
+            max_iterations: 300,
+            seed: 0,
+        }
+    }
+}
+
+impl FcmSettings {
+    /// Check the settings: c ≥ 2, η > 1 finite, ξ > 0 finite, at least one iteration.
+    pub fn validate(&self) -> Result<()> {
+        if self.clusters < 2 {
+            return Err(IdentError::InvalidClusters(self.clusters));
+        }
+        if !self.fuzziness.is_finite() || self.fuzziness <= 1.0 {
+            return Err(IdentError::InvalidFuzziness(self.fuzziness));
+        }
+        if !self.tolerance.is_finite() || self.tolerance <= 0.0 {
+            return Err(IdentError::InvalidSetting(format!(
+                "FCM tolerance must be a positive number (got {})",
+                self.tolerance
+            )));
+        }
+        if self.max_iterations == 0 {
+            return Err(IdentError::InvalidSetting(
+                "FCM needs at least one iteration".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Result of [`fuzzy_c_means`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct FcmResult {
+    /// Cluster centres v_i as the columns of a p × c matrix (eq. 8).
+    pub centres: DMatrix<f64>,
+    /// Memberships μ^i(z_k) as a c × N matrix (eq. 7), columns sum to one.
+    pub memberships: DMatrix<f64>,
+    /// Iterations performed.
+    pub iterations: usize,
+    /// Final objective J_m (eq. 6).
+    pub objective: f64,
+    /// True when a stopping rule (eq. 9 or 10) fired before the iteration cap.
+    pub converged: bool,
+    /// The seed used.
+    pub seed: u64,
+}
+
+/// SplitMix64: a tiny, well-mixed seeded generator (enough for initialisation).
+#[derive(Debug, Clone)]
+pub(crate) struct SplitMix64(u64);
+
+impl SplitMix64 {
+    pub(crate) fn new(seed: u64) -> Self {
+        Self(seed)
+    }
+    pub(crate) fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    /// Uniform in [0, 1).
+    pub(crate) fn next_f64(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+}
+
+/// The membership exponent e = 1/(η−1) with fast paths for integer e (η = 1.25 → e = 4).
+#[derive(Debug, Clone, Copy)]
+struct Exponent {
+    e: f64,
+    int: Option<i32>,
+}
+
+impl Exponent {
+    fn new(eta: f64) -> Self {
+        let e = 1.0 / (eta - 1.0);
+        let r = e.round();
+        let int = if (e - r).abs() < 1e-12 && (1.0..=64.0).contains(&r) {
+            Some(r as i32)
+        } else {
+            None
+        };
+        Self { e, int }
+    }
+    /// x^(−e) for x = squared distance > 0.
+    #[inline]
+    fn inv_pow(&self, d2: f64) -> f64 {
+        match self.int {
+            Some(i) => 1.0 / d2.powi(i),
+            None => d2.powf(-self.e),
+        }
+    }
+    /// x^(1/e).
+    #[inline]
+    fn root(&self, x: f64) -> f64 {
+        match self.int {
+            Some(1) => x,
+            Some(2) => x.sqrt(),
+            Some(4) => x.sqrt().sqrt(),
+            _ => x.powf(1.0 / self.e),
+        }
+    }
+}
+
+/// Memberships of one point `z` (length p) in the clusters whose centres are the columns of
+/// `centres` (p × c), eq. 7: $\mu^i = (d_i^2)^{-e} / \sum_j (d_j^2)^{-e}$ with e = 1/(η−1).
+/// A point on a centre gets membership one there (shared equally among coincident centres).
+/// Writes c values into `out` and returns the point's objective contribution
+/// $\sum_i \mu_i^\eta d_i^2$ (eq. 6).
+pub fn point_memberships(centres: &DMatrix<f64>, fuzziness: f64, z: &[f64], out: &mut [f64]) -> f64 {
+    point_memberships_exp(centres, Exponent::new(fuzziness), z, out)
+}
+
+#[inline]
+fn point_memberships_exp(centres: &DMatrix<f64>, ex: Exponent, z: &[f64], out: &mut [f64]) -> f64 {
+    let p = centres.nrows();
+    let c = centres.ncols();
+    let cs = centres.as_slice();
+    let mut zeros = 0usize;
+    let mut sum = 0.0;
+    for i in 0..c {
+        let v = &cs[i * p..(i + 1) * p];
+        let mut d2 = 0.0;
+        for (a, b) in z.iter().zip(v) {
+            let t = a - b;
+            d2 += t * t;
+        }
+        if d2 <= f64::MIN_POSITIVE {
+            zeros += 1;
+            out[i] = f64::INFINITY;
+        } else {
+            let w = ex.inv_pow(d2);
+            out[i] = w;
+            sum += w;
+        }
+    }
+    if zeros > 0 {
+        for o in out.iter_mut().take(c) {
+            *o = if o.is_infinite() { 1.0 / zeros as f64 } else { 0.0 };
+        }
+        return 0.0;
+    }
+    if !(sum.is_finite() && sum > 0.0) {
+        // All distances so large that every weight underflowed (or so small it overflowed):
+        // fall back to the nearest-centre decision computed in log space.
+        let mut best = 0;
+        let mut best_d = f64::INFINITY;
+        for i in 0..c {
+            let v = &cs[i * p..(i + 1) * p];
+            let d2: f64 = z.iter().zip(v).map(|(a, b)| (a - b) * (a - b)).sum();
+            if d2 < best_d {
+                best_d = d2;
+                best = i;
+            }
+        }
+        for (i, o) in out.iter_mut().take(c).enumerate() {
+            *o = if i == best { 1.0 } else { 0.0 };
+        }
+        return best_d;
+    }
+    let inv = 1.0 / sum;
+    for o in out.iter_mut().take(c) {
+        *o *= inv;
+    }
+    // Σ μ_i^η d_i² = S^(−1/e) (because μ_i^(1/e) = d_i^(−2) S^(−1/e) and Σ μ_i = 1).
+    1.0 / ex.root(sum)
+}
+
+/// Number of fixed blocks the data are split into for parallel passes (fixed so that sums are
+/// reduced in the same order whatever the number of threads: results are reproducible).
+const BLOCK: usize = 4096;
+
+struct PassOut {
+    objective: f64,
+    max_change: f64,
+}
+
+/// Fuzzy C-Means (Algorithm 1 of the paper) on the columns of `points` (p × N).
+///
+/// Initialisation (seeded): c distinct points are drawn by k-means++ (D² sampling) with
+/// `settings.seed`, and U⁽⁰⁾ is eq. 7 applied to them — a random initialisation as in the paper
+/// but one that converges in far fewer iterations than uniformly random memberships.
+/// Each iteration computes the centres from U (eq. 8), the new memberships (eq. 7) and the
+/// objective (eq. 6), and stops when max|ΔU| < ξ (eq. 9) or |ΔJ| < ξ (eq. 10).
+///
+/// Errors: invalid settings, fewer points than clusters, non-finite values.
+pub fn fuzzy_c_means(points: &DMatrix<f64>, settings: &FcmSettings) -> Result<FcmResult> {
+    settings.validate()?;
+    let p = points.nrows();
+    let n = points.ncols();
+    let c = settings.clusters;
+    if p == 0 {
+        return Err(IdentError::InvalidSetting(
+            "FCM needs at least one antecedent variable".into(),
+        ));
+    }
+    if n < c + 1 {
+        return Err(IdentError::TooFewSamples {
+            what: format!("Fuzzy C-Means with c = {c}"),
+            needed: c + 1,
+            got: n,
+        });
+    }
+    if let Some(k) = points.iter().position(|v| !v.is_finite()) {
+        return Err(IdentError::NonFinite {
+            channel: format!("antecedent variable {}", k % p),
+            sample: k / p,
+            value: format!("{}", points[k]),
+        });
+    }
+    let ex = Exponent::new(settings.fuzziness);
+    let eta = settings.fuzziness;
+    let data = points.as_slice();
+
+    let mut centres = kmeanspp(points, c, settings.seed);
+    let mut u = DMatrix::<f64>::zeros(c, n);
+    // U(0) from the initial centres.
+    {
+        let us = u.as_mut_slice();
+        us.par_chunks_mut(BLOCK * c)
+            .zip(data.par_chunks(BLOCK * p))
+            .for_each(|(ub, zb)| {
+                for (uk, zk) in ub.chunks_mut(c).zip(zb.chunks(p)) {
+                    point_memberships_exp(&centres, ex, zk, uk);
+                }
+            });
+    }
+    let mut j_old = f64::INFINITY;
+    let mut iterations = 0;
+    let mut converged = false;
+    let mut objective = f64::INFINITY;
+    for it in 1..=settings.max_iterations {
+        iterations = it;
+        // eq. 8: centres from the current memberships.
+        centres = centres_from(points, &u, eta, ex, &centres);
+        // eq. 7 and eq. 6 in one pass.
+        let pass = membership_pass(data, p, c, &centres, ex, u.as_mut_slice());
+        objective = pass.objective;
+        let done = pass.max_change < settings.tolerance || (objective - j_old).abs() < settings.tolerance;
+        j_old = objective;
+        if done {
+            converged = true;
+            break;
+        }
+    }
+    Ok(FcmResult {
+        centres,
+        memberships: u,
+        iterations,
+        objective,
+        converged,
+        seed: settings.seed,
+    })
+}
+
+/// Eq. 8 from memberships `u` (c × N). A cluster with no weight keeps its previous centre.
+fn centres_from(points: &DMatrix<f64>, u: &DMatrix<f64>, eta: f64, ex: Exponent, prev: &DMatrix<f64>) -> DMatrix<f64> {
+    let p = points.nrows();
+    let c = u.nrows();
+    let data = points.as_slice();
+    let us = u.as_slice();
+    let partials: Vec<(Vec<f64>, Vec<f64>)> = data
+        .par_chunks(BLOCK * p)
+        .zip(us.par_chunks(BLOCK * c))
+        .map(|(zb, ub)| {
+            let mut num = vec![0.0; p * c];
+            let mut den = vec![0.0; c];
+            for (zk, uk) in zb.chunks(p).zip(ub.chunks(c)) {
+                for i in 0..c {
+                    let w = pow_eta(uk[i], eta, ex);
+                    den[i] += w;
+                    let nb = &mut num[i * p..(i + 1) * p];
+                    for (a, b) in nb.iter_mut().zip(zk) {
+                        *a += w * b;
+                    }
+                }
+            }
+            (num, den)
+        })
+        .collect();
+    let mut num = vec![0.0; p * c];
+    let mut den = vec![0.0; c];
+    for (nb, db) in partials {
+        for (a, b) in num.iter_mut().zip(&nb) {
+            *a += b;
+        }
+        for (a, b) in den.iter_mut().zip(&db) {
+            *a += b;
+        }
+    }
+    let mut v = prev.clone();
+    for i in 0..c {
+        if den[i] > 0.0 && den[i].is_finite() {
+            for q in 0..p {
+                v[(q, i)] = num[i * p + q] / den[i];
+            }
+        }
+    }
+    v
+}
+
+#[inline]
+fn pow_eta(mu: f64, eta: f64, ex: Exponent) -> f64 {
+    // μ^η = μ · μ^(1/e) with e = 1/(η−1).
+    match ex.int {
+        Some(_) => mu * ex.root(mu),
+        None => mu.powf(eta),
+    }
+}
+
+/// Membership update (eq. 7) in place, returning the objective (eq. 6) and max |ΔU| (eq. 9).
+fn membership_pass(data: &[f64], p: usize, c: usize, centres: &DMatrix<f64>, ex: Exponent, u: &mut [f64]) -> PassOut {
+    let partials: Vec<(f64, f64)> = u
+        .par_chunks_mut(BLOCK * c)
+        .zip(data.par_chunks(BLOCK * p))
+        .map(|(ub, zb)| {
+            let mut obj = 0.0;
+            let mut change: f64 = 0.0;
+            let mut tmp = [0.0f64; 64];
+            let mut heap = Vec::new();
+            let buf: &mut [f64] = if c <= 64 {
+                &mut tmp[..c]
+            } else {
+                heap.resize(c, 0.0);
+                &mut heap[..]
+            };
+            for (uk, zk) in ub.chunks_mut(c).zip(zb.chunks(p)) {
+                obj += point_memberships_exp(centres, ex, zk, buf);
+                for (old, new) in uk.iter_mut().zip(buf.iter()) {
+                    change = change.max((new - *old).abs());
+                    *old = *new;
+                }
+            }
+            (obj, change)
+        })
+        .collect();
+    let mut objective = 0.0;
+    let mut max_change: f64 = 0.0;
+    for (o, ch) in partials {
+        objective += o;
+        max_change = max_change.max(ch);
+    }
+    PassOut {
+        objective,
+        max_change,
+    }
+}
+
+/// Seeded k-means++ choice of c initial centres (columns of a p × c matrix).
+fn kmeanspp(points: &DMatrix<f64>, c: usize, seed: u64) -> DMatrix<f64> {
+    let p = points.nrows();
+    let n = points.ncols();
+    let mut rng = SplitMix64::new(seed);
+    let mut centres = DMatrix::<f64>::zeros(p, c);
+    let first = (rng.next_u64() % n as u64) as usize;
+    centres.set_column(0, &points.column(first));
+    let mut d2: Vec<f64> = (0..n)
+        .map(|k| (points.column(k) - centres.column(0)).norm_squared())
+        .collect();
+    for i in 1..c {
+        let total: f64 = d2.iter().sum();
+        let pick = if total > 0.0 {
+            let target = rng.next_f64() * total;
+            let mut acc = 0.0;
+            let mut chosen = n - 1;
+            for (k, d) in d2.iter().enumerate() {
+                acc += d;
+                if acc > target {
+                    chosen = k;
+                    break;
+                }
+            }
+            chosen
+        } else {
+            (rng.next_u64() % n as u64) as usize
+        };
+        centres.set_column(i, &points.column(pick));
+        for (k, d) in d2.iter_mut().enumerate() {
+            let nd = (points.column(k) - centres.column(i)).norm_squared();
+            if nd < *d {
+                *d = nd;
+            }
+        }
+    }
+    centres
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exponent_fast_paths_match_powf() {
+        for eta in [1.25, 1.5, 2.0, 1.3, 3.0] {
+            let ex = Exponent::new(eta);
+            for x in [0.1, 0.7, 2.5, 13.0] {
+                assert!((ex.inv_pow(x) - x.powf(-1.0 / (eta - 1.0))).abs() <= 1e-12 * ex.inv_pow(x));
+                assert!((pow_eta(x.min(1.0), eta, ex) - x.min(1.0).powf(eta)).abs() < 1e-12);
+            }
+        }
+    }
+}

@@ -1,0 +1,440 @@
+//! The fuzzy Takagi-Sugeno model (paper eq. 1–5): antecedent, one discrete state-space model per
+//! rule, and its evaluation by one-step prediction (eq. 19) and free-run simulation (eq. 5).
+
+use nalgebra::{Complex, DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+use super::antecedent::Antecedent;
+use super::error::{IdentError, Result};
+use super::serde_rowmajor;
+use super::IdentifySettings;
+use crate::data::Channel;
+
+/// Version of the model JSON layout written by this build.
+pub const SCHEMA_VERSION: u32 = 1;
+
+/// A discrete-time state-space model x_{k+1} = A x_k + B u_k, y_k = C x_k + D u_k (eq. 1).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StateSpace {
+    /// State matrix A (n × n).
+    #[serde(with = "serde_rowmajor")]
+    pub a: DMatrix<f64>,
+    /// Input matrix B (n × r).
+    #[serde(with = "serde_rowmajor")]
+    pub b: DMatrix<f64>,
+    /// Output matrix C (m × n).
+    #[serde(with = "serde_rowmajor")]
+    pub c: DMatrix<f64>,
+    /// Direct feed-through D (m × r).
+    #[serde(with = "serde_rowmajor")]
+    pub d: DMatrix<f64>,
+}
+
+impl StateSpace {
+    /// State dimension n.
+    pub fn order(&self) -> usize {
+        self.a.nrows()
+    }
+
+    /// Markov parameters (impulse response) M_0 = D, M_k = C A^{k−1} B for k = 1..=count
+    /// (eq. 25–26); realization-independent, so two models are compared through them.
+    pub fn markov_parameters(&self, count: usize) -> Vec<DMatrix<f64>> {
+        let mut out = Vec::with_capacity(count + 1);
+        out.push(self.d.clone());
+        let mut ak_b = self.b.clone();
+        for _ in 1..=count {
+            out.push(&self.c * &ak_b);
+            ak_b = &self.a * ak_b;
+        }
+        out
+    }
+
+    /// Eigenvalues of A (complex, discrete-time poles).
+    pub fn poles(&self) -> Vec<Complex<f64>> {
+        if self.a.nrows() == 0 {
+            return Vec::new();
+        }
+        self.a.complex_eigenvalues().iter().copied().collect()
+    }
+
+    /// Spectral radius of A (< 1 ⇔ asymptotically stable).
+    pub fn spectral_radius(&self) -> f64 {
+        self.poles().iter().map(|p| p.norm()).fold(0.0, f64::max)
+    }
+
+    /// The same system in the coordinates x' = T⁻¹ x: {T⁻¹AT, T⁻¹B, CT, D}. `None` when T is
+    /// singular. Markov parameters are unchanged.
+    pub fn similarity_transform(&self, t: &DMatrix<f64>) -> Option<Self> {
+        let ti = t.clone().try_inverse()?;
+        Some(Self {
+            a: &ti * &self.a * t,
+            b: &ti * &self.b,
+            c: &self.c * t,
+            d: self.d.clone(),
+        })
+    }
+}
+
+/// One rule's consequent with what was learned on the way to it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Rule {
+    /// The local linear model {A^i, B^i, C^i, D^i} (ERA, eq. 38–40, 25).
+    pub state_space: StateSpace,
+    /// Observer Markov parameters θ^i = [D^i, M̄_1^i, …, M̄_s^i] (m × (r + s(r+m)), eq. 18),
+    /// used by the one-step prediction (eq. 19).
+    #[serde(with = "serde_rowmajor")]
+    pub observer_markov: DMatrix<f64>,
+    /// Singular values of this rule's Hankel matrix H_0, descending (eq. 31–33).
+    pub hankel_singular_values: Vec<f64>,
+    /// Numerical rank of H_0.
+    pub hankel_rank: usize,
+}
+
+/// How the free-run simulation combines the rules' states (eq. 4–5 admit two readings).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum SimulationMode {
+    /// Each rule keeps its own state x^i_{k+1} = A^i x^i_k + B^i u_k and the outputs are blended,
+    /// ỹ_k = Σ γ^i (C^i x^i_k + D^i u_k) — coherent with per-rule ERA coordinates, but an
+    /// unstable local model diverges even where its rule is inactive.
+    ParallelStates,
+    /// One blended state x̃_{k+1} = Σ γ^i (A^i x̃_k + B^i u_k), ỹ_k = Σ γ^i (C^i x̃_k + D^i u_k)
+    /// (the TS reading of eq. 5, the default).
+    #[default]
+    SharedState,
+}
+
+/// Where an antecedent variable comes from when the model is evaluated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum VariableSource {
+    /// The i-th input channel.
+    Input(usize),
+    /// The i-th output channel (measured in one-step prediction, the model's own in free run).
+    Output(usize),
+}
+
+/// Summary of the training run (numbers to judge it by).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainingSummary {
+    /// Samples in the training data.
+    pub samples: usize,
+    /// Rows of the OKID least squares (samples − s).
+    pub regression_rows: usize,
+    /// Unknowns per output of the OKID least squares (R·L).
+    pub unknowns_per_output: usize,
+    /// Estimated reciprocal condition number of the equilibrated normal matrix.
+    pub rcond: f64,
+    /// Whether the refinement pass was needed.
+    pub refined: bool,
+    /// RMS one-step residual of the OKID fit (output units, all outputs pooled).
+    pub residual_rms: f64,
+    /// FCM iterations per antecedent group.
+    pub fcm_iterations: Vec<usize>,
+    /// Training metrics, one-step prediction.
+    pub one_step: Vec<super::metrics::OutputMetrics>,
+    /// Training metrics, free-run simulation.
+    pub free_run: Vec<super::metrics::OutputMetrics>,
+}
+
+/// A fuzzy Takagi-Sugeno model (eq. 1–5) as identified by batch fuzzy OKID/ERA.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FuzzyModel {
+    /// JSON layout version ([`SCHEMA_VERSION`]).
+    pub schema_version: u32,
+    /// Sample time in seconds.
+    pub sample_time: f64,
+    /// Input channels u (in order).
+    pub inputs: Vec<Channel>,
+    /// Output channels y (in order).
+    pub outputs: Vec<Channel>,
+    /// The antecedent: how γ^i(z_k) is computed (eq. 2–3, 7).
+    pub antecedent: Antecedent,
+    /// The rules' consequents (R of them).
+    pub rules: Vec<Rule>,
+    /// State dimension n of every rule.
+    pub order: usize,
+    /// True when n was chosen from the Hankel singular values (largest gap).
+    pub order_auto: bool,
+    /// How free-run simulation blends the rules.
+    pub simulation: SimulationMode,
+    /// The settings it was identified with (incl. the FCM seed).
+    pub settings: IdentifySettings,
+    /// Training figures.
+    pub training: TrainingSummary,
+}
+
+/// Inputs and outputs of a dataset arranged for a model (samples are rows).
+#[derive(Debug, Clone, PartialEq)]
+pub struct IoData {
+    /// N × r inputs.
+    pub u: DMatrix<f64>,
+    /// N × m measured outputs.
+    pub y: DMatrix<f64>,
+}
+
+impl FuzzyModel {
+    /// Number of inputs r.
+    pub fn r(&self) -> usize {
+        self.inputs.len()
+    }
+    /// Number of outputs m.
+    pub fn m(&self) -> usize {
+        self.outputs.len()
+    }
+    /// Observer horizon s.
+    pub fn s(&self) -> usize {
+        self.settings.s
+    }
+
+    /// Model as pretty JSON (matrices row-major nested arrays).
+    pub fn to_json(&self) -> Result<String> {
+        serde_json::to_string_pretty(self).map_err(|e| IdentError::ModelFormat(e.to_string()))
+    }
+
+    /// Parse a model from JSON, checking the schema version and the matrix sizes.
+    pub fn from_json(text: &str) -> Result<Self> {
+        let v: serde_json::Value =
+            serde_json::from_str(text).map_err(|e| IdentError::ModelFormat(format!("not JSON: {e}")))?;
+        match v.get("schema_version").and_then(|x| x.as_u64()) {
+            Some(x) if x == SCHEMA_VERSION as u64 => {}
+            Some(x) => {
+                return Err(IdentError::ModelFormat(format!(
+                    "schema_version {x} is not supported by this mavid (it reads {SCHEMA_VERSION})"
+                )))
+            }
+            None => return Err(IdentError::ModelFormat("no schema_version: not a mavid model".into())),
+        }
+        let model: Self =
+            serde_json::from_value(v).map_err(|e| IdentError::ModelFormat(e.to_string()))?;
+        model.check()?;
+        Ok(model)
+    }
+
+    /// Check that all sizes agree (after loading a file someone may have edited).
+    pub fn check(&self) -> Result<()> {
+        let (r, m, n) = (self.r(), self.m(), self.order);
+        let l = super::okid::regressor_len(r, m, self.s());
+        if self.rules.len() != self.antecedent.rules || self.rules.is_empty() {
+            return Err(IdentError::ModelFormat(format!(
+                "{} rule consequents for {} antecedent rules",
+                self.rules.len(),
+                self.antecedent.rules
+            )));
+        }
+        for (i, rule) in self.rules.iter().enumerate() {
+            let ss = &rule.state_space;
+            let ok = ss.a.shape() == (n, n)
+                && ss.b.shape() == (n, r)
+                && ss.c.shape() == (m, n)
+                && ss.d.shape() == (m, r)
+                && rule.observer_markov.shape() == (m, l);
+            if !ok {
+                return Err(IdentError::ModelFormat(format!(
+                    "rule {i}: matrix sizes do not match n = {n}, r = {r}, m = {m}, s = {}",
+                    self.s()
+                )));
+            }
+        }
+        for g in &self.antecedent.groups {
+            if g.centres.nrows() != self.antecedent.rules
+                || g.centres.ncols() != g.variables.len()
+                || g.mean.len() != g.variables.len()
+                || g.scale.len() != g.variables.len()
+            {
+                return Err(IdentError::ModelFormat("antecedent group sizes do not match".into()));
+            }
+        }
+        self.variable_sources().map(|_| ())
+    }
+
+    /// Where each flat antecedent variable comes from (inputs or outputs, by name).
+    pub fn variable_sources(&self) -> Result<Vec<VariableSource>> {
+        self.antecedent
+            .flat_variables()
+            .iter()
+            .map(|v| {
+                if let Some(i) = self.inputs.iter().position(|c| &c.name == v) {
+                    Ok(VariableSource::Input(i))
+                } else if let Some(i) = self.outputs.iter().position(|c| &c.name == v) {
+                    Ok(VariableSource::Output(i))
+                } else {
+                    Err(IdentError::UnknownChannel {
+                        name: v.clone(),
+                        role: "the antecedent (must be an input or an output)".into(),
+                        available: self
+                            .inputs
+                            .iter()
+                            .chain(&self.outputs)
+                            .map(|c| c.name.as_str())
+                            .collect::<Vec<_>>()
+                            .join(", "),
+                    })
+                }
+            })
+            .collect()
+    }
+
+    /// Pick this model's input and output columns from a dataset (by channel name), checking
+    /// for missing channels and non-finite values.
+    pub fn io_data(&self, data: &crate::data::Dataset) -> Result<IoData> {
+        let names: Vec<&str> = self.inputs.iter().map(|c| c.name.as_str()).collect();
+        let u = super::select_columns(data, &names, "inputs")?;
+        let names: Vec<&str> = self.outputs.iter().map(|c| c.name.as_str()).collect();
+        let y = super::select_columns(data, &names, "outputs")?;
+        Ok(IoData { u, y })
+    }
+
+    /// Normalised activations Γ_k (R × N, column k) from measured data (eq. 2–3).
+    pub fn activations(&self, io: &IoData) -> Result<DMatrix<f64>> {
+        let src = self.variable_sources()?;
+        let n = io.u.nrows();
+        let mut ev = self.antecedent.evaluator();
+        let mut z = vec![0.0; src.len()];
+        let mut g = vec![0.0; self.antecedent.rules];
+        let mut out = DMatrix::zeros(self.antecedent.rules, n);
+        for k in 0..n {
+            let (uk, yk) = (io.u.row(k).transpose(), io.y.row(k).transpose());
+            fill_z(&src, &uk, &yk, &mut z);
+            ev.activations(&z, &mut g);
+            out.column_mut(k).copy_from_slice(&g);
+        }
+        Ok(out)
+    }
+
+    /// One-step prediction with the fuzzy observer (eq. 19): ŷ_k = Σ_i γ^i(z_k) θ^i φ_k using the
+    /// measured inputs and outputs in φ_k and z_k. Returns N × m; rows k < s are NaN (no
+    /// regressor yet).
+    pub fn predict_one_step(&self, io: &IoData) -> Result<DMatrix<f64>> {
+        self.check_io(io)?;
+        let (n, r, m, s) = (io.u.nrows(), self.r(), self.m(), self.s());
+        let gamma = self.activations(io)?;
+        let l = super::okid::regressor_len(r, m, s);
+        let mut out = DMatrix::from_element(n, m, f64::NAN);
+        let mut phi = DVector::zeros(l);
+        for k in s..n {
+            for i in 0..r {
+                phi[i] = io.u[(k, i)];
+            }
+            for lag in 1..=s {
+                let base = r + (lag - 1) * (r + m);
+                for i in 0..r {
+                    phi[base + i] = io.u[(k - lag, i)];
+                }
+                for i in 0..m {
+                    phi[base + r + i] = io.y[(k - lag, i)];
+                }
+            }
+            let mut yk = DVector::zeros(m);
+            for (i, rule) in self.rules.iter().enumerate() {
+                yk.gemv(gamma[(i, k)], &rule.observer_markov, &phi, 1.0);
+            }
+            out.row_mut(k).copy_from(&yk.transpose());
+        }
+        Ok(out)
+    }
+
+    /// Free-run simulation of the TS state-space model (eq. 5) from the inputs alone, from a zero
+    /// initial state. Where the antecedent contains outputs, the model's own outputs feed it:
+    /// at step k the output is first computed with the activations of step k−1, the activations
+    /// of step k are computed from it, and the output is recomputed with them. Returns N × m.
+    pub fn simulate(&self, u: &DMatrix<f64>) -> Result<DMatrix<f64>> {
+        let x0 = vec![DVector::zeros(self.order); self.rules.len()];
+        self.simulate_from(u, &x0)
+    }
+
+    /// [`Self::simulate`] from given initial states (one per rule; in
+    /// [`SimulationMode::SharedState`] only the first is used).
+    pub fn simulate_from(&self, u: &DMatrix<f64>, x0: &[DVector<f64>]) -> Result<DMatrix<f64>> {
+        let (n, r, m) = (u.nrows(), self.r(), self.m());
+        if u.ncols() != r {
+            return Err(IdentError::DimensionMismatch(format!(
+                "the model has {r} inputs, the data {}",
+                u.ncols()
+            )));
+        }
+        let rules = self.rules.len();
+        if x0.len() != rules || x0.iter().any(|x| x.len() != self.order) {
+            return Err(IdentError::DimensionMismatch("initial states do not match the model".into()));
+        }
+        let src = self.variable_sources()?;
+        let mut ev = self.antecedent.evaluator();
+        let mut z = vec![0.0; src.len()];
+        let mut gamma = vec![1.0 / rules as f64; rules];
+        let mut states: Vec<DVector<f64>> = x0.to_vec();
+        let shared = self.simulation == SimulationMode::SharedState;
+        let mut out = DMatrix::zeros(n, m);
+        let mut local: Vec<DVector<f64>> = vec![DVector::zeros(m); rules];
+        let mut uk = DVector::zeros(r);
+        for k in 0..n {
+            for i in 0..r {
+                uk[i] = u[(k, i)];
+            }
+            for (i, rule) in self.rules.iter().enumerate() {
+                let x = if shared { &states[0] } else { &states[i] };
+                let ss = &rule.state_space;
+                let mut yi = &ss.c * x;
+                yi.gemv(1.0, &ss.d, &uk, 1.0);
+                local[i] = yi;
+            }
+            let blend = |g: &[f64], local: &[DVector<f64>]| {
+                let mut y = DVector::zeros(m);
+                for (gi, yi) in g.iter().zip(local) {
+                    y.axpy(*gi, yi, 1.0);
+                }
+                y
+            };
+            // Output with the previous activations, then the activations of this step from it.
+            let pre = blend(&gamma, &local);
+            fill_z(&src, &uk, &pre, &mut z);
+            ev.activations(&z, &mut gamma);
+            let yk = blend(&gamma, &local);
+            if yk.iter().any(|v| !v.is_finite()) {
+                return Err(IdentError::NonFinite {
+                    channel: "free-run simulation (the model diverged; try a lower order or check stability)".into(),
+                    sample: k,
+                    value: format!("{}", yk[0]),
+                });
+            }
+            out.row_mut(k).copy_from(&yk.transpose());
+            if shared {
+                let mut next = DVector::zeros(self.order);
+                for (gi, rule) in gamma.iter().zip(&self.rules) {
+                    let ss = &rule.state_space;
+                    next.gemv(*gi, &ss.a, &states[0], 1.0);
+                    next.gemv(*gi, &ss.b, &uk, 1.0);
+                }
+                states[0] = next;
+            } else {
+                for (x, rule) in states.iter_mut().zip(&self.rules) {
+                    let ss = &rule.state_space;
+                    let mut next = &ss.a * &*x;
+                    next.gemv(1.0, &ss.b, &uk, 1.0);
+                    *x = next;
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    fn check_io(&self, io: &IoData) -> Result<()> {
+        if io.u.ncols() != self.r() || io.y.ncols() != self.m() || io.u.nrows() != io.y.nrows() {
+            return Err(IdentError::DimensionMismatch(format!(
+                "the model has {} inputs and {} outputs, the data {} and {}",
+                self.r(),
+                self.m(),
+                io.u.ncols(),
+                io.y.ncols()
+            )));
+        }
+        Ok(())
+    }
+}
+
+fn fill_z(src: &[VariableSource], u: &DVector<f64>, y: &DVector<f64>, z: &mut [f64]) {
+    for (zi, s) in z.iter_mut().zip(src) {
+        *zi = match *s {
+            VariableSource::Input(i) => u[i],
+            VariableSource::Output(i) => y[i],
+        };
+    }
+}

@@ -1,0 +1,467 @@
+//! Batch fuzzy OKID: observer Markov parameters of every rule by one least-squares problem
+//! (paper eq. 17–22).
+//!
+//! With w_k = [u_k; y_k] and the regressor φ_k = [u_k; w_{k−1}; …; w_{k−s}] (length
+//! L = r + s(r+m)), the fuzzy model output is ỹ_k = Σ_i γ^i(z_k) θ^i φ_k (eq. 19) = Θ (Γ_k ⊗ φ_k)
+//! (eq. 20–21) with Θ = [θ^1 … θ^R] and θ^i = [D^i, M̄_1^i, …, M̄_s^i] (m × L). Θ minimises
+//! Σ_{k>s} ‖y_k − Θ(Γ_k ⊗ φ_k)‖² (eq. 22).
+//!
+//! # How it is solved
+//! The N × R·L fuzzy regressor is never materialised. The normal matrix
+//! $G = \sum_k (\Gamma_k\Gamma_k^T) \otimes (\varphi_k\varphi_k^T)$ is accumulated block by block
+//! (R(R+1)/2 distinct L × L blocks) from chunks of 256 samples with matrix products, in
+//! parallel over fixed blocks of samples (so the result does not depend on the thread count).
+//! G is equilibrated (unit diagonal), factored by Cholesky, and its reciprocal condition number
+//! is estimated (Hager's 1-norm estimator). Below [`RCOND_LIMIT`] the problem is rejected as
+//! rank-deficient; below [`RCOND_REFINE`] one step of corrected semi-normal refinement
+//! (a second pass computing Ψᵀ(y − ΨΘ)) restores QR-like accuracy.
+
+use nalgebra::{Cholesky, DMatrix, DMatrixView, DVector, Dyn};
+use rayon::prelude::*;
+
+use super::error::{IdentError, Result};
+
+/// Reciprocal condition number (1-norm, equilibrated normal matrix) below which the regressor
+/// is reported as rank-deficient. The regressor itself then has condition ≳ 3·10⁶·… i.e. the
+/// normal equations would have lost all digits.
+pub const RCOND_LIMIT: f64 = 1e-13;
+/// Reciprocal condition number below which one refinement pass is made.
+pub const RCOND_REFINE: f64 = 1e-7;
+
+const CHUNK: usize = 256;
+
+/// Relative eigenvalue threshold of the minimum-norm solution.
+pub const PINV_EIG_TOL: f64 = 1e-12;
+
+/// How the OKID least squares treats a rank-deficient regressor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LeastSquares {
+    /// Full column rank required (Cholesky with a conditioning check); the default.
+    #[default]
+    Strict,
+    /// Minimum-norm solution through the pseudo-inverse (the paper's eq. 22 with Φ†).
+    MinimumNorm,
+}
+
+/// Result of [`observer_markov_parameters`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct OkidResult {
+    /// θ^i for each rule, m × L with columns [D^i | M̄_1^i | … | M̄_s^i], where
+    /// M̄_j^i = [M̄_j^{i(1)} (m × r, on u_{k−j}) | M̄_j^{i(2)} (m × m, on y_{k−j})].
+    pub theta: Vec<DMatrix<f64>>,
+    /// Number of regression rows (samples k = s … N−1).
+    pub rows: usize,
+    /// Unknowns per output (R·L).
+    pub unknowns: usize,
+    /// Estimated reciprocal condition number of the equilibrated normal matrix.
+    pub rcond: f64,
+    /// True when the refinement pass was made.
+    pub refined: bool,
+    /// Root-mean-square one-step residual of the fit (all outputs pooled), output units.
+    pub residual_rms: f64,
+}
+
+/// Length L = r + s(r+m) of the regressor φ_k.
+pub fn regressor_len(r: usize, m: usize, s: usize) -> usize {
+    r + s * (r + m)
+}
+
+/// Minimum number of samples for the OKID least squares with these sizes: s + R·L + 1
+/// (at least as many regression rows as unknowns per output, plus one).
+pub fn min_samples(r: usize, m: usize, s: usize, rules: usize) -> usize {
+    s + rules * regressor_len(r, m, s) + 1
+}
+
+/// Batch fuzzy OKID (eq. 21–22). `u` is N × r, `y` is N × m (samples are rows), `gamma` is
+/// R × N (column k = Γ_k, the normalised activations of sample k). `s ≥ 1` is the number of
+/// observer Markov parameters.
+///
+/// `solver` chooses what to do with a rank-deficient regressor: [`LeastSquares::Strict`]
+/// rejects it with [`IdentError::RankDeficient`]; [`LeastSquares::MinimumNorm`] returns the
+/// minimum-norm solution Θ = Y Φ† (eq. 22 with the pseudo-inverse), truncating eigenvalues of
+/// the normal matrix below 10⁻¹² of the largest (singular values of Φ below 10⁻⁶ of the largest).
+pub fn observer_markov_parameters(
+    u: &DMatrix<f64>,
+    y: &DMatrix<f64>,
+    gamma: &DMatrix<f64>,
+    s: usize,
+    solver: LeastSquares,
+) -> Result<OkidResult> {
+    let (n, r) = u.shape();
+    let m = y.ncols();
+    let rules = gamma.nrows();
+    if y.nrows() != n || gamma.ncols() != n {
+        return Err(IdentError::DimensionMismatch(format!(
+            "OKID: u has {n} samples, y {} and the activations {}",
+            y.nrows(),
+            gamma.ncols()
+        )));
+    }
+    if s == 0 {
+        return Err(IdentError::InvalidSetting(
+            "s (number of observer Markov parameters) must be at least 1".into(),
+        ));
+    }
+    if r == 0 || m == 0 || rules == 0 {
+        return Err(IdentError::InvalidSetting(
+            "OKID needs at least one input, one output and one rule".into(),
+        ));
+    }
+    let l = regressor_len(r, m, s);
+    let rl = rules * l;
+    let needed = min_samples(r, m, s, rules);
+    if n < needed {
+        return Err(IdentError::TooFewSamples {
+            what: format!("OKID with s = {s}, {rules} rule(s), {r} input(s), {m} output(s) ({rl} unknowns per output)"),
+            needed,
+            got: n,
+        });
+    }
+    let q = r + m;
+    // w_k = [u_k; y_k] as the columns of a q × N matrix (contiguous per sample).
+    let mut w = vec![0.0; q * n];
+    for k in 0..n {
+        for i in 0..r {
+            w[k * q + i] = u[(k, i)];
+        }
+        for i in 0..m {
+            w[k * q + r + i] = y[(k, i)];
+        }
+    }
+    let ctx = Ctx {
+        w: &w,
+        y,
+        gamma,
+        r,
+        q,
+        s,
+        l,
+        rules,
+    };
+    let rows = n - s;
+    let blocks = block_ranges(s, n);
+
+    // Pass 1: normal matrix (upper blocks) and right-hand side.
+    let partials: Vec<(DMatrix<f64>, DMatrix<f64>)> = blocks
+        .par_iter()
+        .map(|&(k0, k1)| ctx.accumulate(k0, k1))
+        .collect();
+    let mut g = DMatrix::<f64>::zeros(rl, rl);
+    let mut b = DMatrix::<f64>::zeros(rl, m);
+    for (gp, bp) in partials {
+        g += gp;
+        b += bp;
+    }
+    for j in 0..rl {
+        for i in (j + 1)..rl {
+            g[(i, j)] = g[(j, i)];
+        }
+    }
+    if solver == LeastSquares::MinimumNorm {
+        return minimum_norm(ctx, &blocks, g, &b, rows);
+    }
+    // Equilibrate.
+    let mut dscale = DVector::<f64>::zeros(rl);
+    for i in 0..rl {
+        let gi = g[(i, i)];
+        if !(gi > 0.0) || !gi.is_finite() {
+            return Err(IdentError::RankDeficient {
+                what: format!(
+                    "OKID (regressor column {} of rule {} is identically zero)",
+                    i % l,
+                    i / l
+                ),
+                rcond: 0.0,
+                limit: RCOND_LIMIT,
+                unknowns: rl,
+            });
+        }
+        dscale[i] = 1.0 / gi.sqrt();
+    }
+    let mut gs = g;
+    for j in 0..rl {
+        for i in 0..rl {
+            gs[(i, j)] *= dscale[i] * dscale[j];
+        }
+    }
+    let norm1 = (0..rl)
+        .map(|j| gs.column(j).iter().map(|v| v.abs()).sum::<f64>())
+        .fold(0.0, f64::max);
+    let chol = Cholesky::new(gs).ok_or_else(|| IdentError::RankDeficient {
+        what: "OKID (the normal matrix is not positive definite)".into(),
+        rcond: 0.0,
+        limit: RCOND_LIMIT,
+        unknowns: rl,
+    })?;
+    let rcond = 1.0 / (norm1 * inverse_norm1_estimate(&chol, rl));
+    if !(rcond >= RCOND_LIMIT) {
+        return Err(IdentError::RankDeficient {
+            what: "OKID".into(),
+            rcond,
+            limit: RCOND_LIMIT,
+            unknowns: rl,
+        });
+    }
+    let solve = |rhs: &DMatrix<f64>| -> DMatrix<f64> {
+        let mut t = rhs.clone();
+        for j in 0..t.ncols() {
+            for i in 0..rl {
+                t[(i, j)] *= dscale[i];
+            }
+        }
+        let mut x = chol.solve(&t);
+        for j in 0..x.ncols() {
+            for i in 0..rl {
+                x[(i, j)] *= dscale[i];
+            }
+        }
+        x
+    };
+    // Θᵀ (R·L × m) in the internal regressor order.
+    let mut theta_t = solve(&b);
+    let mut refined = false;
+    if rcond < RCOND_REFINE {
+        let corr = residual_pass(&ctx, &blocks, &theta_t).0;
+        theta_t += solve(&corr);
+        refined = true;
+    }
+    let (_, ssr) = residual_pass(&ctx, &blocks, &theta_t);
+    let residual_rms = (ssr / (rows * m) as f64).sqrt();
+    Ok(OkidResult {
+        theta: to_paper_order(&ctx, &theta_t),
+        rows,
+        unknowns: rl,
+        rcond,
+        refined,
+        residual_rms,
+    })
+}
+
+fn minimum_norm(ctx: Ctx<'_>, blocks: &[(usize, usize)], g: DMatrix<f64>, b: &DMatrix<f64>, rows: usize) -> Result<OkidResult> {
+    let rl = g.nrows();
+    let m = b.ncols();
+    let eig = nalgebra::SymmetricEigen::new(g);
+    let lmax = eig.eigenvalues.iter().copied().fold(0.0, f64::max);
+    if !(lmax > 0.0) {
+        return Err(IdentError::RankDeficient {
+            what: "OKID (the regressor is zero)".into(),
+            rcond: 0.0,
+            limit: PINV_EIG_TOL,
+            unknowns: rl,
+        });
+    }
+    let vt_b = eig.eigenvectors.transpose() * b;
+    let mut scaled = vt_b;
+    let mut lmin_kept = lmax;
+    for i in 0..rl {
+        let l = eig.eigenvalues[i];
+        let f = if l > lmax * PINV_EIG_TOL {
+            lmin_kept = lmin_kept.min(l);
+            1.0 / l
+        } else {
+            0.0
+        };
+        for j in 0..m {
+            scaled[(i, j)] *= f;
+        }
+    }
+    let theta_t = &eig.eigenvectors * scaled;
+    let (_, ssr) = residual_pass(&ctx, blocks, &theta_t);
+    Ok(OkidResult {
+        theta: to_paper_order(&ctx, &theta_t),
+        rows,
+        unknowns: rl,
+        rcond: lmin_kept / lmax,
+        refined: false,
+        residual_rms: (ssr / (rows * m) as f64).sqrt(),
+    })
+}
+
+/// Θᵀ in the internal order → θ^i (m × L) in the paper's order [u_k; w_{k−1}; …; w_{k−s}].
+fn to_paper_order(ctx: &Ctx<'_>, theta_t: &DMatrix<f64>) -> Vec<DMatrix<f64>> {
+    let (r, q, s, l, rules) = (ctx.r, ctx.q, ctx.s, ctx.l, ctx.rules);
+    let m = theta_t.ncols();
+    (0..rules)
+        .map(|a| {
+            DMatrix::from_fn(m, l, |o, col| {
+                let internal = if col < r {
+                    col
+                } else {
+                    let lag = (col - r) / q + 1; // 1..=s
+                    let within = (col - r) % q;
+                    r + (s - lag) * q + within
+                };
+                theta_t[(a * l + internal, o)]
+            })
+        })
+        .collect()
+}
+
+/// Fixed blocks of regression rows [k0, k1) (independent of the thread count).
+fn block_ranges(s: usize, n: usize) -> Vec<(usize, usize)> {
+    let rows = n - s;
+    let target = rows.div_ceil(16).max(4 * CHUNK);
+    let mut out = Vec::new();
+    let mut k0 = s;
+    while k0 < n {
+        let k1 = (k0 + target).min(n);
+        out.push((k0, k1));
+        k0 = k1;
+    }
+    out
+}
+
+struct Ctx<'a> {
+    w: &'a [f64],
+    y: &'a DMatrix<f64>,
+    gamma: &'a DMatrix<f64>,
+    r: usize,
+    q: usize,
+    s: usize,
+    l: usize,
+    rules: usize,
+}
+
+impl Ctx<'_> {
+    /// Fill `x` (R·L × kc, column t = Γ_k ⊗ φ'_k for k = k0 + t) with the internal regressor
+    /// order φ'_k = [u_k; w_{k−s}; …; w_{k−1}].
+    fn fill(&self, k0: usize, kc: usize, x: &mut [f64]) {
+        let (r, q, s, l, rules) = (self.r, self.q, self.s, self.l, self.rules);
+        let rl = rules * l;
+        let mut phi = vec![0.0; l];
+        for t in 0..kc {
+            let k = k0 + t;
+            phi[..r].copy_from_slice(&self.w[k * q..k * q + r]);
+            phi[r..].copy_from_slice(&self.w[(k - s) * q..k * q]);
+            let col = &mut x[t * rl..(t + 1) * rl];
+            for a in 0..rules {
+                let ga = self.gamma[(a, k)];
+                for (dst, src) in col[a * l..(a + 1) * l].iter_mut().zip(&phi) {
+                    *dst = ga * src;
+                }
+            }
+        }
+    }
+
+    fn accumulate(&self, k0: usize, k1: usize) -> (DMatrix<f64>, DMatrix<f64>) {
+        let (l, rules) = (self.l, self.rules);
+        let rl = rules * l;
+        let m = self.y.ncols();
+        let mut g = DMatrix::<f64>::zeros(rl, rl);
+        let mut b = DMatrix::<f64>::zeros(rl, m);
+        let mut xbuf = vec![0.0; rl * CHUNK];
+        let mut k = k0;
+        while k < k1 {
+            let kc = CHUNK.min(k1 - k);
+            self.fill(k, kc, &mut xbuf[..rl * kc]);
+            let x = DMatrixView::from_slice(&xbuf[..rl * kc], rl, kc);
+            let xt = DMatrixView::from_slice_with_strides(&xbuf[..rl * kc], kc, rl, rl, 1);
+            for a in 0..rules {
+                let width = (rules - a) * l;
+                gemm_acc(
+                    &mut g.view_mut((a * l, a * l), (l, width)),
+                    1.0,
+                    &x.view((a * l, 0), (l, kc)),
+                    &xt.view((0, a * l), (kc, width)),
+                );
+            }
+            gemm_acc(&mut b.view_mut((0, 0), (rl, m)), 1.0, &x, &self.y.view((k, 0), (kc, m)));
+            k += kc;
+        }
+        (g, b)
+    }
+}
+
+/// Second pass: Ψᵀ(y − ΨΘᵀ) (R·L × m) and the residual sum of squares.
+fn residual_pass(ctx: &Ctx<'_>, blocks: &[(usize, usize)], theta_t: &DMatrix<f64>) -> (DMatrix<f64>, f64) {
+    let rl = ctx.rules * ctx.l;
+    let m = ctx.y.ncols();
+    let parts: Vec<(DMatrix<f64>, f64)> = blocks
+        .par_iter()
+        .map(|&(k0, k1)| {
+            let mut corr = DMatrix::<f64>::zeros(rl, m);
+            let mut ssr = 0.0;
+            let mut xbuf = vec![0.0; rl * CHUNK];
+            let mut res = DMatrix::<f64>::zeros(CHUNK, m);
+            let mut k = k0;
+            while k < k1 {
+                let kc = CHUNK.min(k1 - k);
+                ctx.fill(k, kc, &mut xbuf[..rl * kc]);
+                let x = DMatrixView::from_slice(&xbuf[..rl * kc], rl, kc);
+                let xt = DMatrixView::from_slice_with_strides(&xbuf[..rl * kc], kc, rl, rl, 1);
+                let mut rc = res.view_mut((0, 0), (kc, m));
+                rc.copy_from(&ctx.y.view((k, 0), (kc, m)));
+                gemm_acc(&mut rc, -1.0, &xt, &theta_t.view((0, 0), (rl, m)));
+                ssr += rc.iter().map(|v| v * v).sum::<f64>();
+                let rcv = res.view((0, 0), (kc, m));
+                gemm_acc(&mut corr.view_mut((0, 0), (rl, m)), 1.0, &x, &rcv);
+                k += kc;
+            }
+            (corr, ssr)
+        })
+        .collect();
+    let mut corr = DMatrix::<f64>::zeros(rl, m);
+    let mut ssr = 0.0;
+    for (c, s) in parts {
+        corr += c;
+        ssr += s;
+    }
+    (corr, ssr)
+}
+
+/// c += alpha · a · b. Large products go to nalgebra's `gemm` (matrixmultiply, any strides);
+/// small ones are done here (nalgebra's small-size fallback mishandles strided views).
+fn gemm_acc<S1, S2, S3>(
+    c: &mut nalgebra::Matrix<f64, Dyn, Dyn, S1>,
+    alpha: f64,
+    a: &nalgebra::Matrix<f64, Dyn, Dyn, S2>,
+    b: &nalgebra::Matrix<f64, Dyn, Dyn, S3>,
+) where
+    S1: nalgebra::StorageMut<f64, Dyn, Dyn>,
+    S2: nalgebra::Storage<f64, Dyn, Dyn>,
+    S3: nalgebra::Storage<f64, Dyn, Dyn>,
+{
+    let (m, k) = a.shape();
+    let n = b.ncols();
+    if m > 5 && n > 5 && k > 5 {
+        c.gemm(alpha, a, b, 1.0);
+        return;
+    }
+    for j in 0..n {
+        for p in 0..k {
+            let bpj = alpha * b[(p, j)];
+            if bpj != 0.0 {
+                for i in 0..m {
+                    c[(i, j)] += a[(i, p)] * bpj;
+                }
+            }
+        }
+    }
+}
+
+/// Hager's estimate of ‖A⁻¹‖₁ for the symmetric positive definite A factored in `chol`.
+fn inverse_norm1_estimate(chol: &Cholesky<f64, nalgebra::Dyn>, n: usize) -> f64 {
+    let mut x = DVector::<f64>::from_element(n, 1.0 / n as f64);
+    let mut est = 0.0;
+    for _ in 0..5 {
+        let yv = chol.solve(&x);
+        est = yv.iter().map(|v| v.abs()).sum::<f64>();
+        let xi = yv.map(|v| if v >= 0.0 { 1.0 } else { -1.0 });
+        let z = chol.solve(&xi);
+        let (jmax, zmax) = z
+            .iter()
+            .enumerate()
+            .fold((0, 0.0f64), |acc, (j, v)| if v.abs() > acc.1 { (j, v.abs()) } else { acc });
+        if zmax <= z.dot(&x) {
+            break;
+        }
+        x.fill(0.0);
+        x[jmax] = 1.0;
+    }
+    if est.is_finite() {
+        est
+    } else {
+        f64::INFINITY
+    }
+}
