@@ -1,0 +1,535 @@
+//! The MAVLink vehicle: a [`FlightStack`] driven in simulated time over a real UDP socket.
+//!
+//! Start it in-process with [`spawn`] (returns a [`SimHandle`] with the bound address) or
+//! run it to completion with [`run`] and a shutdown future. `mavid sim` is a thin wrapper.
+//!
+//! Time: the simulation runs `speed` × faster than the wall clock. Every timestamp
+//! (`time_boot_ms`, SYSTEM_TIME, TIMESYNC), stream rate, timeout (GUID_TIMEOUT, PX4 offboard
+//! loss) and link delay is in simulated time. Received messages take effect at the simulated
+//! time at which they are read (the loop runs in ticks of 1 ms of wall time).
+//!
+//! Where it sends: to `out` (default 127.0.0.1:14550) and to every address a valid MAVLink
+//! frame arrived from (like a SITL serial port with `--out`, plus `udpin` reply semantics).
+
+pub mod stack;
+pub mod wire;
+
+use std::collections::VecDeque;
+use std::future::Future;
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::time::{Duration, Instant, SystemTime};
+
+use mavlink::dialects::ardupilotmega::MavMessage;
+use tokio::net::UdpSocket;
+use tokio::sync::{oneshot, watch};
+
+use crate::airframe::{Airframe, AirframeError};
+use crate::rng::Rng;
+use crate::vehicle::{Environment, Quadrotor, CONTROL_DT};
+pub use stack::{FlightStack, Personality, StackStats, VehicleSnapshot};
+pub use wire::DecodeStats;
+
+/// Errors of the endpoint.
+#[derive(Debug, thiserror::Error)]
+pub enum EndpointError {
+    /// The listen address could not be bound.
+    #[error("cannot bind UDP {addr}: {source} (is another simulator or GCS using it? pick another --listen port, or 0)")]
+    Bind {
+        /// The address.
+        addr: SocketAddr,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A setting is impossible.
+    #[error("invalid simulator setting: {0}")]
+    Config(String),
+    /// The airframe or environment is invalid.
+    #[error(transparent)]
+    Airframe(#[from] AirframeError),
+    /// Socket failure while running.
+    #[error("UDP socket error: {0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// Link impairments applied to what the vehicle sends and receives.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct LinkFaults {
+    /// Probability 0..1 that a datagram is dropped (each direction).
+    pub loss: f64,
+    /// Extra latency of every datagram, simulated ms (each direction).
+    pub delay_ms: f64,
+    /// Probability 0..1 that a datagram is delivered twice (each direction).
+    pub duplicate: f64,
+}
+
+/// Faults scheduled in simulated time (for flight tests).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct FaultSchedule {
+    /// Cut the link (stop sending and receiving) at this simulated time, s.
+    pub cut_link_at: Option<f64>,
+    /// How long the cut lasts, s (None = until the end).
+    pub cut_link_for: Option<f64>,
+    /// Simulated pilot mode change at this simulated time, s (ArduPilot → STABILIZE,
+    /// PX4 → POSCTL); setpoints are ignored from then on.
+    pub pilot_mode_change_at: Option<f64>,
+}
+
+/// MAVLink 2 signing settings.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Signing {
+    /// The 32-byte secret key.
+    pub key: [u8; 32],
+    /// Link id written into outgoing signatures.
+    pub link_id: u8,
+    /// Accept unsigned incoming frames too.
+    pub allow_unsigned: bool,
+}
+
+/// Everything the endpoint needs.
+#[derive(Debug, Clone)]
+pub struct SimConfig {
+    /// Where telemetry goes (None: only to whoever sends to us).
+    pub out: Option<SocketAddr>,
+    /// Address to bind (port 0 = any free port; see [`SimHandle::local_addr`]).
+    pub listen: SocketAddr,
+    /// Autopilot personality.
+    pub personality: Personality,
+    /// Simulated seconds per wall second (> 0).
+    pub speed: f64,
+    /// Seed of noise, gusts and link faults.
+    pub seed: u64,
+    /// Sensor noise on.
+    pub noise: bool,
+    /// Gust intensity, m/s (see [`Environment::gust_std`]).
+    pub wind: f64,
+    /// Link impairments.
+    pub faults: LinkFaults,
+    /// Scheduled faults.
+    pub schedule: FaultSchedule,
+    /// Optional signing.
+    pub signing: Option<Signing>,
+    /// The airframe.
+    pub airframe: Airframe,
+    /// MAVLink system id (default 1).
+    pub system_id: u8,
+    /// MAVLink component id (default 1, MAV_COMP_ID_AUTOPILOT1).
+    pub component_id: u8,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            out: Some(SocketAddr::from(([127, 0, 0, 1], 14550))),
+            listen: SocketAddr::from(([127, 0, 0, 1], 0)),
+            personality: Personality::ArduPilot,
+            speed: 1.0,
+            seed: 1,
+            noise: false,
+            wind: 0.0,
+            faults: LinkFaults::default(),
+            schedule: FaultSchedule::default(),
+            signing: None,
+            airframe: Airframe::default(),
+            system_id: 1,
+            component_id: 1,
+        }
+    }
+}
+
+impl SimConfig {
+    /// Check the settings once; [`spawn`] and [`run`] call it.
+    pub fn validate(&self) -> Result<(), EndpointError> {
+        let bad = |m: String| Err(EndpointError::Config(m));
+        if !(self.speed.is_finite() && self.speed > 0.0 && self.speed <= 10_000.0) {
+            return bad(format!("speed {} must be within (0, 10000]", self.speed));
+        }
+        for (name, p) in [
+            ("loss", self.faults.loss),
+            ("duplicate", self.faults.duplicate),
+        ] {
+            if !(p.is_finite() && (0.0..=1.0).contains(&p)) {
+                return bad(format!("{name} probability {p} must be within 0..1"));
+            }
+        }
+        if !(self.faults.delay_ms.is_finite() && (0.0..=60_000.0).contains(&self.faults.delay_ms)) {
+            return bad(format!(
+                "delay {} ms must be within 0..60000",
+                self.faults.delay_ms
+            ));
+        }
+        for (name, t) in [
+            ("cut-link-at", self.schedule.cut_link_at),
+            ("cut-link-for", self.schedule.cut_link_for),
+            ("pilot-mode-change-at", self.schedule.pilot_mode_change_at),
+        ] {
+            if let Some(t) = t {
+                if !(t.is_finite() && t >= 0.0) {
+                    return bad(format!("{name} {t} s must be a finite time >= 0"));
+                }
+            }
+        }
+        if self.system_id == 0 {
+            return bad("system id 0 is the broadcast id; use 1..255".into());
+        }
+        self.airframe.validate()?;
+        if !(self.wind.is_finite() && self.wind >= 0.0) {
+            return bad(format!("wind {} m/s must be >= 0", self.wind));
+        }
+        Ok(())
+    }
+}
+
+/// What the link did, returned when the endpoint stops.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct LinkStats {
+    /// Datagrams sent (including duplicates).
+    pub sent: u64,
+    /// Datagrams received.
+    pub received: u64,
+    /// Outgoing datagrams dropped by the loss fault or the cut link.
+    pub dropped_out: u64,
+    /// Incoming datagrams dropped by the loss fault or the cut link.
+    pub dropped_in: u64,
+    /// Datagrams duplicated (either direction).
+    pub duplicated: u64,
+    /// Send errors (socket buffer full, unreachable).
+    pub send_errors: u64,
+    /// Decoding counters.
+    pub decode: DecodeStats,
+    /// Flight-stack counters.
+    pub stack: StackStats,
+    /// Simulated time at the end, s.
+    pub sim_time: f64,
+    /// Wall time run, s.
+    pub wall_time: f64,
+}
+
+/// A running endpoint.
+#[derive(Debug)]
+pub struct SimHandle {
+    local_addr: SocketAddr,
+    stop: Option<oneshot::Sender<()>>,
+    task: tokio::task::JoinHandle<Result<LinkStats, EndpointError>>,
+    snapshot: watch::Receiver<VehicleSnapshot>,
+}
+
+impl SimHandle {
+    /// The bound UDP address (the real port when 0 was asked for).
+    pub fn local_addr(&self) -> SocketAddr {
+        self.local_addr
+    }
+
+    /// Latest ground-truth snapshot (updated every 10 ms of simulated time).
+    pub fn snapshot(&self) -> VehicleSnapshot {
+        *self.snapshot.borrow()
+    }
+
+    /// A receiver of snapshots, to wait for conditions.
+    pub fn watch(&self) -> watch::Receiver<VehicleSnapshot> {
+        self.snapshot.clone()
+    }
+
+    /// Stop the endpoint and return its link statistics.
+    pub async fn shutdown(mut self) -> Result<LinkStats, EndpointError> {
+        if let Some(s) = self.stop.take() {
+            let _ = s.send(());
+        }
+        match self.task.await {
+            Ok(r) => r,
+            Err(e) => Err(EndpointError::Config(format!("simulator task failed: {e}"))),
+        }
+    }
+}
+
+/// Bind the socket and start the endpoint on the current tokio runtime.
+pub async fn spawn(config: SimConfig) -> Result<SimHandle, EndpointError> {
+    config.validate()?;
+    let socket = bind(config.listen).await?;
+    let local_addr = socket.local_addr()?;
+    let (stop_tx, stop_rx) = oneshot::channel();
+    let sim = Sim::new(config, socket)?;
+    let snapshot = sim.snapshot_rx.clone();
+    let task = tokio::spawn(async move {
+        sim.run_loop(async {
+            let _ = stop_rx.await;
+        })
+        .await
+    });
+    Ok(SimHandle {
+        local_addr,
+        stop: Some(stop_tx),
+        task,
+        snapshot,
+    })
+}
+
+/// Run the endpoint until `shutdown` completes; `on_bound` is told the bound address first.
+pub async fn run<F: Future<Output = ()>>(
+    config: SimConfig,
+    shutdown: F,
+    on_bound: impl FnOnce(SocketAddr),
+) -> Result<LinkStats, EndpointError> {
+    config.validate()?;
+    let socket = bind(config.listen).await?;
+    on_bound(socket.local_addr()?);
+    let sim = Sim::new(config, socket)?;
+    sim.run_loop(shutdown).await
+}
+
+async fn bind(addr: SocketAddr) -> Result<UdpSocket, EndpointError> {
+    UdpSocket::bind(addr)
+        .await
+        .map_err(|source| EndpointError::Bind { addr, source })
+}
+
+struct Delayed {
+    due: f64,
+    bytes: Vec<u8>,
+    dest: Option<SocketAddr>,
+}
+
+struct Sim {
+    cfg: SimConfig,
+    socket: Arc<UdpSocket>,
+    stack: FlightStack,
+    codec: wire::Codec,
+    rng: Rng,
+    peers: Vec<SocketAddr>,
+    out_q: VecDeque<Delayed>,
+    in_q: VecDeque<Delayed>,
+    stats: LinkStats,
+    pilot_done: bool,
+    snapshot_tx: watch::Sender<VehicleSnapshot>,
+    snapshot_rx: watch::Receiver<VehicleSnapshot>,
+    next_snapshot: f64,
+    pending: Vec<MavMessage>,
+}
+
+impl Sim {
+    fn new(cfg: SimConfig, socket: UdpSocket) -> Result<Self, EndpointError> {
+        let env = Environment {
+            seed: cfg.seed,
+            noise: cfg.noise,
+            gust_std: cfg.wind,
+            mean_wind: [0.0; 3],
+        };
+        let quad = Quadrotor::new(cfg.airframe.clone(), env)?;
+        let boot_unix_us = SystemTime::now()
+            .duration_since(SystemTime::UNIX_EPOCH)
+            .map(|d| d.as_micros() as u64)
+            .unwrap_or(0);
+        let stack = FlightStack::new(
+            cfg.personality,
+            quad,
+            cfg.system_id,
+            cfg.component_id,
+            boot_unix_us,
+        );
+        let signing = cfg
+            .signing
+            .as_ref()
+            .map(|s| mavlink::SigningConfig::new(s.key, s.link_id, true, s.allow_unsigned));
+        let allow_unsigned = cfg.signing.as_ref().is_none_or(|s| s.allow_unsigned);
+        let codec = wire::Codec::new(cfg.system_id, cfg.component_id, signing, allow_unsigned);
+        let (snapshot_tx, snapshot_rx) = watch::channel(stack.snapshot());
+        Ok(Self {
+            rng: Rng::new(cfg.seed ^ 0x5EED_11AC),
+            peers: cfg.out.into_iter().collect(),
+            cfg,
+            socket: Arc::new(socket),
+            stack,
+            codec,
+            out_q: VecDeque::new(),
+            in_q: VecDeque::new(),
+            stats: LinkStats::default(),
+            pilot_done: false,
+            snapshot_tx,
+            snapshot_rx,
+            next_snapshot: 0.0,
+            pending: Vec::new(),
+        })
+    }
+
+    fn now(&self) -> f64 {
+        self.stack.quad.time()
+    }
+
+    fn link_cut(&self) -> bool {
+        let t = self.now();
+        match self.cfg.schedule.cut_link_at {
+            Some(at) if t >= at => self.cfg.schedule.cut_link_for.is_none_or(|d| t < at + d),
+            _ => false,
+        }
+    }
+
+    async fn run_loop<F: Future<Output = ()>>(
+        mut self,
+        shutdown: F,
+    ) -> Result<LinkStats, EndpointError> {
+        let start = Instant::now();
+        let mut tick = tokio::time::interval(Duration::from_millis(1));
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        let mut buf = vec![0u8; 65_536];
+        let socket = self.socket.clone();
+        tokio::pin!(shutdown);
+        // Send the first heartbeat at boot.
+        self.emit_due_now();
+        loop {
+            tokio::select! {
+                biased;
+                _ = &mut shutdown => break,
+                r = socket.recv_from(&mut buf) => {
+                    match r {
+                        Ok((n, from)) => self.on_datagram(&buf[..n], from),
+                        // ICMP port unreachable from a peer that is not listening (yet).
+                        Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused
+                            || e.kind() == std::io::ErrorKind::ConnectionReset => {}
+                        Err(e) => return Err(e.into()),
+                    }
+                }
+                _ = tick.tick() => {
+                    let target = start.elapsed().as_secs_f64() * self.cfg.speed;
+                    self.advance_to(target);
+                }
+            }
+        }
+        self.stats.sim_time = self.now();
+        self.stats.wall_time = start.elapsed().as_secs_f64();
+        self.stats.decode = self.codec.stats;
+        self.stats.stack = self.stack.stats();
+        Ok(self.stats)
+    }
+
+    fn emit_due_now(&mut self) {
+        if let Some(hb) = self.stack.telemetry(0) {
+            self.send(&hb);
+        }
+    }
+
+    fn on_datagram(&mut self, bytes: &[u8], from: SocketAddr) {
+        self.stats.received += 1;
+        if self.link_cut() || self.rng.chance(self.cfg.faults.loss) {
+            self.stats.dropped_in += 1;
+            return;
+        }
+        let copies = if self.rng.chance(self.cfg.faults.duplicate) {
+            self.stats.duplicated += 1;
+            2
+        } else {
+            1
+        };
+        for _ in 0..copies {
+            if self.cfg.faults.delay_ms > 0.0 {
+                self.in_q.push_back(Delayed {
+                    due: self.now() + self.cfg.faults.delay_ms * 1e-3,
+                    bytes: bytes.to_vec(),
+                    dest: Some(from),
+                });
+            } else {
+                self.process(bytes, from);
+            }
+        }
+    }
+
+    fn process(&mut self, bytes: &[u8], from: SocketAddr) {
+        let msgs = self.codec.decode(bytes);
+        if !msgs.is_empty() && !self.peers.contains(&from) && self.peers.len() < 8 {
+            self.peers.push(from);
+        }
+        for (h, m) in msgs {
+            let replies = self.stack.handle(&h, &m);
+            for r in replies {
+                self.send(&r);
+            }
+        }
+    }
+
+    fn send(&mut self, msg: &MavMessage) {
+        let bytes = self.codec.encode(msg);
+        if self.cfg.faults.delay_ms > 0.0 {
+            self.out_q.push_back(Delayed {
+                due: self.now() + self.cfg.faults.delay_ms * 1e-3,
+                bytes,
+                dest: None,
+            });
+        } else {
+            self.transmit(&bytes);
+        }
+    }
+
+    fn transmit(&mut self, bytes: &[u8]) {
+        if self.link_cut() || self.rng.chance(self.cfg.faults.loss) {
+            self.stats.dropped_out += 1;
+            return;
+        }
+        let copies = if self.rng.chance(self.cfg.faults.duplicate) {
+            self.stats.duplicated += 1;
+            2
+        } else {
+            1
+        };
+        for _ in 0..copies {
+            for i in 0..self.peers.len() {
+                match self.socket.try_send_to(bytes, self.peers[i]) {
+                    Ok(_) => self.stats.sent += 1,
+                    Err(_) => self.stats.send_errors += 1,
+                }
+            }
+        }
+    }
+
+    fn advance_to(&mut self, target: f64) {
+        // Never fall more than 0.25 s of simulated time behind per tick (keeps the loop
+        // responsive if the machine is slower than `speed` asks).
+        let max_steps = ((0.25 / CONTROL_DT) as usize).max(1);
+        let mut steps = 0;
+        while self.now() + CONTROL_DT <= target && steps < max_steps {
+            self.step_once();
+            steps += 1;
+        }
+    }
+
+    fn step_once(&mut self) {
+        let now = self.now();
+        while self.in_q.front().is_some_and(|d| d.due <= now) {
+            if let Some(d) = self.in_q.pop_front() {
+                let from = d.dest.unwrap_or(self.cfg.listen);
+                self.process(&d.bytes, from);
+            }
+        }
+        if !self.pilot_done
+            && self
+                .cfg
+                .schedule
+                .pilot_mode_change_at
+                .is_some_and(|t| now >= t)
+        {
+            self.pilot_done = true;
+            self.stack.pilot_mode_change();
+        }
+        let drop_rate = if self.stats.received > 0 {
+            (10_000 * self.stats.dropped_in / self.stats.received) as u16
+        } else {
+            0
+        };
+        let errors = self.codec.stats.malformed + self.codec.stats.undecodable;
+        self.stack.set_link_quality(errors, drop_rate);
+        let mut out = std::mem::take(&mut self.pending);
+        self.stack.step(&mut out);
+        for m in out.drain(..) {
+            self.send(&m);
+        }
+        self.pending = out;
+        let now = self.now();
+        while self.out_q.front().is_some_and(|d| d.due <= now) {
+            if let Some(d) = self.out_q.pop_front() {
+                self.transmit(&d.bytes);
+            }
+        }
+        if now >= self.next_snapshot {
+            self.next_snapshot = now + 0.01;
+            let _ = self.snapshot_tx.send(self.stack.snapshot());
+        }
+    }
+}
