@@ -55,4 +55,14 @@ impl Dataset {
         self.channels.iter().map(|c| c.name.as_str()).collect()
     }
 }
+pub mod dataflash;
+pub mod error;
+pub mod log;
+pub mod open;
+pub mod resample;
+pub mod table;
 pub mod tlog;
+pub mod ulog;
+
+pub use error::DataError;
+pub use open::{open, OpenOptions, Opened};

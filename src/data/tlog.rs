@@ -47,3 +47,431 @@ impl TlogWriter {
         self.file.sync_data()
     }
 }
+
+// ---------------------------------------------------------------------------------------------
+// Reader
+// ---------------------------------------------------------------------------------------------
+
+use crate::data::log::{add_euler_columns, Format, Log, ReadStats, TopicBuilder};
+use mavlink::dialects::ardupilotmega::MavMessage;
+use mavlink::{MavHeader, MavlinkVersion, Message};
+use std::collections::HashMap;
+
+const STX_V1: u8 = 0xFE;
+const STX_V2: u8 = 0xFD;
+/// Length of a MAVLink 2 signature (link id, 6-byte timestamp, 6-byte signature).
+const SIGNATURE_LEN: usize = 13;
+/// MAVLink 2 incompatibility flag: the frame is signed.
+const IFLAG_SIGNED: u8 = 0x01;
+
+/// One decoded tlog record.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TlogMessage {
+    /// Record time: microseconds since 1970-01-01 UTC, as written by the recorder.
+    pub unix_time_us: u64,
+    /// Byte offset of the record (its timestamp) in the file.
+    pub offset: usize,
+    /// MAVLink 1 or 2.
+    pub version: MavlinkVersion,
+    /// Sequence number, sender system and component.
+    pub header: MavHeader,
+    /// True for a MAVLink 2 frame carrying a signature (not verified: no key is known).
+    pub signed: bool,
+    /// The message, parsed by the `mavlink` crate (ardupilotmega dialect).
+    pub message: MavMessage,
+}
+
+/// A record that framed correctly but could not be used.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct BadFrame {
+    /// Record time, µs since 1970-01-01 UTC.
+    pub unix_time_us: u64,
+    /// Byte offset of the record in the file.
+    pub offset: usize,
+    /// Message id in the frame header.
+    pub message_id: u32,
+    /// What was wrong.
+    pub kind: BadFrameKind,
+}
+
+/// Why a framed record was not decoded.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum BadFrameKind {
+    /// Checksum (with the dialect's CRC_EXTRA) does not match.
+    Crc,
+    /// The id is not in the ardupilotmega dialect.
+    UnknownMessage,
+    /// The `mavlink` crate rejected the payload (e.g. an enum value the dialect does not define).
+    Payload(String),
+}
+
+/// What the reader yields, in file order.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TlogItem {
+    /// A decoded message.
+    Message(Box<TlogMessage>),
+    /// A framed record that could not be decoded (counted in [`ReadStats`]).
+    Bad(BadFrame),
+}
+
+/// Reads tlog records from a byte slice: 8-byte big-endian µs time + one MAVLink 1 (0xFE) or
+/// MAVLink 2 (0xFD, optionally signed) frame, checksummed with the ardupilotmega CRC_EXTRA.
+///
+/// Damage is skipped byte by byte until the next record whose frame checks out; skipped bytes,
+/// checksum failures and undecodable frames are counted in [`TlogReader::stats`]. A frame whose
+/// checksum fails right after a good record (the record layout is intact) is skipped whole and
+/// yielded as [`TlogItem::Bad`], as pymavlink reports it as `BAD_DATA`.
+#[derive(Debug)]
+pub struct TlogReader<'a> {
+    data: &'a [u8],
+    pos: usize,
+    aligned: bool,
+    stats: ReadStats,
+    known: HashMap<u32, bool>,
+}
+
+impl<'a> TlogReader<'a> {
+    /// A reader over the whole content of a tlog file.
+    pub fn new(data: &'a [u8]) -> Self {
+        Self {
+            data,
+            pos: 0,
+            aligned: true,
+            stats: ReadStats {
+                bytes: data.len() as u64,
+                ..ReadStats::default()
+            },
+            known: HashMap::new(),
+        }
+    }
+
+    /// Counts so far (complete once the iterator returned `None`).
+    pub fn stats(&self) -> &ReadStats {
+        &self.stats
+    }
+
+    fn is_known(&mut self, id: u32) -> bool {
+        *self
+            .known
+            .entry(id)
+            .or_insert_with(|| MavMessage::default_message_from_id(id).is_some())
+    }
+
+    fn skip_byte(&mut self) {
+        self.pos += 1;
+        self.stats.skipped_bytes += 1;
+        self.aligned = false;
+        if self.pos + 8 >= self.data.len() {
+            // the rest cannot hold a record
+            self.stats.skipped_bytes += (self.data.len() - self.pos) as u64;
+            self.stats.truncated = true;
+            self.pos = self.data.len();
+        }
+    }
+
+    /// Frame length and header fields of a candidate frame at `f` (the STX byte), if complete.
+    fn frame_at(&self, f: usize) -> Option<FrameLayout> {
+        let d = self.data;
+        let stx = *d.get(f)?;
+        match stx {
+            STX_V1 => {
+                let len = *d.get(f + 1)? as usize;
+                let total = 6 + len + 2;
+                (f + total <= d.len()).then(|| FrameLayout {
+                    version: MavlinkVersion::V1,
+                    total,
+                    payload: (f + 6, len),
+                    header: MavHeader {
+                        sequence: d[f + 2],
+                        system_id: u32::from(d[f + 3]),
+                        component_id: d[f + 4],
+                    },
+                    id: d[f + 5] as u32,
+                    signed: false,
+                })
+            }
+            STX_V2 => {
+                let len = *d.get(f + 1)? as usize;
+                let incompat = *d.get(f + 2)?;
+                if incompat & !IFLAG_SIGNED != 0 {
+                    return None;
+                }
+                let signed = incompat & IFLAG_SIGNED != 0;
+                let total = 10 + len + 2 + if signed { SIGNATURE_LEN } else { 0 };
+                (f + total <= d.len()).then(|| FrameLayout {
+                    version: MavlinkVersion::V2,
+                    total,
+                    payload: (f + 10, len),
+                    header: MavHeader {
+                        sequence: d[f + 4],
+                        system_id: u32::from(d[f + 5]),
+                        component_id: d[f + 6],
+                    },
+                    id: u32::from(d[f + 7]) | u32::from(d[f + 8]) << 8 | u32::from(d[f + 9]) << 16,
+                    signed,
+                })
+            }
+            _ => None,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct FrameLayout {
+    version: MavlinkVersion,
+    total: usize,
+    payload: (usize, usize),
+    header: MavHeader,
+    id: u32,
+    signed: bool,
+}
+
+impl Iterator for TlogReader<'_> {
+    type Item = TlogItem;
+
+    fn next(&mut self) -> Option<TlogItem> {
+        loop {
+            let p = self.pos;
+            if p >= self.data.len() {
+                return None;
+            }
+            if p + 9 > self.data.len() {
+                self.stats.skipped_bytes += (self.data.len() - p) as u64;
+                self.stats.truncated = true;
+                self.pos = self.data.len();
+                return None;
+            }
+            let f = p + 8;
+            let Some(layout) = self.frame_at(f) else {
+                self.skip_byte();
+                continue;
+            };
+            let mut ts = [0u8; 8];
+            ts.copy_from_slice(&self.data[p..f]);
+            let unix_time_us = u64::from_be_bytes(ts);
+            let crc_end = f + layout.total - 2 - if layout.signed { SIGNATURE_LEN } else { 0 };
+            let extra = MavMessage::extra_crc(layout.id);
+            let crc = mavlink::calculate_crc(&self.data[f + 1..crc_end], extra);
+            let stored = u16::from_le_bytes([self.data[crc_end], self.data[crc_end + 1]]);
+            if crc != stored {
+                if !self.aligned {
+                    self.skip_byte();
+                    continue;
+                }
+                let kind = if self.is_known(layout.id) {
+                    self.stats.crc_failures += 1;
+                    BadFrameKind::Crc
+                } else {
+                    self.stats.undecodable += 1;
+                    BadFrameKind::UnknownMessage
+                };
+                self.pos = f + layout.total;
+                return Some(TlogItem::Bad(BadFrame {
+                    unix_time_us,
+                    offset: p,
+                    message_id: layout.id,
+                    kind,
+                }));
+            }
+            self.pos = f + layout.total;
+            self.aligned = true;
+            let (start, len) = layout.payload;
+            let payload = &self.data[start..start + len];
+            return Some(match MavMessage::parse(layout.version, layout.id, payload) {
+                Ok(message) => {
+                    self.stats.messages += 1;
+                    TlogItem::Message(Box::new(TlogMessage {
+                        unix_time_us,
+                        offset: p,
+                        version: layout.version,
+                        header: layout.header,
+                        signed: layout.signed,
+                        message,
+                    }))
+                }
+                Err(e) => {
+                    self.stats.undecodable += 1;
+                    let kind = match e {
+                        mavlink::error::ParserError::UnknownMessage { .. } => {
+                            BadFrameKind::UnknownMessage
+                        }
+                        other => BadFrameKind::Payload(other.to_string()),
+                    };
+                    TlogItem::Bad(BadFrame {
+                        unix_time_us,
+                        offset: p,
+                        message_id: layout.id,
+                        kind,
+                    })
+                }
+            });
+        }
+    }
+}
+
+/// The numeric fields of a message as (name, value) pairs, names as the `mavlink` crate spells
+/// them (`mavtype` for MAVLink's `type`), arrays as `name[i]`, booleans as 0/1. Enum and
+/// bitmask fields are given by name in [`message_fields_json`] and left out here, except that a
+/// bitmask serialised as a number is kept.
+pub fn message_numeric_fields(message: &MavMessage) -> Vec<(String, f64)> {
+    let mut out = Vec::new();
+    if let Ok(serde_json::Value::Object(map)) = serde_json::to_value(message) {
+        for (k, v) in map {
+            if k == "type" {
+                continue;
+            }
+            match v {
+                serde_json::Value::Number(n) => {
+                    if let Some(x) = n.as_f64() {
+                        out.push((k, x));
+                    }
+                }
+                serde_json::Value::Bool(b) => out.push((k, f64::from(u8::from(b)))),
+                serde_json::Value::Array(items) => {
+                    for (i, item) in items.iter().enumerate() {
+                        if let Some(x) = item.as_f64() {
+                            out.push((format!("{k}[{i}]"), x));
+                        }
+                    }
+                }
+                _ => {}
+            }
+        }
+    }
+    out
+}
+
+/// All fields of a message as a JSON object (the `mavlink` crate's serde form: enums as
+/// `{"type": "NAME"}`, bitmasks as `"A | B"`, character arrays as strings).
+pub fn message_fields_json(message: &MavMessage) -> serde_json::Value {
+    match serde_json::to_value(message) {
+        Ok(serde_json::Value::Object(mut map)) => {
+            map.remove("type");
+            serde_json::Value::Object(map)
+        }
+        _ => serde_json::Value::Null,
+    }
+}
+
+/// SI conversions of tlog fields that MAVLink gives in other units: (message, field, factor, unit).
+const TLOG_UNITS: &[(&str, &str, f64, &str)] = &[
+    ("ATTITUDE", "roll", 1.0, "rad"),
+    ("ATTITUDE", "pitch", 1.0, "rad"),
+    ("ATTITUDE", "yaw", 1.0, "rad"),
+    ("ATTITUDE", "rollspeed", 1.0, "rad/s"),
+    ("ATTITUDE", "pitchspeed", 1.0, "rad/s"),
+    ("ATTITUDE", "yawspeed", 1.0, "rad/s"),
+    ("ATTITUDE_TARGET", "body_roll_rate", 1.0, "rad/s"),
+    ("ATTITUDE_TARGET", "body_pitch_rate", 1.0, "rad/s"),
+    ("ATTITUDE_TARGET", "body_yaw_rate", 1.0, "rad/s"),
+    ("AHRS2", "roll", 1.0, "rad"),
+    ("AHRS2", "pitch", 1.0, "rad"),
+    ("AHRS2", "yaw", 1.0, "rad"),
+    ("NAV_CONTROLLER_OUTPUT", "nav_roll", DEG, "rad"),
+    ("NAV_CONTROLLER_OUTPUT", "nav_pitch", DEG, "rad"),
+    ("NAV_CONTROLLER_OUTPUT", "nav_bearing", DEG, "rad"),
+    ("NAV_CONTROLLER_OUTPUT", "target_bearing", DEG, "rad"),
+    ("VFR_HUD", "heading", DEG, "rad"),
+    ("VFR_HUD", "airspeed", 1.0, "m/s"),
+    ("VFR_HUD", "groundspeed", 1.0, "m/s"),
+    ("VFR_HUD", "alt", 1.0, "m"),
+    ("VFR_HUD", "climb", 1.0, "m/s"),
+];
+
+/// Degrees to radians.
+pub(crate) const DEG: f64 = std::f64::consts::PI / 180.0;
+
+/// ArduCopter flight mode names by `custom_mode` number.
+pub(crate) fn arducopter_mode_name(n: u32) -> String {
+    let name = match n {
+        0 => "STABILIZE",
+        1 => "ACRO",
+        2 => "ALT_HOLD",
+        3 => "AUTO",
+        4 => "GUIDED",
+        5 => "LOITER",
+        6 => "RTL",
+        7 => "CIRCLE",
+        9 => "LAND",
+        11 => "DRIFT",
+        13 => "SPORT",
+        14 => "FLIP",
+        15 => "AUTOTUNE",
+        16 => "POSHOLD",
+        17 => "BRAKE",
+        18 => "THROW",
+        19 => "AVOID_ADSB",
+        20 => "GUIDED_NOGPS",
+        21 => "SMART_RTL",
+        22 => "FLOWHOLD",
+        23 => "FOLLOW",
+        24 => "ZIGZAG",
+        25 => "SYSTEMID",
+        26 => "AUTOROTATE",
+        27 => "AUTO_RTL",
+        _ => return format!("MODE{n}"),
+    };
+    name.to_string()
+}
+
+/// Read a whole tlog into a [`Log`]. Every message is counted per topic; the numeric fields are
+/// loaded only for topics where `want(name)` is true. Times are the record times in seconds
+/// since 1970-01-01 UTC. `ATTITUDE_TARGET` gains `roll`, `pitch`, `yaw` (rad) from its
+/// quaternion; fields in degrees are converted to radians (see docs/data.md). Flight modes come
+/// from the autopilot's HEARTBEAT (`custom_mode`, ArduCopter names).
+pub fn read_tlog(data: &[u8], want: &dyn Fn(&str) -> bool) -> Log {
+    let mut reader = TlogReader::new(data);
+    let mut topics: Vec<TopicBuilder> = Vec::new();
+    let mut index: HashMap<&'static str, (usize, bool)> = HashMap::new();
+    let mut modes: Vec<(f64, String)> = Vec::new();
+    for item in reader.by_ref() {
+        let TlogItem::Message(m) = item else { continue };
+        let t = m.unix_time_us as f64 * 1e-6;
+        let name = m.message.message_name();
+        let (i, load) = *index.entry(name).or_insert_with(|| {
+            topics.push(TopicBuilder::new(name));
+            (topics.len() - 1, want(name))
+        });
+        topics[i].count(t);
+        if load {
+            let fields = message_numeric_fields(&m.message);
+            topics[i].push(t, fields.iter().map(|(k, v)| (k.as_str(), *v)));
+        }
+        if let MavMessage::HEARTBEAT(hb) = &m.message {
+            use mavlink::dialects::ardupilotmega::MavAutopilot;
+            if hb.autopilot == MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA {
+                let mode = arducopter_mode_name(hb.custom_mode);
+                if modes.last().map(|(_, n)| n != &mode).unwrap_or(true) {
+                    modes.push((t, mode));
+                }
+            }
+        }
+    }
+    let mut out: Vec<_> = topics.into_iter().map(|b| b.topic).collect();
+    for topic in &mut out {
+        if topic.columns.is_empty() {
+            continue;
+        }
+        if topic.name == "ATTITUDE_TARGET" {
+            add_euler_columns(topic, "q", ["roll", "pitch", "yaw"]);
+        }
+        for &(msg, field, factor, unit) in TLOG_UNITS {
+            if msg != topic.name {
+                continue;
+            }
+            if let Some(c) = topic.columns.iter_mut().find(|c| c.name == field) {
+                if factor != 1.0 {
+                    c.values.iter_mut().for_each(|v| *v *= factor);
+                }
+                c.unit = unit.to_string();
+            }
+        }
+    }
+    Log {
+        format: Format::Tlog,
+        topics: out,
+        modes,
+        stats: reader.stats().clone(),
+        clock: "unix time of the tlog records",
+    }
+}

@@ -1,0 +1,442 @@
+//! PX4 ULog (`.ulg`) reader, written for mavid (see docs/data.md for why no crate was used).
+//!
+//! Layout (PX4 "ULog file format"): a 16-byte header (`ULog` magic, version, start time µs),
+//! then messages of `u16 size, u8 type, payload`. mavid reads the definitions (`F` formats,
+//! `A` subscriptions) and the `D` data of every subscription, flattening nested types and
+//! arrays the way pyulog names them (`q[0]`, `parent.child`, `parent[0].child`; padding fields
+//! are dropped). Times are each message's `timestamp` field (µs since boot) in seconds.
+//! Damage is skipped up to the next `S` sync message or plausible message header and counted.
+
+use crate::data::log::{add_euler_columns, Column, Format, Log, ReadStats, Topic};
+use crate::data::DataError;
+use std::collections::HashMap;
+
+const MAGIC: [u8; 7] = [0x55, 0x4c, 0x6f, 0x67, 0x01, 0x12, 0x35];
+const SYNC_MAGIC: [u8; 8] = [0x2F, 0x73, 0x13, 0x20, 0x25, 0x0C, 0xBB, 0x12];
+
+/// True when `data` starts with the ULog magic.
+pub fn is_ulog(data: &[u8]) -> bool {
+    data.len() >= 7 && data[..7] == MAGIC
+}
+
+/// A basic ULog field type.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Basic {
+    I8,
+    U8,
+    I16,
+    U16,
+    I32,
+    U32,
+    I64,
+    U64,
+    F32,
+    F64,
+    Bool,
+    Char,
+}
+
+impl Basic {
+    fn parse(s: &str) -> Option<Self> {
+        Some(match s {
+            "int8_t" => Basic::I8,
+            "uint8_t" => Basic::U8,
+            "int16_t" => Basic::I16,
+            "uint16_t" => Basic::U16,
+            "int32_t" => Basic::I32,
+            "uint32_t" => Basic::U32,
+            "int64_t" => Basic::I64,
+            "uint64_t" => Basic::U64,
+            "float" => Basic::F32,
+            "double" => Basic::F64,
+            "bool" => Basic::Bool,
+            "char" => Basic::Char,
+            _ => return None,
+        })
+    }
+
+    fn size(self) -> usize {
+        match self {
+            Basic::I8 | Basic::U8 | Basic::Bool | Basic::Char => 1,
+            Basic::I16 | Basic::U16 => 2,
+            Basic::I32 | Basic::U32 | Basic::F32 => 4,
+            Basic::I64 | Basic::U64 | Basic::F64 => 8,
+        }
+    }
+
+    /// Decode at `b` (which holds at least `size()` bytes) as f64.
+    fn read(self, b: &[u8]) -> f64 {
+        let a2 = || [b[0], b[1]];
+        let a4 = || [b[0], b[1], b[2], b[3]];
+        let a8 = || [b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]];
+        match self {
+            Basic::I8 => f64::from(b[0] as i8),
+            Basic::U8 | Basic::Bool | Basic::Char => f64::from(b[0]),
+            Basic::I16 => f64::from(i16::from_le_bytes(a2())),
+            Basic::U16 => f64::from(u16::from_le_bytes(a2())),
+            Basic::I32 => f64::from(i32::from_le_bytes(a4())),
+            Basic::U32 => f64::from(u32::from_le_bytes(a4())),
+            Basic::I64 => i64::from_le_bytes(a8()) as f64,
+            Basic::U64 => u64::from_le_bytes(a8()) as f64,
+            Basic::F32 => f64::from(f32::from_le_bytes(a4())),
+            Basic::F64 => f64::from_le_bytes(a8()),
+        }
+    }
+}
+
+/// One field of a format definition: type name, array length (1 if scalar), field name.
+#[derive(Debug, Clone)]
+struct FieldDef {
+    ty: String,
+    len: usize,
+    name: String,
+}
+
+/// A flattened basic field at a byte offset inside a data message.
+#[derive(Debug, Clone)]
+struct FlatField {
+    name: String,
+    ty: Basic,
+    offset: usize,
+}
+
+/// Parse `name:type field;type[n] field;...`.
+fn parse_format(s: &str) -> Option<(String, Vec<FieldDef>)> {
+    let (name, rest) = s.split_once(':')?;
+    let mut fields = Vec::new();
+    for part in rest.split(';') {
+        let part = part.trim();
+        if part.is_empty() {
+            continue;
+        }
+        let (ty, fname) = part.split_once(' ')?;
+        let (ty, len) = match ty.split_once('[') {
+            Some((t, n)) => (t, n.strip_suffix(']')?.parse::<usize>().ok()?),
+            None => (ty, 1),
+        };
+        if len == 0 || len > 65535 {
+            return None;
+        }
+        fields.push(FieldDef {
+            ty: ty.to_string(),
+            len,
+            name: fname.to_string(),
+        });
+    }
+    Some((name.to_string(), fields))
+}
+
+/// Flatten `format` into basic fields; returns the total size. `None` on unknown types or
+/// recursion deeper than 8 levels.
+fn flatten(
+    formats: &HashMap<String, Vec<FieldDef>>,
+    format: &str,
+    prefix: &str,
+    base: usize,
+    depth: usize,
+    out: &mut Vec<FlatField>,
+) -> Option<usize> {
+    if depth > 8 {
+        return None;
+    }
+    let fields = formats.get(format)?;
+    let mut off = base;
+    for f in fields {
+        let padding = f.name.starts_with("_padding");
+        if let Some(b) = Basic::parse(&f.ty) {
+            for i in 0..f.len {
+                if !padding && b != Basic::Char {
+                    let name = if f.len == 1 {
+                        format!("{prefix}{}", f.name)
+                    } else {
+                        format!("{prefix}{}[{i}]", f.name)
+                    };
+                    out.push(FlatField {
+                        name,
+                        ty: b,
+                        offset: off,
+                    });
+                }
+                off += b.size();
+            }
+        } else {
+            for i in 0..f.len {
+                let p = if f.len == 1 {
+                    format!("{prefix}{}.", f.name)
+                } else {
+                    format!("{prefix}{}[{i}].", f.name)
+                };
+                let sz = flatten(formats, &f.ty, &p, off, depth + 1, out)?;
+                off += sz;
+            }
+        }
+    }
+    Some(off - base)
+}
+
+#[derive(Debug)]
+struct Subscription {
+    topic: usize,
+    size: usize,
+    fields: Vec<FlatField>,
+    ts: Option<usize>,
+    load: bool,
+}
+
+const KNOWN_TYPES: &[u8] = b"BFIMPQADRLCSO";
+
+/// Read a ULog into a [`Log`]. Data of every subscription is counted; its fields are decoded
+/// only when `want(topic)` is true (topic = message name, with `@<multi_id>` for instances > 0).
+/// `vehicle_attitude*` topics gain `roll`, `pitch`, `yaw` (rad) from `q`;
+/// `vehicle_attitude_setpoint` gains `roll_body`, `pitch_body`, `yaw_body` from `q_d` when the
+/// log does not have them. Flight modes come from `vehicle_status.nav_state`.
+pub fn read_ulog(data: &[u8], want: &dyn Fn(&str) -> bool) -> Result<Log, DataError> {
+    if data.len() < 16 || !is_ulog(data) {
+        return Err(DataError::BadHeader {
+            format: "ulog",
+            reason: "the file does not start with the ULog magic bytes".into(),
+        });
+    }
+    let mut stats = ReadStats {
+        bytes: data.len() as u64,
+        ..ReadStats::default()
+    };
+    let mut formats: HashMap<String, Vec<FieldDef>> = HashMap::new();
+    let mut subs: HashMap<u16, Subscription> = HashMap::new();
+    let mut topics: Vec<Topic> = Vec::new();
+    let mut topic_index: HashMap<String, usize> = HashMap::new();
+    let mut pos = 16;
+    let mut aligned = true;
+    while pos < data.len() {
+        if pos + 3 > data.len() {
+            stats.skipped_bytes += (data.len() - pos) as u64;
+            stats.truncated = true;
+            break;
+        }
+        let size = u16::from_le_bytes([data[pos], data[pos + 1]]) as usize;
+        let ty = data[pos + 2];
+        let end = pos + 3 + size;
+        if !KNOWN_TYPES.contains(&ty) || (!aligned && ty != b'S') {
+            // resynchronise: next sync message, or next plausible header after a skipped byte
+            let next = find_resync(data, pos + 1);
+            stats.skipped_bytes += (next - pos) as u64;
+            aligned = next < data.len() && data[next + 2] == b'S';
+            if next >= data.len() {
+                stats.truncated = true;
+            }
+            pos = next;
+            continue;
+        }
+        if end > data.len() {
+            stats.skipped_bytes += (data.len() - pos) as u64;
+            stats.truncated = true;
+            break;
+        }
+        let body = &data[pos + 3..end];
+        pos = end;
+        stats.messages += 1;
+        match ty {
+            b'F' => {
+                let parsed = std::str::from_utf8(body).ok().and_then(parse_format);
+                match parsed {
+                    Some((name, fields)) => {
+                        formats.insert(name, fields);
+                    }
+                    None => stats.undecodable += 1,
+                }
+            }
+            b'A' => {
+                if body.len() < 3 {
+                    stats.undecodable += 1;
+                    continue;
+                }
+                let multi = body[0];
+                let id = u16::from_le_bytes([body[1], body[2]]);
+                let Ok(name) = std::str::from_utf8(&body[3..]) else {
+                    stats.undecodable += 1;
+                    continue;
+                };
+                let mut fields = Vec::new();
+                let Some(size) = flatten(&formats, name, "", 0, 0, &mut fields) else {
+                    stats.undecodable += 1;
+                    continue;
+                };
+                let topic_name = if multi == 0 {
+                    name.to_string()
+                } else {
+                    format!("{name}@{multi}")
+                };
+                let load = want(&topic_name);
+                let ti = *topic_index.entry(topic_name.clone()).or_insert_with(|| {
+                    topics.push(Topic {
+                        name: topic_name.clone(),
+                        first_time: f64::NAN,
+                        last_time: f64::NAN,
+                        ..Topic::default()
+                    });
+                    topics.len() - 1
+                });
+                if load && topics[ti].columns.is_empty() {
+                    topics[ti].columns = fields
+                        .iter()
+                        .map(|f| Column {
+                            name: f.name.clone(),
+                            unit: String::new(),
+                            values: Vec::new(),
+                        })
+                        .collect();
+                }
+                let ts = fields
+                    .iter()
+                    .find(|f| f.name == "timestamp" && f.ty == Basic::U64)
+                    .map(|f| f.offset);
+                subs.insert(
+                    id,
+                    Subscription {
+                        topic: ti,
+                        size,
+                        fields,
+                        ts,
+                        load,
+                    },
+                );
+            }
+            b'R' => {
+                if body.len() >= 2 {
+                    subs.remove(&u16::from_le_bytes([body[0], body[1]]));
+                }
+            }
+            b'D' => {
+                if body.len() < 2 {
+                    stats.undecodable += 1;
+                    continue;
+                }
+                let id = u16::from_le_bytes([body[0], body[1]]);
+                let payload = &body[2..];
+                let Some(sub) = subs.get(&id) else {
+                    stats.undecodable += 1;
+                    continue;
+                };
+                if payload.len() < sub.size {
+                    stats.undecodable += 1;
+                    continue;
+                }
+                let t = match sub.ts {
+                    Some(o) => Basic::U64.read(&payload[o..]) * 1e-6,
+                    None => f64::NAN,
+                };
+                let topic = &mut topics[sub.topic];
+                topic.count += 1;
+                if t.is_finite() {
+                    if !topic.first_time.is_finite() {
+                        topic.first_time = t;
+                    }
+                    topic.last_time = t;
+                }
+                if sub.load && topic.columns.len() == sub.fields.len() {
+                    topic.times.push(t);
+                    for (c, f) in topic.columns.iter_mut().zip(&sub.fields) {
+                        c.values.push(f.ty.read(&payload[f.offset..]));
+                    }
+                }
+            }
+            _ => {}
+        }
+        aligned = true;
+    }
+    if topics.is_empty() && stats.messages == 0 {
+        return Err(DataError::NoMessages {
+            format: "ulog",
+            skipped_bytes: stats.skipped_bytes,
+        });
+    }
+    for t in &mut topics {
+        finish_topic(t);
+    }
+    let modes = modes_from_status(&topics);
+    Ok(Log {
+        format: Format::Ulog,
+        topics,
+        modes,
+        stats,
+        clock: "PX4 time since boot (ULog timestamp)",
+    })
+}
+
+/// Offset of the next sync message or, failing that, the next offset where a known message
+/// type follows a size that fits the file; `data.len()` when there is none.
+fn find_resync(data: &[u8], from: usize) -> usize {
+    let mut p = from;
+    while p + 3 <= data.len() {
+        if p + 3 + 8 <= data.len() && data[p + 2] == b'S' && data[p + 3..p + 11] == SYNC_MAGIC {
+            return p;
+        }
+        p += 1;
+    }
+    data.len()
+}
+
+fn finish_topic(t: &mut Topic) {
+    if t.columns.is_empty() {
+        return;
+    }
+    let base = t.name.split('@').next().unwrap_or("").to_string();
+    let base = base.as_str();
+    if base.starts_with("vehicle_attitude") && base != "vehicle_attitude_setpoint" {
+        add_euler_columns(t, "q", ["roll", "pitch", "yaw"]);
+    }
+    if base == "vehicle_attitude_setpoint" {
+        add_euler_columns(t, "q_d", ["roll_body", "pitch_body", "yaw_body"]);
+    }
+    for c in &mut t.columns {
+        let unit = match c.name.as_str() {
+            "roll" | "pitch" | "yaw" | "roll_body" | "pitch_body" | "yaw_body" => "rad",
+            "rollspeed" | "pitchspeed" | "yawspeed" => "rad/s",
+            "timestamp" | "timestamp_sample" => "us",
+            _ => continue,
+        };
+        c.unit = unit.to_string();
+    }
+}
+
+fn modes_from_status(topics: &[Topic]) -> Vec<(f64, String)> {
+    let mut out: Vec<(f64, String)> = Vec::new();
+    let Some(t) = topics.iter().find(|t| t.name == "vehicle_status") else {
+        return out;
+    };
+    let Some(c) = t.columns.iter().find(|c| c.name == "nav_state") else {
+        return out;
+    };
+    for (time, v) in t.times.iter().zip(&c.values) {
+        let name = px4_nav_state_name(*v as u32);
+        if out.last().map(|(_, n)| n != &name).unwrap_or(true) {
+            out.push((*time, name));
+        }
+    }
+    out
+}
+
+/// PX4 `vehicle_status.nav_state` names.
+fn px4_nav_state_name(n: u32) -> String {
+    let s = match n {
+        0 => "MANUAL",
+        1 => "ALTCTL",
+        2 => "POSCTL",
+        3 => "AUTO_MISSION",
+        4 => "AUTO_LOITER",
+        5 => "AUTO_RTL",
+        10 => "ACRO",
+        12 => "DESCEND",
+        13 => "TERMINATION",
+        14 => "OFFBOARD",
+        15 => "STAB",
+        17 => "AUTO_TAKEOFF",
+        18 => "AUTO_LAND",
+        19 => "AUTO_FOLLOW_TARGET",
+        20 => "AUTO_PRECLAND",
+        21 => "ORBIT",
+        22 => "AUTO_VTOL_TAKEOFF",
+        _ => return format!("NAV_STATE{n}"),
+    };
+    s.to_string()
+}
