@@ -1,12 +1,177 @@
-//! `mavid import`.
+//! `mavid import LOG -o dataset.csv`: turn a log into a uniform dataset CSV (see
+//! [`crate::data::open`]).
 
 use super::Global;
+use crate::data::log::Format;
+use crate::data::open::{open, GapPolicy, OpenOptions, Opened};
+use anyhow::Context;
+use serde_json::json;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// Channel selection, windowing and resampling flags, shared with `mavid identify LOG`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct SelectArgs {
+    /// Channel preset: `attitude` (reference → attitude for roll, pitch, yaw).
+    #[arg(long)]
+    pub preset: Option<String>,
+    /// Input (setpoint) channels, comma-separated `TOPIC.FIELD` (zero-order hold).
+    #[arg(long, value_delimiter = ',')]
+    pub inputs: Vec<String>,
+    /// Output (measured) channels, comma-separated `TOPIC.FIELD` (linear interpolation).
+    #[arg(long, value_delimiter = ',')]
+    pub outputs: Vec<String>,
+    /// Rate of the uniform grid, Hz.
+    #[arg(long, default_value_t = 50.0)]
+    pub rate: f64,
+    /// Window start, seconds after the first message of the log.
+    #[arg(long)]
+    pub from: Option<f64>,
+    /// Window end, seconds after the first message of the log.
+    #[arg(long)]
+    pub to: Option<f64>,
+    /// Keep only the longest stretch flown in this flight mode (e.g. STABILIZE, OFFBOARD).
+    #[arg(long)]
+    pub mode: Option<String>,
+    /// Longest allowed stretch without a sample in a selected channel, seconds.
+    #[arg(long, default_value_t = 1.0)]
+    pub max_gap: f64,
+    /// What to do with longer gaps: `refuse` (error) or `longest` (keep the longest clean stretch).
+    #[arg(long, default_value = "refuse", value_parser = parse_gaps)]
+    pub gaps: GapPolicy,
+    /// Do not unwrap yaw-like angles.
+    #[arg(long)]
+    pub no_unwrap: bool,
+    /// Force the log format: tlog, ulog, dataflash, csv.
+    #[arg(long, value_parser = super::inspect::parse_format)]
+    pub format: Option<Format>,
+    /// CSV input: name of the time column (seconds).
+    #[arg(long)]
+    pub time_column: Option<String>,
+    /// CSV input without a time column: the fixed sample time, seconds.
+    #[arg(long)]
+    pub sample_time: Option<f64>,
+}
+
+fn parse_gaps(s: &str) -> Result<GapPolicy, String> {
+    match s {
+        "refuse" => Ok(GapPolicy::Refuse),
+        "longest" | "split" => Ok(GapPolicy::Longest),
+        other => Err(format!("unknown gap policy `{other}` (refuse, longest)")),
+    }
+}
+
+impl SelectArgs {
+    /// The validated [`OpenOptions`].
+    pub fn options(&self) -> OpenOptions {
+        OpenOptions {
+            format: self.format,
+            preset: self.preset.clone(),
+            inputs: self.inputs.clone(),
+            outputs: self.outputs.clone(),
+            rate: self.rate,
+            from: self.from,
+            to: self.to,
+            mode: self.mode.clone(),
+            max_gap: self.max_gap,
+            gaps: self.gaps,
+            unwrap_yaw: !self.no_unwrap,
+            csv_time_column: self.time_column.clone(),
+            csv_sample_time: self.sample_time,
+            ..OpenOptions::default()
+        }
+    }
+}
 
 /// Flags of `mavid import`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// The log: .tlog, .ulg, .bin (DataFlash) or .csv.
+    pub log: PathBuf,
+    #[command(flatten)]
+    pub select: SelectArgs,
+    /// Output dataset CSV (refuses to overwrite an existing file unless --force).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Overwrite the output file if it exists.
+    #[arg(long)]
+    pub force: bool,
+    /// Print the summary as JSON (stable keys, see docs/data.md).
+    #[arg(long)]
+    pub json: bool,
+}
 
 /// Run `mavid import`.
-pub fn run(_args: Args, _global: Global) -> anyhow::Result<()> {
-    anyhow::bail!("`mavid import` is not implemented yet")
+pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
+    let opened = open(&args.log, &args.select.options())
+        .with_context(|| format!("importing {}", args.log.display()))?;
+    write_dataset_csv(&args.output, &opened, args.force)?;
+    let summary = summary_json(&args.output, &opened);
+    if args.json {
+        return super::inspect::print_out(&format!("{}\n", serde_json::to_string_pretty(&summary)?));
+    }
+    let d = &opened.dataset;
+    let mut o = format!(
+        "{} -> {}: {} samples at {} Hz ({:.3} s to {:.3} s after the log start)\n  inputs:  {}\n  outputs: {}\n",
+        args.log.display(),
+        args.output.display(),
+        d.len(),
+        1.0 / d.sample_time,
+        opened.window.0,
+        opened.window.1,
+        opened.inputs.join(", "),
+        opened.outputs.join(", ")
+    );
+    for n in &opened.notes {
+        o.push_str(&format!("  note: {n}\n"));
+    }
+    super::inspect::print_out(&o)
+}
+
+/// The `--json` summary of an import.
+pub fn summary_json(output: &Path, opened: &Opened) -> serde_json::Value {
+    let d = &opened.dataset;
+    json!({
+        "output": output.display().to_string(),
+        "format": opened.format.name(),
+        "samples": d.len(),
+        "sample_time_s": d.sample_time,
+        "rate_hz": 1.0 / d.sample_time,
+        "start_time_s": d.start_time,
+        "window_s": [opened.window.0, opened.window.1],
+        "inputs": opened.inputs,
+        "outputs": opened.outputs,
+        "channels": d.channels.iter().map(|c| json!({"name": c.name, "unit": c.unit})).collect::<Vec<_>>(),
+        "stats": opened.stats,
+        "notes": opened.notes,
+    })
+}
+
+/// Write the dataset as CSV: header `time,<channel>...`, time in seconds on the log's clock,
+/// values in the channels' SI units, full precision.
+pub fn write_dataset_csv(path: &Path, opened: &Opened, force: bool) -> anyhow::Result<()> {
+    let file = if force {
+        std::fs::File::create(path)
+    } else {
+        std::fs::File::options().write(true).create_new(true).open(path)
+    }
+    .with_context(|| format!("creating {} (use --force to overwrite)", path.display()))?;
+    let mut w = std::io::BufWriter::new(file);
+    let d = &opened.dataset;
+    let mut header = String::from("time");
+    for c in &d.channels {
+        header.push(',');
+        header.push_str(&c.name);
+    }
+    writeln!(w, "{header}")?;
+    for k in 0..d.len() {
+        let mut line = format!("{}", d.start_time + k as f64 * d.sample_time);
+        for j in 0..d.channels.len() {
+            line.push(',');
+            line.push_str(&format!("{}", d.values[(k, j)]));
+        }
+        writeln!(w, "{line}")?;
+    }
+    w.flush()?;
+    Ok(())
 }

@@ -202,6 +202,7 @@ pub fn read_dataflash(data: &[u8], want: &dyn Fn(&str) -> bool) -> Result<Log, D
     let mut units: HashMap<u8, String> = HashMap::new();
     let mut modes: Vec<(f64, String)> = Vec::new();
     let mut pos = 0;
+    let mut last_time = f64::NAN;
     while pos + 3 <= data.len() {
         let ty = data[pos + 2];
         let known = data[pos] == HEAD1 && data[pos + 1] == HEAD2 && (ty == FMT_TYPE || formats.contains_key(&ty));
@@ -266,10 +267,15 @@ pub fn read_dataflash(data: &[u8], want: &dyn Fn(&str) -> bool) -> Result<Log, D
             }
         }
         let Some(ti) = f.topic else { continue };
-        let t = f
-            .time
-            .map(|(o, k, s)| read_kind(k, &body[o..]) * s)
-            .unwrap_or(f64::NAN);
+        // messages without a time of their own take the latest time seen (as pymavlink does)
+        let t = match f.time {
+            Some((o, k, s)) => {
+                let t = read_kind(k, &body[o..]) * s;
+                last_time = t;
+                t
+            }
+            None => last_time,
+        };
         let topic = &mut topics[ti];
         topic.count += 1;
         if t.is_finite() {
@@ -373,6 +379,7 @@ pub fn read_dataflash(data: &[u8], want: &dyn Fn(&str) -> bool) -> Result<Log, D
         modes,
         stats,
         clock: "ArduPilot time since boot (TimeUS/TimeMS)",
+        origin: f64::NAN,
     })
 }
 

@@ -93,6 +93,8 @@ pub struct Log {
     pub stats: ReadStats,
     /// Which clock the times are on, e.g. `unix time of the tlog records`.
     pub clock: &'static str,
+    /// Start of the log on that clock when the file states it (ULog header), s; else NaN.
+    pub origin: f64,
 }
 
 impl Log {
@@ -102,7 +104,11 @@ impl Log {
     }
 
     /// Earliest message time in the log, s (NaN if none carries a time).
+    /// The ULog header's start time is used when the file has one.
     pub fn start_time(&self) -> f64 {
+        if self.origin.is_finite() {
+            return self.origin;
+        }
         self.topics
             .iter()
             .map(|t| t.first_time)

@@ -148,5 +148,6 @@ pub fn read_csv_log(
         topics: vec![topic],
         modes: Vec::new(),
         clock: "the CSV time column (s)",
+        origin: f64::NAN,
     })
 }

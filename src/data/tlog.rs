@@ -473,5 +473,6 @@ pub fn read_tlog(data: &[u8], want: &dyn Fn(&str) -> bool) -> Log {
         modes,
         stats: reader.stats().clone(),
         clock: "unix time of the tlog records",
+        origin: f64::NAN,
     }
 }

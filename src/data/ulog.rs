@@ -205,6 +205,7 @@ pub fn read_ulog(data: &[u8], want: &dyn Fn(&str) -> bool) -> Result<Log, DataEr
     let mut subs: HashMap<u16, Subscription> = HashMap::new();
     let mut topics: Vec<Topic> = Vec::new();
     let mut topic_index: HashMap<String, usize> = HashMap::new();
+    let origin = Basic::U64.read(&data[8..16]) * 1e-6;
     let mut pos = 16;
     let mut aligned = true;
     while pos < data.len() {
@@ -257,10 +258,12 @@ pub fn read_ulog(data: &[u8], want: &dyn Fn(&str) -> bool) -> Result<Log, DataEr
                     continue;
                 };
                 let mut fields = Vec::new();
-                let Some(size) = flatten(&formats, name, "", 0, 0, &mut fields) else {
+                if flatten(&formats, name, "", 0, 0, &mut fields).is_none() {
                     stats.undecodable += 1;
                     continue;
-                };
+                }
+                // PX4 does not write trailing padding: a message needs only its last field
+                let size = fields.iter().map(|f| f.offset + f.ty.size()).max().unwrap_or(0);
                 let topic_name = if multi == 0 {
                     name.to_string()
                 } else {
@@ -327,7 +330,7 @@ pub fn read_ulog(data: &[u8], want: &dyn Fn(&str) -> bool) -> Result<Log, DataEr
                 };
                 let topic = &mut topics[sub.topic];
                 topic.count += 1;
-                if t.is_finite() {
+                if t.is_finite() && t > 0.0 {
                     if !topic.first_time.is_finite() {
                         topic.first_time = t;
                     }
@@ -360,6 +363,7 @@ pub fn read_ulog(data: &[u8], want: &dyn Fn(&str) -> bool) -> Result<Log, DataEr
         modes,
         stats,
         clock: "PX4 time since boot (ULog timestamp)",
+        origin,
     })
 }
 
