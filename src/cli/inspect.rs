@@ -50,7 +50,10 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
     let log = read_log(&args.log, args.format, &want, None, None)
         .with_context(|| format!("reading {}", args.log.display()))?;
     if args.dump {
-        return dump(&args, &log);
+        return match dump(&args, &log) {
+            Err(e) if is_broken_pipe(&e) => Ok(()),
+            other => other,
+        };
     }
     let start = log.start_time();
     let end = log.end_time();
@@ -167,7 +170,9 @@ fn dump(args: &Args, log: &Log) -> anyhow::Result<()> {
         for t in &log.topics {
             let cols: serde_json::Map<String, serde_json::Value> =
                 t.columns.iter().map(|c| (c.name.clone(), json!(c.values))).collect();
-            writeln!(out, "{}", json!({"topic": t.name, "count": t.count, "times": t.times, "columns": cols}))?;
+            let to_si: serde_json::Map<String, serde_json::Value> =
+                t.columns.iter().map(|c| (c.name.clone(), finite_or_null(c.to_si))).collect();
+            writeln!(out, "{}", json!({"topic": t.name, "count": t.count, "times": t.times, "columns": cols, "to_si": to_si}))?;
         }
         writeln!(out, "{}", json!({ "stats": log.stats }))?;
     }
@@ -182,4 +187,10 @@ pub(crate) fn print_out(text: &str) -> anyhow::Result<()> {
         Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
         other => Ok(other?),
     }
+}
+
+fn is_broken_pipe(e: &anyhow::Error) -> bool {
+    e.downcast_ref::<std::io::Error>()
+        .map(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+        .unwrap_or(false)
 }

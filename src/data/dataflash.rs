@@ -262,6 +262,7 @@ pub fn read_dataflash(data: &[u8], want: &dyn Fn(&str) -> bool) -> Result<Log, D
                         name: l.clone(),
                         unit: String::new(),
                         values: Vec::new(),
+                        to_si: 1.0,
                     })
                     .collect();
             }
@@ -368,6 +369,7 @@ pub fn read_dataflash(data: &[u8], want: &dyn Fn(&str) -> bool) -> Result<Log, D
                 if factor != 1.0 {
                     col.values.iter_mut().for_each(|v| *v *= factor);
                 }
+                col.to_si = factor;
                 col.unit = unit.to_string();
             }
         }

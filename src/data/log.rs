@@ -70,7 +70,7 @@ pub struct Topic {
 }
 
 /// One numeric field of a topic.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Column {
     /// Field name (`roll`, `q[0]`, `DesRoll`).
     pub name: String,
@@ -78,6 +78,9 @@ pub struct Column {
     pub unit: String,
     /// One value per entry of [`Topic::times`].
     pub values: Vec<f64>,
+    /// Factor applied to the decoded file value to get `values` (e.g. π/180 for degrees → rad;
+    /// 1 when unchanged; NaN for derived columns such as Euler angles from a quaternion).
+    pub to_si: f64,
 }
 
 /// A log read into memory.
@@ -211,6 +214,7 @@ impl TopicBuilder {
                         name: name.to_string(),
                         unit: String::new(),
                         values: vec![f64::NAN; k],
+                        to_si: 1.0,
                     });
                     j
                 }
@@ -277,6 +281,7 @@ pub(crate) fn add_euler_columns(topic: &mut Topic, q: &str, names: [&str; 3]) {
             name: names[a].to_string(),
             unit: "rad".to_string(),
             values,
+            to_si: f64::NAN,
         });
     }
 }

@@ -128,6 +128,7 @@ pub fn read_csv_log(
             name: n.clone(),
             unit: String::new(),
             values,
+            to_si: 1.0,
         })
         .collect();
     let topic = Topic {

@@ -463,6 +463,7 @@ pub fn read_tlog(data: &[u8], want: &dyn Fn(&str) -> bool) -> Log {
                 if factor != 1.0 {
                     c.values.iter_mut().for_each(|v| *v *= factor);
                 }
+                c.to_si = factor;
                 c.unit = unit.to_string();
             }
         }

@@ -286,6 +286,7 @@ pub fn read_ulog(data: &[u8], want: &dyn Fn(&str) -> bool) -> Result<Log, DataEr
                             name: f.name.clone(),
                             unit: String::new(),
                             values: Vec::new(),
+                            to_si: 1.0,
                         })
                         .collect();
                 }
