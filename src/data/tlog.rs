@@ -119,8 +119,9 @@ pub enum TlogItem {
 ///
 /// Damage is skipped byte by byte until the next record whose frame checks out; skipped bytes,
 /// checksum failures and undecodable frames are counted in [`TlogReader::stats`]. A frame whose
-/// checksum fails right after a good record (the record layout is intact) is skipped whole and
-/// yielded as [`TlogItem::Bad`], as pymavlink reports it as `BAD_DATA`.
+/// checksum fails right after a good record and right before the next one (the record layout
+/// is intact) is skipped whole and yielded as [`TlogItem::Bad`], as pymavlink reports it as
+/// `BAD_DATA`.
 #[derive(Debug)]
 pub struct TlogReader<'a> {
     data: &'a [u8],
@@ -254,7 +255,14 @@ impl Iterator for TlogReader<'_> {
             let crc = mavlink::calculate_crc(&self.data[f + 1..crc_end], extra);
             let stored = u16::from_le_bytes([self.data[crc_end], self.data[crc_end + 1]]);
             if crc != stored {
-                if !self.aligned {
+                // skip the frame whole only when the record layout is evidently intact (the
+                // next record starts right after it); otherwise its length byte may be the
+                // damage, so resynchronise byte by byte
+                let next = f + layout.total;
+                let next_is_record = next == self.data.len()
+                    || (next + 8 < self.data.len()
+                        && matches!(self.data[next + 8], STX_V1 | STX_V2));
+                if !self.aligned || !next_is_record {
                     self.skip_byte();
                     continue;
                 }

@@ -1,0 +1,223 @@
+//! `data::open`: channel selection, zero-order hold vs linear interpolation, windows, gaps,
+//! typed errors, and the attitude preset on the shared real logs.
+
+use mavid::data::open::{open, GapPolicy, OpenOptions};
+use mavid::data::DataError;
+use std::path::PathBuf;
+
+fn temp_csv(name: &str, text: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("mavid-open-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn shared(name: &str) -> Option<PathBuf> {
+    let base = std::env::var("MAVID_SHARED_DATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|_| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
+    let p = base.join("flight-logs").join(name);
+    if p.exists() {
+        Some(p)
+    } else {
+        println!("SKIP: {} not found (shared data absent)", p.display());
+        None
+    }
+}
+
+fn opts(inputs: &[&str], outputs: &[&str], rate: f64) -> OpenOptions {
+    OpenOptions {
+        inputs: inputs.iter().map(|s| s.to_string()).collect(),
+        outputs: outputs.iter().map(|s| s.to_string()).collect(),
+        rate,
+        min_samples: 2,
+        ..OpenOptions::default()
+    }
+}
+
+#[test]
+fn setpoints_hold_and_measurements_interpolate() {
+    let p = temp_csv("a.csv", "time,u,y\n0,0,0\n1,1,10\n2,2,20\n");
+    let o = open(&p, &opts(&["u"], &["y"], 4.0)).unwrap();
+    let d = &o.dataset;
+    assert_eq!(d.len(), 9);
+    assert_eq!(d.sample_time, 0.25);
+    assert_eq!(d.channel_names(), vec!["u", "y"]);
+    // t = 0.75: hold gives 0, linear 7.5; t = 1.5: hold 1, linear 15
+    assert_eq!(d.values[(3, 0)], 0.0);
+    assert!((d.values[(3, 1)] - 7.5).abs() < 1e-12);
+    assert_eq!(d.values[(6, 0)], 1.0);
+    assert!((d.values[(6, 1)] - 15.0).abs() < 1e-12);
+    assert_eq!(o.inputs, vec!["u"]);
+    assert_eq!(o.outputs, vec!["y"]);
+}
+
+#[test]
+fn window_selects_times_after_the_log_start() {
+    let mut text = String::from("time,y\n");
+    for k in 0..101 {
+        text.push_str(&format!("{},{}\n", 10.0 + k as f64 * 0.1, k));
+    }
+    let p = temp_csv("w.csv", &text);
+    let mut o = opts(&[], &["y"], 10.0);
+    o.from = Some(2.0);
+    o.to = Some(5.0);
+    let r = open(&p, &o).unwrap();
+    assert_eq!(r.dataset.len(), 31);
+    assert!((r.dataset.start_time - 12.0).abs() < 1e-9);
+    assert!((r.dataset.values[(0, 0)] - 20.0).abs() < 1e-9);
+    o.from = Some(50.0);
+    o.to = Some(60.0);
+    assert!(matches!(open(&p, &o), Err(DataError::BadWindow { .. })));
+}
+
+#[test]
+fn gaps_are_refused_or_the_longest_clean_stretch_kept() {
+    let mut text = String::from("time,y\n");
+    for k in 0..50 {
+        text.push_str(&format!("{},{}\n", k as f64 * 0.1, k));
+    }
+    for k in 0..100 {
+        text.push_str(&format!("{},{}\n", 10.0 + k as f64 * 0.1, k));
+    }
+    let p = temp_csv("g.csv", &text);
+    let mut o = opts(&[], &["y"], 10.0);
+    match open(&p, &o) {
+        Err(DataError::Gap {
+            channel,
+            at,
+            length,
+            ..
+        }) => {
+            assert_eq!(channel, "y");
+            assert!(
+                (at - 4.9).abs() < 1e-9 && (length - 5.1).abs() < 1e-9,
+                "{at} {length}"
+            );
+        }
+        other => panic!("expected a gap error, got {other:?}"),
+    }
+    o.gaps = GapPolicy::Longest;
+    let r = open(&p, &o).unwrap();
+    assert!((r.dataset.start_time - 10.0).abs() < 1e-9);
+    assert_eq!(r.dataset.len(), 100);
+}
+
+#[test]
+fn angles_unwrap_across_pi() {
+    let mut v = vec![3.0, -3.0, f64::NAN, -2.9, 3.1];
+    mavid::data::resample::unwrap_angle(&mut v);
+    let two_pi = 2.0 * std::f64::consts::PI;
+    assert!((v[1] - (-3.0 + two_pi)).abs() < 1e-12);
+    assert!((v[3] - (-2.9 + two_pi)).abs() < 1e-12);
+    assert!((v[4] - 3.1).abs() < 1e-12);
+}
+
+#[test]
+fn bad_settings_and_names_give_typed_errors() {
+    let p = temp_csv("e.csv", "time,u,y\n0,0,0\n1,1,1\n");
+    assert!(matches!(
+        open(&p, &opts(&["u"], &["y"], 0.0)),
+        Err(DataError::BadRate(_))
+    ));
+    assert!(matches!(
+        open(&p, &opts(&["u"], &["y"], f64::NAN)),
+        Err(DataError::BadRate(_))
+    ));
+    assert!(matches!(
+        open(&p, &opts(&["nope"], &["y"], 1.0)),
+        Err(DataError::ChannelNotFound { .. })
+    ));
+    assert!(matches!(
+        open(&p, &opts(&[], &[], 1.0)),
+        Err(DataError::NoChannels)
+    ));
+    let bad = temp_csv("bad.csv", "time,u\n0,1\n1,abc\n");
+    assert!(matches!(
+        open(&bad, &opts(&[], &["u"], 1.0)),
+        Err(DataError::Csv { line: 3, .. })
+    ));
+    let missing = PathBuf::from("/nonexistent/x.tlog");
+    assert!(matches!(
+        open(&missing, &opts(&[], &["u"], 1.0)),
+        Err(DataError::Io { .. })
+    ));
+}
+
+#[test]
+fn attitude_preset_on_the_dataflash_log() {
+    let Some(p) = shared("arducopter-3.3-30-3-2015_73.BIN") else {
+        return;
+    };
+    let o = OpenOptions {
+        preset: Some("attitude".into()),
+        gaps: GapPolicy::Longest,
+        ..OpenOptions::default()
+    };
+    let r = open(&p, &o).unwrap();
+    assert_eq!(r.inputs, vec!["ATT.DesRoll", "ATT.DesPitch", "ATT.DesYaw"]);
+    assert_eq!(r.outputs, vec!["ATT.Roll", "ATT.Pitch", "ATT.Yaw"]);
+    assert!(r.dataset.channels.iter().all(|c| c.unit == "rad"));
+    assert!(r.dataset.len() > 1000);
+    // roll and pitch in radians (not degrees): below 1.2 rad (69°); degrees would be ~10–50
+    for j in [0, 1, 3, 4] {
+        let max = r.dataset.values.column(j).amax();
+        assert!(max < 1.2, "channel {j} max {max} rad");
+    }
+    // the measured roll follows the demanded roll
+    let (a, b) = (r.dataset.values.column(0), r.dataset.values.column(3));
+    let (ma, mb) = (a.mean(), b.mean());
+    let cov: f64 = a.iter().zip(b.iter()).map(|(x, y)| (x - ma) * (y - mb)).sum();
+    let va: f64 = a.iter().map(|x| (x - ma).powi(2)).sum();
+    let vb: f64 = b.iter().map(|y| (y - mb).powi(2)).sum();
+    assert!(cov / (va * vb).sqrt() > 0.5, "roll follows desired roll");
+}
+
+#[test]
+fn attitude_preset_on_the_ulogs() {
+    for name in ["sample.ulg", "sample_log_small.ulg"] {
+        let Some(p) = shared(name) else { return };
+        let o = OpenOptions {
+            preset: Some("attitude".into()),
+            ..OpenOptions::default()
+        };
+        let r = open(&p, &o).unwrap();
+        assert_eq!(r.dataset.channels.len(), 6);
+        assert_eq!(r.outputs[0], "vehicle_attitude.roll");
+        assert!(r.dataset.values.iter().all(|v| v.is_finite()));
+    }
+}
+
+#[test]
+fn attitude_preset_on_the_tlog_falls_back_to_nav_controller_output() {
+    let Some(p) = shared("arducopter-dronekit-flight.tlog") else {
+        return;
+    };
+    let o = OpenOptions {
+        preset: Some("attitude".into()),
+        rate: 5.0,
+        gaps: GapPolicy::Longest,
+        ..OpenOptions::default()
+    };
+    let r = open(&p, &o).unwrap();
+    assert_eq!(r.inputs[0], "NAV_CONTROLLER_OUTPUT.nav_roll");
+    assert_eq!(r.stats.crc_failures, 1314);
+}
+
+#[test]
+fn flight_mode_window_on_the_dataflash_log() {
+    let Some(p) = shared("arducopter-3.3-30-3-2015_73.BIN") else {
+        return;
+    };
+    let mut o = OpenOptions {
+        preset: Some("attitude".into()),
+        gaps: GapPolicy::Longest,
+        mode: Some("ALT_HOLD".into()),
+        ..OpenOptions::default()
+    };
+    let r = open(&p, &o).unwrap();
+    assert!(r.notes.iter().any(|n| n.starts_with("mode ALT_HOLD")));
+    o.mode = Some("AUTO".into());
+    assert!(matches!(open(&p, &o), Err(DataError::ModeNotFound { .. })));
+}
