@@ -1,12 +1,275 @@
-//! `mavid identify`.
+//! `mavid identify DATA.csv --inputs u1,u2 --outputs y1,y2 [...] -o model.json`: identify a
+//! fuzzy TS model by FCM + batch fuzzy OKID/ERA, print the chosen order, the Hankel singular
+//! values and the training (and, with `--split`/`--validate-on`, held-out) metrics.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context};
+use serde_json::json;
 
 use super::Global;
+use crate::data::Dataset;
+use crate::ident::{
+    self, okid::LeastSquares, AntecedentSpec, AntecedentStructure, IdentifySettings, OutputMetrics,
+    SimulationMode,
+};
 
 /// Flags of `mavid identify`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Data file (CSV with a header row; a `t`/`time` column in seconds gives the sample time).
+    pub data: PathBuf,
+    /// Input channels u, comma-separated.
+    #[arg(long, value_delimiter = ',', required = true)]
+    pub inputs: Vec<String>,
+    /// Output channels y, comma-separated.
+    #[arg(long, value_delimiter = ',', required = true)]
+    pub outputs: Vec<String>,
+    /// Number of rules R (FCM clusters c, ≥ 2).
+    #[arg(long, default_value_t = 2)]
+    pub rules: usize,
+    /// FCM fuzziness η (> 1).
+    #[arg(long, default_value_t = 1.25)]
+    pub eta: f64,
+    /// FCM tolerance ξ.
+    #[arg(long, default_value_t = 1e-3)]
+    pub tol: f64,
+    /// FCM iteration cap.
+    #[arg(long, default_value_t = 300)]
+    pub max_iter: usize,
+    /// FCM seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Number of observer Markov parameters s.
+    #[arg(long, default_value_t = 1)]
+    pub s: usize,
+    /// Hankel block rows α.
+    #[arg(long, default_value_t = 5)]
+    pub alpha: usize,
+    /// Hankel block columns β.
+    #[arg(long, default_value_t = 5)]
+    pub beta: usize,
+    /// Model order n (default: largest gap of the Hankel singular values).
+    #[arg(long)]
+    pub order: Option<usize>,
+    /// Antecedent: `joint[:v1,v2,..]`, `per-variable[:a,b/c,d/..]` or `linear`.
+    /// Default: joint on all outputs. Variables must be inputs or outputs.
+    #[arg(long)]
+    pub antecedent: Option<String>,
+    /// Cluster raw antecedent values instead of z-scores.
+    #[arg(long)]
+    pub no_normalise: bool,
+    /// Accept a rank-deficient regressor and take the minimum-norm solution (the paper's Φ†).
+    #[arg(long)]
+    pub min_norm: bool,
+    /// Free-run blending: `shared-state` (eq. 5, default) or `parallel-states`.
+    #[arg(long, default_value = "shared-state")]
+    pub simulation: String,
+    /// Sample time in seconds when the CSV has no `t`/`time` column.
+    #[arg(long)]
+    pub sample_time: Option<f64>,
+    /// Identify on the first FRACTION of the samples and report metrics on the rest.
+    #[arg(long, conflicts_with = "validate_on")]
+    pub split: Option<f64>,
+    /// Report held-out metrics on this other data file.
+    #[arg(long)]
+    pub validate_on: Option<PathBuf>,
+    /// Where to write the model JSON.
+    #[arg(short = 'o', long)]
+    pub output: Option<PathBuf>,
+    /// Print JSON (stable keys, docs/identification.md) instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Load a dataset for identification or validation. The one place that reads data files, so
+/// that other formats (tlog, ULog, DataFlash) can be routed here later.
+pub fn load_dataset(path: &Path, sample_time: Option<f64>) -> anyhow::Result<Dataset> {
+    Ok(crate::data::csv::read_csv(path, sample_time)?)
+}
+
+/// Parse `--antecedent`.
+pub fn parse_antecedent(text: Option<&str>, normalise: bool) -> anyhow::Result<AntecedentSpec> {
+    let Some(text) = text else {
+        return Ok(AntecedentSpec {
+            normalise,
+            ..AntecedentSpec::default()
+        });
+    };
+    let (kind, vars) = match text.split_once(':') {
+        Some((k, v)) => (k.trim(), Some(v)),
+        None => (text.trim(), None),
+    };
+    let structure = match kind {
+        "joint" => AntecedentStructure::Joint,
+        "per-variable" => AntecedentStructure::PerVariable,
+        "linear" => AntecedentStructure::Linear,
+        other => bail!("unknown antecedent structure `{other}`: use joint, per-variable or linear"),
+    };
+    let groups: Vec<Vec<String>> = match vars {
+        None => Vec::new(),
+        Some(v) => v
+            .split(['/', ';'])
+            .map(|g| {
+                g.split(',')
+                    .map(|s| s.trim().to_string())
+                    .filter(|s| !s.is_empty())
+                    .collect()
+            })
+            .collect(),
+    };
+    if groups.iter().any(|g: &Vec<String>| g.is_empty()) {
+        bail!("empty antecedent group in `{text}`");
+    }
+    if structure == AntecedentStructure::Joint && groups.len() > 1 {
+        bail!("a joint antecedent takes one list of variables (`joint:y1,y2`), got {} groups", groups.len());
+    }
+    Ok(AntecedentSpec {
+        structure,
+        groups,
+        normalise,
+    })
+}
+
+/// Turn the flags into validated settings.
+pub fn settings_from(a: &Args) -> anyhow::Result<IdentifySettings> {
+    let mut ante = parse_antecedent(a.antecedent.as_deref(), !a.no_normalise)?;
+    if ante.structure == AntecedentStructure::PerVariable && ante.groups.is_empty() {
+        ante.groups = a.outputs.iter().map(|o| vec![o.clone()]).collect();
+    }
+    let simulation = match a.simulation.as_str() {
+        "shared-state" => SimulationMode::SharedState,
+        "parallel-states" => SimulationMode::ParallelStates,
+        other => bail!("unknown --simulation `{other}`: use shared-state or parallel-states"),
+    };
+    if a.rules < 2 && ante.structure != AntecedentStructure::Linear {
+        bail!(ident::IdentError::InvalidClusters(a.rules));
+    }
+    let s = IdentifySettings {
+        rules: a.rules,
+        fuzziness: a.eta,
+        tolerance: a.tol,
+        max_iterations: a.max_iter,
+        seed: a.seed,
+        s: a.s,
+        alpha: a.alpha,
+        beta: a.beta,
+        order: a.order,
+        antecedent: ante,
+        simulation,
+        least_squares: if a.min_norm { LeastSquares::MinimumNorm } else { LeastSquares::Strict },
+    };
+    s.validate()?;
+    Ok(s)
+}
+
+fn metrics_json(m: &[OutputMetrics]) -> serde_json::Value {
+    serde_json::to_value(m).unwrap_or(serde_json::Value::Null)
+}
+
+/// Print metrics as a small table.
+pub fn print_metrics(title: &str, one: &[OutputMetrics], free: &[OutputMetrics], free_err: Option<&str>) {
+    println!("{title}");
+    println!("  {:<16} {:>10} {:>10} {:>10} {:>10} {:>12}", "output", "VAF1 %", "fit1 %", "VAFsim %", "fitsim %", "RMSEsim");
+    for (i, o) in one.iter().enumerate() {
+        match free.get(i) {
+            Some(f) => println!(
+                "  {:<16} {:>10.2} {:>10.2} {:>10.2} {:>10.2} {:>12.4e}",
+                o.name, o.vaf_pct, o.fit_pct, f.vaf_pct, f.fit_pct, f.rmse
+            ),
+            None => println!("  {:<16} {:>10.2} {:>10.2} {:>10} {:>10} {:>12}", o.name, o.vaf_pct, o.fit_pct, "-", "-", "-"),
+        }
+    }
+    if let Some(e) = free_err {
+        println!("  free-run: {e}");
+    }
+    println!("  (1 = one-step prediction, eq. 19; sim = free-run simulation from the inputs, eq. 5)");
+}
 
 /// Run `mavid identify`.
-pub fn run(_args: Args, _global: Global) -> anyhow::Result<()> {
-    anyhow::bail!("`mavid identify` is not implemented yet")
+pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
+    let t0 = Instant::now();
+    let settings = settings_from(&args)?;
+    let data = load_dataset(&args.data, args.sample_time)
+        .with_context(|| format!("loading {}", args.data.display()))?;
+    let t_load = t0.elapsed().as_secs_f64();
+    let (train, held) = match (args.split, &args.validate_on) {
+        (Some(f), _) => {
+            let (a, b) = ident::split_dataset(&data, f)?;
+            (a, Some(b))
+        }
+        (None, Some(p)) => (
+            data,
+            Some(load_dataset(p, args.sample_time).with_context(|| format!("loading {}", p.display()))?),
+        ),
+        (None, None) => (data, None),
+    };
+    let inputs: Vec<&str> = args.inputs.iter().map(|s| s.as_str()).collect();
+    let outputs: Vec<&str> = args.outputs.iter().map(|s| s.as_str()).collect();
+    let model = ident::identify(&train, &inputs, &outputs, &settings)?;
+    let t_ident = t0.elapsed().as_secs_f64() - t_load;
+    let held_val = match &held {
+        Some(h) => Some(ident::validate(&model, h)?),
+        None => None,
+    };
+    if let Some(path) = &args.output {
+        std::fs::write(path, model.to_json()?).with_context(|| format!("writing {}", path.display()))?;
+    }
+    if args.json {
+        let out = json!({
+            "model_file": args.output.as_ref().map(|p| p.display().to_string()),
+            "samples": model.training.samples,
+            "rules": model.rules.len(),
+            "order": model.order,
+            "order_auto": model.order_auto,
+            "hankel_singular_values": model.rules.iter().map(|r| r.hankel_singular_values.clone()).collect::<Vec<_>>(),
+            "hankel_ranks": model.rules.iter().map(|r| r.hankel_rank).collect::<Vec<_>>(),
+            "fcm_iterations": model.training.fcm_iterations,
+            "rcond": model.training.rcond,
+            "training": {
+                "one_step": metrics_json(&model.training.one_step),
+                "free_run": metrics_json(&model.training.free_run),
+            },
+            "held_out": held_val.as_ref().map(|v| json!({
+                "samples": v.measured.nrows(),
+                "one_step": metrics_json(&v.one_step),
+                "free_run": metrics_json(&v.free_run),
+                "free_run_error": v.free_run_error,
+            })),
+            "seconds": { "load": t_load, "identify": t_ident },
+        });
+        println!("{}", serde_json::to_string_pretty(&out)?);
+        return Ok(());
+    }
+    println!(
+        "identified {} rule(s), order n = {} ({}), from {} samples of {} (s = {}, alpha = {}, beta = {}, seed {})",
+        model.rules.len(),
+        model.order,
+        if model.order_auto { "largest Hankel singular-value gap" } else { "given" },
+        model.training.samples,
+        args.data.display(),
+        settings.s,
+        settings.alpha,
+        settings.beta,
+        settings.seed
+    );
+    for (i, r) in model.rules.iter().enumerate() {
+        let sv: Vec<String> = r.hankel_singular_values.iter().take(12).map(|v| format!("{v:.4e}")).collect();
+        println!("  rule {i}: Hankel singular values {}{}", sv.join(" "), if r.hankel_singular_values.len() > 12 { " ..." } else { "" });
+    }
+    println!("  FCM iterations {:?}, normal-matrix rcond {:.2e}", model.training.fcm_iterations, model.training.rcond);
+    print_metrics("training data:", &model.training.one_step, &model.training.free_run, None);
+    if let Some(v) = &held_val {
+        print_metrics(
+            &format!("held-out data ({} samples):", v.measured.nrows()),
+            &v.one_step,
+            &v.free_run,
+            v.free_run_error.as_deref(),
+        );
+    }
+    if let Some(p) = &args.output {
+        println!("model written to {}", p.display());
+    }
+    Ok(())
 }

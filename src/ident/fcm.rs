@@ -126,8 +126,28 @@ impl Exponent {
     #[inline]
     fn inv_pow(&self, d2: f64) -> f64 {
         match self.int {
+            Some(1) => 1.0 / d2,
+            Some(2) => 1.0 / (d2 * d2),
+            Some(4) => {
+                let t = d2 * d2;
+                1.0 / (t * t)
+            }
             Some(i) => 1.0 / d2.powi(i),
             None => d2.powf(-self.e),
+        }
+    }
+    /// y^e for y = 1/d² (so the result is d^(−2e)).
+    #[inline]
+    fn pow_inv(&self, y: f64) -> f64 {
+        match self.int {
+            Some(1) => y,
+            Some(2) => y * y,
+            Some(4) => {
+                let t = y * y;
+                t * t
+            }
+            Some(i) => y.powi(i),
+            None => y.powf(self.e),
         }
     }
     /// x^(1/e).
@@ -212,6 +232,8 @@ const BLOCK: usize = 4096;
 
 struct PassOut {
     objective: f64,
+    num: Vec<f64>,
+    den: Vec<f64>,
     max_change: f64,
 }
 
@@ -269,20 +291,35 @@ pub fn fuzzy_c_means(points: &DMatrix<f64>, settings: &FcmSettings) -> Result<Fc
     let mut iterations = 0;
     let mut converged = false;
     let mut objective = f64::INFINITY;
+    // eq. 8 from U(0).
+    centres = centres_from(points, &u, eta, ex, &centres);
+    // Block-major structure-of-arrays copies for the vectorised passes.
+    let zb = to_blocks(data, n, p);
+    let mut ub = to_blocks(u.as_slice(), n, c);
     for it in 1..=settings.max_iterations {
         iterations = it;
-        // eq. 8: centres from the current memberships.
-        centres = centres_from(points, &u, eta, ex, &centres);
-        // eq. 7 and eq. 6 in one pass.
-        let pass = membership_pass(data, p, c, &centres, ex, u.as_mut_slice());
+        // eq. 7 (new memberships from the centres), eq. 6 (objective) and the sums of eq. 8
+        // for the next centres, in one pass over the data.
+        let pass = membership_pass(&zb, n, p, c, &centres, ex, &mut ub);
         objective = pass.objective;
         let done = pass.max_change < settings.tolerance || (objective - j_old).abs() < settings.tolerance;
         j_old = objective;
         if done {
+            // Keep the centres the final memberships were computed from (eq. 7 of the stored
+            // centres reproduces them exactly).
             converged = true;
             break;
         }
+        for i in 0..c {
+            let den = pass.den[i];
+            if den > 0.0 && den.is_finite() {
+                for q in 0..p {
+                    centres[(q, i)] = pass.num[i * p + q] / den;
+                }
+            }
+        }
     }
+    from_blocks(&ub, n, c, u.as_mut_slice());
     Ok(FcmResult {
         centres,
         memberships: u,
@@ -348,42 +385,161 @@ fn pow_eta(mu: f64, eta: f64, ex: Exponent) -> f64 {
     }
 }
 
-/// Membership update (eq. 7) in place, returning the objective (eq. 6) and max |ΔU| (eq. 9).
-fn membership_pass(data: &[f64], p: usize, c: usize, centres: &DMatrix<f64>, ex: Exponent, u: &mut [f64]) -> PassOut {
-    let partials: Vec<(f64, f64)> = u
+/// Point-major `x` (dim values per point, n points) to block-major structure of arrays: for
+/// each block of [`BLOCK`] points (the last may be shorter, of length len), dim runs of len.
+fn to_blocks(x: &[f64], n: usize, dim: usize) -> Vec<f64> {
+    let mut out = vec![0.0; n * dim];
+    let mut k0 = 0;
+    while k0 < n {
+        let len = BLOCK.min(n - k0);
+        let base = k0 * dim;
+        for t in 0..len {
+            for q in 0..dim {
+                out[base + q * len + t] = x[(k0 + t) * dim + q];
+            }
+        }
+        k0 += len;
+    }
+    out
+}
+
+/// Inverse of [`to_blocks`].
+fn from_blocks(b: &[f64], n: usize, dim: usize, x: &mut [f64]) {
+    let mut k0 = 0;
+    while k0 < n {
+        let len = BLOCK.min(n - k0);
+        let base = k0 * dim;
+        for t in 0..len {
+            for q in 0..dim {
+                x[(k0 + t) * dim + q] = b[base + q * len + t];
+            }
+        }
+        k0 += len;
+    }
+}
+
+/// Membership update (eq. 7) in place on block-major memberships `ub`, returning the
+/// objective (eq. 6), max |ΔU| (eq. 9) and the sums Σ μ^η z and Σ μ^η of eq. 8 for the next
+/// centres. Uses μ_i^η = μ_i · d_i^{−2} · S^{−1/e} with S = Σ_j d_j^{−2e}, so each point needs a
+/// single root, and Σ_i μ_i^η d_i² = S^{−1/e}. Loops run over points (vectorisable).
+fn membership_pass(zb: &[f64], n: usize, p: usize, c: usize, centres: &DMatrix<f64>, ex: Exponent, ub: &mut [f64]) -> PassOut {
+    let cs = centres.as_slice();
+    let partials: Vec<PassOut> = ub
         .par_chunks_mut(BLOCK * c)
-        .zip(data.par_chunks(BLOCK * p))
-        .map(|(ub, zb)| {
-            let mut obj = 0.0;
-            let mut change: f64 = 0.0;
-            let mut tmp = [0.0f64; 64];
-            let mut heap = Vec::new();
-            let buf: &mut [f64] = if c <= 64 {
-                &mut tmp[..c]
-            } else {
-                heap.resize(c, 0.0);
-                &mut heap[..]
+        .zip(zb.par_chunks(BLOCK * p))
+        .map(|(ublk, zblk)| {
+            let len = zblk.len() / p;
+            let mut out = PassOut {
+                objective: 0.0,
+                max_change: 0.0,
+                num: vec![0.0; p * c],
+                den: vec![0.0; c],
             };
-            for (uk, zk) in ub.chunks_mut(c).zip(zb.chunks(p)) {
-                obj += point_memberships_exp(centres, ex, zk, buf);
-                for (old, new) in uk.iter_mut().zip(buf.iter()) {
-                    change = change.max((new - *old).abs());
-                    *old = *new;
+            let mut invd = vec![0.0; c * len];
+            let mut w = vec![0.0; c * len];
+            let mut sum = vec![0.0; len];
+            for i in 0..c {
+                let v = &cs[i * p..(i + 1) * p];
+                let id = &mut invd[i * len..(i + 1) * len];
+                let d2: &mut [f64] = id;
+                d2.iter_mut().for_each(|x| *x = 0.0);
+                for (q, vq) in v.iter().enumerate() {
+                    let zq = &zblk[q * len..(q + 1) * len];
+                    for (d, z) in d2.iter_mut().zip(zq) {
+                        let t = z - vq;
+                        *d += t * t;
+                    }
+                }
+                let wi = &mut w[i * len..(i + 1) * len];
+                for ((wv, d), s) in wi.iter_mut().zip(d2.iter_mut()).zip(sum.iter_mut()) {
+                    let inv = 1.0 / *d;
+                    *d = inv;
+                    let x = ex.pow_inv(inv);
+                    *wv = x;
+                    *s += x;
                 }
             }
-            (obj, change)
+            // S^(1/e) and the degenerate points (on a centre, or under/overflow).
+            let mut bad = false;
+            for s in sum.iter_mut() {
+                if !(s.is_finite() && *s > 0.0) {
+                    bad = true;
+                }
+            }
+            let mut rinv = vec![0.0; len];
+            for (r, s) in rinv.iter_mut().zip(&sum) {
+                *r = 1.0 / ex.root(*s);
+            }
+            out.objective = rinv.iter().sum();
+            for i in 0..c {
+                let wi = &mut w[i * len..(i + 1) * len];
+                let id = &invd[i * len..(i + 1) * len];
+                let ui = &mut ublk[i * len..(i + 1) * len];
+                let mut den = 0.0;
+                let mut change: f64 = 0.0;
+                for t in 0..len {
+                    let mu = wi[t] / sum[t];
+                    change = change.max((mu - ui[t]).abs());
+                    ui[t] = mu;
+                    let me = mu * id[t] * rinv[t];
+                    wi[t] = me;
+                    den += me;
+                }
+                out.den[i] = den;
+                out.max_change = out.max_change.max(change);
+                for q in 0..p {
+                    let zq = &zblk[q * len..(q + 1) * len];
+                    out.num[i * p + q] = wi.iter().zip(zq).map(|(a, b)| a * b).sum();
+                }
+            }
+            if bad || !out.objective.is_finite() {
+                // Redo the block carefully, point by point.
+                out = PassOut {
+                    objective: 0.0,
+                    max_change: 0.0,
+                    num: vec![0.0; p * c],
+                    den: vec![0.0; c],
+                };
+                let mut z = vec![0.0; p];
+                let mut mu = vec![0.0; c];
+                for t in 0..len {
+                    for q in 0..p {
+                        z[q] = zblk[q * len + t];
+                    }
+                    out.objective += point_memberships_exp(centres, ex, &z, &mut mu);
+                    for i in 0..c {
+                        let prev = ublk[i * len + t];
+                        out.max_change = out.max_change.max((mu[i] - prev).abs());
+                        ublk[i * len + t] = mu[i];
+                        let me = pow_eta(mu[i], 1.0 + 1.0 / ex.e, ex);
+                        out.den[i] += me;
+                        for q in 0..p {
+                            out.num[i * p + q] += me * z[q];
+                        }
+                    }
+                }
+            }
+            out
         })
         .collect();
-    let mut objective = 0.0;
-    let mut max_change: f64 = 0.0;
-    for (o, ch) in partials {
-        objective += o;
-        max_change = max_change.max(ch);
+    let _ = n;
+    let mut total = PassOut {
+        objective: 0.0,
+        max_change: 0.0,
+        num: vec![0.0; p * c],
+        den: vec![0.0; c],
+    };
+    for part in partials {
+        total.objective += part.objective;
+        total.max_change = total.max_change.max(part.max_change);
+        for (a, b) in total.num.iter_mut().zip(&part.num) {
+            *a += b;
+        }
+        for (a, b) in total.den.iter_mut().zip(&part.den) {
+            *a += b;
+        }
     }
-    PassOut {
-        objective,
-        max_change,
-    }
+    total
 }
 
 /// Seeded k-means++ choice of c initial centres (columns of a p × c matrix).
@@ -394,9 +550,16 @@ fn kmeanspp(points: &DMatrix<f64>, c: usize, seed: u64) -> DMatrix<f64> {
     let mut centres = DMatrix::<f64>::zeros(p, c);
     let first = (rng.next_u64() % n as u64) as usize;
     centres.set_column(0, &points.column(first));
-    let mut d2: Vec<f64> = (0..n)
-        .map(|k| (points.column(k) - centres.column(0)).norm_squared())
-        .collect();
+    let data = points.as_slice();
+    let dist = |k: usize, v: &[f64]| -> f64 {
+        data[k * p..(k + 1) * p]
+            .iter()
+            .zip(v)
+            .map(|(a, b)| (a - b) * (a - b))
+            .sum()
+    };
+    let c0: Vec<f64> = centres.column(0).iter().copied().collect();
+    let mut d2: Vec<f64> = (0..n).map(|k| dist(k, &c0)).collect();
     for i in 1..c {
         let total: f64 = d2.iter().sum();
         let pick = if total > 0.0 {
@@ -415,8 +578,9 @@ fn kmeanspp(points: &DMatrix<f64>, c: usize, seed: u64) -> DMatrix<f64> {
             (rng.next_u64() % n as u64) as usize
         };
         centres.set_column(i, &points.column(pick));
+        let ci: Vec<f64> = centres.column(i).iter().copied().collect();
         for (k, d) in d2.iter_mut().enumerate() {
-            let nd = (points.column(k) - centres.column(i)).norm_squared();
+            let nd = dist(k, &ci);
             if nd < *d {
                 *d = nd;
             }

@@ -29,6 +29,8 @@ pub const RCOND_LIMIT: f64 = 1e-13;
 pub const RCOND_REFINE: f64 = 1e-7;
 
 const CHUNK: usize = 256;
+/// Width of the column tiles of the triangular products.
+const TILE: usize = 8;
 
 /// Relative eigenvalue threshold of the minimum-norm solution.
 pub const PINV_EIG_TOL: f64 = 1e-12;
@@ -143,21 +145,25 @@ pub fn observer_markov_parameters(
     let blocks = block_ranges(s, n);
 
     // Pass 1: normal matrix (upper blocks) and right-hand side.
-    let partials: Vec<(DMatrix<f64>, DMatrix<f64>)> = blocks
+    let partials: Vec<Acc> = blocks
         .par_iter()
         .map(|&(k0, k1)| ctx.accumulate(k0, k1))
         .collect();
-    let mut g = DMatrix::<f64>::zeros(rl, rl);
-    let mut b = DMatrix::<f64>::zeros(rl, m);
-    for (gp, bp) in partials {
-        g += gp;
-        b += bp;
-    }
-    for j in 0..rl {
-        for i in (j + 1)..rl {
-            g[(i, j)] = g[(j, i)];
+    let mut parts = partials.into_iter();
+    let Some(mut total) = parts.next() else {
+        return Err(IdentError::TooFewSamples {
+            what: "OKID".into(),
+            needed,
+            got: n,
+        });
+    };
+    for p in parts {
+        for (a, b) in total.tiles.iter_mut().zip(&p.tiles) {
+            *a += b;
         }
+        total.b += &p.b;
     }
+    let (g, b) = ctx.assemble(&total);
     if solver == LeastSquares::MinimumNorm {
         return minimum_norm(ctx, &blocks, g, &b, rows);
     }
@@ -344,33 +350,141 @@ impl Ctx<'_> {
         }
     }
 
-    fn accumulate(&self, k0: usize, k1: usize) -> (DMatrix<f64>, DMatrix<f64>) {
+    /// The column tiles [t0, t1) of the regressor index used for the triangular products.
+    fn tiles(&self) -> Vec<(usize, usize)> {
+        let mut out = Vec::new();
+        let mut t0 = 0;
+        while t0 < self.l {
+            let t1 = (t0 + TILE).min(self.l);
+            out.push((t0, t1));
+            t0 = t1;
+        }
+        out
+    }
+
+    /// The rule pairs (a, b), a ≤ b, in the order of the accumulators.
+    fn pairs(&self) -> Vec<(usize, usize)> {
+        let mut out = Vec::new();
+        for a in 0..self.rules {
+            for b in a..self.rules {
+                out.push((a, b));
+            }
+        }
+        out
+    }
+
+    /// Accumulate, over rows [k0, k1), the distinct entries of the normal matrix and the
+    /// right-hand side. Every block G_ab = Σ γ_a γ_b φ'φ'ᵀ is symmetric, so for each pair
+    /// (a ≤ b) only its upper triangle is needed; it is computed tile by tile as
+    /// Φᵀ[0..t1, :] · (γ_aγ_b ∘ Φ)[:, t0..t1] with one matrix product per tile for all pairs.
+    fn accumulate(&self, k0: usize, k1: usize) -> Acc {
         let (l, rules) = (self.l, self.rules);
-        let rl = rules * l;
         let m = self.y.ncols();
-        let mut g = DMatrix::<f64>::zeros(rl, rl);
-        let mut b = DMatrix::<f64>::zeros(rl, m);
-        let mut xbuf = vec![0.0; rl * CHUNK];
+        let pairs = self.pairs();
+        let np = pairs.len();
+        let tiles = self.tiles();
+        let mut acc = Acc {
+            tiles: tiles
+                .iter()
+                .map(|&(t0, t1)| DMatrix::zeros(t1, np * (t1 - t0)))
+                .collect(),
+            b: DMatrix::zeros(l, rules * m),
+        };
+        // φ'ᵀ per sample: L × kc (column t = φ'_{k+t}).
+        let mut phit = vec![0.0; l * CHUNK];
+        // Weighted copies γ_aγ_b φ', one row of np·L per sample, tile-major within the row.
+        let mut yw = vec![0.0; CHUNK * np * l];
+        // γ_a ∘ y: kc × (R·m).
+        let mut gy = vec![0.0; CHUNK * rules * m];
+        let mut gp = vec![0.0; np];
+        let (r, q, s) = (self.r, self.q, self.s);
         let mut k = k0;
         while k < k1 {
             let kc = CHUNK.min(k1 - k);
-            self.fill(k, kc, &mut xbuf[..rl * kc]);
-            let x = DMatrixView::from_slice(&xbuf[..rl * kc], rl, kc);
-            let xt = DMatrixView::from_slice_with_strides(&xbuf[..rl * kc], kc, rl, rl, 1);
-            for a in 0..rules {
-                let width = (rules - a) * l;
+            for t in 0..kc {
+                let kk = k + t;
+                let col = &mut phit[t * l..(t + 1) * l];
+                col[..r].copy_from_slice(&self.w[kk * q..kk * q + r]);
+                col[r..].copy_from_slice(&self.w[(kk - s) * q..kk * q]);
+                for (pi, &(a, b)) in pairs.iter().enumerate() {
+                    gp[pi] = self.gamma[(a, kk)] * self.gamma[(b, kk)];
+                }
+                let row = &mut yw[t * np * l..(t + 1) * np * l];
+                for &(t0, t1) in &tiles {
+                    let tw = t1 - t0;
+                    let src = &col[t0..t1];
+                    for (pi, g) in gp.iter().enumerate() {
+                        let base = np * t0 + pi * tw;
+                        for (d, v) in row[base..base + tw].iter_mut().zip(src) {
+                            *d = g * v;
+                        }
+                    }
+                }
+                for a in 0..rules {
+                    let ga = self.gamma[(a, kk)];
+                    for o in 0..m {
+                        gy[(a * m + o) * kc + t] = ga * self.y[(kk, o)];
+                    }
+                }
+            }
+            let phit_v = DMatrixView::from_slice(&phit[..l * kc], l, kc);
+            // kc × (np·L) view of the sample-major buffer.
+            let yw_v = DMatrixView::from_slice_with_strides(&yw[..kc * np * l], kc, np * l, np * l, 1);
+            for (ti, &(t0, t1)) in tiles.iter().enumerate() {
+                let tw = t1 - t0;
                 gemm_acc(
-                    &mut g.view_mut((a * l, a * l), (l, width)),
+                    &mut acc.tiles[ti],
                     1.0,
-                    &x.view((a * l, 0), (l, kc)),
-                    &xt.view((0, a * l), (kc, width)),
+                    &phit_v.view((0, 0), (t1, kc)),
+                    &yw_v.view((0, np * t0), (kc, np * tw)),
                 );
             }
-            gemm_acc(&mut b.view_mut((0, 0), (rl, m)), 1.0, &x, &self.y.view((k, 0), (kc, m)));
+            let gy_v = DMatrixView::from_slice(&gy[..kc * rules * m], kc, rules * m);
+            gemm_acc(&mut acc.b, 1.0, &phit_v, &gy_v);
             k += kc;
         }
-        (g, b)
+        acc
     }
+
+    /// The full symmetric normal matrix (R·L × R·L) and right-hand side (R·L × m) from the
+    /// summed accumulators.
+    fn assemble(&self, acc: &Acc) -> (DMatrix<f64>, DMatrix<f64>) {
+        let (l, rules) = (self.l, self.rules);
+        let m = self.y.ncols();
+        let rl = rules * l;
+        let pairs = self.pairs();
+        let mut g = DMatrix::zeros(rl, rl);
+        for (ti, (t0, t1)) in self.tiles().into_iter().enumerate() {
+            let tw = t1 - t0;
+            let tile = &acc.tiles[ti];
+            for (pi, &(a, b)) in pairs.iter().enumerate() {
+                for jj in t0..t1 {
+                    for j in 0..=jj {
+                        let v = tile[(j, pi * tw + (jj - t0))];
+                        g[(a * l + j, b * l + jj)] = v;
+                        g[(a * l + jj, b * l + j)] = v;
+                        g[(b * l + j, a * l + jj)] = v;
+                        g[(b * l + jj, a * l + j)] = v;
+                    }
+                }
+            }
+        }
+        let mut bm = DMatrix::zeros(rl, m);
+        for a in 0..rules {
+            for o in 0..m {
+                for j in 0..l {
+                    bm[(a * l + j, o)] = acc.b[(j, a * m + o)];
+                }
+            }
+        }
+        (g, bm)
+    }
+}
+
+/// Partial sums of the normal equations over a block of samples (see [`Ctx::accumulate`]).
+struct Acc {
+    tiles: Vec<DMatrix<f64>>,
+    b: DMatrix<f64>,
 }
 
 /// Second pass: Ψᵀ(y − ΨΘᵀ) (R·L × m) and the residual sum of squares.
@@ -424,7 +538,7 @@ fn gemm_acc<S1, S2, S3>(
 {
     let (m, k) = a.shape();
     let n = b.ncols();
-    if m > 5 && n > 5 && k > 5 {
+    if (m > 5 && n > 5 && k > 5) || (a.strides().0 == 1 && b.strides().0 == 1 && c.strides().0 == 1) {
         c.gemm(alpha, a, b, 1.0);
         return;
     }
