@@ -187,6 +187,14 @@ pub fn print_metrics(title: &str, one: &[OutputMetrics], free: &[OutputMetrics],
     println!("  (1 = one-step prediction, eq. 19; sim = free-run simulation from the inputs, eq. 5)");
 }
 
+/// Peak resident set size of this process (VmHWM from /proc/self/status), Linux only.
+pub fn peak_rss_bytes() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
 /// Run `mavid identify`.
 pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
     let t0 = Instant::now();
@@ -238,6 +246,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
                 "free_run_error": v.free_run_error,
             })),
             "seconds": { "load": t_load, "identify": t_ident },
+            "peak_rss_bytes": peak_rss_bytes(),
         });
         println!("{}", serde_json::to_string_pretty(&out)?);
         return Ok(());

@@ -385,6 +385,24 @@ fn pow_eta(mu: f64, eta: f64, ex: Exponent) -> f64 {
     }
 }
 
+/// Dot product with four accumulators.
+#[inline]
+fn dot4(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 4];
+    let mut ca = a.chunks_exact(4);
+    let mut cb = b.chunks_exact(4);
+    for (x, y) in (&mut ca).zip(&mut cb) {
+        for j in 0..4 {
+            acc[j] += x[j] * y[j];
+        }
+    }
+    let mut tail = 0.0;
+    for (x, y) in ca.remainder().iter().zip(cb.remainder()) {
+        tail += x * y;
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+}
+
 /// Point-major `x` (dim values per point, n points) to block-major structure of arrays: for
 /// each block of [`BLOCK`] points (the last may be shorter, of length len), dim runs of len.
 fn to_blocks(x: &[f64], n: usize, dim: usize) -> Vec<f64> {
@@ -470,26 +488,43 @@ fn membership_pass(zb: &[f64], n: usize, p: usize, c: usize, centres: &DMatrix<f
             for (r, s) in rinv.iter_mut().zip(&sum) {
                 *r = 1.0 / ex.root(*s);
             }
-            out.objective = rinv.iter().sum();
+            out.objective = dot4(&rinv, &vec![1.0; len]);
             for i in 0..c {
                 let wi = &mut w[i * len..(i + 1) * len];
                 let id = &invd[i * len..(i + 1) * len];
                 let ui = &mut ublk[i * len..(i + 1) * len];
-                let mut den = 0.0;
-                let mut change: f64 = 0.0;
-                for t in 0..len {
+                // Four independent accumulators (the reductions are latency-bound otherwise).
+                let mut den4 = [0.0f64; 4];
+                let mut ch4 = [0.0f64; 4];
+                let mut t = 0;
+                while t + 4 <= len {
+                    for j in 0..4 {
+                        let tt = t + j;
+                        let mu = wi[tt] / sum[tt];
+                        ch4[j] = ch4[j].max((mu - ui[tt]).abs());
+                        ui[tt] = mu;
+                        let me = mu * id[tt] * rinv[tt];
+                        wi[tt] = me;
+                        den4[j] += me;
+                    }
+                    t += 4;
+                }
+                while t < len {
                     let mu = wi[t] / sum[t];
-                    change = change.max((mu - ui[t]).abs());
+                    ch4[0] = ch4[0].max((mu - ui[t]).abs());
                     ui[t] = mu;
                     let me = mu * id[t] * rinv[t];
                     wi[t] = me;
-                    den += me;
+                    den4[0] += me;
+                    t += 1;
                 }
+                let den = (den4[0] + den4[1]) + (den4[2] + den4[3]);
+                let change = ch4[0].max(ch4[1]).max(ch4[2].max(ch4[3]));
                 out.den[i] = den;
                 out.max_change = out.max_change.max(change);
                 for q in 0..p {
                     let zq = &zblk[q * len..(q + 1) * len];
-                    out.num[i * p + q] = wi.iter().zip(zq).map(|(a, b)| a * b).sum();
+                    out.num[i * p + q] = dot4(wi, zq);
                 }
             }
             if bad || !out.objective.is_finite() {

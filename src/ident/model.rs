@@ -309,26 +309,45 @@ impl FuzzyModel {
         let (n, r, m, s) = (io.u.nrows(), self.r(), self.m(), self.s());
         let gamma = self.activations(io)?;
         let l = super::okid::regressor_len(r, m, s);
+        let rules = self.rules.len();
+        // All rules' θ stacked: (R·m) × L, so a chunk of regressors is one matrix product.
+        let mut theta = DMatrix::zeros(rules * m, l);
+        for (i, rule) in self.rules.iter().enumerate() {
+            theta.view_mut((i * m, 0), (m, l)).copy_from(&rule.observer_markov);
+        }
         let mut out = DMatrix::from_element(n, m, f64::NAN);
-        let mut phi = DVector::zeros(l);
-        for k in s..n {
-            for i in 0..r {
-                phi[i] = io.u[(k, i)];
-            }
-            for lag in 1..=s {
-                let base = r + (lag - 1) * (r + m);
+        const CH: usize = 512;
+        let mut phi = DMatrix::zeros(l, CH);
+        let mut k0 = s;
+        while k0 < n {
+            let kc = CH.min(n - k0);
+            for t in 0..kc {
+                let k = k0 + t;
+                let mut col = phi.column_mut(t);
                 for i in 0..r {
-                    phi[base + i] = io.u[(k - lag, i)];
+                    col[i] = io.u[(k, i)];
                 }
-                for i in 0..m {
-                    phi[base + r + i] = io.y[(k - lag, i)];
+                for lag in 1..=s {
+                    let base = r + (lag - 1) * (r + m);
+                    for i in 0..r {
+                        col[base + i] = io.u[(k - lag, i)];
+                    }
+                    for i in 0..m {
+                        col[base + r + i] = io.y[(k - lag, i)];
+                    }
                 }
             }
-            let mut yk = DVector::zeros(m);
-            for (i, rule) in self.rules.iter().enumerate() {
-                yk.gemv(gamma[(i, k)], &rule.observer_markov, &phi, 1.0);
+            let local = &theta * phi.columns(0, kc); // (R·m) × kc
+            for t in 0..kc {
+                for o in 0..m {
+                    let mut v = 0.0;
+                    for i in 0..rules {
+                        v += gamma[(i, k0 + t)] * local[(i * m + o, t)];
+                    }
+                    out[(k0 + t, o)] = v;
+                }
             }
-            out.row_mut(k).copy_from(&yk.transpose());
+            k0 += kc;
         }
         Ok(out)
     }
@@ -365,6 +384,9 @@ impl FuzzyModel {
         let mut out = DMatrix::zeros(n, m);
         let mut local: Vec<DVector<f64>> = vec![DVector::zeros(m); rules];
         let mut uk = DVector::zeros(r);
+        let mut next = DVector::zeros(self.order);
+        let mut pre = DVector::zeros(m);
+        let mut yk = DVector::zeros(m);
         for k in 0..n {
             for i in 0..r {
                 uk[i] = u[(k, i)];
@@ -372,22 +394,21 @@ impl FuzzyModel {
             for (i, rule) in self.rules.iter().enumerate() {
                 let x = if shared { &states[0] } else { &states[i] };
                 let ss = &rule.state_space;
-                let mut yi = &ss.c * x;
+                let yi = &mut local[i];
+                yi.gemv(1.0, &ss.c, x, 0.0);
                 yi.gemv(1.0, &ss.d, &uk, 1.0);
-                local[i] = yi;
             }
-            let blend = |g: &[f64], local: &[DVector<f64>]| {
-                let mut y = DVector::zeros(m);
+            let blend = |g: &[f64], local: &[DVector<f64>], y: &mut DVector<f64>| {
+                y.fill(0.0);
                 for (gi, yi) in g.iter().zip(local) {
                     y.axpy(*gi, yi, 1.0);
                 }
-                y
             };
             // Output with the previous activations, then the activations of this step from it.
-            let pre = blend(&gamma, &local);
+            blend(&gamma, &local, &mut pre);
             fill_z(&src, &uk, &pre, &mut z);
             ev.activations(&z, &mut gamma);
-            let yk = blend(&gamma, &local);
+            blend(&gamma, &local, &mut yk);
             if yk.iter().any(|v| !v.is_finite()) {
                 return Err(IdentError::NonFinite {
                     channel: "free-run simulation (the model diverged; try a lower order or check stability)".into(),
@@ -397,19 +418,19 @@ impl FuzzyModel {
             }
             out.row_mut(k).copy_from(&yk.transpose());
             if shared {
-                let mut next = DVector::zeros(self.order);
+                next.fill(0.0);
                 for (gi, rule) in gamma.iter().zip(&self.rules) {
                     let ss = &rule.state_space;
                     next.gemv(*gi, &ss.a, &states[0], 1.0);
                     next.gemv(*gi, &ss.b, &uk, 1.0);
                 }
-                states[0] = next;
+                std::mem::swap(&mut states[0], &mut next);
             } else {
                 for (x, rule) in states.iter_mut().zip(&self.rules) {
                     let ss = &rule.state_space;
-                    let mut next = &ss.a * &*x;
+                    next.gemv(1.0, &ss.a, x, 0.0);
                     next.gemv(1.0, &ss.b, &uk, 1.0);
-                    *x = next;
+                    std::mem::swap(x, &mut next);
                 }
             }
         }

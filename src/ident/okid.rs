@@ -164,8 +164,9 @@ pub fn observer_markov_parameters(
         total.b += &p.b;
     }
     let (g, b) = ctx.assemble(&total);
+    let yy: f64 = (s..n).map(|k| y.row(k).norm_squared()).sum();
     if solver == LeastSquares::MinimumNorm {
-        return minimum_norm(ctx, &blocks, g, &b, rows);
+        return minimum_norm(ctx, &blocks, g, &b, rows, yy);
     }
     // Equilibrate.
     let mut dscale = DVector::<f64>::zeros(rl);
@@ -232,7 +233,13 @@ pub fn observer_markov_parameters(
         theta_t += solve(&corr);
         refined = true;
     }
-    let (_, ssr) = residual_pass(&ctx, &blocks, &theta_t);
+    let ssr = if refined {
+        residual_pass(&ctx, &blocks, &theta_t).1
+    } else {
+        // At the least-squares solution Σ‖y − Θψ‖² = Σ‖y‖² − tr(Θ B); cheap, and accurate to
+        // far more digits than the diagnostic needs.
+        (yy - theta_t.component_mul(&b).sum()).max(0.0)
+    };
     let residual_rms = (ssr / (rows * m) as f64).sqrt();
     Ok(OkidResult {
         theta: to_paper_order(&ctx, &theta_t),
@@ -244,7 +251,7 @@ pub fn observer_markov_parameters(
     })
 }
 
-fn minimum_norm(ctx: Ctx<'_>, blocks: &[(usize, usize)], g: DMatrix<f64>, b: &DMatrix<f64>, rows: usize) -> Result<OkidResult> {
+fn minimum_norm(ctx: Ctx<'_>, blocks: &[(usize, usize)], g: DMatrix<f64>, b: &DMatrix<f64>, rows: usize, yy: f64) -> Result<OkidResult> {
     let rl = g.nrows();
     let m = b.ncols();
     let eig = nalgebra::SymmetricEigen::new(g);
@@ -274,6 +281,7 @@ fn minimum_norm(ctx: Ctx<'_>, blocks: &[(usize, usize)], g: DMatrix<f64>, b: &DM
     }
     let theta_t = &eig.eigenvectors * scaled;
     let (_, ssr) = residual_pass(&ctx, blocks, &theta_t);
+    let _ = yy;
     Ok(OkidResult {
         theta: to_paper_order(&ctx, &theta_t),
         rows,
