@@ -19,6 +19,7 @@
 //! and the predictions themselves).
 
 pub mod antecedent;
+pub mod auto;
 pub mod era;
 pub mod error;
 pub mod fcm;

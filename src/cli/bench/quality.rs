@@ -1,12 +1,261 @@
-//! `mavid bench quality`.
+//! `mavid bench quality`: free-run model quality against published numbers — the DaISy MIMO
+//! sets (protocol of ../shared/data/README.md) and the Narendra benchmark in free run.
+//!
+//! DaISy protocol: each channel's mean (whole file) removed, identification on the first part,
+//! simulation **from the inputs alone** (from the start of the file, so the validation part
+//! begins in the state the earlier inputs produced), error % = 100·(1/m)·Σ_i ‖y_i − ŷ_i‖/‖y_i‖
+//! on the validation part. Two figures: `auto` picks the structure on a time-ordered hold-out
+//! inside the identification part (the validation part is never looked at); `oracle` is the
+//! best grid point scored on the validation part, like the published table (minimised over
+//! block rows and order).
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use nalgebra::DMatrix;
+use rayon::prelude::*;
+use serde::Serialize;
+use serde_json::json;
 
 use crate::cli::Global;
+use crate::data::Dataset;
+use crate::ident::{self, auto, AntecedentStructure, IoData};
 
 /// Flags of `mavid bench quality`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Folder with the DaISy CSV files (default: $MAVID_SHARED_DATA/daisy or ../shared/data/daisy).
+    #[arg(long)]
+    pub daisy: Option<PathBuf>,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// A DaISy set and its published errors (Favoreel et al. 1998, Table 4).
+struct DaisySet {
+    file: &'static str,
+    inputs: usize,
+    outputs: usize,
+    ident: usize,
+    cva: f64,
+    n4sid: f64,
+    moesp: f64,
+}
+
+const SETS: [DaisySet; 3] = [
+    DaisySet { file: "cd_player_arm.csv", inputs: 2, outputs: 2, ident: 1500, cva: 19.68, n4sid: 23.57, moesp: 18.00 },
+    DaisySet { file: "evaporator.csv", inputs: 3, outputs: 3, ident: 5000, cva: 43.03, n4sid: 42.92, moesp: 37.42 },
+    DaisySet { file: "dryer2.csv", inputs: 3, outputs: 3, ident: 600, cva: 49.23, n4sid: 49.47, moesp: 50.38 },
+];
+
+/// One DaISy result row.
+#[derive(Debug, Clone, Serialize)]
+pub struct DaisyRow {
+    /// File name.
+    pub set: String,
+    /// Our validation error with the structure chosen on the identification part, percent.
+    pub auto_error_pct: f64,
+    /// The structure chosen: rules, s, alpha = beta, order, blending.
+    pub auto_structure: String,
+    /// Our best validation error over the grid (the published protocol), percent.
+    pub oracle_error_pct: f64,
+    /// The grid point of the oracle figure.
+    pub oracle_structure: String,
+    /// Published CVA / N4SID / MOESP errors, percent.
+    pub published: [f64; 3],
+    /// Best published error, percent.
+    pub best_published_pct: f64,
+    /// Candidates tried.
+    pub trials: usize,
+}
+
+fn daisy_dir(given: Option<&PathBuf>) -> Option<PathBuf> {
+    let mut c: Vec<PathBuf> = Vec::new();
+    if let Some(g) = given {
+        c.push(g.clone());
+    }
+    if let Ok(s) = std::env::var("MAVID_SHARED_DATA") {
+        c.push(PathBuf::from(s).join("daisy"));
+    }
+    c.push(PathBuf::from("../shared/data/daisy"));
+    c.push(PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/daisy")));
+    c.into_iter().find(|p| p.join("dryer2.csv").is_file())
+}
+
+/// Remove each channel's mean over the whole dataset.
+pub fn remove_means(d: &mut Dataset) {
+    for mut col in d.values.column_iter_mut() {
+        let m = col.mean();
+        col.add_scalar_mut(-m);
+    }
+}
+
+fn describe(t: &auto::Trial) -> String {
+    format!(
+        "{} rule(s), s {}, alpha=beta {}, n {}, {}",
+        t.rules,
+        t.s,
+        t.hankel,
+        t.order,
+        match t.simulation {
+            ident::SimulationMode::SharedState => "shared-state",
+            ident::SimulationMode::ParallelStates => "parallel-states",
+        }
+    )
+}
+
+/// Run the DaISy protocol on one set.
+fn daisy_row(dir: &std::path::Path, set: &DaisySet) -> anyhow::Result<DaisyRow> {
+    let path = dir.join(set.file);
+    let mut data = crate::data::csv::read_csv(&path, Some(1.0)).with_context(|| format!("reading {}", path.display()))?;
+    if let Some(k) = data.index_of("k") {
+        data.channels.remove(k);
+        data.values = data.values.clone().remove_column(k);
+    }
+    remove_means(&mut data);
+    let inputs: Vec<String> = (1..=set.inputs).map(|i| format!("u{i}")).collect();
+    let outputs: Vec<String> = (1..=set.outputs).map(|i| format!("y{i}")).collect();
+    let iu: Vec<&str> = inputs.iter().map(|s| s.as_str()).collect();
+    let iy: Vec<&str> = outputs.iter().map(|s| s.as_str()).collect();
+    let ident_part = Dataset {
+        values: data.values.rows(0, set.ident).into_owned(),
+        provenance: format!("{} identification part", set.file),
+        ..data.clone()
+    };
+    let full_io = IoData { u: ident::select_columns(&data, &iu, "inputs")?, y: ident::select_columns(&data, &iy, "outputs")? };
+    let settings = auto::AutoSettings::default();
+    let (model, trials) = auto::auto_identify(&ident_part, &iu, &iy, &settings)?;
+    let auto_err = auto::free_run_error_from(&model, &full_io, set.ident)?;
+    let best_auto = trials.iter().find(|t| t.holdout_error_pct.is_some()).cloned();
+    // Oracle: every grid point identified on the whole identification part, scored on validation.
+    let oracle: Vec<(f64, auto::Trial)> = trials
+        .par_iter()
+        .filter_map(|t| {
+            let s = auto::candidate_settings(&settings.base, t);
+            let m = ident::identify(&ident_part, &iu, &iy, &s).ok()?;
+            let e = auto::free_run_error_from(&m, &full_io, set.ident).ok()?;
+            e.is_finite().then(|| (e, t.clone()))
+        })
+        .collect();
+    let (oe, ot) = oracle
+        .iter()
+        .min_by(|a, b| a.0.total_cmp(&b.0))
+        .cloned()
+        .context("no grid point could be validated")?;
+    let published = [set.cva, set.n4sid, set.moesp];
+    Ok(DaisyRow {
+        set: set.file.trim_end_matches(".csv").to_string(),
+        auto_error_pct: auto_err,
+        auto_structure: best_auto.as_ref().map(describe).unwrap_or_default(),
+        oracle_error_pct: oe,
+        oracle_structure: describe(&ot),
+        published,
+        best_published_pct: published.iter().copied().fold(f64::INFINITY, f64::min),
+        trials: trials.len(),
+    })
+}
+
+/// Narendra in free run: the paper's settings, and automatic structure selection (2–3 rules),
+/// checked on a fresh input sequence (sine/cosine of period 17 instead of 25, 200 samples).
+fn narendra_rows() -> anyhow::Result<serde_json::Value> {
+    use super::narendra;
+    let train = narendra::dataset(100);
+    let fresh = narendra::dataset_with(
+        200,
+        |k| {
+            let a = 2.0 * std::f64::consts::PI * k as f64 / 17.0;
+            (a.sin(), a.cos())
+        },
+        "Narendra, period 17",
+    );
+    let io = ["u1", "u2"];
+    let oo = ["y1", "y2"];
+    let paper = narendra::identify_clamped(&train, &narendra::paper_settings(AntecedentStructure::PerVariable, 0))?;
+    let mut base = narendra::paper_settings(AntecedentStructure::PerVariable, 0);
+    base.order = None;
+    let a = auto::AutoSettings {
+        rules: vec![2, 3],
+        s: vec![1, 2, 3],
+        hankel: vec![5],
+        orders: (1..=4).collect(),
+        base,
+        ..Default::default()
+    };
+    let (model, trials) = auto::auto_identify(&train, &io, &oo, &a)?;
+    let vaf = |m: &ident::FuzzyModel, d: &Dataset| -> (Vec<f64>, Vec<f64>) {
+        match ident::validate(m, d) {
+            Ok(v) => (
+                v.one_step.iter().map(|x| x.vaf_pct).collect(),
+                v.free_run.iter().map(|x| x.vaf_pct).collect(),
+            ),
+            Err(_) => (vec![f64::NAN; 2], vec![f64::NAN; 2]),
+        }
+    };
+    let (p1, pf) = vaf(&paper, &train);
+    let (p1x, pfx) = vaf(&paper, &fresh);
+    let (a1, af) = vaf(&model, &train);
+    let (a1x, afx) = vaf(&model, &fresh);
+    Ok(json!({
+        "paper_settings": {"train_one_step_vaf_pct": p1, "train_free_run_vaf_pct": pf, "fresh_one_step_vaf_pct": p1x, "fresh_free_run_vaf_pct": pfx},
+        "auto": {"structure": trials.first().map(describe), "train_one_step_vaf_pct": a1, "train_free_run_vaf_pct": af, "fresh_one_step_vaf_pct": a1x, "fresh_free_run_vaf_pct": afx},
+        "target_free_run_vaf_pct": [91.02, 71.28],
+    }))
+}
 
 /// Run `mavid bench quality`.
-pub fn run(_args: Args, _global: Global) -> anyhow::Result<()> {
-    anyhow::bail!("`mavid bench quality` is not implemented yet")
+pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
+    let narendra = narendra_rows()?;
+    let daisy: Option<Vec<DaisyRow>> = match daisy_dir(args.daisy.as_ref()) {
+        Some(dir) => Some(SETS.iter().map(|s| daisy_row(&dir, s)).collect::<anyhow::Result<Vec<_>>>()?),
+        None => None,
+    };
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&json!({
+                "narendra": narendra,
+                "daisy": daisy,
+                "daisy_skipped": daisy.is_none(),
+                "simulator": null,
+            }))?
+        );
+        return Ok(());
+    }
+    println!("Narendra (paper §3.1), VAF % [y1, y2]; target free-run >= [91.02, 71.28]");
+    let f = |v: &serde_json::Value| -> String {
+        v.as_array()
+            .map(|a| a.iter().map(|x| x.as_f64().map_or("nan".into(), |x| format!("{x:.2}"))).collect::<Vec<_>>().join(", "))
+            .unwrap_or_default()
+    };
+    for (name, key) in [("paper settings", "paper_settings"), ("auto structure", "auto")] {
+        let r = &narendra[key];
+        println!(
+            "  {name:<16} train one-step [{}] free-run [{}] | fresh input (period 17) one-step [{}] free-run [{}]",
+            f(&r["train_one_step_vaf_pct"]),
+            f(&r["train_free_run_vaf_pct"]),
+            f(&r["fresh_one_step_vaf_pct"]),
+            f(&r["fresh_free_run_vaf_pct"])
+        );
+    }
+    if let Some(s) = narendra["auto"]["structure"].as_str() {
+        println!("  auto chose: {s}");
+    }
+    match &daisy {
+        None => println!("DaISy: skipped (no ../shared/data/daisy; set MAVID_SHARED_DATA or --daisy)"),
+        Some(rows) => {
+            println!("DaISy free-run relative error % on the validation part (lower is better)");
+            println!("  {:<14} {:>8} {:>8} {:>8} {:>8} {:>8}  structure (auto | oracle)", "set", "auto", "oracle", "CVA", "N4SID", "MOESP");
+            for r in rows {
+                println!(
+                    "  {:<14} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2}  {} | {}",
+                    r.set, r.auto_error_pct, r.oracle_error_pct, r.published[0], r.published[1], r.published[2], r.auto_structure, r.oracle_structure
+                );
+            }
+            println!("  auto: structure chosen on the last 25 % of the identification part; oracle: best grid point on the validation part (as the published table).");
+        }
+    }
+    println!("Bundled simulator: not measured by this command yet.");
+    let _ = DMatrix::<f64>::zeros(0, 0);
+    Ok(())
 }
