@@ -433,9 +433,19 @@ impl Sim {
     }
 
     fn process(&mut self, bytes: &[u8], from: SocketAddr) {
-        let msgs = self.codec.decode(bytes);
-        if !msgs.is_empty() && !self.peers.contains(&from) && self.peers.len() < 8 {
+        let mut unknown = Vec::new();
+        let msgs = self.codec.decode(bytes, &mut unknown);
+        if (!msgs.is_empty() || !unknown.is_empty())
+            && !self.peers.contains(&from)
+            && self.peers.len() < 8
+        {
             self.peers.push(from);
+        }
+        for u in unknown {
+            if let Some(ack) = self.stack.unknown_command(&u) {
+                let bytes = self.codec.encode_ack_for_raw_command(&ack, u.command);
+                self.queue_bytes(bytes);
+            }
         }
         for (h, m) in msgs {
             let replies = self.stack.handle(&h, &m);
@@ -447,6 +457,10 @@ impl Sim {
 
     fn send(&mut self, msg: &MavMessage) {
         let bytes = self.codec.encode(msg);
+        self.queue_bytes(bytes);
+    }
+
+    fn queue_bytes(&mut self, bytes: Vec<u8>) {
         if self.cfg.faults.delay_ms > 0.0 {
             self.out_q.push_back(Delayed {
                 due: self.now() + self.cfg.faults.delay_ms * 1e-3,

@@ -323,6 +323,23 @@ impl FlightStack {
         out
     }
 
+    /// A command whose number the dialect does not know: UNSUPPORTED if it is for us (the
+    /// returned ACK's `command` is a placeholder the codec patches to the raw number).
+    pub fn unknown_command(&mut self, u: &super::wire::UnknownCommand) -> Option<MavMessage> {
+        let sys_ok = u.target_system == 0 || u.target_system == self.system_id;
+        let comp_ok = u.target_component == 0 || u.target_component == self.component_id;
+        if !(sys_ok && comp_ok) {
+            self.stats.foreign_target += 1;
+            return None;
+        }
+        self.stats.commands += 1;
+        Some(ack(
+            MavCmd::MAV_CMD_NAV_WAYPOINT,
+            MavResult::MAV_RESULT_UNSUPPORTED,
+            &u.header,
+        ))
+    }
+
     fn handle_setpoint(&mut self, sp: &SET_ATTITUDE_TARGET_DATA) {
         let now = self.now();
         if self.personality == Personality::Px4 {

@@ -21,6 +21,20 @@ pub struct DecodeStats {
     pub bad_signature: u64,
 }
 
+/// A COMMAND_LONG / COMMAND_INT whose command number the dialect does not know (its frame is
+/// valid, only the enum does not decode). A real autopilot answers it with UNSUPPORTED.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct UnknownCommand {
+    /// Sender.
+    pub header: MavHeader,
+    /// The raw command number.
+    pub command: u16,
+    /// Addressed system.
+    pub target_system: u8,
+    /// Addressed component.
+    pub target_component: u8,
+}
+
 /// Encoder/decoder with the vehicle's ids, sequence counter and optional signing.
 pub struct Codec {
     header: MavHeader,
@@ -75,8 +89,44 @@ impl Codec {
         raw.raw_bytes().to_vec()
     }
 
+    /// Encode a COMMAND_ACK for a command number the dialect lacks: `ack` is serialised and
+    /// its `command` field (payload bytes 0..2) patched to `command`, the CRC recomputed, then
+    /// signed if signing is on.
+    pub fn encode_ack_for_raw_command(&mut self, ack: &MavMessage, command: u16) -> Vec<u8> {
+        let mut raw = MAVLinkV2MessageRaw::new();
+        let signed = self.signing.is_some();
+        if signed {
+            raw.serialize_message_for_signing(self.header, ack);
+        } else {
+            raw.serialize_message(self.header, ack);
+        }
+        let len = usize::from(raw.payload_length());
+        let buf = raw.as_mut_slice();
+        // MAVLink 2 header: STX, len, incompat, compat, seq, sys, comp, msgid[3].
+        const PAYLOAD: usize = 10;
+        if len >= 2 {
+            buf[PAYLOAD..PAYLOAD + 2].copy_from_slice(&command.to_le_bytes());
+            let crc = mavlink::calculate_crc(
+                &buf[1..PAYLOAD + len],
+                MavMessage::extra_crc(ack.message_id()),
+            );
+            buf[PAYLOAD + len..PAYLOAD + len + 2].copy_from_slice(&crc.to_le_bytes());
+        }
+        if let Some(s) = &self.signing {
+            s.sign_message(&mut raw);
+        }
+        self.header.sequence = self.header.sequence.wrapping_add(1);
+        raw.raw_bytes().to_vec()
+    }
+
     /// Decode every frame of one datagram (MAVLink 1 or 2), counting what is rejected.
-    pub fn decode(&mut self, datagram: &[u8]) -> Vec<(MavHeader, MavMessage)> {
+    /// COMMAND_LONG/COMMAND_INT frames with a command number the dialect lacks are returned
+    /// in `unknown_commands`.
+    pub fn decode(
+        &mut self,
+        datagram: &[u8],
+        unknown_commands: &mut Vec<UnknownCommand>,
+    ) -> Vec<(MavHeader, MavMessage)> {
         let mut out = Vec::new();
         let mut reader = MavlinkReader::new(datagram);
         let mut consumed = 0usize;
@@ -98,17 +148,29 @@ impl Codec {
                 self.stats.bad_signature += 1;
                 continue;
             }
+            let header = MavHeader {
+                system_id: raw.system_id(),
+                component_id: raw.component_id(),
+                sequence: raw.sequence(),
+            };
             match MavMessage::parse(version, raw.message_id(), raw.payload()) {
                 Ok(msg) => {
                     self.stats.frames += 1;
-                    out.push((
-                        MavHeader {
-                            system_id: raw.system_id(),
-                            component_id: raw.component_id(),
-                            sequence: raw.sequence(),
-                        },
-                        msg,
-                    ));
+                    out.push((header, msg));
+                }
+                Err(_) if matches!(raw.message_id(), 75 | 76) => {
+                    // COMMAND_INT / COMMAND_LONG: command u16 at 28, targets at 30, 31.
+                    self.stats.frames += 1;
+                    let mut p = [0u8; 32];
+                    let pl = raw.payload();
+                    let n = pl.len().min(32);
+                    p[..n].copy_from_slice(&pl[..n]);
+                    unknown_commands.push(UnknownCommand {
+                        header,
+                        command: u16::from_le_bytes([p[28], p[29]]),
+                        target_system: p[30],
+                        target_component: p[31],
+                    });
                 }
                 Err(_) => self.stats.undecodable += 1,
             }
