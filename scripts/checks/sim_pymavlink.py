@@ -224,11 +224,11 @@ def px4_flow():
         r = v.command(ACK.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.5)
         check(r == ACK.MAV_RESULT_ACCEPTED, f"px4: take-off accepted ({r})")
         v.idle(3.0)
-        hover = 1.5 * 9.80665 / (4 * 8.1)
+        hover = 0.4886  # Airframe::hover_thrust_setpoint() of quad-450 (docs/sim.md)
         v.stream(0, 0, 0, hover, 1.5)
         r = v.command(ACK.MAV_CMD_DO_SET_MODE, 1, 6)
         check(r == ACK.MAV_RESULT_ACCEPTED, f"px4: OFFBOARD with a 20 Hz stream accepted ({r})")
-        a = v.stream(0, -10 * DEG, 0, hover + 0.03, 1.5)
+        a = v.stream(0, -10 * DEG, 0, hover + 0.01, 1.5)
         check(a is not None and abs(a.pitch + 10 * DEG) < 2 * DEG,
               f"px4: ATTITUDE pitch follows -10 deg ({a.pitch / DEG if a else None:.2f} deg)")
         v.idle(2.0)

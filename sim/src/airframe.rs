@@ -193,6 +193,22 @@ impl Airframe {
         self.mass * crate::dynamics::GRAVITY / (4.0 * self.motor_max_thrust)
     }
 
+    /// The collective thrust setpoint (PX4 SET_ATTITUDE_TARGET `thrust`, 0..1) that holds a
+    /// level hover: the controller maps a setpoint f to the command u solving
+    /// (1−e_c)u + e_c·u² = f, while the motors give (1−e)u + e·u² of full thrust, so the
+    /// setpoint is f = (1−e_c)u_h + e_c·u_h² with u_h solving (1−e)u + e·u² = m·g/(4·T_max).
+    pub fn hover_thrust_setpoint(&self) -> f64 {
+        let f = self.hover_thrust_fraction();
+        let e = self.thrust_expo;
+        let u = if e > 1e-9 {
+            (-(1.0 - e) + ((1.0 - e) * (1.0 - e) + 4.0 * e * f).sqrt()) / (2.0 * e)
+        } else {
+            f
+        };
+        let ec = self.ctrl_thrust_expo;
+        (1.0 - ec) * u + ec * u * u
+    }
+
     /// Check every parameter once; the simulator assumes a validated airframe.
     pub fn validate(&self) -> Result<(), AirframeError> {
         fn pos(name: &'static str, v: f64) -> Result<(), AirframeError> {

@@ -22,6 +22,13 @@ use nalgebra::{UnitQuaternion, Vector3};
 use crate::airframe::Airframe;
 use crate::dynamics::{GRAVITY, MOTOR_XY_SIGN, MOTOR_YAW_SIGN};
 
+/// Cosine of the tilt (angle between body z and world z) of `q`: R₃₃ = 1 − 2(x² + y²),
+/// which equals cos(roll)·cos(pitch).
+pub fn cos_tilt(q: &UnitQuaternion<f64>) -> f64 {
+    let q = q.as_ref();
+    1.0 - 2.0 * (q.i * q.i + q.j * q.j)
+}
+
 /// What the vertical channel is asked to do.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Vertical {
@@ -85,6 +92,7 @@ pub struct Controller {
     prev_err: Vector3<f64>,
     alt_target: f64,
     vel_i: f64,
+    d_alpha_cache: (f64, f64),
     /// Target attitude after the lean-angle limit (as used), updated by `update`.
     pub used_attitude: UnitQuaternion<f64>,
     /// Rate target of the last update, rad/s.
@@ -104,6 +112,7 @@ impl Controller {
             prev_err: Vector3::zeros(),
             alt_target: 0.0,
             vel_i: 0.0,
+            d_alpha_cache: (f64::NAN, 0.0),
             used_attitude: UnitQuaternion::identity(),
             rate_target: Vector3::zeros(),
             collective: 0.0,
@@ -119,6 +128,14 @@ impl Controller {
         self.vel_i = 0.0;
     }
 
+    fn d_alpha(&mut self, dt: f64) -> f64 {
+        if self.d_alpha_cache.0 != dt {
+            let rc = 1.0 / (2.0 * std::f64::consts::PI * self.af.rate_d_filter_hz);
+            self.d_alpha_cache = (dt, dt / (dt + rc));
+        }
+        self.d_alpha_cache.1
+    }
+
     /// Current altitude target of the vertical loop, m.
     pub fn altitude_target(&self) -> f64 {
         self.alt_target
@@ -126,6 +143,9 @@ impl Controller {
 
     /// Limit the tilt of `q` to `angle_max`, keeping its heading.
     pub fn limit_lean(q: &UnitQuaternion<f64>, angle_max: f64) -> UnitQuaternion<f64> {
+        if cos_tilt(q) >= angle_max.cos() {
+            return *q;
+        }
         let (r, p, y) = q.euler_angles();
         let tilt = (r.cos() * p.cos()).clamp(-1.0, 1.0).acos();
         if tilt <= angle_max || tilt < 1e-9 {
@@ -150,6 +170,7 @@ impl Controller {
             self.collective = 0.0;
             return [0.0; 4];
         }
+        let alpha = self.d_alpha(dt);
         let af = &self.af;
         let target = Self::limit_lean(&d.attitude, af.angle_max_deg.to_radians());
         self.used_attitude = target;
@@ -164,10 +185,6 @@ impl Controller {
         self.rate_target = rate_t;
         // Rate loop.
         let err = rate_t - m.rates;
-        let alpha = {
-            let rc = 1.0 / (2.0 * std::f64::consts::PI * af.rate_d_filter_hz);
-            dt / (dt + rc)
-        };
         let raw_d = (err - self.prev_err) / dt;
         self.prev_err = err;
         self.d_filt += (raw_d - self.d_filt) * alpha;
@@ -180,8 +197,7 @@ impl Controller {
             out[i] = af.rate_p[i] * err[i] + self.rate_i[i] + af.rate_d[i] * self.d_filt[i];
         }
         // Vertical loop.
-        let (r, p, _) = m.attitude.euler_angles();
-        let cos_tilt = (r.cos() * p.cos()).max(std::f64::consts::FRAC_1_SQRT_2);
+        let cos_tilt = cos_tilt(&m.attitude).max(std::f64::consts::FRAC_1_SQRT_2);
         let collective = match d.vertical {
             Vertical::Thrust(f) => {
                 self.alt_target = m.altitude;

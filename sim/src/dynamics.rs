@@ -87,6 +87,10 @@ pub struct RigidBody {
     drag_rot: Vector3<f64>,
     expo: f64,
     flap: f64,
+    /// Cached (dt, 1 − e^(−dt/τ)) of the motor lag.
+    lag_cache: (f64, f64),
+    /// Cached (command, target speed) of each motor.
+    target_cache: [(f64, f64); 4],
 }
 
 impl RigidBody {
@@ -107,6 +111,8 @@ impl RigidBody {
             drag_rot: Vector3::from(airframe.drag_rotational),
             expo: airframe.thrust_expo,
             flap: airframe.flapping_moment,
+            lag_cache: (f64::NAN, 0.0),
+            target_cache: [(f64::NAN, 0.0); 4],
         }
     }
 
@@ -123,17 +129,26 @@ impl RigidBody {
     /// velocity `wind` (NED, m/s). Semi-implicit Euler; the quaternion is advanced by the
     /// exact exponential of the body rate and renormalised, so it stays unit.
     pub fn step(&mut self, dt: f64, u: [f64; 4], wind: &Vector3<f64>) {
-        let s = &mut self.state;
-        // Motors: exact first-order lag.
-        let alpha = 1.0 - (-dt / self.motor_tau).exp();
-        for (w, &ui) in s.motor_speed.iter_mut().zip(&u) {
+        // Motors: exact first-order lag (the factor and the targets are cached, since the
+        // controller holds its commands over several physics steps).
+        if self.lag_cache.0 != dt {
+            self.lag_cache = (dt, 1.0 - (-dt / self.motor_tau).exp());
+        }
+        let alpha = self.lag_cache.1;
+        for (i, &ui) in u.iter().enumerate() {
             let ui = if ui.is_finite() {
                 ui.clamp(0.0, 1.0)
             } else {
                 0.0
             };
-            let target = self.omega_max * ((1.0 - self.expo) * ui + self.expo * ui * ui).sqrt();
-            *w += (target - *w) * alpha;
+            if self.target_cache[i].0 != ui {
+                let target = self.omega_max * ((1.0 - self.expo) * ui + self.expo * ui * ui).sqrt();
+                self.target_cache[i] = (ui, target);
+            }
+        }
+        let s = &mut self.state;
+        for (w, c) in s.motor_speed.iter_mut().zip(&self.target_cache) {
+            *w += (c.1 - *w) * alpha;
         }
         let mut thrust = 0.0;
         let mut tau = Vector3::zeros();

@@ -168,14 +168,14 @@ async fn px4_offboard_needs_a_stream_and_falls_back_to_hold() {
         .await;
     assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
     g.idle(3.0).await;
-    let hover = mavid_sim::Airframe::default().hover_thrust_fraction() as f32;
+    let hover = mavid_sim::Airframe::default().hover_thrust_setpoint() as f32;
     g.stream(&Gcs::attitude_target(0.0, 0.0, 0.0, hover), 1.5)
         .await;
     let r = g.command(MavCmd::MAV_CMD_DO_SET_MODE, offboard).await;
     assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
     let pitch = -10f64.to_radians();
     let a = g
-        .stream(&Gcs::attitude_target(0.0, pitch, 0.0, hover + 0.03), 1.5)
+        .stream(&Gcs::attitude_target(0.0, pitch, 0.0, hover + 0.01), 1.5)
         .await
         .unwrap();
     assert!(

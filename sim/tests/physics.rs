@@ -92,6 +92,11 @@ fn roll_step_settles_as_the_default_gains_promise() {
         }
     }
     let t90 = t90.expect("never reached 90 %");
+    eprintln!(
+        "roll step 10 deg: t90 {t90:.4} s, overshoot {:.2} %, worst error after 1 s {:.3} deg",
+        100.0 * (peak / target - 1.0),
+        worst_late.to_degrees()
+    );
     assert!(t90 <= 0.5, "90 % rise at {t90} s, promised ≤ 0.5 s");
     assert!(
         t90 >= 0.15,
@@ -224,4 +229,21 @@ fn airframe_toml_round_trip_and_bad_values_are_named() {
     assert!(err.contains("too weak"), "{err}");
     let err = Airframe::from_toml("masss = 1.0").unwrap_err().to_string();
     assert!(err.contains("masss"), "{err}");
+}
+
+#[test]
+fn px4_hover_thrust_setpoint_holds_altitude() {
+    let af = Airframe::default();
+    let f = af.hover_thrust_setpoint();
+    assert!((0.4..0.6).contains(&f), "hover setpoint {f}");
+    let mut q = hovering(af, Environment::default());
+    let z0 = q.state().position.z;
+    q.run_for(5.0, &Demand::from_euler(0.0, 0.0, 0.0, Vertical::Thrust(f)));
+    let s = q.state();
+    assert!(
+        s.velocity.z.abs() < 0.01,
+        "vz {} at the hover setpoint",
+        s.velocity.z
+    );
+    assert!((s.position.z - z0).abs() < 0.05);
 }

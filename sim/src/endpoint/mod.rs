@@ -522,11 +522,9 @@ impl Sim {
             self.pilot_done = true;
             self.stack.pilot_mode_change();
         }
-        let drop_rate = if self.stats.received > 0 {
-            (10_000 * self.stats.dropped_in / self.stats.received) as u16
-        } else {
-            0
-        };
+        let drop_rate = (10_000 * self.stats.dropped_in)
+            .checked_div(self.stats.received)
+            .unwrap_or(0) as u16;
         let errors = self.codec.stats.malformed + self.codec.stats.undecodable;
         self.stack.set_link_quality(errors, drop_rate);
         let mut out = std::mem::take(&mut self.pending);

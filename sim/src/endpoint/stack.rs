@@ -481,7 +481,7 @@ impl FlightStack {
                     | copter_mode::GUIDED_NOGPS
             ),
             Personality::Px4 => {
-                !(self.mode == px4_mode::encode(px4_mode::OFFBOARD, 0) && !self.px4_stream_ok())
+                (self.mode != px4_mode::encode(px4_mode::OFFBOARD, 0) || self.px4_stream_ok())
                     && self.mode != px4_mode::encode(px4_mode::AUTO, px4_mode::SUB_LAND)
             }
         };
@@ -620,7 +620,6 @@ impl FlightStack {
     fn demand(&mut self) -> Demand {
         let now = self.now();
         let altitude = self.quad.state().altitude();
-        let yaw_now = self.quad.state().euler().2;
         let (takeoff_speed, climb_max, descent_max) = {
             let af = self.quad.airframe();
             (af.takeoff_speed, af.climb_rate_max, af.descent_rate_max)
@@ -689,7 +688,7 @@ impl FlightStack {
                 if !self.timed_out {
                     self.timed_out = true;
                     self.stats.setpoint_timeouts += 1;
-                    self.hold_yaw = yaw_now;
+                    self.hold_yaw = self.quad.state().euler().2;
                     if self.personality == Personality::Px4 {
                         self.set_mode_internal(px4_mode::encode(
                             px4_mode::AUTO,

@@ -33,6 +33,14 @@ pub struct Args {
     pub json: bool,
 }
 
+/// On-CPU time of the calling thread, s (Linux `/proc/thread-self/schedstat`), so the figure
+/// can be read on a loaded machine; None elsewhere.
+fn thread_cpu_s() -> Option<f64> {
+    let text = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    let ns: u64 = text.split_whitespace().next()?.parse().ok()?;
+    Some(ns as f64 * 1e-9)
+}
+
 /// Target speed, × real time.
 const TARGET: f64 = 1000.0;
 
@@ -52,13 +60,14 @@ fn excitation(rng: &mut Rng) -> Demand {
     Demand::from_euler(r, p, y, Vertical::ClimbRate((rng.uniform() - 0.5) * 0.5))
 }
 
-fn bench_quadrotor(seconds: f64, seed: u64) -> anyhow::Result<(f64, f64)> {
+fn bench_quadrotor(seconds: f64, seed: u64) -> anyhow::Result<(f64, f64, Option<f64>)> {
     let mut q = Quadrotor::new(Airframe::default(), env(seed))?;
     q.set_armed(true);
     let mut rng = Rng::new(seed);
     let n = (seconds / CONTROL_DT) as usize;
     let mut d = Demand::level_hold(0.0);
     d.vertical = Vertical::ClimbRate(1.0);
+    let cpu0 = thread_cpu_s();
     let start = Instant::now();
     for i in 0..n {
         if i % 200 == 0 && i > 800 {
@@ -67,11 +76,12 @@ fn bench_quadrotor(seconds: f64, seed: u64) -> anyhow::Result<(f64, f64)> {
         q.step(&d);
     }
     let wall = start.elapsed().as_secs_f64();
+    let cpu = thread_cpu_s().zip(cpu0).map(|(a, b)| a - b);
     std::hint::black_box(q.state());
-    Ok((wall, q.time()))
+    Ok((wall, q.time(), cpu))
 }
 
-fn bench_flight_stack(seconds: f64, seed: u64) -> anyhow::Result<(f64, f64, u64)> {
+fn bench_flight_stack(seconds: f64, seed: u64) -> anyhow::Result<(f64, f64, Option<f64>, u64)> {
     let quad = Quadrotor::new(Airframe::default(), env(seed))?;
     let mut stack = FlightStack::new(Personality::ArduPilot, quad, 1, 1, 0);
     let mut codec = Codec::new(1, 1, None, true);
@@ -103,6 +113,7 @@ fn bench_flight_stack(seconds: f64, seed: u64) -> anyhow::Result<(f64, f64, u64)
     let n = (seconds / CONTROL_DT) as usize;
     let mut out = Vec::new();
     let mut bytes = 0u64;
+    let cpu0 = thread_cpu_s();
     let start = Instant::now();
     for i in 0..n {
         if i % 20 == 0 {
@@ -131,7 +142,8 @@ fn bench_flight_stack(seconds: f64, seed: u64) -> anyhow::Result<(f64, f64, u64)
         }
     }
     let wall = start.elapsed().as_secs_f64();
-    Ok((wall, stack.quad.time(), bytes))
+    let cpu = thread_cpu_s().zip(cpu0).map(|(a, b)| a - b);
+    Ok((wall, stack.quad.time(), cpu, bytes))
 }
 
 /// Run `mavid bench sim`.
@@ -141,22 +153,34 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         "--seconds {} must be within 1..1e6 simulated seconds",
         args.seconds
     );
-    let (w1, s1) = bench_quadrotor(args.seconds, args.seed)?;
-    let (w2, s2, bytes) = bench_flight_stack(args.seconds, args.seed)?;
-    let x1 = s1 / w1.max(1e-9);
-    let x2 = s2 / w2.max(1e-9);
+    let (w1, s1, c1) = bench_quadrotor(args.seconds, args.seed)?;
+    let (w2, s2, c2, bytes) = bench_flight_stack(args.seconds, args.seed)?;
+    let x = |s: f64, w: f64| s / w.max(1e-9);
+    let rows = [
+        ("quadrotor", w1, s1, c1, None),
+        ("flight_stack", w2, s2, c2, Some(bytes)),
+    ];
     if args.json {
+        let runs: Vec<_> = rows
+            .iter()
+            .map(|&(name, w, s, c, b)| {
+                let mut v = serde_json::json!({
+                    "name": name, "wall_s": w, "simulated_s": s, "x_real_time": x(s, w),
+                    "meets_target": x(s, w) >= TARGET,
+                    "cpu_s": c, "x_real_time_cpu": c.map(|c| x(s, c)),
+                });
+                if let Some(b) = b {
+                    v["mavlink_bytes"] = serde_json::json!(b);
+                }
+                v
+            })
+            .collect();
         let v = serde_json::json!({
             "benchmark": "sim",
             "simulated_s": args.seconds,
             "seed": args.seed,
             "target_x_real_time": TARGET,
-            "runs": [
-                {"name": "quadrotor", "wall_s": w1, "simulated_s": s1, "x_real_time": x1,
-                 "meets_target": x1 >= TARGET},
-                {"name": "flight_stack", "wall_s": w2, "simulated_s": s2, "x_real_time": x2,
-                 "meets_target": x2 >= TARGET, "mavlink_bytes": bytes},
-            ],
+            "runs": runs,
         });
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
@@ -165,12 +189,19 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
             args.seconds, args.seed
         );
         println!(
-            "{:<14} {:>10} {:>14} {:>8}",
-            "run", "wall s", "× real time", "target"
+            "{:<14} {:>10} {:>14} {:>10} {:>14} {:>8}",
+            "run", "wall s", "× real time", "cpu s", "× (cpu time)", "target"
         );
-        for (name, w, x) in [("quadrotor", w1, x1), ("flight_stack", w2, x2)] {
-            let ok = if x >= TARGET { "met" } else { "MISSED" };
-            println!("{name:<14} {w:>10.3} {x:>14.0} {ok:>8}");
+        for &(name, w, s, c, _) in &rows {
+            let ok = if x(s, w) >= TARGET { "met" } else { "MISSED" };
+            let (cs, cx) = match c {
+                Some(c) => (format!("{c:.3}"), format!("{:.0}", x(s, c))),
+                None => ("-".into(), "-".into()),
+            };
+            println!(
+                "{name:<14} {w:>10.3} {:>14.0} {cs:>10} {cx:>14} {ok:>8}",
+                x(s, w)
+            );
         }
     }
     Ok(())
