@@ -433,9 +433,19 @@ impl Sim {
     }
 
     fn process(&mut self, bytes: &[u8], from: SocketAddr) {
-        let msgs = self.codec.decode(bytes);
-        if !msgs.is_empty() && !self.peers.contains(&from) && self.peers.len() < 8 {
+        let mut unknown = Vec::new();
+        let msgs = self.codec.decode(bytes, &mut unknown);
+        if (!msgs.is_empty() || !unknown.is_empty())
+            && !self.peers.contains(&from)
+            && self.peers.len() < 8
+        {
             self.peers.push(from);
+        }
+        for u in unknown {
+            if let Some(ack) = self.stack.unknown_command(&u) {
+                let bytes = self.codec.encode_ack_for_raw_command(&ack, u.command);
+                self.queue_bytes(bytes);
+            }
         }
         for (h, m) in msgs {
             let replies = self.stack.handle(&h, &m);
@@ -447,6 +457,10 @@ impl Sim {
 
     fn send(&mut self, msg: &MavMessage) {
         let bytes = self.codec.encode(msg);
+        self.queue_bytes(bytes);
+    }
+
+    fn queue_bytes(&mut self, bytes: Vec<u8>) {
         if self.cfg.faults.delay_ms > 0.0 {
             self.out_q.push_back(Delayed {
                 due: self.now() + self.cfg.faults.delay_ms * 1e-3,
@@ -508,11 +522,9 @@ impl Sim {
             self.pilot_done = true;
             self.stack.pilot_mode_change();
         }
-        let drop_rate = if self.stats.received > 0 {
-            (10_000 * self.stats.dropped_in / self.stats.received) as u16
-        } else {
-            0
-        };
+        let drop_rate = (10_000 * self.stats.dropped_in)
+            .checked_div(self.stats.received)
+            .unwrap_or(0) as u16;
         let errors = self.codec.stats.malformed + self.codec.stats.undecodable;
         self.stack.set_link_quality(errors, drop_rate);
         let mut out = std::mem::take(&mut self.pending);

@@ -323,6 +323,23 @@ impl FlightStack {
         out
     }
 
+    /// A command whose number the dialect does not know: UNSUPPORTED if it is for us (the
+    /// returned ACK's `command` is a placeholder the codec patches to the raw number).
+    pub fn unknown_command(&mut self, u: &super::wire::UnknownCommand) -> Option<MavMessage> {
+        let sys_ok = u.target_system == 0 || u.target_system == self.system_id;
+        let comp_ok = u.target_component == 0 || u.target_component == self.component_id;
+        if !(sys_ok && comp_ok) {
+            self.stats.foreign_target += 1;
+            return None;
+        }
+        self.stats.commands += 1;
+        Some(ack(
+            MavCmd::MAV_CMD_NAV_WAYPOINT,
+            MavResult::MAV_RESULT_UNSUPPORTED,
+            &u.header,
+        ))
+    }
+
     fn handle_setpoint(&mut self, sp: &SET_ATTITUDE_TARGET_DATA) {
         let now = self.now();
         if self.personality == Personality::Px4 {
@@ -464,7 +481,7 @@ impl FlightStack {
                     | copter_mode::GUIDED_NOGPS
             ),
             Personality::Px4 => {
-                !(self.mode == px4_mode::encode(px4_mode::OFFBOARD, 0) && !self.px4_stream_ok())
+                (self.mode != px4_mode::encode(px4_mode::OFFBOARD, 0) || self.px4_stream_ok())
                     && self.mode != px4_mode::encode(px4_mode::AUTO, px4_mode::SUB_LAND)
             }
         };
@@ -603,7 +620,6 @@ impl FlightStack {
     fn demand(&mut self) -> Demand {
         let now = self.now();
         let altitude = self.quad.state().altitude();
-        let yaw_now = self.quad.state().euler().2;
         let (takeoff_speed, climb_max, descent_max) = {
             let af = self.quad.airframe();
             (af.takeoff_speed, af.climb_rate_max, af.descent_rate_max)
@@ -672,7 +688,7 @@ impl FlightStack {
                 if !self.timed_out {
                     self.timed_out = true;
                     self.stats.setpoint_timeouts += 1;
-                    self.hold_yaw = yaw_now;
+                    self.hold_yaw = self.quad.state().euler().2;
                     if self.personality == Personality::Px4 {
                         self.set_mode_internal(px4_mode::encode(
                             px4_mode::AUTO,
