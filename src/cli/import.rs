@@ -89,7 +89,7 @@ pub struct Args {
     /// The log: .tlog, .ulg, .bin (DataFlash) or .csv.
     pub log: PathBuf,
     #[command(flatten)]
-    pub select: SelectArgs,
+    pub select: Box<SelectArgs>,
     /// Output dataset CSV (refuses to overwrite an existing file unless --force).
     #[arg(short, long)]
     pub output: PathBuf,
@@ -108,7 +108,10 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
     write_dataset_csv(&args.output, &opened, args.force)?;
     let summary = summary_json(&args.output, &opened);
     if args.json {
-        return super::inspect::print_out(&format!("{}\n", serde_json::to_string_pretty(&summary)?));
+        return super::inspect::print_out(&format!(
+            "{}\n",
+            serde_json::to_string_pretty(&summary)?
+        ));
     }
     let d = &opened.dataset;
     let mut o = format!(
@@ -153,7 +156,10 @@ pub fn write_dataset_csv(path: &Path, opened: &Opened, force: bool) -> anyhow::R
     let file = if force {
         std::fs::File::create(path)
     } else {
-        std::fs::File::options().write(true).create_new(true).open(path)
+        std::fs::File::options()
+            .write(true)
+            .create_new(true)
+            .open(path)
     }
     .with_context(|| format!("creating {} (use --force to overwrite)", path.display()))?;
     let mut w = std::io::BufWriter::new(file);

@@ -39,7 +39,9 @@ pub fn parse_format(s: &str) -> Result<Format, String> {
         "ulog" | "ulg" => Ok(Format::Ulog),
         "dataflash" | "bin" => Ok(Format::Dataflash),
         "csv" => Ok(Format::Csv),
-        other => Err(format!("unknown format `{other}` (tlog, ulog, dataflash, csv)")),
+        other => Err(format!(
+            "unknown format `{other}` (tlog, ulog, dataflash, csv)"
+        )),
     }
 }
 
@@ -57,7 +59,11 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
     }
     let start = log.start_time();
     let end = log.end_time();
-    let duration = if start.is_finite() && end.is_finite() { end - start } else { 0.0 };
+    let duration = if start.is_finite() && end.is_finite() {
+        end - start
+    } else {
+        0.0
+    };
     let topics: Vec<serde_json::Value> = log
         .topics
         .iter()
@@ -89,23 +95,48 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
     }
     use std::fmt::Write as _;
     let mut o = String::new();
-    writeln!(o, "{} ({}), {:.1} s, clock: {}", args.log.display(), log.format.name(), duration, log.clock)?;
+    writeln!(
+        o,
+        "{} ({}), {:.1} s, clock: {}",
+        args.log.display(),
+        log.format.name(),
+        duration,
+        log.clock
+    )?;
     let s = &log.stats;
-    writeln!(o, 
+    writeln!(
+        o,
         "{} bytes, {} messages; skipped {} bytes, {} bad checksums, {} undecodable{}",
         s.bytes,
         s.messages,
         s.skipped_bytes,
         s.crc_failures,
         s.undecodable,
-        if s.truncated { ", file ends inside a record" } else { "" }
+        if s.truncated {
+            ", file ends inside a record"
+        } else {
+            ""
+        }
     )?;
-    writeln!(o, "{:<34} {:>9} {:>10} {:>10} {:>10}", "topic", "count", "rate Hz", "first s", "last s")?;
+    writeln!(
+        o,
+        "{:<34} {:>9} {:>10} {:>10} {:>10}",
+        "topic", "count", "rate Hz", "first s", "last s"
+    )?;
     for t in &log.topics {
         let span = t.last_time - t.first_time;
-        let rate = if t.count > 1 && span > 0.0 { (t.count - 1) as f64 / span } else { 0.0 };
-        let name = if t.name.is_empty() { "(csv columns)" } else { &t.name };
-        writeln!(o, 
+        let rate = if t.count > 1 && span > 0.0 {
+            (t.count - 1) as f64 / span
+        } else {
+            0.0
+        };
+        let name = if t.name.is_empty() {
+            "(csv columns)"
+        } else {
+            &t.name
+        };
+        writeln!(
+            o,
             "{:<34} {:>9} {:>10.2} {:>10.3} {:>10.3}",
             name,
             t.count,
@@ -144,7 +175,8 @@ fn dump(args: &Args, log: &Log) -> anyhow::Result<()> {
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
     if log.format == Format::Tlog {
-        let data = std::fs::read(&args.log).with_context(|| format!("reading {}", args.log.display()))?;
+        let data =
+            std::fs::read(&args.log).with_context(|| format!("reading {}", args.log.display()))?;
         let mut reader = TlogReader::new(&data);
         for item in reader.by_ref() {
             let line = match item {
@@ -168,11 +200,21 @@ fn dump(args: &Args, log: &Log) -> anyhow::Result<()> {
         writeln!(out, "{}", json!({ "stats": reader.stats() }))?;
     } else {
         for t in &log.topics {
-            let cols: serde_json::Map<String, serde_json::Value> =
-                t.columns.iter().map(|c| (c.name.clone(), json!(c.values))).collect();
-            let to_si: serde_json::Map<String, serde_json::Value> =
-                t.columns.iter().map(|c| (c.name.clone(), finite_or_null(c.to_si))).collect();
-            writeln!(out, "{}", json!({"topic": t.name, "count": t.count, "times": t.times, "columns": cols, "to_si": to_si}))?;
+            let cols: serde_json::Map<String, serde_json::Value> = t
+                .columns
+                .iter()
+                .map(|c| (c.name.clone(), json!(c.values)))
+                .collect();
+            let to_si: serde_json::Map<String, serde_json::Value> = t
+                .columns
+                .iter()
+                .map(|c| (c.name.clone(), finite_or_null(c.to_si)))
+                .collect();
+            writeln!(
+                out,
+                "{}",
+                json!({"topic": t.name, "count": t.count, "times": t.times, "columns": cols, "to_si": to_si})
+            )?;
         }
         writeln!(out, "{}", json!({ "stats": log.stats }))?;
     }

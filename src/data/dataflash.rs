@@ -205,7 +205,9 @@ pub fn read_dataflash(data: &[u8], want: &dyn Fn(&str) -> bool) -> Result<Log, D
     let mut last_time = f64::NAN;
     while pos + 3 <= data.len() {
         let ty = data[pos + 2];
-        let known = data[pos] == HEAD1 && data[pos + 1] == HEAD2 && (ty == FMT_TYPE || formats.contains_key(&ty));
+        let known = data[pos] == HEAD1
+            && data[pos + 1] == HEAD2
+            && (ty == FMT_TYPE || formats.contains_key(&ty));
         if !known {
             pos += 1;
             stats.skipped_bytes += 1;
@@ -309,14 +311,26 @@ pub fn read_dataflash(data: &[u8], want: &dyn Fn(&str) -> bool) -> Result<Log, D
                     }
                 }
                 "UNIT" => {
-                    let id = f.fields.iter().find(|(l, _, _)| l == "Id").map(|(_, k, o)| read_kind(*k, &body[*o..]) as u8);
-                    let label = f.fields.iter().find(|(l, _, _)| l == "Label").map(|(_, _, o)| text(&body[*o..(*o + 64).min(body.len())]));
+                    let id = f
+                        .fields
+                        .iter()
+                        .find(|(l, _, _)| l == "Id")
+                        .map(|(_, k, o)| read_kind(*k, &body[*o..]) as u8);
+                    let label = f
+                        .fields
+                        .iter()
+                        .find(|(l, _, _)| l == "Label")
+                        .map(|(_, _, o)| text(&body[*o..(*o + 64).min(body.len())]));
                     if let (Some(id), Some(label)) = (id, label) {
                         units.insert(id, label);
                     }
                 }
                 "MODE" => {
-                    let num = f.fields.iter().find(|(l, _, _)| l == "ModeNum" || l == "Mode").map(|(_, k, o)| read_kind(*k, &body[*o..]));
+                    let num = f
+                        .fields
+                        .iter()
+                        .find(|(l, _, _)| l == "ModeNum" || l == "Mode")
+                        .map(|(_, k, o)| read_kind(*k, &body[*o..]));
                     if let Some(n) = num {
                         if n >= 0.0 {
                             let name = arducopter_mode_name(n as u32);
@@ -353,7 +367,9 @@ pub fn read_dataflash(data: &[u8], want: &dyn Fn(&str) -> bool) -> Result<Log, D
             .map(|(i, _)| i)
             .collect();
         for (ci, &fi) in numeric.iter().enumerate() {
-            let Some(col) = topic.columns.get_mut(ci) else { continue };
+            let Some(col) = topic.columns.get_mut(ci) else {
+                continue;
+            };
             let conv = match unit_ids.and_then(|u| u.get(fi)) {
                 Some(b'd') => Some((DEG, "rad")),
                 Some(b'k') => Some((DEG, "rad/s")),
@@ -386,5 +402,8 @@ pub fn read_dataflash(data: &[u8], want: &dyn Fn(&str) -> bool) -> Result<Log, D
 }
 
 fn formats_type_of(formats: &HashMap<u8, MsgFormat>, name: &str) -> Option<u8> {
-    formats.iter().find(|(_, f)| f.name == name).map(|(t, _)| *t)
+    formats
+        .iter()
+        .find(|(_, f)| f.name == name)
+        .map(|(t, _)| *t)
 }

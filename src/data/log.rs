@@ -260,17 +260,16 @@ pub(crate) fn add_euler_columns(topic: &mut Topic, q: &str, names: [&str; 3]) {
         return;
     };
     let n = topic.times.len();
-    let mut out = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+    let mut out = [
+        Vec::with_capacity(n),
+        Vec::with_capacity(n),
+        Vec::with_capacity(n),
+    ];
     for k in 0..n {
-        let qv = [
-            topic.columns[idx[0]].values[k],
-            topic.columns[idx[1]].values[k],
-            topic.columns[idx[2]].values[k],
-            topic.columns[idx[3]].values[k],
-        ];
+        let qv = [0, 1, 2, 3].map(|i| topic.columns[idx[i]].values[k]);
         let e = euler_from_quaternion(qv);
-        for a in 0..3 {
-            out[a][k] = e[a];
+        for (o, v) in out.iter_mut().zip(e) {
+            o.push(v);
         }
     }
     for (a, values) in out.into_iter().enumerate() {

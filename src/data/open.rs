@@ -108,7 +108,10 @@ pub fn sniff(path: &Path, data: &[u8]) -> Option<Format> {
     if data.len() > 9 && (data[8] == 0xFE || data[8] == 0xFD) {
         return Some(Format::Tlog);
     }
-    let ext = path.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase());
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase());
     match ext.as_deref() {
         Some("tlog") => Some(Format::Tlog),
         Some("ulg") => Some(Format::Ulog),
@@ -136,9 +139,11 @@ pub fn read_log(
         path: path.to_path_buf(),
         source,
     })?;
-    let format = format.or_else(|| sniff(path, &data)).ok_or_else(|| DataError::UnknownFormat {
-        path: path.to_path_buf(),
-    })?;
+    let format = format
+        .or_else(|| sniff(path, &data))
+        .ok_or_else(|| DataError::UnknownFormat {
+            path: path.to_path_buf(),
+        })?;
     read_bytes(&data, format, want, csv_time_column, csv_sample_time)
 }
 
@@ -170,7 +175,11 @@ fn attitude_preset(format: Format) -> Vec<([&'static str; 3], [&'static str; 3])
     match format {
         Format::Tlog => vec![
             (
-                ["ATTITUDE_TARGET.roll", "ATTITUDE_TARGET.pitch", "ATTITUDE_TARGET.yaw"],
+                [
+                    "ATTITUDE_TARGET.roll",
+                    "ATTITUDE_TARGET.pitch",
+                    "ATTITUDE_TARGET.yaw",
+                ],
                 ["ATTITUDE.roll", "ATTITUDE.pitch", "ATTITUDE.yaw"],
             ),
             (
@@ -188,7 +197,11 @@ fn attitude_preset(format: Format) -> Vec<([&'static str; 3], [&'static str; 3])
                 "vehicle_attitude_setpoint.pitch_body",
                 "vehicle_attitude_setpoint.yaw_body",
             ],
-            ["vehicle_attitude.roll", "vehicle_attitude.pitch", "vehicle_attitude.yaw"],
+            [
+                "vehicle_attitude.roll",
+                "vehicle_attitude.pitch",
+                "vehicle_attitude.yaw",
+            ],
         )],
         Format::Dataflash => vec![(
             ["ATT.DesRoll", "ATT.DesPitch", "ATT.DesYaw"],
@@ -199,7 +212,10 @@ fn attitude_preset(format: Format) -> Vec<([&'static str; 3], [&'static str; 3])
 }
 
 fn is_yaw_like(channel: &str) -> bool {
-    let f = split_channel(channel).map(|(_, f)| f).unwrap_or(channel).to_ascii_lowercase();
+    let f = split_channel(channel)
+        .map(|(_, f)| f)
+        .unwrap_or(channel)
+        .to_ascii_lowercase();
     f.contains("yaw") && !f.contains("speed") && !f.contains("rate")
         || f.contains("heading")
         || f.contains("bearing")
@@ -207,19 +223,30 @@ fn is_yaw_like(channel: &str) -> bool {
 
 fn similar(log: &Log, name: &str) -> String {
     let lname = name.to_ascii_lowercase();
-    let field = split_channel(&lname).map(|(_, f)| f.to_string()).unwrap_or(lname.clone());
-    let topic = split_channel(&lname).map(|(t, _)| t.to_string()).unwrap_or_default();
+    let field = split_channel(&lname)
+        .map(|(_, f)| f.to_string())
+        .unwrap_or(lname.clone());
+    let topic = split_channel(&lname)
+        .map(|(t, _)| t.to_string())
+        .unwrap_or_default();
     let mut out: Vec<String> = log
         .channel_names()
         .into_iter()
         .filter(|c| {
             let l = c.to_ascii_lowercase();
-            l.ends_with(&format!(".{field}")) || (!topic.is_empty() && l.starts_with(&format!("{topic}.")))
+            l.ends_with(&format!(".{field}"))
+                || (!topic.is_empty() && l.starts_with(&format!("{topic}.")))
         })
         .take(8)
         .collect();
     if out.is_empty() {
-        let topics: Vec<&str> = log.topics.iter().map(|t| t.name.as_str()).filter(|t| !t.is_empty()).take(8).collect();
+        let topics: Vec<&str> = log
+            .topics
+            .iter()
+            .map(|t| t.name.as_str())
+            .filter(|t| !t.is_empty())
+            .take(8)
+            .collect();
         if topics.is_empty() {
             return "none".into();
         }
@@ -248,9 +275,12 @@ pub fn open(path: &Path, opts: &OpenOptions) -> Result<Opened, DataError> {
         path: path.to_path_buf(),
         source,
     })?;
-    let format = opts.format.or_else(|| sniff(path, &data)).ok_or_else(|| DataError::UnknownFormat {
-        path: path.to_path_buf(),
-    })?;
+    let format =
+        opts.format
+            .or_else(|| sniff(path, &data))
+            .ok_or_else(|| DataError::UnknownFormat {
+                path: path.to_path_buf(),
+            })?;
     // topics to load
     let mut wanted: Vec<String> = Vec::new();
     if let Some(p) = &opts.preset {
@@ -284,7 +314,11 @@ pub fn open(path: &Path, opts: &OpenOptions) -> Result<Opened, DataError> {
 }
 
 /// The selection, windowing and resampling half of [`open`], on a log already read.
-pub fn dataset_from_log(log: &Log, opts: &OpenOptions, provenance: &str) -> Result<Opened, DataError> {
+pub fn dataset_from_log(
+    log: &Log,
+    opts: &OpenOptions,
+    provenance: &str,
+) -> Result<Opened, DataError> {
     if !(opts.rate.is_finite() && opts.rate > 0.0) {
         return Err(DataError::BadRate(opts.rate));
     }
@@ -310,7 +344,13 @@ pub fn dataset_from_log(log: &Log, opts: &OpenOptions, provenance: &str) -> Resu
             None => {
                 let missing: Vec<&str> = cands
                     .first()
-                    .map(|(i, o)| i.iter().chain(o.iter()).copied().filter(|c| log.series(c).is_none()).collect())
+                    .map(|(i, o)| {
+                        i.iter()
+                            .chain(o.iter())
+                            .copied()
+                            .filter(|c| log.series(c).is_none())
+                            .collect()
+                    })
                     .unwrap_or_default();
                 return Err(DataError::PresetUnavailable {
                     preset: p.clone(),
@@ -355,7 +395,9 @@ pub fn dataset_from_log(log: &Log, opts: &OpenOptions, provenance: &str) -> Resu
             .collect();
         let dropped = v.len() - pairs.len();
         if dropped > 0 {
-            notes.push(format!("{name}: {dropped} samples without a finite time or value dropped"));
+            notes.push(format!(
+                "{name}: {dropped} samples without a finite time or value dropped"
+            ));
         }
         // keep time order; drop repeated times (keep the last value)
         pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -368,7 +410,10 @@ pub fn dataset_from_log(log: &Log, opts: &OpenOptions, provenance: &str) -> Resu
             }
         }
         if dedup.len() < before {
-            notes.push(format!("{name}: {} samples with a repeated time merged", before - dedup.len()));
+            notes.push(format!(
+                "{name}: {} samples with a repeated time merged",
+                before - dedup.len()
+            ));
         }
         let times: Vec<f64> = dedup.iter().map(|p| p.0).collect();
         let mut values: Vec<f64> = dedup.iter().map(|p| p.1).collect();
@@ -392,8 +437,14 @@ pub fn dataset_from_log(log: &Log, opts: &OpenOptions, provenance: &str) -> Resu
     }
     // span common to all channels
     let log_start = log.start_time();
-    let mut lo = sels.iter().map(|s| s.times[0]).fold(f64::NEG_INFINITY, f64::max);
-    let mut hi = sels.iter().map(|s| s.times[s.times.len() - 1]).fold(f64::INFINITY, f64::min);
+    let mut lo = sels
+        .iter()
+        .map(|s| s.times[0])
+        .fold(f64::NEG_INFINITY, f64::max);
+    let mut hi = sels
+        .iter()
+        .map(|s| s.times[s.times.len() - 1])
+        .fold(f64::INFINITY, f64::min);
     let (span_lo, span_hi) = (lo, hi);
     if let Some(f) = opts.from {
         lo = lo.max(log_start + f);
@@ -411,7 +462,7 @@ pub fn dataset_from_log(log: &Log, opts: &OpenOptions, provenance: &str) -> Resu
         lo = lo.max(a);
         hi = hi.min(b);
     }
-    if !(hi > lo) {
+    if hi.partial_cmp(&lo) != Some(std::cmp::Ordering::Greater) {
         return Err(DataError::BadWindow {
             from: opts.from.unwrap_or(lo - log_start),
             to: opts.to.unwrap_or(hi - log_start),
@@ -439,7 +490,8 @@ pub fn dataset_from_log(log: &Log, opts: &OpenOptions, provenance: &str) -> Resu
                 });
             }
             GapPolicy::Longest => {
-                let mut cuts: Vec<(f64, f64)> = all_gaps.iter().map(|(a, l, _)| (*a, a + l)).collect();
+                let mut cuts: Vec<(f64, f64)> =
+                    all_gaps.iter().map(|(a, l, _)| (*a, a + l)).collect();
                 cuts.sort_by(|a, b| a.0.total_cmp(&b.0));
                 let mut best = (lo, lo);
                 let mut cur = lo;
@@ -465,7 +517,11 @@ pub fn dataset_from_log(log: &Log, opts: &OpenOptions, provenance: &str) -> Resu
         }
     }
     let dt = 1.0 / opts.rate;
-    let n = if hi > lo { ((hi - lo) / dt + 1e-9).floor() as usize + 1 } else { 0 };
+    let n = if hi > lo {
+        ((hi - lo) / dt + 1e-9).floor() as usize + 1
+    } else {
+        0
+    };
     if n < opts.min_samples.max(1) {
         return Err(DataError::TooFewSamples {
             got: n,
@@ -484,7 +540,9 @@ pub fn dataset_from_log(log: &Log, opts: &OpenOptions, provenance: &str) -> Resu
     while keep > 0 && (0..sels.len()).any(|j| !values[(keep - 1, j)].is_finite()) {
         keep -= 1;
     }
-    if (0..keep).any(|k| (0..sels.len()).any(|j| !values[(k, j)].is_finite())) || keep < opts.min_samples.max(1) {
+    if (0..keep).any(|k| (0..sels.len()).any(|j| !values[(k, j)].is_finite()))
+        || keep < opts.min_samples.max(1)
+    {
         return Err(DataError::TooFewSamples {
             got: keep,
             need: opts.min_samples.max(1),
@@ -505,7 +563,11 @@ pub fn dataset_from_log(log: &Log, opts: &OpenOptions, provenance: &str) -> Resu
             s.skipped_bytes,
             s.crc_failures,
             s.undecodable,
-            if s.truncated { "; the file ends inside a record" } else { "" }
+            if s.truncated {
+                "; the file ends inside a record"
+            } else {
+                ""
+            }
         ));
     }
     let window = (lo - log_start, lo - log_start + (keep as f64 - 1.0) * dt);
@@ -551,7 +613,11 @@ fn mode_segment(log: &Log, mode: &str) -> Result<(f64, f64), DataError> {
         seen.dedup();
         DataError::ModeNotFound {
             mode: mode.to_string(),
-            seen: if seen.is_empty() { "none recorded".into() } else { seen.join(", ") },
+            seen: if seen.is_empty() {
+                "none recorded".into()
+            } else {
+                seen.join(", ")
+            },
         }
     })
 }

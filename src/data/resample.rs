@@ -33,7 +33,14 @@ pub fn unwrap_angle(values: &mut [f64]) {
 /// Sample the stream (`times` increasing, s; NaN values are ignored) at `t0 + k·dt` for
 /// `k = 0..n`. Grid times before the first or after the last finite sample give NaN (callers
 /// choose grids inside the data).
-pub fn resample(times: &[f64], values: &[f64], t0: f64, dt: f64, n: usize, interp: Interp) -> Vec<f64> {
+pub fn resample(
+    times: &[f64],
+    values: &[f64],
+    t0: f64,
+    dt: f64,
+    n: usize,
+    interp: Interp,
+) -> Vec<f64> {
     let pts: Vec<(f64, f64)> = times
         .iter()
         .zip(values)
@@ -59,7 +66,9 @@ pub fn resample(times: &[f64], values: &[f64], t0: f64, dt: f64, n: usize, inter
             }
             Some(&(tj, vj)) => match (interp, pts.get(j + 1)) {
                 (Interp::Hold, _) => vj,
-                (Interp::Linear, Some(&(tn, vn))) if tn > tj => vj + (vn - vj) * (t - tj) / (tn - tj),
+                (Interp::Linear, Some(&(tn, vn))) if tn > tj => {
+                    vj + (vn - vj) * (t - tj) / (tn - tj)
+                }
                 (Interp::Linear, _) => {
                     if t - tj <= 1e-9 * tj.abs().max(1.0) {
                         vj
@@ -76,7 +85,13 @@ pub fn resample(times: &[f64], values: &[f64], t0: f64, dt: f64, n: usize, inter
 
 /// Intervals inside `[from, to]` longer than `max_gap` (s) with no finite sample, as
 /// `(start, length)`; the stretches before the first and after the last sample count.
-pub fn find_gaps(times: &[f64], values: &[f64], from: f64, to: f64, max_gap: f64) -> Vec<(f64, f64)> {
+pub fn find_gaps(
+    times: &[f64],
+    values: &[f64],
+    from: f64,
+    to: f64,
+    max_gap: f64,
+) -> Vec<(f64, f64)> {
     let mut gaps = Vec::new();
     let mut last = from;
     for (t, v) in times.iter().zip(values) {

@@ -36,10 +36,18 @@ pub fn read_csv_log(
     }
     let names: Vec<String> = headers.iter().map(|h| h.to_string()).collect();
     let time_idx = match time_column {
-        Some(tc) => Some(names.iter().position(|n| n == tc).ok_or_else(|| DataError::Csv {
-            line: 1,
-            reason: format!("no column named `{tc}` for the time (columns: {})", names.join(", ")),
-        })?),
+        Some(tc) => Some(
+            names
+                .iter()
+                .position(|n| n == tc)
+                .ok_or_else(|| DataError::Csv {
+                    line: 1,
+                    reason: format!(
+                        "no column named `{tc}` for the time (columns: {})",
+                        names.join(", ")
+                    ),
+                })?,
+        ),
         None => TIME_COLUMNS
             .iter()
             .filter(|c| **c != "k" || sample_time.is_some())

@@ -285,34 +285,36 @@ impl Iterator for TlogReader<'_> {
             self.aligned = true;
             let (start, len) = layout.payload;
             let payload = &self.data[start..start + len];
-            return Some(match MavMessage::parse(layout.version, layout.id, payload) {
-                Ok(message) => {
-                    self.stats.messages += 1;
-                    TlogItem::Message(Box::new(TlogMessage {
-                        unix_time_us,
-                        offset: p,
-                        version: layout.version,
-                        header: layout.header,
-                        signed: layout.signed,
-                        message,
-                    }))
-                }
-                Err(e) => {
-                    self.stats.undecodable += 1;
-                    let kind = match e {
-                        mavlink::error::ParserError::UnknownMessage { .. } => {
-                            BadFrameKind::UnknownMessage
-                        }
-                        other => BadFrameKind::Payload(other.to_string()),
-                    };
-                    TlogItem::Bad(BadFrame {
-                        unix_time_us,
-                        offset: p,
-                        message_id: layout.id,
-                        kind,
-                    })
-                }
-            });
+            return Some(
+                match MavMessage::parse(layout.version, layout.id, payload) {
+                    Ok(message) => {
+                        self.stats.messages += 1;
+                        TlogItem::Message(Box::new(TlogMessage {
+                            unix_time_us,
+                            offset: p,
+                            version: layout.version,
+                            header: layout.header,
+                            signed: layout.signed,
+                            message,
+                        }))
+                    }
+                    Err(e) => {
+                        self.stats.undecodable += 1;
+                        let kind = match e {
+                            mavlink::error::ParserError::UnknownMessage { .. } => {
+                                BadFrameKind::UnknownMessage
+                            }
+                            other => BadFrameKind::Payload(other.to_string()),
+                        };
+                        TlogItem::Bad(BadFrame {
+                            unix_time_us,
+                            offset: p,
+                            message_id: layout.id,
+                            kind,
+                        })
+                    }
+                },
+            );
         }
     }
 }

@@ -178,9 +178,75 @@ fn flatten(
 struct Subscription {
     topic: usize,
     size: usize,
-    fields: Vec<FlatField>,
     ts: Option<usize>,
     load: bool,
+}
+
+/// Where the data messages of one topic start in the file (each at least `size` bytes).
+#[derive(Debug)]
+struct RawRows {
+    size: usize,
+    fields: Vec<FlatField>,
+    starts: Vec<usize>,
+}
+
+impl RawRows {
+    /// Decode every field column by column into `topic` (times from `timestamp`, in s).
+    fn decode_into(self, data: &[u8], topic: &mut Topic) {
+        let n = self.starts.len();
+        let mut cols: Vec<Vec<f64>> = self.fields.iter().map(|_| Vec::with_capacity(n)).collect();
+        // blocks of rows, so that each block's bytes stay in cache while every field is read
+        for block in self.starts.chunks(256) {
+            for (f, col) in self.fields.iter().zip(cols.iter_mut()) {
+                extend_column(col, data, block, f.offset, f.ty);
+            }
+        }
+        topic.times = match self
+            .fields
+            .iter()
+            .position(|f| f.name == "timestamp" && f.ty == Basic::U64)
+        {
+            Some(i) => cols[i].iter().map(|t| t * 1e-6).collect(),
+            None => vec![f64::NAN; n],
+        };
+        topic.columns = self
+            .fields
+            .iter()
+            .zip(cols)
+            .map(|(f, values)| Column {
+                name: f.name.clone(),
+                unit: String::new(),
+                values,
+                to_si: 1.0,
+            })
+            .collect();
+    }
+}
+
+/// Append the values of the field of type `ty` at byte `off` of each row starting at `rows[k]`
+/// in `data`, as f64. Every row holds the field (checked when the row was recorded).
+fn extend_column(col: &mut Vec<f64>, data: &[u8], rows: &[usize], off: usize, ty: Basic) {
+    macro_rules! col {
+        ($t:ty, $n:expr) => {
+            col.extend(rows.iter().map(|&r| {
+                let mut b = [0u8; $n];
+                b.copy_from_slice(&data[r + off..r + off + $n]);
+                <$t>::from_le_bytes(b) as f64
+            }))
+        };
+    }
+    match ty {
+        Basic::I8 => col!(i8, 1),
+        Basic::U8 | Basic::Bool | Basic::Char => col!(u8, 1),
+        Basic::I16 => col!(i16, 2),
+        Basic::U16 => col!(u16, 2),
+        Basic::I32 => col!(i32, 4),
+        Basic::U32 => col!(u32, 4),
+        Basic::I64 => col!(i64, 8),
+        Basic::U64 => col!(u64, 8),
+        Basic::F32 => col!(f32, 4),
+        Basic::F64 => col!(f64, 8),
+    }
 }
 
 const KNOWN_TYPES: &[u8] = b"BFIMPQADRLCSO";
@@ -202,8 +268,10 @@ pub fn read_ulog(data: &[u8], want: &dyn Fn(&str) -> bool) -> Result<Log, DataEr
         ..ReadStats::default()
     };
     let mut formats: HashMap<String, Vec<FieldDef>> = HashMap::new();
-    let mut subs: HashMap<u16, Subscription> = HashMap::new();
+    let mut subs: Vec<Option<Subscription>> = Vec::new();
     let mut topics: Vec<Topic> = Vec::new();
+    // raw rows of the loaded topics (row size, fields, bytes), decoded column-wise at the end
+    let mut raw: Vec<Option<RawRows>> = Vec::new();
     let mut topic_index: HashMap<String, usize> = HashMap::new();
     let origin = Basic::U64.read(&data[8..16]) * 1e-6;
     let mut pos = 16;
@@ -263,7 +331,11 @@ pub fn read_ulog(data: &[u8], want: &dyn Fn(&str) -> bool) -> Result<Log, DataEr
                     continue;
                 }
                 // PX4 does not write trailing padding: a message needs only its last field
-                let size = fields.iter().map(|f| f.offset + f.ty.size()).max().unwrap_or(0);
+                let size = fields
+                    .iter()
+                    .map(|f| f.offset + f.ty.size())
+                    .max()
+                    .unwrap_or(0);
                 let topic_name = if multi == 0 {
                     name.to_string()
                 } else {
@@ -279,35 +351,35 @@ pub fn read_ulog(data: &[u8], want: &dyn Fn(&str) -> bool) -> Result<Log, DataEr
                     });
                     topics.len() - 1
                 });
-                if load && topics[ti].columns.is_empty() {
-                    topics[ti].columns = fields
-                        .iter()
-                        .map(|f| Column {
-                            name: f.name.clone(),
-                            unit: String::new(),
-                            values: Vec::new(),
-                            to_si: 1.0,
-                        })
-                        .collect();
+                if raw.len() <= ti {
+                    raw.resize_with(ti + 1, || None);
+                }
+                if load && raw[ti].is_none() {
+                    raw[ti] = Some(RawRows {
+                        size,
+                        fields: fields.clone(),
+                        starts: Vec::new(),
+                    });
                 }
                 let ts = fields
                     .iter()
                     .find(|f| f.name == "timestamp" && f.ty == Basic::U64)
                     .map(|f| f.offset);
-                subs.insert(
-                    id,
-                    Subscription {
-                        topic: ti,
-                        size,
-                        fields,
-                        ts,
-                        load,
-                    },
-                );
+                let id = id as usize;
+                if subs.len() <= id {
+                    subs.resize_with(id + 1, || None);
+                }
+                subs[id] = Some(Subscription {
+                    topic: ti,
+                    size,
+                    ts,
+                    load,
+                });
             }
-            b'R' => {
-                if body.len() >= 2 {
-                    subs.remove(&u16::from_le_bytes([body[0], body[1]]));
+            b'R' if body.len() >= 2 => {
+                let id = u16::from_le_bytes([body[0], body[1]]) as usize;
+                if let Some(slot) = subs.get_mut(id) {
+                    *slot = None;
                 }
             }
             b'D' => {
@@ -317,7 +389,7 @@ pub fn read_ulog(data: &[u8], want: &dyn Fn(&str) -> bool) -> Result<Log, DataEr
                 }
                 let id = u16::from_le_bytes([body[0], body[1]]);
                 let payload = &body[2..];
-                let Some(sub) = subs.get(&id) else {
+                let Some(Some(sub)) = subs.get(id as usize) else {
                     stats.undecodable += 1;
                     continue;
                 };
@@ -337,10 +409,12 @@ pub fn read_ulog(data: &[u8], want: &dyn Fn(&str) -> bool) -> Result<Log, DataEr
                     }
                     topic.last_time = t;
                 }
-                if sub.load && topic.columns.len() == sub.fields.len() {
-                    topic.times.push(t);
-                    for (c, f) in topic.columns.iter_mut().zip(&sub.fields) {
-                        c.values.push(f.ty.read(&payload[f.offset..]));
+                if sub.load {
+                    if let Some(Some(r)) = raw.get_mut(sub.topic) {
+                        if payload.len() >= r.size {
+                            // payload = body[2..], body = data[pos_before + 3..]
+                            r.starts.push(end - body.len() + 2);
+                        }
                     }
                 }
             }
@@ -353,6 +427,11 @@ pub fn read_ulog(data: &[u8], want: &dyn Fn(&str) -> bool) -> Result<Log, DataEr
             format: "ulog",
             skipped_bytes: stats.skipped_bytes,
         });
+    }
+    for (ti, r) in raw.into_iter().enumerate() {
+        if let (Some(r), Some(t)) = (r, topics.get_mut(ti)) {
+            r.decode_into(data, t);
+        }
     }
     for t in &mut topics {
         finish_topic(t);

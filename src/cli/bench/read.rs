@@ -133,11 +133,21 @@ fn read_python(case: &Case, path: &Path, repeat: u32) -> anyhow::Result<(f64, u6
         );
     }
     if !out.status.success() {
-        bail!("{py} failed on {}: {}", path.display(), String::from_utf8_lossy(&out.stderr).trim());
+        bail!(
+            "{py} failed on {}: {}",
+            path.display(),
+            String::from_utf8_lossy(&out.stderr).trim()
+        );
     }
     let mut it = stdout.split_whitespace();
-    let secs: f64 = it.next().and_then(|s| s.parse().ok()).context("unexpected output from Python")?;
-    let n: u64 = it.next().and_then(|s| s.parse().ok()).context("unexpected output from Python")?;
+    let secs: f64 = it
+        .next()
+        .and_then(|s| s.parse().ok())
+        .context("unexpected output from Python")?;
+    let n: u64 = it
+        .next()
+        .and_then(|s| s.parse().ok())
+        .context("unexpected output from Python")?;
     Ok((secs, n))
 }
 
@@ -180,7 +190,10 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
     }
     if args.json {
         let out = json!({ "python": python_exe(), "repeat": args.repeat, "results": results });
-        return crate::cli::inspect::print_out(&format!("{}\n", serde_json::to_string_pretty(&out)?));
+        return crate::cli::inspect::print_out(&format!(
+            "{}\n",
+            serde_json::to_string_pretty(&out)?
+        ));
     }
     let mut o = format!(
         "{:<34} {:>10} {:>10} {:>11} {:>11} {:>9}\n",
@@ -197,6 +210,8 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
             r["speedup"].as_f64().unwrap_or(0.0)
         ));
     }
-    o.push_str("peers: pymavlink (tlog, DataFlash), pyulog (ULog); Python timed in-process, fastest run\n");
+    o.push_str(
+        "peers: pymavlink (tlog, DataFlash), pyulog (ULog); Python timed in-process, fastest run\n",
+    );
     crate::cli::inspect::print_out(&o)
 }
