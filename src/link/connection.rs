@@ -1,0 +1,662 @@
+//! The UDP connection to one vehicle: our own tokio socket, the `mavlink` crate's frame
+//! serialisation, and everything that crosses the wire logged byte-exact into the run's tlog as
+//! it happens.
+//!
+//! - [`Link::open`] binds the socket and spawns the receiver task, which decodes every datagram
+//!   ([`super::codec`]), counts sequence gaps, CRC errors and rejected signatures, writes each
+//!   good frame to the tlog, keeps only traffic from the chosen vehicle, and forwards it as
+//!   [`Received`] on an unbounded channel (nothing is dropped between socket and flight).
+//! - The target vehicle is `--target` or the first autopilot whose HEARTBEAT is heard; traffic
+//!   from other systems is counted and ignored, and mavid never addresses another system.
+//! - [`Link::send`] stamps our ids (255/190 by default) and sequence number, signs when a key is
+//!   configured, logs the frame, and sends it. [`Link::command_long`] retries until a matching
+//!   COMMAND_ACK arrives.
+
+use std::net::SocketAddr;
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Mutex, MutexGuard};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use mavlink::dialects::ardupilotmega::{
+    COMMAND_LONG_DATA, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavState,
+    MavType,
+};
+use mavlink::{MavHeader, SigningConfig, SigningData};
+use serde::Serialize;
+use tokio::net::UdpSocket;
+use tokio::sync::{broadcast, mpsc};
+
+use super::codec::{Decoded, decode_datagram, encode};
+use super::telemetry::{Telemetry, decode};
+use crate::data::tlog::TlogWriter;
+
+/// Errors of the MAVLink link.
+#[derive(Debug, thiserror::Error)]
+pub enum LinkError {
+    /// The `--connect` string is not one mavid understands.
+    #[error(
+        "cannot use connection {0:?}: give udpin:HOST:PORT (listen, e.g. udpin:0.0.0.0:14550) or udpout:HOST:PORT (send to a vehicle)"
+    )]
+    BadAddress(String),
+    /// Binding or sending on the socket failed.
+    #[error("UDP socket error on {what}: {source}")]
+    Socket {
+        /// What we were doing.
+        what: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// Nothing to send to yet (udpin before any datagram arrived).
+    #[error(
+        "no vehicle address yet: nothing has been received on the udpin socket; check the vehicle sends to this port"
+    )]
+    NoPeer,
+    /// The signing key file is unusable.
+    #[error("signing key {path}: {message}")]
+    SigningKey {
+        /// The file.
+        path: String,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// A command got no COMMAND_ACK after all retries.
+    #[error("{command} got no COMMAND_ACK after {tries} tries of {timeout_s} s each")]
+    NoAck {
+        /// Command name.
+        command: String,
+        /// Tries made.
+        tries: u32,
+        /// Wait per try, s.
+        timeout_s: f64,
+    },
+    /// The vehicle answered a command with a refusal.
+    #[error("{command} was refused by the vehicle: MAV_RESULT {result} ({meaning})")]
+    Refused {
+        /// Command name.
+        command: String,
+        /// MAV_RESULT number.
+        result: u32,
+        /// Its name.
+        meaning: &'static str,
+    },
+    /// Writing the tlog failed (the disk is full or gone).
+    #[error("cannot write run.tlog: {0}")]
+    Tlog(std::io::Error),
+    /// The receiver task stopped (socket closed).
+    #[error("the link's receiver stopped")]
+    Closed,
+}
+
+/// Where the vehicle is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Address {
+    /// Listen on this address; send to whoever sent the last datagram (`udpin:`).
+    UdpIn(SocketAddr),
+    /// Bind an ephemeral port and send to this address (`udpout:`).
+    UdpOut(SocketAddr),
+}
+
+impl Address {
+    /// Parse `udpin:HOST:PORT` or `udpout:HOST:PORT` (also `udp:` = `udpin:`).
+    pub fn parse(s: &str) -> Result<Address, LinkError> {
+        let bad = || LinkError::BadAddress(s.to_string());
+        let (kind, rest) = s.split_once(':').ok_or_else(bad)?;
+        let addr: SocketAddr = match rest.parse() {
+            Ok(a) => a,
+            Err(_) => {
+                use std::net::ToSocketAddrs;
+                rest.to_socket_addrs()
+                    .ok()
+                    .and_then(|mut a| a.next())
+                    .ok_or_else(bad)?
+            }
+        };
+        match kind {
+            "udpin" | "udp" => Ok(Address::UdpIn(addr)),
+            "udpout" => Ok(Address::UdpOut(addr)),
+            _ => Err(bad()),
+        }
+    }
+}
+
+impl std::fmt::Display for Address {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Address::UdpIn(a) => write!(f, "udpin:{a}"),
+            Address::UdpOut(a) => write!(f, "udpout:{a}"),
+        }
+    }
+}
+
+/// A MAVLink 2 signing key (32 bytes) and our link id.
+#[derive(Clone)]
+pub struct SigningKey {
+    /// The secret key.
+    pub key: [u8; 32],
+    /// Link id put in our signatures.
+    pub link_id: u8,
+}
+
+impl std::fmt::Debug for SigningKey {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "SigningKey(<secret>, link {})", self.link_id)
+    }
+}
+
+impl SigningKey {
+    /// Read a key file: 32 raw bytes, or 64 hex digits (whitespace ignored).
+    pub fn from_file(path: &Path) -> Result<SigningKey, LinkError> {
+        let err = |m: &str| LinkError::SigningKey {
+            path: path.display().to_string(),
+            message: m.to_string(),
+        };
+        let bytes = std::fs::read(path).map_err(|e| err(&e.to_string()))?;
+        let key = if bytes.len() == 32 {
+            let mut k = [0u8; 32];
+            k.copy_from_slice(&bytes);
+            k
+        } else {
+            let text: String = String::from_utf8_lossy(&bytes)
+                .chars()
+                .filter(|c| !c.is_whitespace())
+                .collect();
+            if text.len() != 64 {
+                return Err(err(
+                    "expected 32 raw bytes or 64 hex digits (e.g. `openssl rand -hex 32 > key`)",
+                ));
+            }
+            let mut k = [0u8; 32];
+            for (i, slot) in k.iter_mut().enumerate() {
+                *slot = u8::from_str_radix(&text[2 * i..2 * i + 2], 16)
+                    .map_err(|_| err("not hexadecimal"))?;
+            }
+            k
+        };
+        Ok(SigningKey { key, link_id: 0 })
+    }
+}
+
+/// Settings of a [`Link`].
+#[derive(Debug, Clone)]
+pub struct LinkConfig {
+    /// Where the vehicle is.
+    pub address: Address,
+    /// Our system id (255, the GCS convention ArduPilot expects).
+    pub system_id: u8,
+    /// Our component id (190, MAV_COMP_ID_MISSIONPLANNER).
+    pub component_id: u8,
+    /// Sign what we send and accept only correctly signed frames.
+    pub signing: Option<SigningKey>,
+    /// Only talk to this system id; `None`: the first autopilot heard.
+    pub target_system: Option<u8>,
+}
+
+impl LinkConfig {
+    /// Defaults: 255/190, no signing, first autopilot heard.
+    pub fn new(address: Address) -> LinkConfig {
+        LinkConfig {
+            address,
+            system_id: 255,
+            component_id: 190,
+            signing: None,
+            target_system: None,
+        }
+    }
+}
+
+/// Link statistics, as written into `run.json` under `link`.
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct LinkStats {
+    /// UDP datagrams received.
+    pub datagrams_received: u64,
+    /// Frames from the target vehicle accepted.
+    pub frames_received: u64,
+    /// Frames sent by us.
+    pub frames_sent: u64,
+    /// Frames missing by sequence-number gaps of the target's components.
+    pub packets_lost: u64,
+    /// Frames whose checksum did not match.
+    pub crc_errors: u64,
+    /// Frames with a message id unknown to the ardupilotmega dialect.
+    pub unknown_messages: u64,
+    /// Frames that passed the checksum but did not parse.
+    pub bad_payloads: u64,
+    /// Datagrams with bytes that were not whole frames.
+    pub truncated: u64,
+    /// Unsigned frames dropped because signing is on.
+    pub unsigned_rejected: u64,
+    /// Frames with a wrong signature (or replayed timestamp) dropped.
+    pub bad_signatures: u64,
+    /// Frames from systems other than the target, ignored.
+    pub other_systems_ignored: u64,
+    /// Sends that failed at the socket.
+    pub send_errors: u64,
+}
+
+/// A message from the target vehicle, as the receiver task forwards it.
+#[derive(Debug, Clone)]
+pub struct Received {
+    /// Ground-station monotonic time of arrival.
+    pub at: Instant,
+    /// Sender ids and sequence.
+    pub header: MavHeader,
+    /// The message.
+    pub msg: MavMessage,
+    /// Its decoded telemetry, when it is one mavid uses.
+    pub telemetry: Option<Telemetry>,
+}
+
+struct Shared {
+    socket: UdpSocket,
+    peer: Mutex<Option<SocketAddr>>,
+    config: LinkConfig,
+    sign: Option<SigningData>,
+    verify: Option<SigningData>,
+    send_state: Mutex<u8>,
+    tlog: Mutex<Option<TlogWriter>>,
+    tlog_error: Mutex<Option<std::io::Error>>,
+    stats: Mutex<LinkStats>,
+    target: Mutex<Option<(u8, u8)>>,
+    last_seq: Mutex<std::collections::HashMap<(u8, u8), u8>>,
+    acks: broadcast::Sender<(u32, u32)>,
+    closed: AtomicBool,
+    opened: Instant,
+}
+
+/// A MAVLink connection to one vehicle. Cheap to clone (an `Arc` inside); all methods take
+/// `&self`, so the heartbeat, streamer and flight tasks share it.
+#[derive(Clone)]
+pub struct Link {
+    shared: Arc<Shared>,
+}
+
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    // A poisoned lock only means another task panicked while holding it; the data is plain
+    // counters and buffers, still usable.
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// Microseconds since 1970-01-01 UTC (the tlog timestamp).
+pub fn unix_time_us() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_micros() as u64)
+        .unwrap_or(0)
+}
+
+/// Name of a MAV_RESULT.
+pub fn mav_result_name(result: u32) -> &'static str {
+    match result {
+        0 => "ACCEPTED",
+        1 => "TEMPORARILY_REJECTED",
+        2 => "DENIED",
+        3 => "UNSUPPORTED",
+        4 => "FAILED",
+        5 => "IN_PROGRESS",
+        6 => "CANCELLED",
+        _ => "UNKNOWN",
+    }
+}
+
+impl Link {
+    /// Bind the socket and start the receiver task. Returns the link and the channel of
+    /// messages from the target vehicle.
+    pub async fn open(config: LinkConfig) -> Result<(Link, mpsc::UnboundedReceiver<Received>), LinkError> {
+        let (bind, peer) = match config.address {
+            Address::UdpIn(a) => (a, None),
+            Address::UdpOut(a) => {
+                let any: SocketAddr = if a.is_ipv4() {
+                    SocketAddr::from(([0, 0, 0, 0], 0))
+                } else {
+                    SocketAddr::from(([0u16; 8], 0))
+                };
+                (any, Some(a))
+            }
+        };
+        let socket = UdpSocket::bind(bind).await.map_err(|e| LinkError::Socket {
+            what: format!("bind {bind}"),
+            source: e,
+        })?;
+        let sign = config
+            .signing
+            .as_ref()
+            .map(|k| SigningData::from_config(SigningConfig::new(k.key, k.link_id, true, false)));
+        let verify = config
+            .signing
+            .as_ref()
+            .map(|k| SigningData::from_config(SigningConfig::new(k.key, k.link_id, false, false)));
+        let target = config.target_system.map(|s| (s, 0));
+        let (acks, _) = broadcast::channel(64);
+        let shared = Arc::new(Shared {
+            socket,
+            peer: Mutex::new(peer),
+            config,
+            sign,
+            verify,
+            send_state: Mutex::new(0),
+            tlog: Mutex::new(None),
+            tlog_error: Mutex::new(None),
+            stats: Mutex::new(LinkStats::default()),
+            target: Mutex::new(target),
+            last_seq: Mutex::new(Default::default()),
+            acks,
+            closed: AtomicBool::new(false),
+            opened: Instant::now(),
+        });
+        let (tx, rx) = mpsc::unbounded_channel();
+        let link = Link { shared };
+        let rl = link.clone();
+        tokio::spawn(async move { rl.receive_loop(tx).await });
+        Ok((link, rx))
+    }
+
+    /// Local address of the socket (useful with port 0).
+    pub fn local_addr(&self) -> Result<SocketAddr, LinkError> {
+        self.shared.socket.local_addr().map_err(|e| LinkError::Socket {
+            what: "local_addr".into(),
+            source: e,
+        })
+    }
+
+    /// Start logging every frame sent and received into `tlog` (from now on).
+    pub fn attach_tlog(&self, tlog: TlogWriter) {
+        *lock(&self.shared.tlog) = Some(tlog);
+    }
+
+    /// Stop logging and give the tlog writer back (synced to disk).
+    pub fn detach_tlog(&self) -> Option<TlogWriter> {
+        let mut w = lock(&self.shared.tlog).take();
+        if let Some(w) = w.as_mut() {
+            let _ = w.sync();
+        }
+        w
+    }
+
+    /// The first tlog write error, if any happened (logging stops at the first one).
+    pub fn tlog_error(&self) -> Option<String> {
+        lock(&self.shared.tlog_error).as_ref().map(|e| e.to_string())
+    }
+
+    /// A copy of the statistics so far.
+    pub fn stats(&self) -> LinkStats {
+        lock(&self.shared.stats).clone()
+    }
+
+    /// The chosen vehicle (system, component), once known.
+    pub fn target(&self) -> Option<(u8, u8)> {
+        *lock(&self.shared.target)
+    }
+
+    /// Seconds since the link was opened (ground-station monotonic clock).
+    pub fn gcs_time(&self, at: Instant) -> f64 {
+        at.saturating_duration_since(self.shared.opened).as_secs_f64()
+    }
+
+    /// Stop the receiver task.
+    pub fn close(&self) {
+        self.shared.closed.store(true, Ordering::SeqCst);
+    }
+
+    fn log_frame(&self, bytes: &[u8]) {
+        let mut guard = lock(&self.shared.tlog);
+        if let Some(w) = guard.as_mut() {
+            if let Err(e) = w.write_record(unix_time_us(), bytes) {
+                tracing::error!("tlog write failed, logging stops: {e}");
+                *guard = None;
+                *lock(&self.shared.tlog_error) = Some(e);
+            }
+        }
+    }
+
+    /// Send one message to the vehicle (non-blocking; usable from any thread). Fails with
+    /// [`LinkError::NoPeer`] on a udpin link before anything was heard.
+    pub fn send(&self, msg: &MavMessage) -> Result<(), LinkError> {
+        let peer = (*lock(&self.shared.peer)).ok_or(LinkError::NoPeer)?;
+        let bytes = {
+            let mut seq = lock(&self.shared.send_state);
+            let header = MavHeader {
+                system_id: u32::from(self.shared.config.system_id),
+                component_id: self.shared.config.component_id,
+                sequence: *seq,
+            };
+            *seq = seq.wrapping_add(1);
+            let bytes = encode(header, msg, self.shared.sign.as_ref());
+            self.log_frame(&bytes);
+            bytes
+        };
+        match self.shared.socket.try_send_to(&bytes, peer) {
+            Ok(_) => {
+                lock(&self.shared.stats).frames_sent += 1;
+                Ok(())
+            }
+            Err(e) => {
+                lock(&self.shared.stats).send_errors += 1;
+                Err(LinkError::Socket {
+                    what: format!("send to {peer}"),
+                    source: e,
+                })
+            }
+        }
+    }
+
+    /// The GCS HEARTBEAT mavid sends at 1 Hz (MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID).
+    pub fn gcs_heartbeat() -> MavMessage {
+        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 0,
+            mavtype: MavType::MAV_TYPE_GCS,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+            base_mode: MavModeFlag::empty(),
+            system_status: MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        })
+    }
+
+    /// Spawn the 1 Hz heartbeat task; it stops when `stop` becomes true.
+    pub fn spawn_heartbeat(&self, stop: tokio::sync::watch::Receiver<bool>) -> tokio::task::JoinHandle<()> {
+        let link = self.clone();
+        let mut stop = stop;
+        tokio::spawn(async move {
+            let mut tick = tokio::time::interval(Duration::from_secs(1));
+            tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+            loop {
+                tokio::select! {
+                    _ = tick.tick() => {
+                        match link.send(&Link::gcs_heartbeat()) {
+                            Ok(()) | Err(LinkError::NoPeer) => {}
+                            Err(e) => tracing::warn!("heartbeat: {e}"),
+                        }
+                    }
+                    r = stop.changed() => {
+                        if r.is_err() || *stop.borrow() { break; }
+                    }
+                }
+            }
+        })
+    }
+
+    /// Send COMMAND_LONG `command` with `params` to the target and wait for its COMMAND_ACK,
+    /// retrying `tries` times with `timeout` each (confirmation counts up). `IN_PROGRESS` keeps
+    /// waiting; anything but `ACCEPTED` is [`LinkError::Refused`].
+    pub async fn command_long(
+        &self,
+        command: MavCmd,
+        params: [f32; 7],
+        tries: u32,
+        timeout: Duration,
+    ) -> Result<(), LinkError> {
+        let (ts, tc) = self.target().unwrap_or((1, 1));
+        let name = format!("{command:?}");
+        let mut acks = self.shared.acks.subscribe();
+        for confirmation in 0..tries {
+            let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+                param1: params[0],
+                param2: params[1],
+                param3: params[2],
+                param4: params[3],
+                param5: params[4],
+                param6: params[5],
+                param7: params[6],
+                command,
+                target_system: ts,
+                target_component: tc,
+                confirmation: confirmation.min(255) as u8,
+            });
+            self.send(&msg)?;
+            let deadline = tokio::time::Instant::now() + timeout;
+            loop {
+                match tokio::time::timeout_at(deadline, acks.recv()).await {
+                    Err(_) => break,
+                    Ok(Err(broadcast::error::RecvError::Lagged(_))) => continue,
+                    Ok(Err(broadcast::error::RecvError::Closed)) => return Err(LinkError::Closed),
+                    Ok(Ok((c, result))) if c == command as u32 => match result {
+                        0 => return Ok(()),
+                        5 => continue,
+                        r => {
+                            return Err(LinkError::Refused {
+                                command: name,
+                                result: r,
+                                meaning: mav_result_name(r),
+                            });
+                        }
+                    },
+                    Ok(Ok(_)) => continue,
+                }
+            }
+        }
+        Err(LinkError::NoAck {
+            command: name,
+            tries,
+            timeout_s: timeout.as_secs_f64(),
+        })
+    }
+
+    async fn receive_loop(self, tx: mpsc::UnboundedSender<Received>) {
+        let mut buf = vec![0u8; 65536];
+        loop {
+            if self.shared.closed.load(Ordering::SeqCst) {
+                break;
+            }
+            let r = tokio::time::timeout(
+                Duration::from_millis(200),
+                self.shared.socket.recv_from(&mut buf),
+            )
+            .await;
+            let (n, from) = match r {
+                Err(_) => continue,
+                Ok(Ok(v)) => v,
+                Ok(Err(e)) => {
+                    // ICMP port unreachable etc. on a connected-less UDP socket: keep going.
+                    tracing::debug!("recv: {e}");
+                    tokio::time::sleep(Duration::from_millis(5)).await;
+                    continue;
+                }
+            };
+            let at = Instant::now();
+            lock(&self.shared.stats).datagrams_received += 1;
+            if matches!(self.shared.config.address, Address::UdpIn(_)) {
+                *lock(&self.shared.peer) = Some(from);
+            }
+            for d in decode_datagram(&buf[..n], self.shared.verify.as_ref()) {
+                if let Some(r) = self.accept(d, at) {
+                    if tx.send(r).is_err() {
+                        // Nobody listens any more; keep counting and logging anyway.
+                    }
+                }
+            }
+        }
+    }
+
+    fn accept(&self, d: Decoded, at: Instant) -> Option<Received> {
+        let (header, msg, bytes) = {
+            let mut st = lock(&self.shared.stats);
+            match d {
+                Decoded::Message {
+                    header, msg, bytes, ..
+                } => (header, msg, bytes),
+                Decoded::BadCrc { .. } => {
+                    st.crc_errors += 1;
+                    return None;
+                }
+                Decoded::UnknownMessage { bytes, .. } => {
+                    st.unknown_messages += 1;
+                    drop(st);
+                    self.log_frame(&bytes);
+                    return None;
+                }
+                Decoded::BadPayload { .. } => {
+                    st.bad_payloads += 1;
+                    return None;
+                }
+                Decoded::Unsigned { .. } => {
+                    st.unsigned_rejected += 1;
+                    return None;
+                }
+                Decoded::BadSignature { .. } => {
+                    st.bad_signatures += 1;
+                    return None;
+                }
+                Decoded::Truncated => {
+                    st.truncated += 1;
+                    return None;
+                }
+            }
+        };
+        self.log_frame(&bytes);
+        let sys = header.system_id.min(255) as u8;
+        let comp = header.component_id;
+        // Choose the target: the first autopilot heartbeat (not a GCS, not INVALID).
+        {
+            let mut target = lock(&self.shared.target);
+            match *target {
+                None => {
+                    if let MavMessage::HEARTBEAT(h) = &msg {
+                        if h.autopilot != MavAutopilot::MAV_AUTOPILOT_INVALID
+                            && h.mavtype != MavType::MAV_TYPE_GCS
+                        {
+                            *target = Some((sys, comp));
+                        }
+                    }
+                }
+                Some((s, 0)) if s == sys => {
+                    if let MavMessage::HEARTBEAT(h) = &msg {
+                        if h.autopilot != MavAutopilot::MAV_AUTOPILOT_INVALID {
+                            *target = Some((sys, comp));
+                        }
+                    }
+                }
+                _ => {}
+            }
+            match *target {
+                Some((s, _)) if s == sys => {}
+                _ => {
+                    lock(&self.shared.stats).other_systems_ignored += 1;
+                    return None;
+                }
+            }
+        }
+        {
+            let mut seqs = lock(&self.shared.last_seq);
+            let mut st = lock(&self.shared.stats);
+            st.frames_received += 1;
+            if let Some(prev) = seqs.insert((sys, comp), header.sequence) {
+                let gap = header.sequence.wrapping_sub(prev).wrapping_sub(1);
+                // A gap of more than half the sequence space is a reordering or restart.
+                if gap < 128 {
+                    st.packets_lost += u64::from(gap);
+                }
+            }
+        }
+        let telemetry = decode(sys, comp, &msg);
+        if let Some(Telemetry::CommandAck { command, result }) = telemetry {
+            let _ = self.shared.acks.send((command, result));
+        }
+        Some(Received {
+            at,
+            header,
+            msg,
+            telemetry,
+        })
+    }
+}
