@@ -1,2 +1,18 @@
 //! The identification experiment: the explicit phase state machine, the safety envelope checked
 //! on every telemetry sample, and the recorder that writes a run folder as it happens.
+//!
+//! # Layout
+//! - [`run`]: [`fly`] — the phase state machine driving a plan over a [`crate::link::Link`].
+//! - [`safety`]: the envelope (tilt, rate, link loss, pilot takeover) and [`AbortReason`].
+//! - [`clock`]: the vehicle clock estimate that schedules setpoints in vehicle time.
+//! - [`recorder`]: run folders, the uniform `dataset.csv`, `run.json`.
+//! - [`identify`]: the one place that calls the identification core after a flight.
+
+pub mod clock;
+pub mod identify;
+pub mod recorder;
+pub mod run;
+pub mod safety;
+
+pub use run::{FlightError, FlightOptions, FlightResult, Outcome, Phase, Progress, fly};
+pub use safety::AbortReason;

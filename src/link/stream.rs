@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 use mavlink::dialects::ardupilotmega::{AttitudeTargetTypemask, MavMessage, SET_ATTITUDE_TARGET_DATA};
 use serde::Serialize;
 
-use super::connection::{Link, LinkError};
+use super::connection::Link;
 use super::telemetry::euler_to_quaternion;
 
 /// What the streamer's source wants done at a tick.
@@ -59,18 +59,27 @@ pub fn percentile(v: &mut [f64], p: f64) -> f64 {
     v[rank.min(v.len()) - 1]
 }
 
-/// Summarise send instants against the nominal `period`.
+/// Summarise send instants against their scheduled instants: the period error of send `k` is
+/// `|(sent_k − sent_{k−1}) − (due_k − due_{k−1})|`; `period` is the nominal one (for the rate).
 pub fn stream_stats(
     period: Duration,
     sends: &[Instant],
-    lateness_s: &mut [f64],
+    dues: &[Instant],
     send_errors: u64,
     skipped: u64,
 ) -> StreamStats {
     let p = period.as_secs_f64();
-    let mut errs: Vec<f64> = sends
-        .windows(2)
-        .map(|w| ((w[1] - w[0]).as_secs_f64() - p).abs() * 1e3)
+    let mut errs: Vec<f64> = (1..sends.len().min(dues.len()))
+        .map(|k| {
+            let actual = (sends[k] - sends[k - 1]).as_secs_f64();
+            let nominal = dues[k].saturating_duration_since(dues[k - 1]).as_secs_f64();
+            (actual - nominal).abs() * 1e3
+        })
+        .collect();
+    let mut late: Vec<f64> = sends
+        .iter()
+        .zip(dues)
+        .map(|(s, d)| s.saturating_duration_since(*d).as_secs_f64() * 1e3)
         .collect();
     let span = match (sends.first(), sends.last()) {
         (Some(a), Some(b)) if sends.len() > 1 => (*b - *a).as_secs_f64(),
@@ -89,7 +98,7 @@ pub fn stream_stats(
         period_error_p50_ms: percentile(&mut errs, 50.0),
         period_error_p99_ms: percentile(&mut errs, 99.0),
         period_error_max_ms: errs.iter().fold(0.0, |a: f64, b| a.max(*b)),
-        lateness_p99_ms: percentile(lateness_s, 99.0) * 1e3,
+        lateness_p99_ms: percentile(&mut late, 99.0),
     }
 }
 
@@ -100,10 +109,22 @@ pub struct Streamer {
 }
 
 impl Streamer {
-    /// Start streaming on `link` every `period` (wall time). At each tick `source(n, now)` says
-    /// what to send; it runs on the streamer thread, so keep it short.
-    pub fn spawn<F>(link: Link, period: Duration, mut source: F) -> Streamer
+    /// Start streaming on `link` every `period` of wall time. At each tick `source(n, now)`
+    /// says what to send; it runs on the streamer thread, so keep it short.
+    pub fn spawn<F>(link: Link, period: Duration, source: F) -> Streamer
     where
+        F: FnMut(u64, Instant) -> Tick + Send + 'static,
+    {
+        let t0 = Instant::now();
+        Streamer::spawn_scheduled(link, period, move |n| t0 + period.mul_f64(n as f64), source)
+    }
+
+    /// Start streaming on an arbitrary absolute schedule: tick `n` is due at `due(n)` (e.g. the
+    /// ground instant at which the vehicle clock reaches `start + n · period`). `period` is the
+    /// nominal spacing, used to detect oversleeping and for the statistics.
+    pub fn spawn_scheduled<D, F>(link: Link, period: Duration, mut due: D, mut source: F) -> Streamer
+    where
+        D: FnMut(u64) -> Instant + Send + 'static,
         F: FnMut(u64, Instant) -> Tick + Send + 'static,
     {
         let stop = Arc::new(AtomicBool::new(false));
@@ -111,20 +132,23 @@ impl Streamer {
         let handle = std::thread::Builder::new()
             .name("mavid-setpoints".into())
             .spawn(move || {
-                let t0 = Instant::now();
                 let mut sends = Vec::with_capacity(4096);
-                let mut lateness = Vec::with_capacity(4096);
+                let mut dues = Vec::with_capacity(4096);
                 let (mut errors, mut skipped) = (0u64, 0u64);
                 let mut n: u64 = 0;
                 while !flag.load(Ordering::SeqCst) {
-                    let due = t0 + period.mul_f64(n as f64);
+                    let at_due = due(n);
                     let now = Instant::now();
-                    if due > now {
-                        std::thread::sleep(due - now);
-                    } else if now - due > period {
-                        let behind = ((now - due).as_secs_f64() / period.as_secs_f64()) as u64;
-                        skipped += behind;
-                        n += behind;
+                    if at_due > now {
+                        // Sleep in slices so a stop request is seen within 50 ms.
+                        let wait = (at_due - now).min(Duration::from_millis(50));
+                        std::thread::sleep(wait);
+                        if Instant::now() < at_due {
+                            continue;
+                        }
+                    } else if now - at_due > period {
+                        skipped += 1;
+                        n += 1;
                         continue;
                     }
                     if flag.load(Ordering::SeqCst) {
@@ -135,16 +159,16 @@ impl Streamer {
                         Tick::Send(msg) => match link.send(&msg) {
                             Ok(()) => {
                                 sends.push(at);
-                                lateness.push((at - due).as_secs_f64());
+                                dues.push(at_due);
                             }
-                            Err(LinkError::NoPeer) | Err(_) => errors += 1,
+                            Err(_) => errors += 1,
                         },
                         Tick::Skip => {}
                         Tick::Stop => break,
                     }
                     n += 1;
                 }
-                stream_stats(period, &sends, &mut lateness, errors, skipped)
+                stream_stats(period, &sends, &dues, errors, skipped)
             });
         match handle {
             Ok(h) => Streamer {
@@ -224,7 +248,7 @@ mod tests {
         let t0 = Instant::now();
         let p = Duration::from_millis(10);
         let sends: Vec<Instant> = (0..11).map(|k| t0 + p * k).collect();
-        let s = stream_stats(p, &sends, &mut [0.0; 11], 0, 0);
+        let s = stream_stats(p, &sends, &sends, 0, 0);
         assert!((s.achieved_rate_hz - 100.0).abs() < 1e-6);
         assert!(s.period_error_max_ms < 1e-6);
     }
