@@ -12,10 +12,13 @@ It behaves like an ArduCopter in GUIDED_NOGPS as far as mavid cares:
   0.25 s yaw), stepped at 500 Hz of vehicle time; streams ATTITUDE and ATTITUDE_TARGET at the
   requested rate (default 50 Hz) stamped with its own time_boot_ms;
 - --speed K runs vehicle time K times faster than the wall clock;
-- --mode-change-at T switches to LOITER at vehicle time T (a simulated pilot takeover);
+- --mode-change-at T switches to LOITER at vehicle time T (a simulated pilot takeover) and
+  sends a HEARTBEAT at once;
+- --signing-key-hex K signs what it sends and accepts only frames signed with K;
 - --silence-at T stops sending anything at vehicle time T (a link cut).
 
-Prints one JSON line with what it saw when it exits (after --duration wall seconds).
+Prints one JSON line with what it saw when it exits (after --duration wall seconds, or
+--exit-when-idle seconds after the ground station went quiet).
 """
 import argparse
 import json
@@ -64,11 +67,16 @@ def main():
     ap.add_argument("--mode-change-at", type=float, default=None)
     ap.add_argument("--silence-at", type=float, default=None)
     ap.add_argument("--rate", type=float, default=50.0, help="default ATTITUDE rate, Hz")
+    ap.add_argument("--exit-when-idle", type=float, default=1.0,
+                    help="exit after this many wall seconds without GCS traffic, once some was seen (0: never)")
+    ap.add_argument("--signing-key-hex", default=None, help="MAVLink 2 signing key (64 hex digits)")
     ap.add_argument("--yaw0", type=float, default=2.9, help="initial yaw, rad (near +pi tests unwrapping)")
     a = ap.parse_args()
 
     m = mavutil.mavlink_connection(a.connect, source_system=1, source_component=1)
     mav = m.mav
+    if a.signing_key_hex:
+        m.setup_signing(bytes.fromhex(a.signing_key_hex), sign_outgoing=True)
     state = {"roll": 0.0, "pitch": 0.0, "yaw": a.yaw0, "p": 0.0, "q": 0.0, "r": 0.0}
     target = {"roll": 0.0, "pitch": 0.0, "yaw": a.yaw0, "thrust": 0.5}
     mode = a.mode
@@ -86,7 +94,10 @@ def main():
     next_hb = 0.0
     dt = 0.002
     silent = False
+    last_gcs = None
     while time.monotonic() - wall0 < a.duration:
+        if a.exit_when_idle > 0 and last_gcs is not None and time.monotonic() - last_gcs > a.exit_when_idle:
+            break
         now = time.monotonic()
         t_target = t_v + (now - last_wall) * a.speed
         last_wall = now
@@ -101,7 +112,8 @@ def main():
                 state[ax] += rate * dt
             state["yaw"] = wrap(state["yaw"])
         if a.mode_change_at is not None and t_v >= a.mode_change_at and mode in GUIDED_MODES:
-            mode = 5  # LOITER: the pilot took over
+            mode = 5  # LOITER: the pilot took over; announce it at once
+            next_hb = t_v
         if a.silence_at is not None and t_v >= a.silence_at:
             silent = True
         if mode in GUIDED_MODES and t_v - last_sp > 3.0:
@@ -130,6 +142,8 @@ def main():
             if msg is None:
                 break
             t = msg.get_type()
+            if msg.get_srcSystem() == 255:
+                last_gcs = time.monotonic()
             if t == "HEARTBEAT" and msg.get_srcSystem() == 255:
                 seen["gcs_heartbeats"] += 1
                 seen["gcs_sysid"] = msg.get_srcSystem()
