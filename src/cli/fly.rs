@@ -34,6 +34,10 @@ pub struct Args {
     /// Arm the vehicle (MAV_CMD_COMPONENT_ARM_DISARM) before starting.
     #[arg(long)]
     pub arm: bool,
+    /// Take off to this height (m, MAV_CMD_NAV_TAKEOFF) and wait for the climb to settle before
+    /// capturing trim. Default with the bundled simulator: 3 m (it starts landed).
+    #[arg(long)]
+    pub takeoff_alt: Option<f64>,
     /// MAVLink 2 signing key file (32 raw bytes or 64 hex digits): sign what mavid sends and
     /// drop unsigned or wrongly signed frames from the vehicle.
     #[arg(long)]
@@ -252,6 +256,19 @@ async fn run_async(args: Args, plan: Plan, validation_plan: Option<Plan>, global
     opts.log_dir = args.log_dir.clone();
     opts.set_mode = args.set_mode;
     opts.arm = args.arm;
+    opts.takeoff_alt_m = args.takeoff_alt;
+    if bundled {
+        // The bundled simulator starts landed and disarmed in STABILIZE: as a simulator it is
+        // put into the plan's mode, armed and taken off without being asked (documented).
+        opts.set_mode = true;
+        opts.arm = true;
+        opts.takeoff_alt_m = Some(args.takeoff_alt.unwrap_or(3.0));
+    }
+    if let Some(a) = opts.takeoff_alt_m {
+        if !(a > 0.0 && a <= 100.0) {
+            bail!("--takeoff-alt {a} is out of range: allowed greater than 0 and at most 100 m");
+        }
+    }
     opts.time_scale = time_scale;
     opts.vehicle_timeout = Duration::from_secs_f64(args.vehicle_timeout_s);
     opts.connection = connection;

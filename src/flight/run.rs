@@ -1,8 +1,9 @@
 //! The flight itself: the phase state machine that drives a plan against one vehicle.
 //!
 //! ```text
-//! WaitVehicle ─▶ RequestStreams ─▶ CaptureTrim ─▶ Configure (only with --set-mode/--arm)
-//!   ─▶ CheckState ─▶ SettleBefore ─▶ Excite ─▶ SettleAfter ─▶ HandBack ─▶ Done
+//! WaitVehicle ─▶ RequestStreams ─▶ Configure (only with --set-mode/--arm) ─▶ Takeoff (only
+//!   with --takeoff-alt) ─▶ CheckState ─▶ CaptureTrim ─▶ SettleBefore ─▶ Excite ─▶ SettleAfter
+//!   ─▶ HandBack ─▶ Done
 //!          any phase ─▶ AbortHold (level, holding setpoint; silent on pilot takeover) ─▶ Aborted
 //! ```
 //!
@@ -42,12 +43,14 @@ pub enum Phase {
     WaitVehicle,
     /// Asking for ATTITUDE / ATTITUDE_TARGET rates (MAV_CMD_SET_MESSAGE_INTERVAL).
     RequestStreams,
-    /// Averaging the current attitude into the trim.
-    CaptureTrim,
     /// Mode change and arming (only when asked).
     Configure,
+    /// Taking off to `--takeoff-alt` and waiting until the climb has settled (only when asked).
+    Takeoff,
     /// Refusing to start unless the vehicle is in the plan's mode (and armed if required).
     CheckState,
+    /// Averaging the current attitude into the trim.
+    CaptureTrim,
     /// Holding trim before the excitation.
     SettleBefore,
     /// Trim + excitation offsets.
@@ -99,6 +102,9 @@ pub struct FlightOptions {
     pub set_mode: bool,
     /// Send MAV_CMD_COMPONENT_ARM_DISARM first.
     pub arm: bool,
+    /// Take off to this height (m) with MAV_CMD_NAV_TAKEOFF and wait for the climb to end
+    /// before capturing trim (None: the vehicle is already flying).
+    pub takeoff_alt_m: Option<f64>,
     /// Vehicle seconds per ground second (1 for real vehicles; the sim's speed).
     pub time_scale: f64,
     /// How long to wait for the vehicle (wall time).
@@ -129,6 +135,7 @@ impl FlightOptions {
             log_dir: PathBuf::from("logs"),
             set_mode: false,
             arm: false,
+            takeoff_alt_m: None,
             time_scale: 1.0,
             vehicle_timeout: Duration::from_secs(10),
             trim_capture_s: 1.0,
@@ -294,6 +301,7 @@ struct Flight<'a> {
     phase: Phase,
     vehicle: Option<VehicleStatus>,
     vehicle_at_start: Option<VehicleStatus>,
+    height: Option<(f64, f64, f64)>,
     progress: Option<watch::Sender<Progress>>,
     shutdown: watch::Receiver<bool>,
     notes: Vec<String>,
@@ -342,6 +350,7 @@ pub async fn fly(
         phase: Phase::WaitVehicle,
         vehicle: None,
         vehicle_at_start: None,
+        height: None,
         progress,
         shutdown,
         notes: Vec::new(),
@@ -420,6 +429,14 @@ impl Flight<'_> {
             }
             Telemetry::StatusText(s) => {
                 tracing::info!("vehicle: {s}");
+                None
+            }
+            Telemetry::Position {
+                time_boot_s,
+                height,
+                climb_rate,
+            } => {
+                self.height = Some((time_boot_s, height, climb_rate));
                 None
             }
             Telemetry::CommandAck { .. } => None,
@@ -630,6 +647,58 @@ impl Flight<'_> {
                 self.notes.push(note);
             }
         }
+        if self.opts.set_mode || self.opts.arm {
+            self.enter(Phase::Configure);
+            let ap = self.opts.plan.raw.autopilot.clone();
+            if self.opts.set_mode && ap.mode != "ANY" {
+                let autopilot = self.vehicle.as_ref().map(|v| v.autopilot);
+                let Some(number) = autopilot.and_then(|a| mode_number(a, &ap.mode)) else {
+                    return Err(AbortReason::VehicleNotReady {
+                        message: format!("this autopilot has no mode {}", ap.mode),
+                    });
+                };
+                let p2 = if (number >> 16) > 0 { (number >> 16) as f32 } else { number as f32 };
+                self.command(MavCmd::MAV_CMD_DO_SET_MODE, [1.0, p2, 0.0, 0.0, 0.0, 0.0, 0.0])
+                    .await?
+                    .map_err(|e| AbortReason::VehicleNotReady {
+                        message: format!("--set-mode {}: {e}", ap.mode),
+                    })?;
+            }
+            if self.opts.arm {
+                self.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+                    .await?
+                    .map_err(|e| AbortReason::VehicleNotReady {
+                        message: format!("--arm: {e}"),
+                    })?;
+            }
+        }
+
+        if let Some(alt) = self.opts.takeoff_alt_m {
+            self.takeoff(alt).await?;
+        }
+
+        self.enter(Phase::CheckState);
+        let ap = self.opts.plan.raw.autopilot.clone();
+        let ok = |f: &mut Self| {
+            f.vehicle.as_ref().is_some_and(|v| {
+                (ap.mode == "ANY" || v.mode == ap.mode) && (!ap.require_armed || v.armed)
+            })
+        };
+        // Give a fresh heartbeat up to 3 s (mode changes show in the next one).
+        self.pump_until(Some(Duration::from_secs(3)), ok, true).await?;
+        if !ok(self) {
+            let (mode, armed) = self.vehicle.as_ref().map(|v| (v.mode.clone(), v.armed)).unwrap_or_default();
+            let mut what = Vec::new();
+            if ap.mode != "ANY" && mode != ap.mode {
+                what.push(format!("in mode {mode}, the plan needs {} (switch it, or pass --set-mode)", ap.mode));
+            }
+            if ap.require_armed && !armed {
+                what.push("disarmed, the plan needs it armed and flying (arm it, or pass --arm)".to_string());
+            }
+            return Err(AbortReason::VehicleNotReady {
+                message: format!("vehicle is {}", what.join("; ")),
+            });
+        }
         self.enter(Phase::CaptureTrim);
         let from = self.recording.attitude.len();
         let until = self.vehicle_now() + self.opts.trim_capture_s;
@@ -660,55 +729,52 @@ impl Flight<'_> {
         }
         lock(&self.shared).trim = trim;
 
-        if self.opts.set_mode || self.opts.arm {
-            self.enter(Phase::Configure);
-            let ap = self.opts.plan.raw.autopilot.clone();
-            if self.opts.set_mode && ap.mode != "ANY" {
-                let autopilot = self.vehicle.as_ref().map(|v| v.autopilot);
-                let Some(number) = autopilot.and_then(|a| mode_number(a, &ap.mode)) else {
-                    return Err(AbortReason::VehicleNotReady {
-                        message: format!("this autopilot has no mode {}", ap.mode),
-                    });
-                };
-                let p2 = if (number >> 16) > 0 { (number >> 16) as f32 } else { number as f32 };
-                self.command(MavCmd::MAV_CMD_DO_SET_MODE, [1.0, p2, 0.0, 0.0, 0.0, 0.0, 0.0])
-                    .await?
-                    .map_err(|e| AbortReason::VehicleNotReady {
-                        message: format!("--set-mode {}: {e}", ap.mode),
-                    })?;
-            }
-            if self.opts.arm {
-                self.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
-                    .await?
-                    .map_err(|e| AbortReason::VehicleNotReady {
-                        message: format!("--arm: {e}"),
-                    })?;
-            }
-        }
-
-        self.enter(Phase::CheckState);
-        let ap = self.opts.plan.raw.autopilot.clone();
-        let ok = |f: &mut Self| {
-            f.vehicle.as_ref().is_some_and(|v| {
-                (ap.mode == "ANY" || v.mode == ap.mode) && (!ap.require_armed || v.armed)
-            })
-        };
-        // Give a fresh heartbeat up to 3 s (mode changes show in the next one).
-        self.pump_until(Some(Duration::from_secs(3)), ok, true).await?;
-        if !ok(self) {
-            let (mode, armed) = self.vehicle.as_ref().map(|v| (v.mode.clone(), v.armed)).unwrap_or_default();
-            let mut what = Vec::new();
-            if ap.mode != "ANY" && mode != ap.mode {
-                what.push(format!("in mode {mode}, the plan needs {} (switch it, or pass --set-mode)", ap.mode));
-            }
-            if ap.require_armed && !armed {
-                what.push("disarmed, the plan needs it armed and flying (arm it, or pass --arm)".to_string());
-            }
-            return Err(AbortReason::VehicleNotReady {
-                message: format!("vehicle is {}", what.join("; ")),
-            });
-        }
         Ok(())
+    }
+
+    /// NAV_TAKEOFF to `alt` m, then wait (vehicle time) until the height is within 0.2 m of it
+    /// and the climb rate below 0.2 m/s for 1 s.
+    async fn takeoff(&mut self, alt: f64) -> Result<(), AbortReason> {
+        self.enter(Phase::Takeoff);
+        let interval = 1e6 / 10.0;
+        if let Err(e) = self
+            .command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [32.0, interval as f32, 0.0, 0.0, 0.0, 0.0, 0.0])
+            .await?
+        {
+            self.notes.push(format!("LOCAL_POSITION_NED rate request: {e}"));
+        }
+        if let Err(e) = self
+            .command(MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, alt as f32])
+            .await?
+        {
+            self.notes.push(format!("takeoff command: {e}; waiting for the climb anyway"));
+        }
+        let mut settled_since: Option<f64> = None;
+        let limit = Duration::from_secs_f64((30.0 + 3.0 * alt) / self.opts.time_scale.max(1e-3));
+        self.pump_until(
+            Some(limit),
+            |f| match f.height {
+                Some((t, h, c)) if (h - alt).abs() < 0.2 && c.abs() < 0.2 => {
+                    let since = *settled_since.get_or_insert(t);
+                    t - since >= 1.0
+                }
+                _ => {
+                    settled_since = None;
+                    false
+                }
+            },
+            true,
+        )
+        .await?;
+        match self.height {
+            Some((_, h, _)) if (h - alt).abs() < 0.2 => Ok(()),
+            h => Err(AbortReason::VehicleNotReady {
+                message: format!(
+                    "takeoff to {alt} m did not settle (height now {}); check the vehicle accepts NAV_TAKEOFF in this mode",
+                    h.map(|(_, h, _)| format!("{h:.2} m")).unwrap_or_else(|| "unknown: no LOCAL_POSITION_NED".into())
+                ),
+            }),
+        }
     }
 
     /// A command with ack and retry while still pumping telemetry (safety stays live).

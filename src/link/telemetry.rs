@@ -65,6 +65,15 @@ pub enum Telemetry {
     Attitude(AttitudeSample),
     /// Attitude setpoint echo.
     AttitudeTarget(AttitudeTargetSample),
+    /// LOCAL_POSITION_NED (#32): height above the origin (m, up positive) and climb rate (m/s, up positive).
+    Position {
+        /// Vehicle clock in seconds.
+        time_boot_s: f64,
+        /// Height = −z, m.
+        height: f64,
+        /// Climb rate = −vz, m/s.
+        climb_rate: f64,
+    },
     /// Answer to a COMMAND_LONG: command id, MAV_RESULT as number.
     CommandAck {
         /// The command answered.
@@ -181,6 +190,11 @@ pub fn decode(system_id: u8, component_id: u8, msg: &MavMessage) -> Option<Telem
                 thrust: f64::from(t.thrust),
             }))
         }
+        MavMessage::LOCAL_POSITION_NED(p) => Some(Telemetry::Position {
+            time_boot_s: f64::from(p.time_boot_ms) * 1e-3,
+            height: -f64::from(p.z),
+            climb_rate: -f64::from(p.vz),
+        }),
         MavMessage::COMMAND_ACK(a) => Some(Telemetry::CommandAck {
             command: a.command as u32,
             result: a.result as u32,
