@@ -306,6 +306,7 @@ struct Flight<'a> {
     shutdown: watch::Receiver<bool>,
     notes: Vec<String>,
     schedule_start: Option<f64>,
+    stats_at_start: LinkStats,
 }
 
 /// Fly `opts.plan` on an open `link` (with its message channel, which can be reused for a
@@ -328,7 +329,7 @@ pub async fn fly(
         path: run_dir.display().to_string(),
         source: e,
     })?;
-    link.attach_tlog(tlog);
+    let stats_at_start = link.attach_tlog(tlog);
     let (hb_stop_tx, hb_stop_rx) = watch::channel(false);
     let heartbeat = link.spawn_heartbeat(hb_stop_rx);
     let shared = Arc::new(Mutex::new(StreamShared {
@@ -355,6 +356,7 @@ pub async fn fly(
         shutdown,
         notes: Vec::new(),
         schedule_start: None,
+        stats_at_start,
     };
     let result = f.execute(&run_dir, started_us).await;
     let _ = hb_stop_tx.send(true);
@@ -382,7 +384,7 @@ impl Flight<'_> {
 
     fn report_progress(&self) {
         if let Some(p) = &self.progress {
-            let st = self.link.stats();
+            let st = self.link.stats().since(&self.stats_at_start);
             let elapsed = self
                 .schedule_start
                 .map(|s| (self.vehicle_now() - s).max(0.0))
@@ -882,8 +884,8 @@ impl Flight<'_> {
         }
         let commands = std::mem::take(&mut lock(&self.shared).commands);
         self.recording.commands = commands;
-        let _tlog = self.link.detach_tlog();
-        let link_stats = self.link.stats();
+        let (_tlog, stats_at_end) = self.link.detach_tlog();
+        let link_stats = stats_at_end.since(&self.stats_at_start);
         let stream = stream.unwrap_or_default();
         let align = self.alignment();
         let dt = 1.0 / self.opts.plan.raw.setpoint_rate_hz;

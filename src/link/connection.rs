@@ -213,7 +213,7 @@ pub struct LinkStats {
     pub datagrams_received: u64,
     /// Frames from the target vehicle accepted.
     pub frames_received: u64,
-    /// Frames sent by us.
+    /// Frames sent by us (handed to the socket; `send_errors` of them failed there).
     pub frames_sent: u64,
     /// Frames missing by sequence-number gaps of the target's components.
     pub packets_lost: u64,
@@ -233,6 +233,26 @@ pub struct LinkStats {
     pub other_systems_ignored: u64,
     /// Sends that failed at the socket.
     pub send_errors: u64,
+}
+
+impl LinkStats {
+    /// The counts accumulated since `before` (a snapshot taken earlier on the same link).
+    pub fn since(&self, before: &LinkStats) -> LinkStats {
+        LinkStats {
+            datagrams_received: self.datagrams_received - before.datagrams_received,
+            frames_received: self.frames_received - before.frames_received,
+            frames_sent: self.frames_sent - before.frames_sent,
+            packets_lost: self.packets_lost - before.packets_lost,
+            crc_errors: self.crc_errors - before.crc_errors,
+            unknown_messages: self.unknown_messages - before.unknown_messages,
+            bad_payloads: self.bad_payloads - before.bad_payloads,
+            truncated: self.truncated - before.truncated,
+            unsigned_rejected: self.unsigned_rejected - before.unsigned_rejected,
+            bad_signatures: self.bad_signatures - before.bad_signatures,
+            other_systems_ignored: self.other_systems_ignored - before.other_systems_ignored,
+            send_errors: self.send_errors - before.send_errors,
+        }
+    }
 }
 
 /// A message from the target vehicle, as the receiver task forwards it.
@@ -360,18 +380,25 @@ impl Link {
         })
     }
 
-    /// Start logging every frame sent and received into `tlog` (from now on).
-    pub fn attach_tlog(&self, tlog: TlogWriter) {
-        *lock(&self.shared.tlog) = Some(tlog);
+    /// Start logging every frame sent and received into `tlog` (from now on). Returns the
+    /// statistics at that instant, so the frames logged are exactly those counted after it.
+    pub fn attach_tlog(&self, tlog: TlogWriter) -> LinkStats {
+        let mut guard = lock(&self.shared.tlog);
+        *guard = Some(tlog);
+        lock(&self.shared.stats).clone()
     }
 
-    /// Stop logging and give the tlog writer back (synced to disk).
-    pub fn detach_tlog(&self) -> Option<TlogWriter> {
-        let mut w = lock(&self.shared.tlog).take();
+    /// Stop logging and give the tlog writer back (synced to disk), with the statistics at
+    /// that instant.
+    pub fn detach_tlog(&self) -> (Option<TlogWriter>, LinkStats) {
+        let mut guard = lock(&self.shared.tlog);
+        let mut w = guard.take();
+        let stats = lock(&self.shared.stats).clone();
+        drop(guard);
         if let Some(w) = w.as_mut() {
             let _ = w.sync();
         }
-        w
+        (w, stats)
     }
 
     /// The first tlog write error, if any happened (logging stops at the first one).
@@ -399,8 +426,11 @@ impl Link {
         self.shared.closed.store(true, Ordering::SeqCst);
     }
 
-    fn log_frame(&self, bytes: &[u8]) {
+    /// Log one frame and update the statistics under the same lock, so a tlog attached or
+    /// detached between two frames holds exactly the frames counted in between.
+    fn log_frame(&self, bytes: &[u8], count: impl FnOnce(&mut LinkStats)) {
         let mut guard = lock(&self.shared.tlog);
+        count(&mut lock(&self.shared.stats));
         if let Some(w) = guard.as_mut() {
             if let Err(e) = w.write_record(unix_time_us(), bytes) {
                 tracing::error!("tlog write failed, logging stops: {e}");
@@ -423,14 +453,11 @@ impl Link {
             };
             *seq = seq.wrapping_add(1);
             let bytes = encode(header, msg, self.shared.sign.as_ref());
-            self.log_frame(&bytes);
+            self.log_frame(&bytes, |st| st.frames_sent += 1);
             bytes
         };
         match self.shared.socket.try_send_to(&bytes, peer) {
-            Ok(_) => {
-                lock(&self.shared.stats).frames_sent += 1;
-                Ok(())
-            }
+            Ok(_) => Ok(()),
             Err(e) => {
                 lock(&self.shared.stats).send_errors += 1;
                 Err(LinkError::Socket {
@@ -580,9 +607,8 @@ impl Link {
                     return None;
                 }
                 Decoded::UnknownMessage { bytes, .. } => {
-                    st.unknown_messages += 1;
                     drop(st);
-                    self.log_frame(&bytes);
+                    self.log_frame(&bytes, |st| st.unknown_messages += 1);
                     return None;
                 }
                 Decoded::BadPayload { .. } => {
@@ -603,7 +629,6 @@ impl Link {
                 }
             }
         };
-        self.log_frame(&bytes);
         let sys = header.system_id.min(255) as u8;
         let comp = header.component_id;
         // Choose the target: the first autopilot heartbeat (not a GCS, not INVALID).
@@ -631,22 +656,24 @@ impl Link {
             match *target {
                 Some((s, _)) if s == sys => {}
                 _ => {
-                    lock(&self.shared.stats).other_systems_ignored += 1;
+                    drop(target);
+                    self.log_frame(&bytes, |st| st.other_systems_ignored += 1);
                     return None;
                 }
             }
         }
         {
             let mut seqs = lock(&self.shared.last_seq);
-            let mut st = lock(&self.shared.stats);
-            st.frames_received += 1;
-            if let Some(prev) = seqs.insert((sys, comp), header.sequence) {
-                let gap = header.sequence.wrapping_sub(prev).wrapping_sub(1);
+            let gap = seqs
+                .insert((sys, comp), header.sequence)
+                .map(|prev| header.sequence.wrapping_sub(prev).wrapping_sub(1))
                 // A gap of more than half the sequence space is a reordering or restart.
-                if gap < 128 {
-                    st.packets_lost += u64::from(gap);
-                }
-            }
+                .filter(|g| *g < 128)
+                .unwrap_or(0);
+            self.log_frame(&bytes, |st| {
+                st.frames_received += 1;
+                st.packets_lost += u64::from(gap);
+            });
         }
         let telemetry = decode(sys, comp, &msg);
         if let Some(Telemetry::CommandAck { command, result }) = telemetry {
