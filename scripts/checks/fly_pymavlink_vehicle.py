@@ -67,7 +67,7 @@ def main():
     ap.add_argument("--mode-change-at", type=float, default=None)
     ap.add_argument("--silence-at", type=float, default=None)
     ap.add_argument("--rate", type=float, default=50.0, help="default ATTITUDE rate, Hz")
-    ap.add_argument("--exit-when-idle", type=float, default=1.0,
+    ap.add_argument("--exit-when-idle", type=float, default=2.5,
                     help="exit after this many wall seconds without GCS traffic, once some was seen (0: never)")
     ap.add_argument("--signing-key-hex", default=None, help="MAVLink 2 signing key (64 hex digits)")
     ap.add_argument("--yaw0", type=float, default=2.9, help="initial yaw, rad (near +pi tests unwrapping)")
