@@ -301,7 +301,7 @@ fn metrics(out: &mut String, input: &ReportInput) {
         out,
         Section::Metrics,
         "VAF (paper eq. 44) = 100·(1 − var(y − ŷ)/var(y)); fit = 100·(1 − ‖y − ŷ‖/‖y − ȳ‖); \
-         RMSE in the output's unit. One-step: prediction with measured data in the regressor \
+         RMSE in the output's unit; relative error (DaISy) = 100·‖y − ŷ‖/‖y‖. One-step: prediction with measured data in the regressor \
          (eq. 19). Free-run: simulation from the inputs alone (eq. 5), the harder test. Cells: \
          green VAF ≥ 90 %, yellow ≥ 70 %, red below.",
     );
@@ -310,19 +310,32 @@ fn metrics(out: &mut String, input: &ReportInput) {
         out.push_str("</section>\n");
         return;
     }
+    let rel = input.metrics.iter().any(|r| r.rel_err_pct.is_some());
     out.push_str(
         "<table class=\"metrics\">\n<tr><th>dataset</th><th>output</th><th>prediction</th>\
-         <th class=\"num\">VAF %</th><th class=\"num\">fit %</th><th class=\"num\">RMSE</th></tr>\n",
+         <th class=\"num\">VAF %</th><th class=\"num\">fit %</th><th class=\"num\">RMSE</th>",
     );
+    if rel {
+        out.push_str("<th class=\"num\">rel. error %</th>");
+    }
+    out.push_str("</tr>\n");
     for r in &input.metrics {
         let unit = if r.output.unit.is_empty() {
             String::new()
         } else {
             format!(" {}", escape(&r.output.unit))
         };
+        let rel_cell = if rel {
+            format!(
+                "<td class=\"num\">{}</td>",
+                r.rel_err_pct.map_or("—".to_string(), pct)
+            )
+        } else {
+            String::new()
+        };
         let _ = writeln!(
             out,
-            "<tr><td>{}</td><td>{}</td><td>{}</td><td class=\"num {}\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}{}</td></tr>",
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td class=\"num {}\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}{}</td>{rel_cell}</tr>",
             escape(&r.dataset),
             escape(&r.output.name),
             r.prediction.as_str(),

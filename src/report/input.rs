@@ -289,6 +289,9 @@ pub struct MetricRow {
     pub fit_pct: f64,
     /// Root-mean-square error in the output's unit.
     pub rmse: f64,
+    /// DaISy relative error, %: 100·‖y − ŷ‖/‖y‖ (lower is better), when computed.
+    #[serde(default)]
+    pub rel_err_pct: Option<f64>,
 }
 
 /// Everything one report shows. Build it by hand or with

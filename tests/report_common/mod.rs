@@ -93,6 +93,7 @@ fn dataset(
                 vaf_pct: vaf,
                 fit_pct: fit,
                 rmse,
+                rel_err_pct: None,
             });
         }
         outputs.push(OutputSeries {
