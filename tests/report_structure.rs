@@ -323,3 +323,41 @@ fn nan_survives_json_as_null() {
     assert_eq!(back.rules.len(), 2);
     assert_eq!(back.memberships[1].style, CurveStyle::Line);
 }
+
+#[test]
+fn long_series_are_thinned_so_the_page_stays_small() {
+    // 150,000 samples per dataset (a long flight at 250 Hz is 10 minutes).
+    let mut input = sample_input(false);
+    let n = 150_000;
+    for c in &mut input.comparisons {
+        c.time_s = (0..n).map(|k| k as f64 * 0.004).collect();
+        for o in &mut c.outputs {
+            o.measured = (0..n).map(|k| (k as f64 * 0.001).sin()).collect();
+            o.one_step = Some(o.measured.iter().map(|v| v + 0.01).collect());
+            o.free_run = Some(o.measured.iter().map(|v| v * 0.9).collect());
+        }
+    }
+    for a in &mut input.activations {
+        a.time_s = (0..n).map(|k| k as f64 * 0.004).collect();
+        a.activations = vec![
+            (0..n).map(|k| (k as f64 * 0.0001).sin().abs()).collect(),
+            (0..n)
+                .map(|k| 1.0 - (k as f64 * 0.0001).sin().abs())
+                .collect(),
+        ];
+    }
+    let html = render_html(&input).unwrap();
+    assert!(html.len() < 1_500_000, "page is {} bytes", html.len());
+    for b in svg_blocks(&html) {
+        for part in b.split("<polyline").skip(1) {
+            let pts = part
+                .split("points=\"")
+                .nth(1)
+                .unwrap()
+                .split('"')
+                .next()
+                .unwrap();
+            assert!(pts.split_whitespace().count() <= 2 * plots::MAX_BUCKETS + 2);
+        }
+    }
+}
