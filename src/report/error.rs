@@ -46,6 +46,9 @@ pub enum ReportError {
         /// Number of singular values given.
         available: usize,
     },
+    /// The model could not be evaluated on a dataset (missing channel, too few samples, ...).
+    #[error("cannot evaluate the model for the report: {0}")]
+    Model(#[from] crate::ident::IdentError),
     /// plotters could not draw a figure (this is a bug in mavid, not in the data).
     #[error("could not draw the figure `{figure}`: {message} (please report this as a bug)")]
     Plot {

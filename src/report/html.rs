@@ -32,8 +32,8 @@ main { max-width: 1020px; margin: 0 auto; padding: 24px 28px 64px; }
 header h1 { font-size: 26px; margin: 0 0 4px; }
 header .meta { color: var(--muted); font-size: 13px; }
 nav.toc { margin: 18px 0 8px; padding: 10px 14px; background: var(--panel); border-radius: 8px;
-          font-size: 14px; }
-nav.toc a { color: #0b57d0; text-decoration: none; margin-right: 14px; white-space: nowrap; }
+          font-size: 14px; display: flex; flex-wrap: wrap; gap: 4px 16px; }
+nav.toc a { color: #0b57d0; text-decoration: none; white-space: nowrap; }
 section { margin-top: 34px; padding-top: 8px; border-top: 1px solid var(--line); }
 h2 { font-size: 20px; margin: 8px 0 10px; }
 h3 { font-size: 16px; margin: 18px 0 6px; }
@@ -544,7 +544,7 @@ pub(crate) fn page(input: &ReportInput, figs: &[Figure]) -> String {
     );
     out.push_str("<nav class=\"toc\">");
     for s in Section::ALL {
-        let _ = write!(out, "<a href=\"#{}\">{}</a>", s.id(), escape(s.heading()));
+        let _ = writeln!(out, "<a href=\"#{}\">{}</a>", s.id(), escape(s.heading()));
     }
     out.push_str("</nav>\n");
 

@@ -13,6 +13,8 @@
 //! inline SVG: no scripts, no fonts, no URLs, so it opens offline in any browser.
 //!
 //! # Layout
+//! - [`from_model`]: the adapter from the identification core's `FuzzyModel` to a
+//!   `ReportInput` (the only file that knows the core's types).
 //! - [`input`]: the plain-data [`ReportInput`] and its validation.
 //! - [`plots`]: each figure as an SVG string (plotters' SVG backend).
 //! - `html`: the page around them.
@@ -24,6 +26,7 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 pub mod error;
+pub mod from_model;
 mod html;
 pub mod input;
 pub mod plots;

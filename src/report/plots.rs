@@ -405,8 +405,29 @@ where
         .max_light_lines(1)
         .x_labels(8)
         .y_labels(7)
+        .x_label_formatter(&|v| tick_label(*v))
+        .y_label_formatter(&|v| tick_label(*v))
         .draw()?;
     Ok(())
+}
+
+/// Tick label: at most 4 decimals, trailing zeros dropped (`20`, `0.25`, `-1.5`), scientific
+/// notation for very large or small magnitudes.
+pub fn tick_label(v: f64) -> String {
+    let a = v.abs();
+    if a < 1e-12 {
+        return "0".into();
+    }
+    if !(1e-3..1e5).contains(&a) {
+        return format!("{v:.1e}");
+    }
+    let t = format!("{v:.4}");
+    let t = t.trim_end_matches('0').trim_end_matches('.');
+    if t == "-0" {
+        "0".into()
+    } else {
+        t.to_string()
+    }
 }
 
 fn slug(s: &str) -> String {
@@ -938,6 +959,16 @@ mod tests {
         for s in &segs {
             assert!(s.windows(2).all(|w| w[0].0 < w[1].0));
         }
+    }
+
+    #[test]
+    fn tick_labels_are_short() {
+        assert_eq!(tick_label(20.0), "20");
+        assert_eq!(tick_label(0.25), "0.25");
+        assert_eq!(tick_label(0.30000000000000004), "0.3");
+        assert_eq!(tick_label(-1.5), "-1.5");
+        assert_eq!(tick_label(1e-15), "0");
+        assert_eq!(tick_label(2.5e6), "2.5e6");
     }
 
     #[test]
