@@ -184,3 +184,38 @@ fn mavid_report_command_writes_the_page_svgs_and_json() {
         println!("kept {}", dir.display());
     }
 }
+
+#[test]
+fn joint_and_linear_antecedents_are_reported() {
+    let train = narendra::dataset(100);
+    let ds = [ReportDataset {
+        name: "training",
+        role: DatasetRole::Training,
+        data: &train,
+    }];
+    // Joint antecedent on both outputs: one membership plot per component.
+    let mut joint = narendra::paper_settings(AntecedentStructure::Joint, 0);
+    joint.antecedent.groups = vec![vec!["y1".into(), "y2".into()]];
+    let model = narendra::identify_clamped(&train, &joint).unwrap();
+    let input = from_model(&model, &ds, &ReportContext::default()).unwrap();
+    let axes: Vec<&str> = input
+        .memberships
+        .iter()
+        .map(|m| m.axis.name.as_str())
+        .collect();
+    assert_eq!(axes, ["y1", "y2"]);
+    assert!(input.memberships[0].set_labels[0].starts_with("cluster 1"));
+    // Linear (one rule): no memberships, no activations, and the page says so.
+    let linear = narendra::identify_clamped(
+        &train,
+        &narendra::paper_settings(AntecedentStructure::Linear, 0),
+    )
+    .unwrap();
+    let input = from_model(&linear, &ds, &ReportContext::default()).unwrap();
+    assert!(input.memberships.is_empty());
+    assert!(input.activations.is_empty());
+    assert_eq!(input.rules.len(), 1);
+    let html = render_html(&input).unwrap();
+    assert!(html.contains("No membership functions"));
+    assert!(html.contains("<section id=\"activations\">"));
+}

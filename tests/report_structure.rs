@@ -361,3 +361,19 @@ fn long_series_are_thinned_so_the_page_stays_small() {
         }
     }
 }
+
+#[test]
+fn elements_are_balanced() {
+    let html = render_html(&sample_input(false)).unwrap();
+    for tag in [
+        "section", "figure", "table", "div", "svg", "ul", "nav", "main", "header",
+    ] {
+        let open =
+            html.matches(&format!("<{tag}>")).count() + html.matches(&format!("<{tag} ")).count();
+        let close = html.matches(&format!("</{tag}>")).count();
+        assert_eq!(
+            open, close,
+            "<{tag}> opened {open} times, closed {close} times"
+        );
+    }
+}
