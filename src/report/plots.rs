@@ -102,7 +102,7 @@ fn draw_legend(
     let mut row_y = y;
     for (label, color, mark) in items {
         // Crude width estimate of the label (the browser picks the font): 0.56 em per char.
-        let text_w = (label.chars().count() as f64 * LABEL_PX as f64 * 0.56).ceil() as i32;
+        let text_w = (label.chars().count() as f64 * LABEL_PX as f64 * 0.53).ceil() as i32;
         if x + 28 + text_w > width as i32 - 10 && x > x0 {
             x = x0;
             row_y += LEGEND_ROW_PX;
@@ -130,7 +130,7 @@ fn legend_rows(width: u32, x0: i32, labels: &[String]) -> i32 {
     let mut x = x0;
     let mut rows = 1;
     for label in labels {
-        let text_w = (label.chars().count() as f64 * LABEL_PX as f64 * 0.56).ceil() as i32;
+        let text_w = (label.chars().count() as f64 * LABEL_PX as f64 * 0.53).ceil() as i32;
         if x + 28 + text_w > width as i32 - 10 && x > x0 {
             x = x0;
             rows += 1;
@@ -480,7 +480,10 @@ pub(crate) fn membership_figure(
     let labels = m.set_labels.clone();
     let left = 70;
     let rows = legend_rows(size.0, left, &labels);
-    let title = format!("Membership functions of {}", m.variable);
+    let title = match m.style {
+        CurveStyle::Line => format!("Membership functions of {}", m.variable),
+        CurveStyle::Points => format!("Memberships of {} vs {}", m.variable, m.axis.name),
+    };
     let svg = render_svg(&id, size, |root| {
         root.draw(&Text::new(
             title.clone(),
