@@ -56,4 +56,14 @@ impl Dataset {
     }
 }
 pub mod csv;
+pub mod dataflash;
+pub mod error;
+pub mod log;
+pub mod open;
+pub mod resample;
+pub mod table;
 pub mod tlog;
+pub mod ulog;
+
+pub use error::DataError;
+pub use open::{open, OpenOptions, Opened};
