@@ -346,6 +346,27 @@ fn long_series_are_thinned_so_the_page_stays_small() {
                 .collect(),
         ];
     }
+    let figs = render_figures(&input).unwrap();
+    // Each long output gets an overview and a detail window where every sample is drawn.
+    let detail = figs
+        .iter()
+        .find(|f| f.id == "output-y1-training-detail")
+        .unwrap();
+    assert!(
+        detail.caption.contains("samples 74500–75499"),
+        "{}",
+        detail.caption
+    );
+    assert_eq!(figs.iter().filter(|f| f.id.ends_with("-detail")).count(), 4);
+    let act = figs
+        .iter()
+        .find(|f| f.id == "activations-training")
+        .unwrap();
+    assert!(
+        act.caption.contains("means over windows of 150 samples"),
+        "{}",
+        act.caption
+    );
     let html = render_html(&input).unwrap();
     assert!(html.len() < 1_500_000, "page is {} bytes", html.len());
     for b in svg_blocks(&html) {

@@ -1,6 +1,7 @@
 //! `mavid report model.json DATASET -o report.html [--svg-dir DIR] [--json]`: the HTML report of
 //! a model evaluated on a dataset (see docs/report.md).
 
+use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
@@ -78,6 +79,17 @@ struct JsonDataset {
     role: DatasetRole,
     samples: usize,
     source: String,
+}
+
+/// Print on stdout; a closed pipe (`mavid report ... | head`) is not an error: the report is
+/// already written.
+fn print_stdout(text: &str) -> anyhow::Result<()> {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    match out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        other => Ok(other?),
+    }
 }
 
 fn load_dataset(path: &Path, sample_time: Option<f64>) -> anyhow::Result<Dataset> {
@@ -168,6 +180,7 @@ pub fn run(args: Args, global: Global) -> anyhow::Result<()> {
         },
     )?;
     progress.clear();
+    let mut text = String::new();
     if args.json {
         let j = JsonOut {
             html_path: &out.html_path,
@@ -185,19 +198,27 @@ pub fn run(args: Args, global: Global) -> anyhow::Result<()> {
             metrics: &input.metrics,
             notes: &input.notes,
         };
-        println!("{}", serde_json::to_string_pretty(&j)?);
+        text.push_str(&serde_json::to_string_pretty(&j)?);
+        text.push('\n');
     } else {
-        println!(
+        let _ = writeln!(
+            text,
             "wrote {} ({} figures, {:.0} kB)",
             out.html_path.display(),
             out.figures.len(),
             out.html_bytes as f64 / 1024.0
         );
         if let Some(dir) = &args.svg_dir {
-            println!("wrote {} SVG files to {}", out.figures.len(), dir.display());
+            let _ = writeln!(
+                text,
+                "wrote {} SVG files to {}",
+                out.figures.len(),
+                dir.display()
+            );
         }
         for m in &input.metrics {
-            println!(
+            let _ = writeln!(
+                text,
                 "  {:<10} {:<16} {:<9} VAF {:>7.2} %  fit {:>7.2} %  RMSE {:.4} {}",
                 m.dataset,
                 m.output.name,
@@ -209,8 +230,8 @@ pub fn run(args: Args, global: Global) -> anyhow::Result<()> {
             );
         }
         for n in &input.notes {
-            println!("  note: {n}");
+            let _ = writeln!(text, "  note: {n}");
         }
     }
-    Ok(())
+    print_stdout(&text)
 }

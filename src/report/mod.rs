@@ -157,7 +157,7 @@ pub fn render_figures(input: &ReportInput) -> Result<Vec<Figure>, ReportError> {
     for c in &input.comparisons {
         for j in 0..c.outputs.len() {
             let (f, r) = plots::output_figures(c, j, &mut ids)?;
-            figs.push(f);
+            figs.extend(f);
             residuals.extend(r);
         }
     }

@@ -22,6 +22,10 @@ use super::{Figure, ReportError, Section};
 /// At most this many buckets of samples per drawn line (each bucket gives ≤ 2 points).
 pub const MAX_BUCKETS: usize = 1000;
 
+/// At most about this many dots per fuzzy set in a membership scatter plot (every k-th sample
+/// is drawn when there are more).
+pub const MAX_SCATTER: usize = 1500;
+
 type DrawResult = Result<(), Box<dyn Error>>;
 
 const FONT: &str = "sans-serif";
@@ -256,6 +260,40 @@ pub fn decimate(x: &[f64], y: &[f64], max_buckets: usize) -> Vec<Vec<(f64, f64)>
     segments
 }
 
+/// Thin `(x[k], y[k])` by averaging: one point (mean x, mean y of the finite samples) per bucket
+/// of ⌈n / max_buckets⌉ consecutive samples; a bucket without finite samples breaks the line.
+pub fn decimate_mean(x: &[f64], y: &[f64], max_buckets: usize) -> Vec<Vec<(f64, f64)>> {
+    let n = x.len().min(y.len());
+    let bucket = n.div_ceil(max_buckets.max(1)).max(1);
+    if bucket == 1 {
+        return decimate(x, y, max_buckets);
+    }
+    let mut segments = Vec::new();
+    let mut current = Vec::new();
+    for start in (0..n).step_by(bucket) {
+        let end = (start + bucket).min(n);
+        let (mut sx, mut sy, mut count) = (0.0, 0.0, 0usize);
+        for k in start..end {
+            if x[k].is_finite() && y[k].is_finite() {
+                sx += x[k];
+                sy += y[k];
+                count += 1;
+            }
+        }
+        if count == 0 {
+            if !current.is_empty() {
+                segments.push(std::mem::take(&mut current));
+            }
+        } else {
+            current.push((sx / count as f64, sy / count as f64));
+        }
+    }
+    if !current.is_empty() {
+        segments.push(current);
+    }
+    segments
+}
+
 /// One line of a time-series chart.
 struct LineSpec<'a> {
     label: String,
@@ -265,6 +303,8 @@ struct LineSpec<'a> {
     y: Cow<'a, [f64]>,
     /// Whether this line decides the y range (measured data does; predictions may not).
     sets_range: bool,
+    /// Thin long series by the mean of each bucket (activations) instead of its min and max.
+    mean: bool,
 }
 
 /// How the y axis of a time-series chart is chosen.
@@ -326,7 +366,11 @@ fn line_chart(
     let prepared: Vec<Vec<Vec<(f64, f64)>>> = lines
         .iter()
         .map(|l| {
-            let mut segs = decimate(l.x, &l.y, MAX_BUCKETS);
+            let mut segs = if l.mean {
+                decimate_mean(l.x, &l.y, MAX_BUCKETS)
+            } else {
+                decimate(l.x, &l.y, MAX_BUCKETS)
+            };
             if clip {
                 for seg in &mut segs {
                     for p in seg.iter_mut() {
@@ -523,7 +567,7 @@ pub(crate) fn membership_figure(
                     chart.draw_series(LineSeries::new(pts, color.stroke_width(2)))?;
                 }
                 CurveStyle::Points => {
-                    let stride = m.x.len().div_ceil(4 * MAX_BUCKETS).max(1);
+                    let stride = m.x.len().div_ceil(MAX_SCATTER).max(1);
                     chart.draw_series(
                         m.x.iter()
                             .zip(mu.iter())
@@ -584,9 +628,20 @@ pub(crate) fn activation_figure(
             x: &a.time_s,
             y: Cow::Borrowed(g.as_slice()),
             sets_range: true,
+            mean: true,
         })
         .collect();
     let title = format!("Normalised rule activations — {}", a.dataset);
+    let n = a.time_s.len();
+    let bucket = n.div_ceil(MAX_BUCKETS);
+    let averaged = if bucket > 1 {
+        format!(
+            " Drawn as means over windows of {bucket} samples ({} s) to stay readable.",
+            tick_label(bucket as f64 * (a.time_s[n - 1] - a.time_s[0]) / (n - 1) as f64)
+        )
+    } else {
+        String::new()
+    };
     let (svg, _) = line_chart(
         &id,
         &title,
@@ -603,8 +658,8 @@ pub(crate) fn activation_figure(
         title,
         caption: format!(
             "Normalised degree of activation γⁱ(z_k) of each rule over the {} data (paper eq. 3, \
-             Fig. 2/7); at every instant the activations sum to 1.",
-            a.dataset
+             Fig. 2/7); at every instant the activations sum to 1.{}",
+            a.dataset, averaged
         ),
         svg,
     })
@@ -808,30 +863,42 @@ pub(crate) fn eigenvalue_figure(
     })
 }
 
-/// Measured vs. one-step and free-run for output `j` of a dataset (paper Fig. 4 and 9), and the
-/// matching residual figure.
-pub(crate) fn output_figures(
+/// Datasets longer than this get, besides the overview, a detail figure of
+/// [`DETAIL_WINDOW`] samples from the middle, where individual samples can be seen.
+pub const DETAIL_THRESHOLD: usize = 4 * MAX_BUCKETS;
+
+/// Samples in the detail window of a long dataset.
+pub const DETAIL_WINDOW: usize = 1000;
+
+/// One measured-vs-model chart of output `j` over the samples `range` of a dataset.
+fn output_chart(
     c: &DatasetComparison,
     j: usize,
-    ids: &mut IdAllocator,
-) -> Result<(Figure, Option<Figure>), ReportError> {
+    range: std::ops::Range<usize>,
+    id: String,
+    title: String,
+    window_note: &str,
+) -> Result<Figure, ReportError> {
     let o = &c.outputs[j];
+    let x = &c.time_s[range.clone()];
     let mut lines = vec![LineSpec {
         label: "measured".into(),
         color: MEASURED,
         width: 2,
-        x: &c.time_s,
-        y: Cow::Borrowed(o.measured.as_slice()),
+        x,
+        y: Cow::Borrowed(&o.measured[range.clone()]),
         sets_range: true,
+        mean: false,
     }];
     if let Some(p) = &o.one_step {
         lines.push(LineSpec {
             label: "one-step prediction".into(),
             color: ONE_STEP,
             width: 1,
-            x: &c.time_s,
-            y: Cow::Borrowed(p.as_slice()),
+            x,
+            y: Cow::Borrowed(&p[range.clone()]),
             sets_range: true,
+            mean: false,
         });
     }
     if let Some(p) = &o.free_run {
@@ -839,17 +906,12 @@ pub(crate) fn output_figures(
             label: "free-run simulation".into(),
             color: FREE_RUN,
             width: 1,
-            x: &c.time_s,
-            y: Cow::Borrowed(p.as_slice()),
+            x,
+            y: Cow::Borrowed(&p[range.clone()]),
             sets_range: false,
+            mean: false,
         });
     }
-    let id = ids.id(&["output", &o.signal.name, &c.name]);
-    let title = if c.name == c.role.as_str() {
-        format!("{} — {} data", o.signal.name, c.name)
-    } else {
-        format!("{} — {} ({} data)", o.signal.name, c.name, c.role.as_str())
-    };
     let (svg, clipped) = line_chart(
         &id,
         &title,
@@ -866,19 +928,66 @@ pub(crate) fn output_figures(
     } else {
         ""
     };
-    let fig = Figure {
+    Ok(Figure {
         id,
         section: Section::Outputs,
         title,
         caption: format!(
             "Measured {} and the model's one-step prediction (paper eq. 19, measured data in the \
              regressor) and free-run simulation (eq. 5, inputs only) on the {} data (paper \
-             Fig. 4/9).{clip_note}",
+             Fig. 4/9).{window_note}{clip_note}",
             o.signal.axis_label(),
             c.name
         ),
         svg,
+    })
+}
+
+/// Measured vs. one-step and free-run for output `j` of a dataset (paper Fig. 4 and 9): the
+/// whole dataset, plus a detail window for long datasets; and the matching residual figure.
+pub(crate) fn output_figures(
+    c: &DatasetComparison,
+    j: usize,
+    ids: &mut IdAllocator,
+) -> Result<(Vec<Figure>, Option<Figure>), ReportError> {
+    let o = &c.outputs[j];
+    let n = c.time_s.len();
+    let title = if c.name == c.role.as_str() {
+        format!("{} — {} data", o.signal.name, c.name)
+    } else {
+        format!("{} — {} ({} data)", o.signal.name, c.name, c.role.as_str())
     };
+    let id = ids.id(&["output", &o.signal.name, &c.name]);
+    let overview_note = if n > DETAIL_THRESHOLD {
+        format!(
+            " All {n} samples, thinned for drawing (per-bucket min/max); the next figure shows \
+             {DETAIL_WINDOW} of them."
+        )
+    } else {
+        String::new()
+    };
+    let mut figs = vec![output_chart(c, j, 0..n, id, title.clone(), &overview_note)?];
+    if n > DETAIL_THRESHOLD {
+        let start = n / 2 - DETAIL_WINDOW / 2;
+        let range = start..start + DETAIL_WINDOW;
+        let (t0, t1) = (c.time_s[range.start], c.time_s[range.end - 1]);
+        let id = ids.id(&["output", &o.signal.name, &c.name, "detail"]);
+        let note = format!(
+            " Detail: samples {}–{} (t = {} … {} s), every sample drawn.",
+            range.start,
+            range.end - 1,
+            tick_label(t0),
+            tick_label(t1)
+        );
+        figs.push(output_chart(
+            c,
+            j,
+            range,
+            id,
+            format!("{title}, detail"),
+            &note,
+        )?);
+    }
     let residual = |p: &Vec<f64>| -> Vec<f64> {
         o.measured
             .iter()
@@ -895,6 +1004,7 @@ pub(crate) fn output_figures(
             x: &c.time_s,
             y: Cow::Owned(residual(p)),
             sets_range: true,
+            mean: false,
         });
     }
     if let Some(p) = &o.free_run {
@@ -905,10 +1015,11 @@ pub(crate) fn output_figures(
             x: &c.time_s,
             y: Cow::Owned(residual(p)),
             sets_range: o.one_step.is_none(),
+            mean: false,
         });
     }
     if res_lines.is_empty() {
-        return Ok((fig, None));
+        return Ok((figs, None));
     }
     let rid = ids.id(&["residual", &o.signal.name, &c.name]);
     let rtitle = format!("Residuals of {} — {} data", o.signal.name, c.name);
@@ -939,7 +1050,7 @@ pub(crate) fn output_figures(
         ),
         svg: rsvg,
     };
-    Ok((fig, Some(rfig)))
+    Ok((figs, Some(rfig)))
 }
 
 #[cfg(test)]
