@@ -398,3 +398,18 @@ fn elements_are_balanced() {
         );
     }
 }
+
+#[test]
+fn run_summary_long_lists_are_abbreviated() {
+    let mut input = sample_input(false);
+    let rates: Vec<f64> = (0..5000).map(|k| 50.0 + (k % 7) as f64 * 0.01).collect();
+    input.run_summary = Some(serde_json::json!({
+        "abort_reason": "link lost: no ATTITUDE for 1.5 s",
+        "rates_hz": rates,
+    }));
+    let html = render_html(&input).unwrap();
+    assert!(html.contains("(5000 values in all)"));
+    assert!(html.len() < render_html(&sample_input(false)).unwrap().len() + 5_000);
+    // A set abort reason is highlighted.
+    assert!(html.contains("<th>abort_reason</th><td class=\"poor\">link lost"));
+}

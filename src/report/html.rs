@@ -508,14 +508,21 @@ fn json_html(out: &mut String, v: &serde_json::Value, depth: usize) {
                 }
                 out.push_str("</table>\n");
             } else {
-                let parts: Vec<String> = items
-                    .iter()
-                    .map(|i| {
-                        let mut s = String::new();
-                        json_html(&mut s, i, depth + 1);
-                        s
-                    })
-                    .collect();
+                // Long lists of scalars (sample times, rates) are abbreviated.
+                const SHOWN: usize = 12;
+                let render = |i: &Value| {
+                    let mut s = String::new();
+                    json_html(&mut s, i, depth + 1);
+                    s
+                };
+                let parts: Vec<String> = if items.len() > SHOWN {
+                    let mut p: Vec<String> = items[..SHOWN - 2].iter().map(render).collect();
+                    p.push(format!("… ({} values in all) …", items.len()));
+                    p.extend(items[items.len() - 2..].iter().map(render));
+                    p
+                } else {
+                    items.iter().map(render).collect()
+                };
                 out.push_str(&parts.join(", "));
             }
         }
