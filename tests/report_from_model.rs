@@ -157,6 +157,12 @@ fn mavid_report_command_writes_the_page_svgs_and_json() {
     assert_eq!(j["datasets"][1]["name"], "held-out");
     assert_eq!(j["metrics"].as_array().unwrap().len(), 8);
     assert!(j["metrics"][0]["vaf_pct"].is_number());
+    // stderr is not a terminal here: no progress output at all.
+    assert!(
+        out.stderr.is_empty(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let page = std::fs::read_to_string(&html).unwrap();
     assert_eq!(page.len() as u64, j["html_bytes"].as_u64().unwrap());
     assert!(!page.contains("http://") && !page.contains("https://"));
@@ -218,4 +224,53 @@ fn joint_and_linear_antecedents_are_reported() {
     let html = render_html(&input).unwrap();
     assert!(html.contains("No membership functions"));
     assert!(html.contains("<section id=\"activations\">"));
+}
+
+/// On a terminal (a pseudo-terminal made by util-linux `script`) the command shows its progress
+/// and clears it at the end; with `--quiet` it shows nothing. Skips without `script`.
+#[test]
+fn progress_shows_on_a_terminal_and_not_with_quiet() {
+    let have_script = Command::new("script")
+        .arg("--version")
+        .output()
+        .map(|o| o.status.success())
+        .unwrap_or(false);
+    if !have_script {
+        println!("SKIP: util-linux `script` not found, cannot make a terminal");
+        return;
+    }
+    let (model, train, _) = model_and_data();
+    let dir = std::env::temp_dir().join(format!("mavid-report-tty-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("model.json"), model.to_json().unwrap()).unwrap();
+    let f = std::fs::File::create(dir.join("train.csv")).unwrap();
+    mavid::data::csv::write_csv(f, &train).unwrap();
+    let on_tty = |extra: &str| {
+        let cmd = format!(
+            "{} report model.json train.csv -o r.html {extra} >/dev/null",
+            env!("CARGO_BIN_EXE_mavid")
+        );
+        let out = Command::new("script")
+            .args(["-q", "-e", "-c", &cmd, "/dev/null"])
+            .current_dir(&dir)
+            .stdin(std::process::Stdio::null())
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let shown = on_tty("");
+    assert!(shown.contains("evaluating the model"), "{shown:?}");
+    assert!(
+        shown.contains("\u{1b}[2K"),
+        "progress line not cleared: {shown:?}"
+    );
+    let quiet = on_tty("--quiet");
+    assert!(!quiet.contains("evaluating"), "{quiet:?}");
+    std::fs::remove_dir_all(&dir).unwrap();
 }
