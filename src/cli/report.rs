@@ -35,7 +35,7 @@ pub struct Args {
     /// The HTML file to write.
     #[arg(short = 'o', long = "output", default_value = "report.html")]
     pub output: PathBuf,
-    /// Also write every figure as DIR/<figure id>.svg.
+    /// Also write every figure as `DIR/<figure id>.svg`.
     #[arg(long, value_name = "DIR")]
     pub svg_dir: Option<PathBuf>,
     /// Treat the first FRACTION of DATASET as training data and the rest as held-out

@@ -167,7 +167,8 @@ fn none(out: &mut String, text: &str) {
     let _ = writeln!(out, "<p class=\"none\">{}</p>", escape(text));
 }
 
-/// Continuous-time equivalent of a discrete eigenvalue: s = ln(λ)/Δt; returns (f_n [Hz], ζ).
+/// Continuous-time equivalent of a discrete eigenvalue: s = ln(λ)/Δt; returns the natural
+/// frequency |s|/2π in Hz and the damping ratio ζ = −Re(s)/|s|; `None` for λ = 0.
 pub fn natural_frequency_damping(l: Complex, dt: f64) -> Option<(f64, f64)> {
     let m = l.abs();
     if !(m > 0.0 && m.is_finite() && dt > 0.0) {
