@@ -78,6 +78,22 @@ pub struct Args {
     /// Where to write the model JSON.
     #[arg(short = 'o', long)]
     pub output: Option<PathBuf>,
+    /// Choose rules, s, alpha = beta, order and blending automatically by free-run error on the
+    /// last 25 % of the training data (time-ordered); prints the table of what was tried.
+    #[arg(long)]
+    pub auto: bool,
+    /// Rule counts tried by --auto (1 = linear).
+    #[arg(long, value_delimiter = ',', default_values_t = vec![1usize, 2, 3])]
+    pub auto_rules: Vec<usize>,
+    /// Observer horizons s tried by --auto.
+    #[arg(long, value_delimiter = ',', default_values_t = vec![2usize, 5, 10, 15])]
+    pub auto_s: Vec<usize>,
+    /// Hankel sizes alpha = beta tried by --auto.
+    #[arg(long, value_delimiter = ',', default_values_t = vec![15usize])]
+    pub auto_hankel: Vec<usize>,
+    /// Orders tried by --auto.
+    #[arg(long, value_delimiter = ',', default_values_t = vec![1usize, 2, 3, 4, 5, 6, 7, 8])]
+    pub auto_orders: Vec<usize>,
     /// Print JSON (stable keys, docs/identification.md) instead of text.
     #[arg(long)]
     pub json: bool,
@@ -215,7 +231,21 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
     };
     let inputs: Vec<&str> = args.inputs.iter().map(|s| s.as_str()).collect();
     let outputs: Vec<&str> = args.outputs.iter().map(|s| s.as_str()).collect();
-    let model = ident::identify(&train, &inputs, &outputs, &settings)?;
+    let (model, trials) = if args.auto {
+        let a = ident::auto::AutoSettings {
+            rules: args.auto_rules.clone(),
+            s: args.auto_s.clone(),
+            hankel: args.auto_hankel.clone(),
+            orders: args.auto_orders.clone(),
+            base: settings.clone(),
+            ..Default::default()
+        };
+        let (m, t) = ident::auto::auto_identify(&train, &inputs, &outputs, &a)?;
+        (m, Some(t))
+    } else {
+        (ident::identify(&train, &inputs, &outputs, &settings)?, None)
+    };
+    let settings = model.settings.clone();
     let t_ident = t0.elapsed().as_secs_f64() - t_load;
     let held_val = match &held {
         Some(h) => Some(ident::validate(&model, h)?),
@@ -247,6 +277,8 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
             })),
             "seconds": { "load": t_load, "identify": t_ident },
             "peak_rss_bytes": peak_rss_bytes(),
+            "spectral_radius": model.rules.iter().map(|r| r.state_space.spectral_radius()).collect::<Vec<_>>(),
+            "auto_trials": trials,
         });
         println!("{}", serde_json::to_string_pretty(&out)?);
         return Ok(());
@@ -255,7 +287,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         "identified {} rule(s), order n = {} ({}), from {} samples of {} (s = {}, alpha = {}, beta = {}, seed {})",
         model.rules.len(),
         model.order,
-        if model.order_auto { "largest Hankel singular-value gap" } else { "given" },
+        if trials.is_some() { "chosen by --auto" } else if model.order_auto { "largest Hankel singular-value gap" } else { "given" },
         model.training.samples,
         args.data.display(),
         settings.s,
@@ -268,6 +300,26 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         println!("  rule {i}: Hankel singular values {}{}", sv.join(" "), if r.hankel_singular_values.len() > 12 { " ..." } else { "" });
     }
     println!("  FCM iterations {:?}, normal-matrix rcond {:.2e}", model.training.fcm_iterations, model.training.rcond);
+    let radii: Vec<String> = model.rules.iter().map(|r| format!("{:.4}", r.state_space.spectral_radius())).collect();
+    println!("  spectral radius of A per rule: {} (>= 1: that local model is unstable)", radii.join(" "));
+    if let Some(t) = &trials {
+        println!("  --auto tried {} structures (free-run error % on the last 25 % of the training data), best first:", t.len());
+        for tr in t.iter().take(10) {
+            println!(
+                "    rules {} s {:>2} alpha=beta {:>2} n {:>2} {:<15} {}",
+                tr.rules,
+                tr.s,
+                tr.hankel,
+                tr.order,
+                format!("{:?}", tr.simulation),
+                tr.holdout_error_pct.map_or_else(|| format!("failed: {}", tr.error.clone().unwrap_or_default()), |e| format!("{e:.2}"))
+            );
+        }
+        let failed = t.iter().filter(|x| x.holdout_error_pct.is_none()).count();
+        if failed > 0 {
+            println!("    ({failed} structures failed, e.g. order above the Hankel rank or a diverging simulation)");
+        }
+    }
     print_metrics("training data:", &model.training.one_step, &model.training.free_run, None);
     if let Some(v) = &held_val {
         print_metrics(

@@ -1,0 +1,136 @@
+//! `mavid identify` / `mavid validate` end to end through the real binary: held-out metrics,
+//! predictions that let anyone recompute the metrics, typed errors, and the DaISy sets when
+//! ../shared/data is present.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn mavid() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_mavid"))
+}
+
+fn tmpdir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("mavid-ident-cli-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A second-order two-input two-output system with a little noise, sampled at 100 Hz.
+fn write_linear_csv(path: &Path, n: usize) {
+    let mut s = String::from("t,u1,u2,y1,y2\n");
+    let (mut x1, mut x2) = (0.0f64, 0.0f64);
+    let mut seed = 12345u64;
+    let mut rnd = || {
+        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+    };
+    for k in 0..n {
+        let (u1, u2) = (rnd(), rnd());
+        let y1 = x1 + 0.001 * rnd();
+        let y2 = x1 - x2 + 0.001 * rnd();
+        s.push_str(&format!("{},{u1},{u2},{y1},{y2}\n", k as f64 * 0.01));
+        let n1 = 0.9 * x1 + 0.2 * x2 + u1;
+        let n2 = -0.1 * x1 + 0.7 * x2 + 0.5 * u2;
+        x1 = n1;
+        x2 = n2;
+    }
+    std::fs::write(path, s).unwrap();
+}
+
+fn vaf(y: &[f64], yh: &[f64]) -> f64 {
+    let n = y.len() as f64;
+    let var = |v: &[f64]| {
+        let m = v.iter().sum::<f64>() / n;
+        v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / n
+    };
+    let e: Vec<f64> = y.iter().zip(yh).map(|(a, b)| a - b).collect();
+    100.0 * (1.0 - var(&e) / var(y))
+}
+
+#[test]
+fn identify_split_then_validate_with_predictions() {
+    let dir = tmpdir("split");
+    let data = dir.join("data.csv");
+    write_linear_csv(&data, 2000);
+    let model = dir.join("model.json");
+    let out = mavid()
+        .args(["identify"])
+        .arg(&data)
+        .args(["--inputs", "u1,u2", "--outputs", "y1,y2", "--s", "4", "--alpha", "8", "--beta", "8", "--split", "0.7", "--json", "-o"])
+        .arg(&model)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(j["samples"], 1400);
+    assert_eq!(j["rules"], 2);
+    assert!(j["order"].as_u64().unwrap() >= 1);
+    for key in ["one_step", "free_run"] {
+        for m in j["held_out"][key].as_array().unwrap() {
+            assert!(m["vaf_pct"].as_f64().unwrap() > 95.0, "{key}: {m}");
+        }
+    }
+    // validate on the full file, writing predictions; recompute VAF from the file.
+    let pred = dir.join("pred.csv");
+    let out = mavid().arg("validate").arg(&model).arg(&data).arg("--predictions").arg(&pred).arg("--json").output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let first = v["first_sample"].as_u64().unwrap() as usize;
+    let text = std::fs::read_to_string(&pred).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next().unwrap(), "t,y1,y1_one_step,y1_free_run,y2,y2_one_step,y2_free_run");
+    let rows: Vec<Vec<String>> = lines.map(|l| l.split(',').map(String::from).collect()).collect();
+    assert_eq!(rows.len(), 2000);
+    for (j_out, name) in ["y1", "y2"].iter().enumerate() {
+        for (kind, off) in [("one_step", 1), ("free_run", 2)] {
+            let y: Vec<f64> = rows[first..].iter().map(|r| r[1 + 3 * j_out].parse().unwrap()).collect();
+            let yh: Vec<f64> = rows[first..].iter().map(|r| r[1 + 3 * j_out + off].parse().unwrap()).collect();
+            let reported = v[kind][j_out]["vaf_pct"].as_f64().unwrap();
+            assert!((vaf(&y, &yh) - reported).abs() < 1e-6, "{name} {kind}: {} vs {reported}", vaf(&y, &yh));
+        }
+    }
+}
+
+#[test]
+fn bad_input_is_a_clear_error() {
+    let dir = tmpdir("bad");
+    let data = dir.join("data.csv");
+    write_linear_csv(&data, 300);
+    let out = mavid().arg("identify").arg(&data).args(["--inputs", "u1,u9", "--outputs", "y1"]).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("u9") && err.contains("u1, u2, y1, y2"), "{err}");
+    let out = mavid().arg("identify").arg(&data).args(["--inputs", "u1", "--outputs", "y1", "--eta", "1"]).output().unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("greater than 1"));
+    let out = mavid().arg("identify").arg(&data).args(["--inputs", "u1", "--outputs", "y1", "--s", "200"]).output().unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("too few samples"));
+}
+
+fn shared_data() -> Option<PathBuf> {
+    let p = std::env::var("MAVID_SHARED_DATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|_| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data")));
+    p.join("daisy/cd_player_arm.csv").is_file().then_some(p)
+}
+
+#[test]
+fn daisy_cd_player_identifies() {
+    let Some(root) = shared_data() else {
+        println!("SKIP: ../shared/data/daisy not found (set MAVID_SHARED_DATA)");
+        return;
+    };
+    let out = mavid()
+        .arg("identify")
+        .arg(root.join("daisy/cd_player_arm.csv"))
+        .args(["--inputs", "u1,u2", "--outputs", "y1,y2", "--sample-time", "1", "--antecedent", "linear", "--s", "2", "--alpha", "15", "--beta", "15", "--order", "4", "--split", "0.7324", "--json"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(j["samples"], 1500);
+    for m in j["held_out"]["one_step"].as_array().unwrap() {
+        assert!(m["vaf_pct"].as_f64().unwrap() > 90.0, "{m}");
+    }
+}
