@@ -21,7 +21,9 @@ fn write_linear_csv(path: &Path, n: usize) {
     let (mut x1, mut x2) = (0.0f64, 0.0f64);
     let mut seed = 12345u64;
     let mut rnd = || {
-        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
     };
     for k in 0..n {
@@ -56,11 +58,30 @@ fn identify_split_then_validate_with_predictions() {
     let out = mavid()
         .args(["identify"])
         .arg(&data)
-        .args(["--inputs", "u1,u2", "--outputs", "y1,y2", "--s", "4", "--alpha", "8", "--beta", "8", "--split", "0.7", "--json", "-o"])
+        .args([
+            "--inputs",
+            "u1,u2",
+            "--outputs",
+            "y1,y2",
+            "--s",
+            "4",
+            "--alpha",
+            "8",
+            "--beta",
+            "8",
+            "--split",
+            "0.7",
+            "--json",
+            "-o",
+        ])
         .arg(&model)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(j["samples"], 1400);
     assert_eq!(j["rules"], 2);
@@ -72,21 +93,48 @@ fn identify_split_then_validate_with_predictions() {
     }
     // validate on the full file, writing predictions; recompute VAF from the file.
     let pred = dir.join("pred.csv");
-    let out = mavid().arg("validate").arg(&model).arg(&data).arg("--predictions").arg(&pred).arg("--json").output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = mavid()
+        .arg("validate")
+        .arg(&model)
+        .arg(&data)
+        .arg("--predictions")
+        .arg(&pred)
+        .arg("--json")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let first = v["first_sample"].as_u64().unwrap() as usize;
     let text = std::fs::read_to_string(&pred).unwrap();
     let mut lines = text.lines();
-    assert_eq!(lines.next().unwrap(), "t,y1,y1_one_step,y1_free_run,y2,y2_one_step,y2_free_run");
-    let rows: Vec<Vec<String>> = lines.map(|l| l.split(',').map(String::from).collect()).collect();
+    assert_eq!(
+        lines.next().unwrap(),
+        "t,y1,y1_one_step,y1_free_run,y2,y2_one_step,y2_free_run"
+    );
+    let rows: Vec<Vec<String>> = lines
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect();
     assert_eq!(rows.len(), 2000);
     for (j_out, name) in ["y1", "y2"].iter().enumerate() {
         for (kind, off) in [("one_step", 1), ("free_run", 2)] {
-            let y: Vec<f64> = rows[first..].iter().map(|r| r[1 + 3 * j_out].parse().unwrap()).collect();
-            let yh: Vec<f64> = rows[first..].iter().map(|r| r[1 + 3 * j_out + off].parse().unwrap()).collect();
+            let y: Vec<f64> = rows[first..]
+                .iter()
+                .map(|r| r[1 + 3 * j_out].parse().unwrap())
+                .collect();
+            let yh: Vec<f64> = rows[first..]
+                .iter()
+                .map(|r| r[1 + 3 * j_out + off].parse().unwrap())
+                .collect();
             let reported = v[kind][j_out]["vaf_pct"].as_f64().unwrap();
-            assert!((vaf(&y, &yh) - reported).abs() < 1e-6, "{name} {kind}: {} vs {reported}", vaf(&y, &yh));
+            assert!(
+                (vaf(&y, &yh) - reported).abs() < 1e-6,
+                "{name} {kind}: {} vs {reported}",
+                vaf(&y, &yh)
+            );
         }
     }
 }
@@ -96,14 +144,32 @@ fn bad_input_is_a_clear_error() {
     let dir = tmpdir("bad");
     let data = dir.join("data.csv");
     write_linear_csv(&data, 300);
-    let out = mavid().arg("identify").arg(&data).args(["--inputs", "u1,u9", "--outputs", "y1"]).output().unwrap();
+    let out = mavid()
+        .arg("identify")
+        .arg(&data)
+        .args(["--inputs", "u1,u9", "--outputs", "y1"])
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("u9") && err.contains("u1, u2, y1, y2"), "{err}");
-    let out = mavid().arg("identify").arg(&data).args(["--inputs", "u1", "--outputs", "y1", "--eta", "1"]).output().unwrap();
+    assert!(
+        err.contains("u9") && err.contains("u1, u2, y1, y2"),
+        "{err}"
+    );
+    let out = mavid()
+        .arg("identify")
+        .arg(&data)
+        .args(["--inputs", "u1", "--outputs", "y1", "--eta", "1"])
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("greater than 1"));
-    let out = mavid().arg("identify").arg(&data).args(["--inputs", "u1", "--outputs", "y1", "--s", "200"]).output().unwrap();
+    let out = mavid()
+        .arg("identify")
+        .arg(&data)
+        .args(["--inputs", "u1", "--outputs", "y1", "--s", "200"])
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("too few samples"));
 }
@@ -124,10 +190,34 @@ fn daisy_cd_player_identifies() {
     let out = mavid()
         .arg("identify")
         .arg(root.join("daisy/cd_player_arm.csv"))
-        .args(["--inputs", "u1,u2", "--outputs", "y1,y2", "--sample-time", "1", "--antecedent", "linear", "--s", "2", "--alpha", "15", "--beta", "15", "--order", "4", "--split", "0.7324", "--json"])
+        .args([
+            "--inputs",
+            "u1,u2",
+            "--outputs",
+            "y1,y2",
+            "--sample-time",
+            "1",
+            "--antecedent",
+            "linear",
+            "--s",
+            "2",
+            "--alpha",
+            "15",
+            "--beta",
+            "15",
+            "--order",
+            "4",
+            "--split",
+            "0.7324",
+            "--json",
+        ])
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(j["samples"], 1500);
     for m in j["held_out"]["one_step"].as_array().unwrap() {

@@ -31,7 +31,7 @@ pub struct OutputMetrics {
 /// VAF in percent (eq. 44). Errors when `y` is constant (VAF undefined).
 pub fn vaf_pct(y: &[f64], yhat: &[f64], name: &str) -> Result<f64> {
     let vy = variance(y);
-    if !(vy > 0.0) {
+    if vy.is_nan() || vy <= 0.0 {
         return Err(constant(name, y));
     }
     let e: Vec<f64> = y.iter().zip(yhat).map(|(a, b)| a - b).collect();
@@ -59,7 +59,7 @@ pub fn output_metrics(y: &[f64], yhat: &[f64], name: &str) -> Result<OutputMetri
     let sse: f64 = y.iter().zip(yhat).map(|(a, b)| (a - b) * (a - b)).sum();
     let sst: f64 = y.iter().map(|a| (a - mean) * (a - mean)).sum();
     let syy: f64 = y.iter().map(|a| a * a).sum();
-    if !(sst > 0.0) {
+    if sst.is_nan() || sst <= 0.0 {
         return Err(constant(name, y));
     }
     Ok(OutputMetrics {
@@ -67,7 +67,11 @@ pub fn output_metrics(y: &[f64], yhat: &[f64], name: &str) -> Result<OutputMetri
         vaf_pct: vaf_pct(y, yhat, name)?,
         fit_pct: 100.0 * (1.0 - (sse / sst).sqrt()),
         rmse: (sse / n).sqrt(),
-        rel_err_pct: if syy > 0.0 { 100.0 * (sse / syy).sqrt() } else { f64::NAN },
+        rel_err_pct: if syy > 0.0 {
+            100.0 * (sse / syy).sqrt()
+        } else {
+            f64::NAN
+        },
         samples: y.len(),
     })
 }
