@@ -6,7 +6,7 @@ mod common;
 use std::time::{Duration, Instant};
 
 use common::*;
-use mavid_sim::endpoint::{FaultSchedule, Personality, SimConfig};
+use mavid_sim::endpoint::{self, FaultSchedule, Personality, SimConfig};
 use mavlink::dialects::ardupilotmega::*;
 use mavlink::{MAVLinkV2MessageRaw, MavHeader};
 
@@ -230,4 +230,62 @@ async fn pilot_mode_change_and_link_cut_happen_at_their_sim_times() {
     );
     let stats = shutdown(h).await;
     assert!(stats.dropped_out > 0);
+}
+
+/// A ground station that sends first (`udpout:` style) to a simulator with no `out`
+/// address; take-off by NAV_TAKEOFF right after arming; dropping the handle stops it.
+#[tokio::test]
+async fn reply_only_simulator_takes_off_to_the_commanded_altitude() {
+    let sim = endpoint::spawn(SimConfig {
+        out: None,
+        speed: SPEED,
+        ..SimConfig::default()
+    })
+    .await
+    .unwrap();
+    let sock = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let mut g = Gcs {
+        sock,
+        vehicle: sim.local_addr(),
+        seq: 0,
+        vehicle_time: 0.0,
+    };
+    // Nothing arrives before we speak.
+    assert!(g.recv(Duration::from_millis(150)).await.is_none());
+    g.send(&MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        mavtype: MavType::MAV_TYPE_GCS,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+        ..Default::default()
+    }))
+    .await;
+    wait_heartbeat(&mut g).await;
+    assert_eq!(
+        g.command(MavCmd::MAV_CMD_DO_SET_MODE, p(&[1.0, 20.0]))
+            .await,
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    assert_eq!(
+        g.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, p(&[1.0]))
+            .await,
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    let r = g
+        .command(
+            MavCmd::MAV_CMD_NAV_TAKEOFF,
+            p(&[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 3.0]),
+        )
+        .await;
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    g.command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, p(&[32.0, 50_000.0]))
+        .await;
+    g.idle(5.0).await;
+    let z = sim.snapshot().position[2];
+    assert!((z + 3.0).abs() < 0.25, "z = {z} after take-off to 3 m");
+    drop(sim);
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    while g.recv(Duration::from_millis(20)).await.is_some() {}
+    assert!(
+        g.recv(Duration::from_millis(200)).await.is_none(),
+        "still sending after drop"
+    );
 }

@@ -569,7 +569,8 @@ impl FlightStack {
         };
         match self.personality {
             Personality::ArduPilot => {
-                if self.in_setpoint_mode() && self.quad.armed() && self.quad.state().on_ground {
+                let taking_off = self.quad.state().on_ground || self.takeoff_to.is_some();
+                if self.in_setpoint_mode() && self.quad.armed() && taking_off {
                     self.takeoff_to = Some(alt);
                     MavResult::MAV_RESULT_ACCEPTED
                 } else {
