@@ -10,7 +10,9 @@ target/release/mavid) and, over real UDP on loopback:
 2. Bad input: an unsupported command gets UNSUPPORTED, an interval for a message that cannot be
    streamed gets DENIED, an unknown mode gets FAILED, a command for another system gets no
    answer, garbage datagrams are survived (the vehicle keeps answering).
-3. PX4 personality: OFFBOARD without a setpoint stream gets TEMPORARILY_REJECTED; after arming,
+3. Signing (--signing-key): pymavlink verifies the vehicle's signed frames; unsigned and
+   wrongly signed commands are dropped, signed ones answered.
+4. PX4 personality: OFFBOARD without a setpoint stream gets TEMPORARILY_REJECTED; after arming,
    take-off and a > 2 Hz stream OFFBOARD is accepted and ATTITUDE follows a pitch setpoint; when
    the stream stops the vehicle falls back to hold (AUTO.LOITER) and levels.
 
@@ -52,14 +54,14 @@ def free_port():
 
 
 class Vehicle:
-    def __init__(self, autopilot):
+    def __init__(self, autopilot, extra=()):
         self.port = free_port()
         self.conn = mavutil.mavlink_connection(
             f"udpin:127.0.0.1:{self.port}", source_system=255, source_component=190, dialect="ardupilotmega"
         )
         self.proc = subprocess.Popen(
             [MAVID_BIN, "sim", "--autopilot", autopilot, "--speed", str(SPEED),
-             "--out", f"127.0.0.1:{self.port}", "--json"],
+             "--out", f"127.0.0.1:{self.port}", "--json", *extra],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         )
         self.sim_time = 0.0
@@ -242,12 +244,37 @@ def px4_flow():
         v.close()
 
 
+def signing_flow():
+    import tempfile
+    key = bytes(range(32))
+    with tempfile.NamedTemporaryFile("w", suffix=".key", delete=False) as f:
+        f.write(key.hex())
+        key_path = f.name
+    v = Vehicle("ardupilot", ["--signing-key", key_path])
+    try:
+        v.conn.setup_signing(key, sign_outgoing=False)
+        hb = v.heartbeat()
+        check(hb is not None, "signing: pymavlink verifies the vehicle's signed HEARTBEAT")
+        check(hb is not None and hb.get_signed(), "signing: HEARTBEAT carries a signature")
+        r = v.command(ACK.MAV_CMD_REQUEST_MESSAGE, 1, timeout=1.0)
+        check(r is None, f"signing: unsigned command is dropped ({r})")
+        v.conn.setup_signing(key, sign_outgoing=True)
+        r = v.command(ACK.MAV_CMD_REQUEST_MESSAGE, 1)
+        check(r == ACK.MAV_RESULT_ACCEPTED, f"signing: signed command accepted ({r})")
+        v.conn.setup_signing(bytes(32), sign_outgoing=True)
+        r = v.command(ACK.MAV_CMD_REQUEST_MESSAGE, 1, timeout=1.0)
+        check(r is None, f"signing: command signed with another key is dropped ({r})")
+    finally:
+        v.close()
+        os.unlink(key_path)
+
+
 def main():
     if not os.path.exists(MAVID_BIN):
         print(f"FAIL: mavid binary not found at {MAVID_BIN} (set MAVID_BIN)")
         return 1
     print(f"sim_pymavlink: {MAVID_BIN}, speed {SPEED}x")
-    for f in (ardupilot_flow, bad_input, px4_flow):
+    for f in (ardupilot_flow, bad_input, px4_flow, signing_flow):
         try:
             f()
         except Exception as e:  # a crash of the check itself is a failure too
