@@ -2,8 +2,8 @@
 //! [`Controller::update`] maps a demand and a measurement to four motor commands.
 //!
 //! Loops (per axis roll, pitch, yaw):
-//! - the target attitude is limited to the lean angle `angle_max_deg` (tilt scaled, heading
-//!   kept);
+//! - the target attitude is limited to the lean angle `angle_max_deg` like ArduCopter's
+//!   guided mode: roll and pitch scaled together when √(roll² + pitch²) exceeds it, yaw kept;
 //! - angle P: rate target = `angle_p` ⊙ e + feed-forward rate, where e is the rotation vector of
 //!   q_meas⁻¹·q_target (body frame, rad), limited to `rate_max`;
 //! - rate PID on the body-rate error with integrator limit `rate_imax` and a first-order
@@ -141,17 +141,17 @@ impl Controller {
         self.alt_target
     }
 
-    /// Limit the tilt of `q` to `angle_max`, keeping its heading.
+    /// Limit the lean of `q` the way ArduCopter's guided angle control does: when
+    /// √(roll² + pitch²) of its ZYX Euler angles exceeds `angle_max` (rad), roll and pitch are
+    /// scaled by the same factor; yaw is kept. The true tilt then never exceeds `angle_max`
+    /// (on the sphere, acos(cos r·cos p) ≤ √(r² + p²)).
     pub fn limit_lean(q: &UnitQuaternion<f64>, angle_max: f64) -> UnitQuaternion<f64> {
-        if cos_tilt(q) >= angle_max.cos() {
-            return *q;
-        }
         let (r, p, y) = q.euler_angles();
-        let tilt = (r.cos() * p.cos()).clamp(-1.0, 1.0).acos();
-        if tilt <= angle_max || tilt < 1e-9 {
+        let n = r.hypot(p);
+        if n <= angle_max {
             return *q;
         }
-        let k = angle_max / tilt;
+        let k = angle_max / n;
         UnitQuaternion::from_euler_angles(r * k, p * k, y)
     }
 
