@@ -313,3 +313,35 @@ async fn delay_fault_delays_both_directions_in_simulated_time() {
     );
     shutdown(h).await;
 }
+
+/// A ground station flooding the vehicle cannot stop simulated time.
+#[tokio::test]
+async fn a_flood_of_datagrams_does_not_stall_the_simulation() {
+    let (g, h) = Gcs::start(SimConfig::default()).await;
+    let vehicle = g.vehicle;
+    let flood = tokio::spawn(async move {
+        let sock = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+        let mut raw = MAVLinkV2MessageRaw::new();
+        raw.serialize_message(MavHeader::default(), &request_message(9999.0));
+        let start = Instant::now();
+        let mut n = 0u64;
+        while start.elapsed() < Duration::from_millis(400) {
+            let _ = sock.send_to(raw.raw_bytes(), vehicle).await;
+            n += 1;
+        }
+        n
+    });
+    let t0 = h.snapshot().time;
+    let w0 = Instant::now();
+    let sent = flood.await.unwrap();
+    let advanced = h.snapshot().time - t0;
+    let wall = w0.elapsed().as_secs_f64();
+    assert!(sent > 1000, "flood of {sent} datagrams");
+    assert!(
+        advanced > 0.25 * SPEED * wall,
+        "simulated {advanced} s in {wall} s of wall time under a flood"
+    );
+    let stats = shutdown(h).await;
+    assert!(stats.received > 1000);
+    drop(g);
+}

@@ -34,7 +34,7 @@ pub use wire::DecodeStats;
 #[derive(Debug, thiserror::Error)]
 pub enum EndpointError {
     /// The listen address could not be bound.
-    #[error("cannot bind UDP {addr}: {source} (is another simulator or GCS using it? pick another --listen port, or 0)")]
+    #[error("cannot bind UDP {addr} (is it a local address? is another simulator or GCS using it? pick another --listen port, or 0)")]
     Bind {
         /// The address.
         addr: SocketAddr,
@@ -379,6 +379,11 @@ impl Sim {
             tokio::select! {
                 biased;
                 _ = &mut shutdown => break,
+                // The clock first, so a flood of datagrams cannot stall the simulation.
+                _ = tick.tick() => {
+                    let target = start.elapsed().as_secs_f64() * self.cfg.speed;
+                    self.advance_to(target);
+                }
                 r = socket.recv_from(&mut buf) => {
                     match r {
                         Ok((n, from)) => self.on_datagram(&buf[..n], from),
@@ -387,10 +392,6 @@ impl Sim {
                             || e.kind() == std::io::ErrorKind::ConnectionReset => {}
                         Err(e) => return Err(e.into()),
                     }
-                }
-                _ = tick.tick() => {
-                    let target = start.elapsed().as_secs_f64() * self.cfg.speed;
-                    self.advance_to(target);
                 }
             }
         }
