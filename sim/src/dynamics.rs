@@ -13,7 +13,7 @@
 //! - motor speed ω_i: first-order lag to ω_max·√((1−e)u_i + e·u_i²) (command u_i ∈ 0..1,
 //!   curve exponent e = `thrust_expo`), thrust T_i = k_f ω_i², yaw torque ±(k_m/k_f)·T_i;
 //! - m·v̇ = m·g·ẑ − R·(0,0,ΣT_i) − R·(D ⊙ Rᵀ(v − w));
-//! - I·ω̇ = τ_thrust + τ_yaw + τ_flap − ω × (I·ω) − ω × h_rotor − D_rot ⊙ ω,
+//! - I·ω̇ = τ_thrust + τ_yaw + τ_flap − ω × (I·ω) − ω × h_rotor − D_rot ⊙ ω (midpoint rule),
 //!   where h_rotor = J_r·Σ(±ω_i)·ẑ is the rotors' angular momentum (gyroscopic coupling);
 //! - ground at z = 0: the body rests on it (level, no motion) until thrust exceeds weight.
 
@@ -126,7 +126,8 @@ impl RigidBody {
     }
 
     /// Advance by `dt` seconds with motor commands `u` (each clamped to 0..1) and wind
-    /// velocity `wind` (NED, m/s). Semi-implicit Euler; the quaternion is advanced by the
+    /// velocity `wind` (NED, m/s). Body rates by the explicit midpoint rule, then
+    /// semi-implicit Euler for attitude, velocity and position; the quaternion is advanced by the
     /// exact exponential of the body rate and renormalised, so it stays unit.
     pub fn step(&mut self, dt: f64, u: [f64; 4], wind: &Vector3<f64>) {
         // Motors: exact first-order lag (the factor and the targets are cached, since the
@@ -168,11 +169,19 @@ impl RigidBody {
         // Blade flapping: the disc tilts away from the relative wind.
         tau.x -= self.flap * v_air_body.y;
         tau.y += self.flap * v_air_body.x;
+        // Rotational dynamics by the explicit midpoint rule (second order), so the
+        // gyroscopic terms conserve energy and angular momentum well when torque-free.
+        let inertia = self.inertia;
+        let drag_rot = self.drag_rot;
+        let rotor = Vector3::new(0.0, 0.0, h_rotor);
+        let om_dot = |om: &Vector3<f64>| {
+            let i_om = inertia.component_mul(om);
+            (tau - om.cross(&i_om) - om.cross(&rotor) - drag_rot.component_mul(om))
+                .component_div(&inertia)
+        };
         let om = s.rates;
-        let i_om = self.inertia.component_mul(&om);
-        let gyro = om.cross(&Vector3::new(0.0, 0.0, h_rotor));
-        let om_dot = (tau - om.cross(&i_om) - gyro - self.drag_rot.component_mul(&om))
-            .component_div(&self.inertia);
+        let om_mid = om + om_dot(&om) * (0.5 * dt);
+        let om_new = om + om_dot(&om_mid) * dt;
         let f_body = Vector3::new(0.0, 0.0, -thrust) - self.drag.component_mul(&v_air_body);
         let acc = r.transform_vector(&f_body) / self.mass + Vector3::new(0.0, 0.0, GRAVITY);
 
@@ -185,8 +194,9 @@ impl RigidBody {
             s.position.z = 0.0;
             return;
         }
-        s.rates += om_dot * dt;
-        let half = s.rates * (0.5 * dt);
+        s.rates = om_new;
+        // Attitude by the exponential of the step's mean body rate.
+        let half = (om + om_new) * (0.25 * dt);
         let angle = half.norm();
         let dq = if angle > 1e-12 {
             let k = angle.sin() / angle;

@@ -247,3 +247,44 @@ fn px4_hover_thrust_setpoint_holds_altitude() {
     );
     assert!((s.position.z - z0).abs() < 0.05);
 }
+
+/// Torque-free tumbling (motors off, no drag, no ground): rotational kinetic energy
+/// ½ωᵀIω and the magnitude of the world-frame angular momentum are conserved, and the
+/// centre of mass falls freely (v_z = g·t).
+#[test]
+fn torque_free_motion_conserves_energy_and_angular_momentum() {
+    let af = Airframe {
+        inertia: [0.02, 0.03, 0.05],
+        drag_linear: [0.0; 3],
+        drag_rotational: [0.0; 3],
+        flapping_moment: 0.0,
+        ..Airframe::default()
+    };
+    let mut b = RigidBody::new(&af);
+    b.state.position.z = -1.0e6;
+    b.state.on_ground = false;
+    b.state.rates = Vector3::new(1.0, 0.5, 2.0);
+    let i = Vector3::from(af.inertia);
+    let energy = |b: &RigidBody| 0.5 * b.state.rates.dot(&i.component_mul(&b.state.rates));
+    let momentum = |b: &RigidBody| {
+        b.state
+            .attitude
+            .transform_vector(&i.component_mul(&b.state.rates))
+    };
+    let (e0, h0) = (energy(&b), momentum(&b));
+    let dt = 1.0 / 800.0;
+    let n = (20.0 / dt) as usize;
+    for _ in 0..n {
+        b.step(dt, [0.0; 4], &Vector3::zeros());
+    }
+    let (e1, h1) = (energy(&b), momentum(&b));
+    eprintln!(
+        "energy drift {:.2e}, momentum drift {:.2e}",
+        (e1 - e0) / e0,
+        (h1 - h0).norm() / h0.norm()
+    );
+    assert!(((e1 - e0) / e0).abs() < 1e-6, "energy {e0} -> {e1}");
+    assert!((h1 - h0).norm() / h0.norm() < 1e-4, "momentum {h0} -> {h1}");
+    let t = n as f64 * dt;
+    assert!((b.state.velocity.z - GRAVITY * t).abs() < 1e-6 * GRAVITY * t);
+}
