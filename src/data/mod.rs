@@ -55,6 +55,7 @@ impl Dataset {
         self.channels.iter().map(|c| c.name.as_str()).collect()
     }
 }
+pub mod csv;
 pub mod dataflash;
 pub mod error;
 pub mod log;
