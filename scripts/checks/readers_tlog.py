@@ -1,6 +1,8 @@
 #!/usr/bin/env python3
 """Sample-by-sample agreement of mavid's tlog reader with pymavlink (an independent MAVLink
-implementation) on ../shared/data/flight-logs/arducopter-dronekit-flight.tlog.
+implementation): (1) on a tlog that pymavlink writes here with MAVLink 1, MAVLink 2 and signed
+MAVLink 2 frames, every record must come back with its time, header, signed flag and values;
+(2) on ../shared/data/flight-logs/arducopter-dronekit-flight.tlog (skipped when absent).
 
 Checks, record by record in file order: the same sequence of messages and BAD_DATA (bad
 checksum) records; identical record times, sender system/component, sequence number; and
@@ -82,7 +84,54 @@ def field_key(name, fields):
     return None
 
 
+def written_by_pymavlink():
+    """Write 30 ATTITUDE records with pymavlink (10 v1, 10 v2, 10 signed v2); read them back."""
+    import tempfile
+    from pymavlink.dialects.v10 import ardupilotmega as v1
+    from pymavlink.dialects.v20 import ardupilotmega as v2
+
+    problems = []
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, "pymavlink.tlog")
+        expect = []
+        with open(path, "wb") as f:
+            m1 = v1.MAVLink(None, srcSystem=7, srcComponent=1)
+            m2 = v2.MAVLink(None, srcSystem=7, srcComponent=1)
+            m2s = v2.MAVLink(None, srcSystem=7, srcComponent=1)
+            m2s.signing.secret_key = bytes(range(32))
+            m2s.signing.link_id = 3
+            m2s.signing.timestamp = 1000
+            m2s.signing.sign_outgoing = True
+            for k in range(30):
+                mav, mod = [(m1, v1), (m2, v2), (m2s, v2)][k // 10]
+                msg = mod.MAVLink_attitude_message(1000 + k, 0.01 * k, -0.02 * k, 3.0, 0.5, 0.25, -0.125)
+                frame = msg.pack(mav)
+                t_us = 1_700_000_000_000_000 + 20_000 * k
+                f.write(t_us.to_bytes(8, "big") + frame)
+                expect.append((t_us, k, msg, k >= 20))
+        ours, stats = ours_records(path)
+        if len(ours) != 30 or stats["messages"] != 30:
+            problems.append(f"pymavlink-written tlog: mavid read {len(ours)} records, stats {stats}")
+        for (t_us, k, msg, signed), o in zip(expect, ours):
+            if o.get("type") != "ATTITUDE" or o["t_us"] != t_us or o["sys"] != 7:
+                problems.append(f"pymavlink-written record {k}: {o}")
+                continue
+            if o["v"] != (1 if k < 10 else 2) or o["signed"] != signed:
+                problems.append(f"pymavlink-written record {k}: version {o['v']}, signed {o['signed']}")
+            for name in msg.get_fieldnames():
+                if not same_value(name, getattr(msg, name), o["fields"][name], msg):
+                    problems.append(f"pymavlink-written record {k}: {name} {o['fields'][name]} vs {getattr(msg, name)}")
+    print(f"pymavlink-written tlog (v1, v2, signed v2): {len(ours)} records read back, {len(problems)} problems")
+    return problems
+
+
 def main():
+    problems = written_by_pymavlink()
+    if problems:
+        print("MISMATCH:")
+        for p in problems[:20]:
+            print("  " + p)
+        return 1
     if not os.path.exists(TLOG):
         print(f"SKIP: {TLOG} not found (shared data absent)")
         return 0

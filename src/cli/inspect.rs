@@ -187,6 +187,7 @@ fn dump(args: &Args, log: &Log) -> anyhow::Result<()> {
                     "comp": m.header.component_id,
                     "seq": m.header.sequence,
                     "v": if m.version == mavlink::MavlinkVersion::V1 { 1 } else { 2 },
+                    "signed": m.signed,
                     "fields": message_fields_json(&m.message),
                 }),
                 TlogItem::Bad(b) => json!({
