@@ -140,11 +140,7 @@ impl SafetyMonitor {
                 limit_deg: self.envelope.max_tilt.to_degrees(),
             });
         }
-        let rate = a
-            .rollspeed
-            .abs()
-            .max(a.pitchspeed.abs())
-            .max(a.yawspeed.abs());
+        let rate = a.rollspeed.abs().max(a.pitchspeed.abs()).max(a.yawspeed.abs());
         if !(rate <= self.envelope.max_rate) {
             return Some(AbortReason::RateExceeded {
                 rate_deg_s: rate.to_degrees(),
@@ -212,19 +208,10 @@ mod tests {
         });
         let t = Instant::now();
         assert_eq!(m.check_attitude(&sample(0.4, 2.0), t), None);
-        assert!(matches!(
-            m.check_attitude(&sample(0.6, 0.0), t),
-            Some(AbortReason::TiltExceeded { .. })
-        ));
-        assert!(matches!(
-            m.check_attitude(&sample(0.1, -3.5), t),
-            Some(AbortReason::RateExceeded { .. })
-        ));
+        assert!(matches!(m.check_attitude(&sample(0.6, 0.0), t), Some(AbortReason::TiltExceeded { .. })));
+        assert!(matches!(m.check_attitude(&sample(0.1, -3.5), t), Some(AbortReason::RateExceeded { .. })));
         assert!(m.check_attitude(&sample(f64::NAN, 0.0), t).is_some());
         assert_eq!(m.check_link(t + Duration::from_millis(50)), None);
-        assert!(matches!(
-            m.check_link(t + Duration::from_millis(150)),
-            Some(AbortReason::LinkLost { .. })
-        ));
+        assert!(matches!(m.check_link(t + Duration::from_millis(150)), Some(AbortReason::LinkLost { .. })));
     }
 }

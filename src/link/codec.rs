@@ -226,8 +226,8 @@ fn decode_v1(frame: &[u8], verify: Option<&SigningData>) -> Decoded {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mavlink::dialects::ardupilotmega::ATTITUDE_DATA;
     use mavlink::SigningConfig;
+    use mavlink::dialects::ardupilotmega::ATTITUDE_DATA;
 
     fn attitude() -> MavMessage {
         MavMessage::ATTITUDE(ATTITUDE_DATA {
