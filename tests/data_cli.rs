@@ -109,3 +109,26 @@ fn bad_input_gives_one_clear_error_line() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("no readable messages"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn identify_reads_a_dataflash_log_directly() {
+    let base = std::env::var("MAVID_SHARED_DATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|_| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
+    let log = base.join("flight-logs/arducopter-3.3-30-3-2015_73.BIN");
+    if !log.exists() {
+        println!("SKIP: {} not found (shared data absent)", log.display());
+        return;
+    }
+    let o = mavid()
+        .args(["identify", log.to_str().unwrap(), "--preset", "attitude"])
+        .args(["--rate", "50", "--longest-clean-stretch", "--split", "0.7"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("ATT.Roll") && text.contains("held-out"),
+        "{text}"
+    );
+}

@@ -21,11 +21,14 @@ pub struct Args {
     /// Data file (CSV with a header row; a `t`/`time` column in seconds gives the sample time).
     pub data: PathBuf,
     /// Input channels u, comma-separated.
-    #[arg(long, value_delimiter = ',', required = true)]
+    #[arg(long, value_delimiter = ',', required_unless_present = "preset")]
     pub inputs: Vec<String>,
     /// Output channels y, comma-separated.
-    #[arg(long, value_delimiter = ',', required = true)]
+    #[arg(long, value_delimiter = ',', required_unless_present = "preset")]
     pub outputs: Vec<String>,
+    /// Logs (tlog, ULog, DataFlash) read through `data::open`; see docs/data.md.
+    #[command(flatten)]
+    pub log: LogArgs,
     /// Number of rules R (FCM clusters c, ≥ 2).
     #[arg(long, default_value_t = 2)]
     pub rules: usize,
@@ -82,6 +85,76 @@ pub struct Args {
     #[arg(long)]
     pub json: bool,
 }
+
+// ---- `mavid identify LOG` (data helper, issue 5): logs go through crate::data::open ----
+
+/// How a log (tlog, ULog, DataFlash) given as DATA is turned into a dataset.
+#[derive(Debug, Clone, clap::Args)]
+pub struct LogArgs {
+    /// Log only: channel preset `attitude` (reference → attitude; replaces --inputs/--outputs,
+    /// which are then added after the preset's channels).
+    #[arg(long)]
+    pub preset: Option<String>,
+    /// Log only: rate of the uniform grid, Hz.
+    #[arg(long, default_value_t = 50.0)]
+    pub rate: f64,
+    /// Log only: window start, seconds after the log's first message.
+    #[arg(long)]
+    pub from: Option<f64>,
+    /// Log only: window end, seconds after the log's first message.
+    #[arg(long)]
+    pub to: Option<f64>,
+    /// Log only: keep the longest stretch flown in this flight mode.
+    #[arg(long)]
+    pub mode: Option<String>,
+    /// Log only: on gaps longer than 1 s keep the longest clean stretch instead of failing.
+    #[arg(long)]
+    pub longest_clean_stretch: bool,
+}
+
+/// The dataset and its input/output channel names: CSV through [`load_dataset`], logs through
+/// [`crate::data::open`] (channels from `--preset` and/or `--inputs/--outputs`).
+fn load_for_identify(args: &Args) -> anyhow::Result<(Dataset, Vec<String>, Vec<String>)> {
+    use crate::data::log::Format;
+    use crate::data::open::{sniff, GapPolicy, OpenOptions};
+    let head = {
+        use std::io::Read;
+        let mut buf = vec![0u8; 64];
+        let n = std::fs::File::open(&args.data)
+            .and_then(|mut f| f.read(&mut buf))
+            .with_context(|| format!("reading {}", args.data.display()))?;
+        buf.truncate(n);
+        buf
+    };
+    let format = sniff(&args.data, &head);
+    if matches!(format, None | Some(Format::Csv)) && args.log.preset.is_none() {
+        let data = load_dataset(&args.data, args.sample_time)?;
+        return Ok((data, args.inputs.clone(), args.outputs.clone()));
+    }
+    let opts = OpenOptions {
+        preset: args.log.preset.clone(),
+        inputs: args.inputs.clone(),
+        outputs: args.outputs.clone(),
+        rate: args.log.rate,
+        from: args.log.from,
+        to: args.log.to,
+        mode: args.log.mode.clone(),
+        gaps: if args.log.longest_clean_stretch {
+            GapPolicy::Longest
+        } else {
+            GapPolicy::Refuse
+        },
+        csv_sample_time: args.sample_time,
+        ..OpenOptions::default()
+    };
+    let opened = crate::data::open(&args.data, &opts)?;
+    for note in &opened.notes {
+        tracing::info!("{note}");
+    }
+    Ok((opened.dataset, opened.inputs, opened.outputs))
+}
+
+// ---- end of `mavid identify LOG` ----
 
 /// Load a dataset for identification or validation. The one place that reads data files, so
 /// that other formats (tlog, ULog, DataFlash) can be routed here later.
@@ -199,8 +272,8 @@ pub fn peak_rss_bytes() -> Option<u64> {
 pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
     let t0 = Instant::now();
     let settings = settings_from(&args)?;
-    let data = load_dataset(&args.data, args.sample_time)
-        .with_context(|| format!("loading {}", args.data.display()))?;
+    let (data, input_names, output_names) =
+        load_for_identify(&args).with_context(|| format!("loading {}", args.data.display()))?;
     let t_load = t0.elapsed().as_secs_f64();
     let (train, held) = match (args.split, &args.validate_on) {
         (Some(f), _) => {
@@ -213,8 +286,8 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         ),
         (None, None) => (data, None),
     };
-    let inputs: Vec<&str> = args.inputs.iter().map(|s| s.as_str()).collect();
-    let outputs: Vec<&str> = args.outputs.iter().map(|s| s.as_str()).collect();
+    let inputs: Vec<&str> = input_names.iter().map(|s| s.as_str()).collect();
+    let outputs: Vec<&str> = output_names.iter().map(|s| s.as_str()).collect();
     let model = ident::identify(&train, &inputs, &outputs, &settings)?;
     let t_ident = t0.elapsed().as_secs_f64() - t_load;
     let held_val = match &held {
