@@ -176,3 +176,22 @@ fn dronekit_tlog_has_the_records_pymavlink_reads() {
     assert_eq!(s.crc_failures, 1_314);
     assert_eq!(s.undecodable, 0);
 }
+
+#[test]
+fn samples_with_boot_time_go_on_the_vehicle_clock() {
+    // records written with up to 9 ms of jitter; time_boot_ms exact at 20 ms steps
+    let mut data = Vec::new();
+    for k in 0..50u32 {
+        let jitter = u64::from((k * 7919) % 10) * 1000;
+        let t = 1_700_000_000_000_000 + 20_000 * u64::from(k) + 5_000 + jitter;
+        data.extend_from_slice(&t.to_be_bytes());
+        data.extend(frame(MavlinkVersion::V2, k as u8, &attitude(k)));
+    }
+    let log = mavid::data::tlog::read_tlog(&data, &|_| true);
+    let (times, _, _) = log.series("ATTITUDE.roll").unwrap();
+    let steps: Vec<f64> = times.windows(2).map(|w| w[1] - w[0]).collect();
+    assert!(steps.iter().all(|d| (d - 0.02).abs() < 1e-6), "{steps:?}");
+    // the offset is the median latency: within the jitter of the record times
+    let first_record = 1_700_000_000.0 + 0.005;
+    assert!((times[0] - first_record).abs() < 0.010, "{}", times[0]);
+}

@@ -425,8 +425,12 @@ pub(crate) fn arducopter_mode_name(n: u32) -> String {
 }
 
 /// Read a whole tlog into a [`Log`]. Every message is counted per topic; the numeric fields are
-/// loaded only for topics where `want(name)` is true. Times are the record times in seconds
-/// since 1970-01-01 UTC. `ATTITUDE_TARGET` gains `roll`, `pitch`, `yaw` (rad) from its
+/// loaded only for topics where `want(name)` is true. Times are in seconds since 1970-01-01 UTC:
+/// the record times, except that samples of loaded messages with a `time_boot_ms` field are
+/// placed on the vehicle's clock, `time_boot_ms + offset`, with `offset` the median of
+/// (record time − boot time) over those samples — this removes link and recording jitter while
+/// keeping one clock for all channels (a sample more than 1 s from its record time, e.g. after
+/// a reboot, keeps its record time). `ATTITUDE_TARGET` gains `roll`, `pitch`, `yaw` (rad) from its
 /// quaternion; fields in degrees are converted to radians (see docs/data.md). Flight modes come
 /// from the autopilot's HEARTBEAT (`custom_mode`, ArduCopter names).
 pub fn read_tlog(data: &[u8], want: &dyn Fn(&str) -> bool) -> Log {
@@ -458,6 +462,7 @@ pub fn read_tlog(data: &[u8], want: &dyn Fn(&str) -> bool) -> Log {
         }
     }
     let mut out: Vec<_> = topics.into_iter().map(|b| b.topic).collect();
+    align_to_vehicle_clock(&mut out);
     for topic in &mut out {
         if topic.columns.is_empty() {
             continue;
@@ -485,5 +490,42 @@ pub fn read_tlog(data: &[u8], want: &dyn Fn(&str) -> bool) -> Log {
         stats: reader.stats().clone(),
         clock: "unix time of the tlog records",
         origin: f64::NAN,
+    }
+}
+
+/// Put samples with `time_boot_ms` on the vehicle clock (see [`read_tlog`]).
+fn align_to_vehicle_clock(topics: &mut [crate::data::log::Topic]) {
+    let boot =
+        |t: &crate::data::log::Topic| t.columns.iter().position(|c| c.name == "time_boot_ms");
+    let mut offsets: Vec<f64> = Vec::new();
+    for t in topics.iter() {
+        if let Some(j) = boot(t) {
+            for (rec, tb) in t.times.iter().zip(&t.columns[j].values) {
+                let o = rec - tb * 1e-3;
+                if o.is_finite() {
+                    offsets.push(o);
+                }
+            }
+        }
+    }
+    if offsets.is_empty() {
+        return;
+    }
+    offsets.sort_by(f64::total_cmp);
+    let offset = offsets[offsets.len() / 2];
+    for t in topics.iter_mut() {
+        let Some(j) = boot(t) else { continue };
+        let mut changed = false;
+        for (rec, tb) in t.times.iter_mut().zip(&t.columns[j].values) {
+            let v = tb * 1e-3 + offset;
+            if v.is_finite() && (v - *rec).abs() < 1.0 {
+                *rec = v;
+                changed = true;
+            }
+        }
+        if changed {
+            t.first_time = t.times.iter().copied().fold(f64::NAN, f64::min);
+            t.last_time = t.times.iter().copied().fold(f64::NAN, f64::max);
+        }
     }
 }
