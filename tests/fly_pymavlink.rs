@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use mavid::flight::{AbortReason, FlightOptions, Outcome, fly};
+use mavid::flight::{fly, AbortReason, FlightOptions, Outcome};
 use mavid::link::{Address, Link, LinkConfig, SigningKey};
 use mavid_excitation::Plan;
 use tokio::sync::watch;
@@ -33,8 +33,12 @@ fn python() -> Option<PathBuf> {
 }
 
 fn plan(excite_s: f64) -> Plan {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/excitation/plans/attitude-multisine.toml");
-    let mut raw: mavid_excitation::plan::RawPlan = toml::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/excitation/plans/attitude-multisine.toml"
+    );
+    let mut raw: mavid_excitation::plan::RawPlan =
+        toml::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
     raw.excite_s = excite_s;
     for axis in raw.axes.values_mut() {
         axis.period_s = Some(excite_s);
@@ -52,11 +56,19 @@ fn log_dir(name: &str) -> PathBuf {
 }
 
 fn vehicle(py: &Path, port: u16, extra: &[&str], duration_s: f64) -> Child {
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/checks/fly_pymavlink_vehicle.py");
+    let script = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/scripts/checks/fly_pymavlink_vehicle.py"
+    );
     Command::new(py)
         .arg(script)
         .args(["--connect", &format!("udpout:127.0.0.1:{port}")])
-        .args(["--speed", &SPEED.to_string(), "--duration", &duration_s.to_string()])
+        .args([
+            "--speed",
+            &SPEED.to_string(),
+            "--duration",
+            &duration_s.to_string(),
+        ])
         .args(extra)
         .stdout(Stdio::piped())
         .spawn()
@@ -97,7 +109,9 @@ macro_rules! need_python {
         match python() {
             Some(p) => p,
             None => {
-                println!("SKIP: no Python with pymavlink (set MAVID_PYTHON or run scripts/setup-python)");
+                println!(
+                    "SKIP: no Python with pymavlink (set MAVID_PYTHON or run scripts/setup-python)"
+                );
                 return;
             }
         }
@@ -110,15 +124,30 @@ async fn completes_records_and_tracks_the_commands() {
     let mut s = open(None).await;
     let child = vehicle(&py, s.port, &[], 20.0);
     let (_tx, stop) = watch::channel(false);
-    let r = fly(options(plan(8.0), "complete"), s.link.clone(), &mut s.rx, None, stop).await.unwrap();
+    let r = fly(
+        options(plan(8.0), "complete"),
+        s.link.clone(),
+        &mut s.rx,
+        None,
+        stop,
+    )
+    .await
+    .unwrap();
     s.link.close();
     let v = vehicle_report(child);
     assert_eq!(r.outcome, Outcome::Completed, "{:?}", r.abort_reason);
     assert_eq!(r.link.packets_lost, 0);
     assert_eq!(r.link.crc_errors, 0);
     // Every setpoint sent arrived at the vehicle, from 255/190.
-    assert_eq!(v["setpoints"].as_u64(), Some(r.stream.sent), "vehicle saw {v}");
-    assert_eq!((v["gcs_sysid"].as_u64(), v["gcs_compid"].as_u64()), (Some(255), Some(190)));
+    assert_eq!(
+        v["setpoints"].as_u64(),
+        Some(r.stream.sent),
+        "vehicle saw {v}"
+    );
+    assert_eq!(
+        (v["gcs_sysid"].as_u64(), v["gcs_compid"].as_u64()),
+        (Some(255), Some(190))
+    );
     // Schedule length in vehicle time: (2 + 8 + 2 + 1) s at 50 Hz.
     let d = r.dataset.expect("dataset");
     let rows = d.len() as f64;
@@ -138,7 +167,10 @@ async fn completes_records_and_tracks_the_commands() {
         y += dt / 0.12 * (d.values[(k, rc)] - y);
     }
     let vaf = 100.0 * (1.0 - err / var);
-    assert!(vaf > 90.0, "first-order model of the vehicle explains only {vaf:.1} % of roll");
+    assert!(
+        vaf > 90.0,
+        "first-order model of the vehicle explains only {vaf:.1} % of roll"
+    );
     // The yaw started near +π: unwrapped, it stays continuous.
     let y = d.index_of("yaw").unwrap();
     for k in 1..d.len() {
@@ -146,7 +178,10 @@ async fn completes_records_and_tracks_the_commands() {
     }
     // The tlog holds every frame sent and received.
     let tlog = std::fs::metadata(r.run_dir.join("run.tlog")).unwrap().len();
-    assert!(tlog > 8 * (r.link.frames_received + r.link.frames_sent), "tlog too short");
+    assert!(
+        tlog > 8 * (r.link.frames_received + r.link.frames_sent),
+        "tlog too short"
+    );
     let j = &r.run_json;
     assert_eq!(j["outcome"], "completed");
     assert_eq!(j["vehicle"]["autopilot"], "MAV_AUTOPILOT_ARDUPILOTMEGA");
@@ -163,12 +198,17 @@ async fn link_cut_aborts_within_the_timeout_and_keeps_the_data() {
     let p = plan(20.0);
     let timeout = p.raw.safety.link_timeout_s;
     let t0 = Instant::now();
-    let r = fly(options(p, "cut"), s.link.clone(), &mut s.rx, None, stop).await.unwrap();
+    let r = fly(options(p, "cut"), s.link.clone(), &mut s.rx, None, stop)
+        .await
+        .unwrap();
     s.link.close();
     let _ = vehicle_report(child);
     assert_eq!(r.outcome, Outcome::Aborted);
     match &r.abort_reason {
-        Some(AbortReason::LinkLost { silent_s, timeout_s }) => {
+        Some(AbortReason::LinkLost {
+            silent_s,
+            timeout_s,
+        }) => {
             assert_eq!(*timeout_s, timeout);
             assert!(*silent_s <= timeout + 0.1, "noticed after {silent_s} s");
         }
@@ -188,15 +228,30 @@ async fn pilot_mode_change_stops_the_setpoints() {
     let mut s = open(None).await;
     let child = vehicle(&py, s.port, &["--mode-change-at", "8"], 15.0);
     let (_tx, stop) = watch::channel(false);
-    let r = fly(options(plan(20.0), "takeover"), s.link.clone(), &mut s.rx, None, stop).await.unwrap();
+    let r = fly(
+        options(plan(20.0), "takeover"),
+        s.link.clone(),
+        &mut s.rx,
+        None,
+        stop,
+    )
+    .await
+    .unwrap();
     let sent_at_abort = r.stream.sent;
     s.link.close();
     let v = vehicle_report(child);
-    assert!(matches!(r.abort_reason, Some(AbortReason::PilotTakeover { .. })), "{:?}", r.abort_reason);
+    assert!(
+        matches!(r.abort_reason, Some(AbortReason::PilotTakeover { .. })),
+        "{:?}",
+        r.abort_reason
+    );
     // Only the setpoints already in flight when the mode changed reach the vehicle outside
     // guided mode; nothing is sent after mavid saw the new mode.
     let ignored = v["setpoints_ignored"].as_u64().unwrap();
-    assert!(ignored <= 5, "{ignored} setpoints arrived after the takeover");
+    assert!(
+        ignored <= 5,
+        "{ignored} setpoints arrived after the takeover"
+    );
     assert_eq!(v["setpoints"].as_u64().unwrap() + ignored, sent_at_abort);
     assert_eq!(v["final_mode"], 5);
 }
@@ -207,13 +262,27 @@ async fn refuses_to_start_outside_guided_and_sends_no_setpoint() {
     let mut s = open(None).await;
     let child = vehicle(&py, s.port, &["--mode", "0"], 10.0);
     let (_tx, stop) = watch::channel(false);
-    let r = fly(options(plan(5.0), "refuse"), s.link.clone(), &mut s.rx, None, stop).await.unwrap();
+    let r = fly(
+        options(plan(5.0), "refuse"),
+        s.link.clone(),
+        &mut s.rx,
+        None,
+        stop,
+    )
+    .await
+    .unwrap();
     s.link.close();
     let v = vehicle_report(child);
     assert_eq!(r.outcome, Outcome::Refused, "{:?}", r.abort_reason);
     let msg = r.abort_reason.unwrap().to_string();
-    assert!(msg.contains("STABILIZE") && msg.contains("--set-mode"), "{msg}");
-    assert_eq!(v["setpoints"].as_u64().unwrap() + v["setpoints_ignored"].as_u64().unwrap(), 0);
+    assert!(
+        msg.contains("STABILIZE") && msg.contains("--set-mode"),
+        "{msg}"
+    );
+    assert_eq!(
+        v["setpoints"].as_u64().unwrap() + v["setpoints_ignored"].as_u64().unwrap(),
+        0
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -241,23 +310,44 @@ async fn signing_interoperates_and_rejects_a_wrong_key() {
     let mut s = open(Some(SigningKey { key, link_id: 0 })).await;
     let child = vehicle(&py, s.port, &["--signing-key-hex", &hex], 15.0);
     let (_tx, stop) = watch::channel(false);
-    let r = fly(options(plan(3.0), "signed"), s.link.clone(), &mut s.rx, None, stop).await.unwrap();
+    let r = fly(
+        options(plan(3.0), "signed"),
+        s.link.clone(),
+        &mut s.rx,
+        None,
+        stop,
+    )
+    .await
+    .unwrap();
     s.link.close();
     let v = vehicle_report(child);
     assert_eq!(r.outcome, Outcome::Completed, "{:?}", r.abort_reason);
     assert_eq!(r.link.bad_signatures + r.link.unsigned_rejected, 0);
-    assert_eq!(v["setpoints"].as_u64(), Some(r.stream.sent), "pymavlink accepted our signatures");
+    assert_eq!(
+        v["setpoints"].as_u64(),
+        Some(r.stream.sent),
+        "pymavlink accepted our signatures"
+    );
 
     // The vehicle signs with another key: nothing it sends is accepted.
-    let mut s = open(Some(SigningKey { key: [1u8; 32], link_id: 0 })).await;
+    let mut s = open(Some(SigningKey {
+        key: [1u8; 32],
+        link_id: 0,
+    }))
+    .await;
     let child = vehicle(&py, s.port, &["--signing-key-hex", &hex], 3.0);
     let (_tx, stop) = watch::channel(false);
     let mut o = options(plan(3.0), "badsig");
     o.vehicle_timeout = Duration::from_secs(2);
-    let e = fly(o, s.link.clone(), &mut s.rx, None, stop).await.unwrap_err();
+    let e = fly(o, s.link.clone(), &mut s.rx, None, stop)
+        .await
+        .unwrap_err();
     let stats = s.link.stats();
     s.link.close();
     let _ = vehicle_report(child);
     assert!(e.to_string().contains("no vehicle heard"), "{e}");
-    assert!(stats.bad_signatures > 0 && stats.frames_received == 0, "{stats:?}");
+    assert!(
+        stats.bad_signatures > 0 && stats.frames_received == 0,
+        "{stats:?}"
+    );
 }

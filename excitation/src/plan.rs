@@ -577,7 +577,7 @@ fn build_axis(r: &RawAxis, c: &AxisContext) -> Result<Option<AxisExcitation>, Pl
             let f0 = need(f("f_start_hz"), r.f_start_hz, "the chirp start frequency")?;
             let f0 = positive(&f("f_start_hz"), f0, nyquist, "Hz")?;
             let f1 = need(f("f_stop_hz"), r.f_stop_hz, "the chirp stop frequency")?;
-            if !(f1 > f0) {
+            if f1.is_nan() || f1 <= f0 {
                 return Err(PlanError::OutOfRange {
                     field: f("f_stop_hz"),
                     value: f1,

@@ -60,7 +60,7 @@ impl Signal {
     /// The raw signal value at time `t` (seconds since the start of the excitation); zero for
     /// `t < 0`. No amplitude ramp is applied here (see [`ramp_envelope`]).
     pub fn value(&self, t: f64) -> f64 {
-        if !(t >= 0.0) {
+        if t.is_nan() || t < 0.0 {
             return 0.0;
         }
         match self {
@@ -126,7 +126,7 @@ impl Signal {
 /// back to 0 over the last `ramp_s` before `duration_s`; zero outside `[0, duration_s]`.
 /// `ramp_s = 0` gives a rectangular window.
 pub fn ramp_envelope(t: f64, duration_s: f64, ramp_s: f64) -> f64 {
-    if !(t >= 0.0) || t > duration_s {
+    if t.is_nan() || t < 0.0 || t > duration_s {
         return 0.0;
     }
     if ramp_s <= 0.0 {

@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use anyhow::{Context, bail};
+use anyhow::{bail, Context};
 use mavid_excitation::{Plan, Signal};
 use serde_json::json;
 use tokio::sync::watch;
@@ -12,7 +12,7 @@ use tokio::sync::watch;
 use super::Global;
 
 mod glue;
-use crate::flight::{FlightOptions, FlightResult, Outcome, Progress, fly};
+use crate::flight::{fly, FlightOptions, FlightResult, Outcome, Progress};
 use crate::link::{Address, Link, LinkConfig, SigningKey};
 
 /// Flags of `mavid fly`.
@@ -99,8 +99,13 @@ pub struct Args {
 pub fn load_plan(path: &Path, excite_s: Option<f64>, seed: Option<u64>) -> anyhow::Result<Plan> {
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("cannot read plan {}", path.display()))?;
-    let mut raw: mavid_excitation::plan::RawPlan = toml::from_str(&text)
-        .map_err(|e| anyhow::anyhow!("plan {}: {}", path.display(), mavid_excitation::PlanError::Toml(e.to_string())))?;
+    let mut raw: mavid_excitation::plan::RawPlan = toml::from_str(&text).map_err(|e| {
+        anyhow::anyhow!(
+            "plan {}: {}",
+            path.display(),
+            mavid_excitation::PlanError::Toml(e.to_string())
+        )
+    })?;
     if let Some(e) = excite_s {
         raw.excite_s = e;
     }
@@ -113,16 +118,32 @@ pub fn load_plan(path: &Path, excite_s: Option<f64>, seed: Option<u64>) -> anyho
 fn describe_signal(s: &Signal) -> serde_json::Value {
     match s {
         Signal::Zero => json!({"signal": "none"}),
-        Signal::Sine { amplitude, frequency_hz, phase } => json!({"signal": "sine", "peak": amplitude, "frequency_hz": frequency_hz, "phase_rad": phase}),
+        Signal::Sine {
+            amplitude,
+            frequency_hz,
+            phase,
+        } => {
+            json!({"signal": "sine", "peak": amplitude, "frequency_hz": frequency_hz, "phase_rad": phase})
+        }
         Signal::Multisine(m) => {
             let f = m.frequencies_hz();
             json!({"signal": "multisine", "peak": m.amplitude, "period_s": m.period_s, "harmonics": m.harmonics.len(), "f_min_hz": f.first(), "f_max_hz": f.last()})
         }
-        Signal::Prbs(p) => json!({"signal": "prbs", "peak": p.amplitude, "clock_period_s": p.clock_period_s, "register_bits": p.register_bits, "seed": p.seed}),
-        Signal::Chirp(c) => json!({"signal": "chirp", "peak": c.amplitude, "f_start_hz": c.f_start_hz, "f_stop_hz": c.f_stop_hz, "record_s": c.record_s}),
-        Signal::Doublet { amplitude, pulse_s } => json!({"signal": "doublet", "peak": amplitude, "pulse_s": pulse_s}),
-        Signal::ThreeTwoOneOne { amplitude, unit_s } => json!({"signal": "3211", "peak": amplitude, "unit_s": unit_s}),
-        Signal::Steps { levels, hold_s } => json!({"signal": "steps", "peak": s.peak(), "levels": levels.len(), "hold_s": hold_s}),
+        Signal::Prbs(p) => {
+            json!({"signal": "prbs", "peak": p.amplitude, "clock_period_s": p.clock_period_s, "register_bits": p.register_bits, "seed": p.seed})
+        }
+        Signal::Chirp(c) => {
+            json!({"signal": "chirp", "peak": c.amplitude, "f_start_hz": c.f_start_hz, "f_stop_hz": c.f_stop_hz, "record_s": c.record_s})
+        }
+        Signal::Doublet { amplitude, pulse_s } => {
+            json!({"signal": "doublet", "peak": amplitude, "pulse_s": pulse_s})
+        }
+        Signal::ThreeTwoOneOne { amplitude, unit_s } => {
+            json!({"signal": "3211", "peak": amplitude, "unit_s": unit_s})
+        }
+        Signal::Steps { levels, hold_s } => {
+            json!({"signal": "steps", "peak": s.peak(), "levels": levels.len(), "hold_s": hold_s})
+        }
     }
 }
 
@@ -174,19 +195,50 @@ pub fn schedule_json(plan: &Plan, hand_back_s: f64) -> serde_json::Value {
 }
 
 fn print_schedule(s: &serde_json::Value) {
-    println!("plan {} — {} setpoints at {} Hz over {:.1} s (seed {})", s["plan"].as_str().unwrap_or(""), s["setpoints"], s["setpoint_rate_hz"], s["total_s"].as_f64().unwrap_or(0.0), s["seed"]);
+    println!(
+        "plan {} — {} setpoints at {} Hz over {:.1} s (seed {})",
+        s["plan"].as_str().unwrap_or(""),
+        s["setpoints"],
+        s["setpoint_rate_hz"],
+        s["total_s"].as_f64().unwrap_or(0.0),
+        s["seed"]
+    );
     if let Some(ph) = s["phases"].as_array() {
         for p in ph {
-            println!("  {:>14}  from {:>7.2} s  for {:>7.2} s", p["phase"].as_str().unwrap_or(""), p["start_s"].as_f64().unwrap_or(0.0), p["duration_s"].as_f64().unwrap_or(0.0));
+            println!(
+                "  {:>14}  from {:>7.2} s  for {:>7.2} s",
+                p["phase"].as_str().unwrap_or(""),
+                p["start_s"].as_f64().unwrap_or(0.0),
+                p["duration_s"].as_f64().unwrap_or(0.0)
+            );
         }
     }
     if let Some(ax) = s["axes"].as_array() {
         for a in ax {
-            let peak = a.get("peak_deg").and_then(|v| v.as_f64()).map(|d| format!("{d:.2}°")).unwrap_or_else(|| format!("{:.3}", a["peak"].as_f64().unwrap_or(0.0)));
-            println!("  axis {:<6} {:<9} peak {peak}", a["axis"].as_str().unwrap_or(""), a["signal"].as_str().unwrap_or(""));
+            let peak = a
+                .get("peak_deg")
+                .and_then(|v| v.as_f64())
+                .map(|d| format!("{d:.2}°"))
+                .unwrap_or_else(|| format!("{:.3}", a["peak"].as_f64().unwrap_or(0.0)));
+            println!(
+                "  axis {:<6} {:<9} peak {peak}",
+                a["axis"].as_str().unwrap_or(""),
+                a["signal"].as_str().unwrap_or("")
+            );
         }
     }
-    println!("  safety: max tilt {}°, max rate {}°/s, link timeout {} s; needs mode {}{}", s["safety"]["max_tilt_deg"], s["safety"]["max_rate_deg_s"], s["safety"]["link_timeout_s"], s["autopilot"]["mode"].as_str().unwrap_or(""), if s["autopilot"]["require_armed"].as_bool().unwrap_or(false) { ", armed" } else { "" });
+    println!(
+        "  safety: max tilt {}°, max rate {}°/s, link timeout {} s; needs mode {}{}",
+        s["safety"]["max_tilt_deg"],
+        s["safety"]["max_rate_deg_s"],
+        s["safety"]["link_timeout_s"],
+        s["autopilot"]["mode"].as_str().unwrap_or(""),
+        if s["autopilot"]["require_armed"].as_bool().unwrap_or(false) {
+            ", armed"
+        } else {
+            ""
+        }
+    );
     println!("dry run: nothing was sent");
 }
 
@@ -212,11 +264,17 @@ pub fn run(args: Args, global: Global) -> anyhow::Result<()> {
         }
         return Ok(());
     }
-    if !(args.time_scale > 0.0 && args.time_scale <= 1000.0) {
-        bail!("--time-scale {} is out of range: allowed greater than 0 and at most 1000", args.time_scale);
+    if !(args.time_scale.is_finite() && args.time_scale > 0.0 && args.time_scale <= 1000.0) {
+        bail!(
+            "--time-scale {} is out of range: allowed greater than 0 and at most 1000",
+            args.time_scale
+        );
     }
     if !(args.vehicle_timeout_s > 0.0 && args.vehicle_timeout_s <= 3600.0) {
-        bail!("--vehicle-timeout-s {} is out of range: allowed greater than 0 and at most 3600 s", args.vehicle_timeout_s);
+        bail!(
+            "--vehicle-timeout-s {} is out of range: allowed greater than 0 and at most 3600 s",
+            args.vehicle_timeout_s
+        );
     }
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -226,15 +284,29 @@ pub fn run(args: Args, global: Global) -> anyhow::Result<()> {
     rt.block_on(run_async(args, plan, validation_plan, global))
 }
 
-async fn run_async(args: Args, plan: Plan, validation_plan: Option<Plan>, global: Global) -> anyhow::Result<()> {
+async fn run_async(
+    args: Args,
+    plan: Plan,
+    validation_plan: Option<Plan>,
+    global: Global,
+) -> anyhow::Result<()> {
     let signing = match &args.signing_key {
         Some(p) => Some(SigningKey::from_file(p)?),
         None => None,
     };
     let bundled = args.connect.is_none();
-    let identify = if args.no_identify { false } else { args.identify || bundled };
+    let identify = if args.no_identify {
+        false
+    } else {
+        args.identify || bundled
+    };
     let (address, time_scale, extra, _sim) = match &args.connect {
-        Some(c) => (Address::parse(c)?, args.time_scale, serde_json::Value::Null, None),
+        Some(c) => (
+            Address::parse(c)?,
+            args.time_scale,
+            serde_json::Value::Null,
+            None,
+        ),
         None => {
             let sim = glue::start(&args, signing.clone()).await?;
             (sim.address, args.speed, sim.description.clone(), Some(sim))
@@ -250,7 +322,11 @@ async fn run_async(args: Args, plan: Plan, validation_plan: Option<Plan>, global
     config.signing = signing;
     config.target_system = args.target;
     let (link, mut rx) = Link::open(config).await?;
-    let connection = if bundled { format!("bundled simulator ({address})") } else { address.to_string() };
+    let connection = if bundled {
+        format!("bundled simulator ({address})")
+    } else {
+        address.to_string()
+    };
     let mut opts = FlightOptions::new(plan.clone());
     opts.plan_file = Some(args.plan.clone());
     opts.log_dir = args.log_dir.clone();
@@ -274,7 +350,14 @@ async fn run_async(args: Args, plan: Plan, validation_plan: Option<Plan>, global
     opts.connection = connection;
     opts.extra = extra;
     let show = !(global.quiet || args.json);
-    let first = fly_with_progress(opts.clone(), link.clone(), &mut rx, shutdown_rx.clone(), show).await?;
+    let first = fly_with_progress(
+        opts.clone(),
+        link.clone(),
+        &mut rx,
+        shutdown_rx.clone(),
+        show,
+    )
+    .await?;
     let mut runs = vec![first];
     if let Some(vp) = validation_plan {
         if runs[0].outcome == Outcome::Completed {
@@ -282,7 +365,9 @@ async fn run_async(args: Args, plan: Plan, validation_plan: Option<Plan>, global
             let mut o2 = opts.clone();
             o2.plan = vp;
             o2.plan_file = args.validation_plan.clone();
-            runs.push(fly_with_progress(o2, link.clone(), &mut rx, shutdown_rx.clone(), show).await?);
+            runs.push(
+                fly_with_progress(o2, link.clone(), &mut rx, shutdown_rx.clone(), show).await?,
+            );
         }
     }
     link.close();
@@ -296,8 +381,15 @@ async fn run_async(args: Args, plan: Plan, validation_plan: Option<Plan>, global
         Outcome::Completed => Ok(()),
         _ => bail!(
             "flight {}: {} (data kept in {})",
-            match runs[0].outcome { Outcome::Refused => "refused to start", _ => "aborted" },
-            runs[0].abort_reason.as_ref().map(|r| r.to_string()).unwrap_or_default(),
+            match runs[0].outcome {
+                Outcome::Refused => "refused to start",
+                _ => "aborted",
+            },
+            runs[0]
+                .abort_reason
+                .as_ref()
+                .map(|r| r.to_string())
+                .unwrap_or_default(),
             runs[0].run_dir.display()
         ),
     }
@@ -320,7 +412,11 @@ async fn fly_with_progress(
         Some(tokio::spawn(async move {
             while prx.changed().await.is_ok() {
                 let p = prx.borrow().clone();
-                let frac = if p.total_s > 0.0 { (p.elapsed_s / p.total_s).clamp(0.0, 1.0) } else { 0.0 };
+                let frac = if p.total_s > 0.0 {
+                    (p.elapsed_s / p.total_s).clamp(0.0, 1.0)
+                } else {
+                    0.0
+                };
                 bar.set_position((frac * 1000.0) as u64);
                 bar.set_prefix(p.phase.clone());
                 bar.set_message(format!(
@@ -356,7 +452,11 @@ fn run_summary(r: &FlightResult) -> serde_json::Value {
     })
 }
 
-fn report(args: &Args, runs: &[FlightResult], ident: Option<&Result<serde_json::Value, String>>) -> anyhow::Result<()> {
+fn report(
+    args: &Args,
+    runs: &[FlightResult],
+    ident: Option<&Result<serde_json::Value, String>>,
+) -> anyhow::Result<()> {
     let identification = match ident {
         None => serde_json::Value::Null,
         Some(Ok(v)) => v.clone(),
@@ -376,10 +476,17 @@ fn report(args: &Args, runs: &[FlightResult], ident: Option<&Result<serde_json::
         let l = &r.link;
         println!(
             "{} {}: {} — {}",
-            if i == 0 { "flight" } else { "validation flight" },
+            if i == 0 {
+                "flight"
+            } else {
+                "validation flight"
+            },
             r.run_dir.display(),
             r.run_json["outcome"].as_str().unwrap_or(""),
-            r.abort_reason.as_ref().map(|a| a.to_string()).unwrap_or_else(|| "plan flown to the end".into())
+            r.abort_reason
+                .as_ref()
+                .map(|a| a.to_string())
+                .unwrap_or_else(|| "plan flown to the end".into())
         );
         println!(
             "  setpoints: {} sent at {:.1} Hz (target {:.1} Hz), period error p50 {:.3} ms, p99 {:.3} ms",
@@ -396,9 +503,24 @@ fn report(args: &Args, runs: &[FlightResult], ident: Option<&Result<serde_json::
     match ident {
         Some(Ok(v)) => {
             println!("model: {}", v["model_file"].as_str().unwrap_or(""));
-            if let (Some(o), Some(f)) = (v["outputs"].as_array(), v["free_run_vaf_pct"].as_array()) {
-                let parts: Vec<String> = o.iter().zip(f).map(|(o, f)| format!("{} {:.2} %", o.as_str().unwrap_or(""), f.as_f64().unwrap_or(f64::NAN))).collect();
-                println!("  free-run VAF on {}: {}", v["validated_on"].as_str().unwrap_or(""), parts.join(", "));
+            if let (Some(o), Some(f)) = (v["outputs"].as_array(), v["free_run_vaf_pct"].as_array())
+            {
+                let parts: Vec<String> = o
+                    .iter()
+                    .zip(f)
+                    .map(|(o, f)| {
+                        format!(
+                            "{} {:.2} %",
+                            o.as_str().unwrap_or(""),
+                            f.as_f64().unwrap_or(f64::NAN)
+                        )
+                    })
+                    .collect();
+                println!(
+                    "  free-run VAF on {}: {}",
+                    v["validated_on"].as_str().unwrap_or(""),
+                    parts.join(", ")
+                );
             }
         }
         Some(Err(e)) => println!("identification failed: {e}"),

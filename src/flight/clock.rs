@@ -103,7 +103,8 @@ impl VehicleClock {
         Some(if dt >= 0.0 {
             at + std::time::Duration::from_secs_f64(dt)
         } else {
-            at.checked_sub(std::time::Duration::from_secs_f64(-dt)).unwrap_or(at)
+            at.checked_sub(std::time::Duration::from_secs_f64(-dt))
+                .unwrap_or(at)
         })
     }
 

@@ -14,5 +14,5 @@ pub mod recorder;
 pub mod run;
 pub mod safety;
 
-pub use run::{FlightError, FlightOptions, FlightResult, Outcome, Phase, Progress, fly};
+pub use run::{fly, FlightError, FlightOptions, FlightResult, Outcome, Phase, Progress};
 pub use safety::AbortReason;

@@ -131,7 +131,13 @@ pub fn build_dataset(
     gcs_of_boot: impl Fn(f64) -> f64,
     provenance: String,
 ) -> Option<Dataset> {
-    if rec.attitude.is_empty() || rec.commands.is_empty() || !(t_end > t_start) || !(dt > 0.0) {
+    if rec.attitude.is_empty()
+        || rec.commands.is_empty()
+        || t_end.is_nan()
+        || t_end <= t_start
+        || dt.is_nan()
+        || dt <= 0.0
+    {
         return None;
     }
     // ATTITUDE by vehicle time, strictly increasing (duplicates and reordering dropped).

@@ -26,14 +26,16 @@ use serde::Serialize;
 use serde_json::json;
 use tokio::sync::{mpsc, watch};
 
-use super::clock::{ClockAlignment, VehicleClock, fit_line};
+use super::clock::{fit_line, ClockAlignment, VehicleClock};
 use super::recorder::{self, CommandRecord, Recording};
 use super::safety::{AbortReason, Envelope, SafetyMonitor};
-use crate::data::Dataset;
 use crate::data::tlog::TlogWriter;
+use crate::data::Dataset;
 use crate::link::stream::attitude_setpoint;
 use crate::link::telemetry::mode_number;
-use crate::link::{Link, LinkError, LinkStats, Received, StreamStats, Streamer, Telemetry, Tick, VehicleStatus};
+use crate::link::{
+    Link, LinkError, LinkStats, Received, StreamStats, Streamer, Telemetry, Tick, VehicleStatus,
+};
 
 /// The phases of a flight, in order (see the module documentation).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -325,10 +327,11 @@ pub async fn fly(
             path: opts.log_dir.display().to_string(),
             source: e,
         })?;
-    let tlog = TlogWriter::create(&run_dir.join("run.tlog")).map_err(|e| FlightError::RunFolder {
-        path: run_dir.display().to_string(),
-        source: e,
-    })?;
+    let tlog =
+        TlogWriter::create(&run_dir.join("run.tlog")).map_err(|e| FlightError::RunFolder {
+            path: run_dir.display().to_string(),
+            source: e,
+        })?;
     let stats_at_start = link.attach_tlog(tlog);
     let (hb_stop_tx, hb_stop_rx) = watch::channel(false);
     let heartbeat = link.spawn_heartbeat(hb_stop_rx);
@@ -413,7 +416,11 @@ impl Flight<'_> {
                 lock(&self.shared).clock.observe(a.time_boot_s, r.at);
                 self.recording.attitude.push((t_gcs, a));
                 let abort = self.monitor.check_attitude(&a, r.at);
-                if self.schedule_start.is_some() { abort } else { None }
+                if self.schedule_start.is_some() {
+                    abort
+                } else {
+                    None
+                }
             }
             Telemetry::AttitudeTarget(t) => {
                 self.recording.targets.push(t);
@@ -488,7 +495,11 @@ impl Flight<'_> {
         }
     }
 
-    async fn execute(&mut self, run_dir: &std::path::Path, started_us: u64) -> Result<FlightResult, FlightError> {
+    async fn execute(
+        &mut self,
+        run_dir: &std::path::Path,
+        started_us: u64,
+    ) -> Result<FlightResult, FlightError> {
         self.enter(Phase::WaitVehicle);
         let wait = self.opts.vehicle_timeout;
         let t0 = Instant::now();
@@ -507,7 +518,13 @@ impl Flight<'_> {
                     message: "no vehicle heard".into(),
                 },
             };
-            let res = self.finish(run_dir, started_us, None, Outcome::Refused, Some(reason.clone()));
+            let res = self.finish(
+                run_dir,
+                started_us,
+                None,
+                Outcome::Refused,
+                Some(reason.clone()),
+            );
             if reason == AbortReason::Operator {
                 return res;
             }
@@ -545,21 +562,30 @@ impl Flight<'_> {
         let marks = [
             (Phase::Excite, r.settle_before_s),
             (Phase::SettleAfter, r.settle_before_s + r.excite_s),
-            (Phase::HandBack, r.settle_before_s + r.excite_s + r.settle_after_s),
+            (
+                Phase::HandBack,
+                r.settle_before_s + r.excite_s + r.settle_after_s,
+            ),
         ];
         self.enter(Phase::SettleBefore);
         let end = start + self.opts.plan.total_s() + self.opts.hand_back_s;
         let mut abort = None;
         for (next, at) in marks {
             let until = start + at;
-            if let Err(a) = self.pump_until(None, |f| f.vehicle_now() >= until, true).await {
+            if let Err(a) = self
+                .pump_until(None, |f| f.vehicle_now() >= until, true)
+                .await
+            {
                 abort = Some(a);
                 break;
             }
             self.enter(next);
         }
         if abort.is_none() {
-            if let Err(a) = self.pump_until(None, |f| f.vehicle_now() >= end, true).await {
+            if let Err(a) = self
+                .pump_until(None, |f| f.vehicle_now() >= end, true)
+                .await
+            {
                 abort = Some(a);
             }
         }
@@ -579,15 +605,25 @@ impl Flight<'_> {
                 self.enter(Phase::AbortHold);
                 if !silent {
                     let hold_until = self.vehicle_now() + self.opts.hand_back_s;
-                    let wall = Duration::from_secs_f64(self.opts.hand_back_s / self.opts.time_scale.max(1e-3));
+                    let wall = Duration::from_secs_f64(
+                        self.opts.hand_back_s / self.opts.time_scale.max(1e-3),
+                    );
                     let _ = self
-                        .pump_until(Some(wall + Duration::from_millis(200)), |f| f.vehicle_now() >= hold_until, false)
+                        .pump_until(
+                            Some(wall + Duration::from_millis(200)),
+                            |f| f.vehicle_now() >= hold_until,
+                            false,
+                        )
                         .await;
                 }
                 streamer.stop()
             }
         };
-        let outcome = if abort.is_some() { Outcome::Aborted } else { Outcome::Completed };
+        let outcome = if abort.is_some() {
+            Outcome::Aborted
+        } else {
+            Outcome::Completed
+        };
         self.finish(run_dir, started_us, Some(stream_stats), outcome, abort)
     }
 
@@ -631,7 +667,9 @@ impl Flight<'_> {
                 phase,
             });
             let ms = (t_boot * 1e3).clamp(0.0, f64::from(u32::MAX)) as u32;
-            Tick::Send(Box::new(attitude_setpoint(s.target, ms, sp.roll, sp.pitch, sp.yaw, sp.thrust)))
+            Tick::Send(Box::new(attitude_setpoint(
+                s.target, ms, sp.roll, sp.pitch, sp.yaw, sp.thrust,
+            )))
         })
     }
 
@@ -641,10 +679,14 @@ impl Flight<'_> {
         let interval_us = 1e6 / self.opts.telemetry_rate_hz;
         for (id, name) in [(30.0, "ATTITUDE"), (83.0, "ATTITUDE_TARGET")] {
             let r = self
-                .command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [id, interval_us as f32, 0.0, 0.0, 0.0, 0.0, 0.0])
+                .command(
+                    MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+                    [id, interval_us as f32, 0.0, 0.0, 0.0, 0.0, 0.0],
+                )
                 .await?;
             if let Err(e) = r {
-                let note = format!("{name} rate request: {e}; continuing with the vehicle's own rate");
+                let note =
+                    format!("{name} rate request: {e}; continuing with the vehicle's own rate");
                 tracing::warn!("{note}");
                 self.notes.push(note);
             }
@@ -659,19 +701,29 @@ impl Flight<'_> {
                         message: format!("this autopilot has no mode {}", ap.mode),
                     });
                 };
-                let p2 = if (number >> 16) > 0 { (number >> 16) as f32 } else { number as f32 };
-                self.command(MavCmd::MAV_CMD_DO_SET_MODE, [1.0, p2, 0.0, 0.0, 0.0, 0.0, 0.0])
-                    .await?
-                    .map_err(|e| AbortReason::VehicleNotReady {
-                        message: format!("--set-mode {}: {e}", ap.mode),
-                    })?;
+                let p2 = if (number >> 16) > 0 {
+                    (number >> 16) as f32
+                } else {
+                    number as f32
+                };
+                self.command(
+                    MavCmd::MAV_CMD_DO_SET_MODE,
+                    [1.0, p2, 0.0, 0.0, 0.0, 0.0, 0.0],
+                )
+                .await?
+                .map_err(|e| AbortReason::VehicleNotReady {
+                    message: format!("--set-mode {}: {e}", ap.mode),
+                })?;
             }
             if self.opts.arm {
-                self.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
-                    .await?
-                    .map_err(|e| AbortReason::VehicleNotReady {
-                        message: format!("--arm: {e}"),
-                    })?;
+                self.command(
+                    MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                    [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                )
+                .await?
+                .map_err(|e| AbortReason::VehicleNotReady {
+                    message: format!("--arm: {e}"),
+                })?;
             }
         }
 
@@ -687,15 +739,26 @@ impl Flight<'_> {
             })
         };
         // Give a fresh heartbeat up to 3 s (mode changes show in the next one).
-        self.pump_until(Some(Duration::from_secs(3)), ok, true).await?;
+        self.pump_until(Some(Duration::from_secs(3)), ok, true)
+            .await?;
         if !ok(self) {
-            let (mode, armed) = self.vehicle.as_ref().map(|v| (v.mode.clone(), v.armed)).unwrap_or_default();
+            let (mode, armed) = self
+                .vehicle
+                .as_ref()
+                .map(|v| (v.mode.clone(), v.armed))
+                .unwrap_or_default();
             let mut what = Vec::new();
             if ap.mode != "ANY" && mode != ap.mode {
-                what.push(format!("in mode {mode}, the plan needs {} (switch it, or pass --set-mode)", ap.mode));
+                what.push(format!(
+                    "in mode {mode}, the plan needs {} (switch it, or pass --set-mode)",
+                    ap.mode
+                ));
             }
             if ap.require_armed && !armed {
-                what.push("disarmed, the plan needs it armed and flying (arm it, or pass --arm)".to_string());
+                what.push(
+                    "disarmed, the plan needs it armed and flying (arm it, or pass --arm)"
+                        .to_string(),
+                );
             }
             return Err(AbortReason::VehicleNotReady {
                 message: format!("vehicle is {}", what.join("; ")),
@@ -704,9 +767,15 @@ impl Flight<'_> {
         self.enter(Phase::CaptureTrim);
         let from = self.recording.attitude.len();
         let until = self.vehicle_now() + self.opts.trim_capture_s;
-        let wall = Duration::from_secs_f64(self.opts.trim_capture_s / self.opts.time_scale.max(1e-3) + 2.0);
-        self.pump_until(Some(wall), |f| f.vehicle_now() >= until, true).await?;
-        let window: Vec<_> = self.recording.attitude[from..].iter().map(|(_, a)| *a).collect();
+        let wall = Duration::from_secs_f64(
+            self.opts.trim_capture_s / self.opts.time_scale.max(1e-3) + 2.0,
+        );
+        self.pump_until(Some(wall), |f| f.vehicle_now() >= until, true)
+            .await?;
+        let window: Vec<_> = self.recording.attitude[from..]
+            .iter()
+            .map(|(_, a)| *a)
+            .collect();
         if window.is_empty() {
             return Err(AbortReason::VehicleNotReady {
                 message: "no ATTITUDE during trim capture".into(),
@@ -740,16 +809,25 @@ impl Flight<'_> {
         self.enter(Phase::Takeoff);
         let interval = 1e6 / 10.0;
         if let Err(e) = self
-            .command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [32.0, interval as f32, 0.0, 0.0, 0.0, 0.0, 0.0])
+            .command(
+                MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+                [32.0, interval as f32, 0.0, 0.0, 0.0, 0.0, 0.0],
+            )
             .await?
         {
-            self.notes.push(format!("LOCAL_POSITION_NED rate request: {e}"));
+            self.notes
+                .push(format!("LOCAL_POSITION_NED rate request: {e}"));
         }
         if let Err(e) = self
-            .command(MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, alt as f32])
+            .command(
+                MavCmd::MAV_CMD_NAV_TAKEOFF,
+                [0.0, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, alt as f32],
+            )
             .await?
         {
-            self.notes.push(format!("takeoff command: {e}; waiting for the climb anyway"));
+            self.notes.push(format!(
+                "takeoff command: {e}; waiting for the climb anyway"
+            ));
         }
         let mut settled_since: Option<f64> = None;
         let limit = Duration::from_secs_f64((30.0 + 3.0 * alt) / self.opts.time_scale.max(1e-3));
@@ -780,10 +858,15 @@ impl Flight<'_> {
     }
 
     /// A command with ack and retry while still pumping telemetry (safety stays live).
-    async fn command(&mut self, cmd: MavCmd, params: [f32; 7]) -> Result<Result<(), LinkError>, AbortReason> {
+    async fn command(
+        &mut self,
+        cmd: MavCmd,
+        params: [f32; 7],
+    ) -> Result<Result<(), LinkError>, AbortReason> {
         let link = self.link.clone();
         let (tries, timeout) = (self.opts.command_tries, self.opts.command_timeout);
-        let task = tokio::spawn(async move { link.command_long(cmd, params, tries, timeout).await });
+        let task =
+            tokio::spawn(async move { link.command_long(cmd, params, tries, timeout).await });
         let mut task = Some(task);
         let mut result = None;
         let slot = &mut result;
@@ -813,7 +896,12 @@ impl Flight<'_> {
     }
 
     fn alignment(&self) -> ClockAlignment {
-        let x: Vec<f64> = self.recording.attitude.iter().map(|(_, a)| a.time_boot_s).collect();
+        let x: Vec<f64> = self
+            .recording
+            .attitude
+            .iter()
+            .map(|(_, a)| a.time_boot_s)
+            .collect();
         let y: Vec<f64> = self.recording.attitude.iter().map(|(g, _)| *g).collect();
         let (a, b, rms) = fit_line(&x, &y).unwrap_or((0.0, 1.0 / self.opts.time_scale, 0.0));
         ClockAlignment {
@@ -890,9 +978,21 @@ impl Flight<'_> {
         let align = self.alignment();
         let dt = 1.0 / self.opts.plan.raw.setpoint_rate_hz;
         let dataset = self.schedule_start.and_then(|start| {
-            let last_cmd = self.recording.commands.last().map(|c| c.t_boot).unwrap_or(start);
-            let last_att = self.recording.attitude.last().map(|(_, a)| a.time_boot_s).unwrap_or(start);
-            let end = last_cmd.min(last_att).min(start + self.opts.plan.total_s() + self.opts.hand_back_s);
+            let last_cmd = self
+                .recording
+                .commands
+                .last()
+                .map(|c| c.t_boot)
+                .unwrap_or(start);
+            let last_att = self
+                .recording
+                .attitude
+                .last()
+                .map(|(_, a)| a.time_boot_s)
+                .unwrap_or(start);
+            let end = last_cmd
+                .min(last_att)
+                .min(start + self.opts.plan.total_s() + self.opts.hand_back_s);
             let (a, b) = (align.gcs_offset_s, align.gcs_per_boot);
             recorder::build_dataset(
                 &self.recording,
@@ -922,7 +1022,10 @@ impl Flight<'_> {
             });
         }
         let att_n = self.recording.attitude.len();
-        let att_rate = match (self.recording.attitude.first(), self.recording.attitude.last()) {
+        let att_rate = match (
+            self.recording.attitude.first(),
+            self.recording.attitude.last(),
+        ) {
             (Some((_, a)), Some((_, b))) if b.time_boot_s > a.time_boot_s => {
                 (att_n - 1) as f64 / (b.time_boot_s - a.time_boot_s)
             }
@@ -945,7 +1048,8 @@ impl Flight<'_> {
         v["stream"] = serde_json::to_value(&stream).unwrap_or_default();
         let cmds = &self.recording.commands;
         v["stream"]["vehicle_rate_hz"] = json!(match (cmds.first(), cmds.last()) {
-            (Some(a), Some(b)) if b.t_boot > a.t_boot => (cmds.len() - 1) as f64 / (b.t_boot - a.t_boot),
+            (Some(a), Some(b)) if b.t_boot > a.t_boot =>
+                (cmds.len() - 1) as f64 / (b.t_boot - a.t_boot),
             _ => 0.0,
         });
         v["telemetry"] = json!({
@@ -958,9 +1062,11 @@ impl Flight<'_> {
         v["dataset"] = dataset_json;
         v["notes"] = json!(self.notes);
         v["tlog"] = json!({"file": "run.tlog", "error": self.link.tlog_error()});
-        recorder::write_json(&run_dir.join("run.json"), &v).map_err(|e| FlightError::RunFolder {
-            path: run_dir.display().to_string(),
-            source: e,
+        recorder::write_json(&run_dir.join("run.json"), &v).map_err(|e| {
+            FlightError::RunFolder {
+                path: run_dir.display().to_string(),
+                source: e,
+            }
         })?;
         Ok(FlightResult {
             run_dir: run_dir.to_path_buf(),
@@ -984,7 +1090,12 @@ mod tests {
             "name = \"s\"\nsetpoint_rate_hz = 50\nsettle_before_s = 1\nexcite_s = 2\nsettle_after_s = 1\n[axes.roll]\nsignal = \"doublet\"\namplitude_deg = 10\npulse_s = 0.5\n",
         )
         .unwrap();
-        let trim = Trim { roll: 0.01, pitch: 0.02, yaw: 1.0, thrust: 0.5 };
+        let trim = Trim {
+            roll: 0.01,
+            pitch: 0.02,
+            yaw: 1.0,
+            thrust: 0.5,
+        };
         assert_eq!(scheduled(&plan, &trim, 10.0, 10.5), (0, trim));
         let (p, sp) = scheduled(&plan, &trim, 10.0, 11.25);
         assert_eq!(p, 1);

@@ -134,14 +134,18 @@ impl SafetyMonitor {
         self.last_attitude = Some(at);
         self.samples_checked += 1;
         let tilt = a.roll.abs().max(a.pitch.abs());
-        if !(tilt <= self.envelope.max_tilt) {
+        if tilt.is_nan() || tilt > self.envelope.max_tilt {
             return Some(AbortReason::TiltExceeded {
                 angle_deg: tilt.to_degrees(),
                 limit_deg: self.envelope.max_tilt.to_degrees(),
             });
         }
-        let rate = a.rollspeed.abs().max(a.pitchspeed.abs()).max(a.yawspeed.abs());
-        if !(rate <= self.envelope.max_rate) {
+        let rate = a
+            .rollspeed
+            .abs()
+            .max(a.pitchspeed.abs())
+            .max(a.yawspeed.abs());
+        if rate.is_nan() || rate > self.envelope.max_rate {
             return Some(AbortReason::RateExceeded {
                 rate_deg_s: rate.to_degrees(),
                 limit_deg_s: self.envelope.max_rate.to_degrees(),
@@ -208,10 +212,19 @@ mod tests {
         });
         let t = Instant::now();
         assert_eq!(m.check_attitude(&sample(0.4, 2.0), t), None);
-        assert!(matches!(m.check_attitude(&sample(0.6, 0.0), t), Some(AbortReason::TiltExceeded { .. })));
-        assert!(matches!(m.check_attitude(&sample(0.1, -3.5), t), Some(AbortReason::RateExceeded { .. })));
+        assert!(matches!(
+            m.check_attitude(&sample(0.6, 0.0), t),
+            Some(AbortReason::TiltExceeded { .. })
+        ));
+        assert!(matches!(
+            m.check_attitude(&sample(0.1, -3.5), t),
+            Some(AbortReason::RateExceeded { .. })
+        ));
         assert!(m.check_attitude(&sample(f64::NAN, 0.0), t).is_some());
         assert_eq!(m.check_link(t + Duration::from_millis(50)), None);
-        assert!(matches!(m.check_link(t + Duration::from_millis(150)), Some(AbortReason::LinkLost { .. })));
+        assert!(matches!(
+            m.check_link(t + Duration::from_millis(150)),
+            Some(AbortReason::LinkLost { .. })
+        ));
     }
 }

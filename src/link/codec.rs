@@ -36,8 +36,8 @@ pub enum Decoded {
     Message {
         /// Sender ids and sequence.
         header: MavHeader,
-        /// The message.
-        msg: MavMessage,
+        /// The message (boxed: messages are up to 255 bytes, the other variants a few).
+        msg: Box<MavMessage>,
         /// Protocol version of the frame.
         version: MavlinkVersion,
         /// Whether the frame carried a (valid) signature.
@@ -175,7 +175,7 @@ fn decode_v2(frame: &[u8], verify: Option<&SigningData>) -> Decoded {
                 component_id: frame[6],
                 sequence: frame[4],
             },
-            msg,
+            msg: Box::new(msg),
             version: MavlinkVersion::V2,
             signed,
             bytes: frame.to_vec(),
@@ -211,7 +211,7 @@ fn decode_v1(frame: &[u8], verify: Option<&SigningData>) -> Decoded {
                 component_id: frame[4],
                 sequence: frame[2],
             },
-            msg,
+            msg: Box::new(msg),
             version: MavlinkVersion::V1,
             signed: false,
             bytes: frame.to_vec(),
@@ -226,8 +226,8 @@ fn decode_v1(frame: &[u8], verify: Option<&SigningData>) -> Decoded {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mavlink::SigningConfig;
     use mavlink::dialects::ardupilotmega::ATTITUDE_DATA;
+    use mavlink::SigningConfig;
 
     fn attitude() -> MavMessage {
         MavMessage::ATTITUDE(ATTITUDE_DATA {
@@ -256,7 +256,7 @@ mod tests {
         match &d[1] {
             Decoded::Message { header, msg, .. } => {
                 assert_eq!(header.sequence, 8);
-                assert!(matches!(msg, MavMessage::ATTITUDE(a) if a.time_boot_ms == 1234));
+                assert!(matches!(**msg, MavMessage::ATTITUDE(ref a) if a.time_boot_ms == 1234));
             }
             other => panic!("{other:?}"),
         }

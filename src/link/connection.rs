@@ -14,22 +14,22 @@
 
 use std::net::SocketAddr;
 use std::path::Path;
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use mavlink::dialects::ardupilotmega::{
-    COMMAND_LONG_DATA, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavState,
-    MavType,
+    MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavState, MavType, COMMAND_LONG_DATA,
+    HEARTBEAT_DATA,
 };
 use mavlink::{MavHeader, SigningConfig, SigningData};
 use serde::Serialize;
 use tokio::net::UdpSocket;
 use tokio::sync::{broadcast, mpsc};
 
-use super::codec::{Decoded, decode_datagram, encode};
-use super::telemetry::{Telemetry, decode};
+use super::codec::{decode_datagram, encode, Decoded};
+use super::telemetry::{decode, Telemetry};
 use crate::data::tlog::TlogWriter;
 
 /// Errors of the MAVLink link.
@@ -323,7 +323,9 @@ pub fn mav_result_name(result: u32) -> &'static str {
 impl Link {
     /// Bind the socket and start the receiver task. Returns the link and the channel of
     /// messages from the target vehicle.
-    pub async fn open(config: LinkConfig) -> Result<(Link, mpsc::UnboundedReceiver<Received>), LinkError> {
+    pub async fn open(
+        config: LinkConfig,
+    ) -> Result<(Link, mpsc::UnboundedReceiver<Received>), LinkError> {
         let (bind, peer) = match config.address {
             Address::UdpIn(a) => (a, None),
             Address::UdpOut(a) => {
@@ -374,10 +376,13 @@ impl Link {
 
     /// Local address of the socket (useful with port 0).
     pub fn local_addr(&self) -> Result<SocketAddr, LinkError> {
-        self.shared.socket.local_addr().map_err(|e| LinkError::Socket {
-            what: "local_addr".into(),
-            source: e,
-        })
+        self.shared
+            .socket
+            .local_addr()
+            .map_err(|e| LinkError::Socket {
+                what: "local_addr".into(),
+                source: e,
+            })
     }
 
     /// Start logging every frame sent and received into `tlog` (from now on). Returns the
@@ -403,7 +408,9 @@ impl Link {
 
     /// The first tlog write error, if any happened (logging stops at the first one).
     pub fn tlog_error(&self) -> Option<String> {
-        lock(&self.shared.tlog_error).as_ref().map(|e| e.to_string())
+        lock(&self.shared.tlog_error)
+            .as_ref()
+            .map(|e| e.to_string())
     }
 
     /// A copy of the statistics so far.
@@ -418,7 +425,8 @@ impl Link {
 
     /// Seconds since the link was opened (ground-station monotonic clock).
     pub fn gcs_time(&self, at: Instant) -> f64 {
-        at.saturating_duration_since(self.shared.opened).as_secs_f64()
+        at.saturating_duration_since(self.shared.opened)
+            .as_secs_f64()
     }
 
     /// Stop the receiver task.
@@ -481,7 +489,10 @@ impl Link {
     }
 
     /// Spawn the 1 Hz heartbeat task; it stops when `stop` becomes true.
-    pub fn spawn_heartbeat(&self, stop: tokio::sync::watch::Receiver<bool>) -> tokio::task::JoinHandle<()> {
+    pub fn spawn_heartbeat(
+        &self,
+        stop: tokio::sync::watch::Receiver<bool>,
+    ) -> tokio::task::JoinHandle<()> {
         let link = self.clone();
         let mut stop = stop;
         tokio::spawn(async move {
@@ -601,7 +612,7 @@ impl Link {
             match d {
                 Decoded::Message {
                     header, msg, bytes, ..
-                } => (header, msg, bytes),
+                } => (header, *msg, bytes),
                 Decoded::BadCrc { .. } => {
                     st.crc_errors += 1;
                     return None;

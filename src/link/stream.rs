@@ -5,11 +5,13 @@
 //! Ticks that are already more than one period late when the thread wakes (a loaded machine)
 //! are skipped and counted, instead of being sent in a burst.
 
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use mavlink::dialects::ardupilotmega::{AttitudeTargetTypemask, MavMessage, SET_ATTITUDE_TARGET_DATA};
+use mavlink::dialects::ardupilotmega::{
+    AttitudeTargetTypemask, MavMessage, SET_ATTITUDE_TARGET_DATA,
+};
 use serde::Serialize;
 
 use super::connection::Link;
@@ -122,7 +124,12 @@ impl Streamer {
     /// Start streaming on an arbitrary absolute schedule: tick `n` is due at `due(n)` (e.g. the
     /// ground instant at which the vehicle clock reaches `start + n · period`). `period` is the
     /// nominal spacing, used to detect oversleeping and for the statistics.
-    pub fn spawn_scheduled<D, F>(link: Link, period: Duration, mut due: D, mut source: F) -> Streamer
+    pub fn spawn_scheduled<D, F>(
+        link: Link,
+        period: Duration,
+        mut due: D,
+        mut source: F,
+    ) -> Streamer
     where
         D: FnMut(u64) -> Instant + Send + 'static,
         F: FnMut(u64, Instant) -> Tick + Send + 'static,

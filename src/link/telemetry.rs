@@ -167,7 +167,9 @@ pub fn decode(system_id: u8, component_id: u8, msg: &MavMessage) -> Option<Telem
             autopilot: h.autopilot,
             mav_type: h.mavtype,
             custom_mode: h.custom_mode,
-            armed: h.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED),
+            armed: h
+                .base_mode
+                .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED),
             mode: mode_name(h.autopilot, h.custom_mode),
         })),
         MavMessage::ATTITUDE(a) => Some(Telemetry::Attitude(AttitudeSample {
@@ -199,7 +201,9 @@ pub fn decode(system_id: u8, component_id: u8, msg: &MavMessage) -> Option<Telem
             command: a.command as u32,
             result: a.result as u32,
         }),
-        MavMessage::STATUSTEXT(s) => Some(Telemetry::StatusText(s.text.to_str().unwrap_or("").to_string())),
+        MavMessage::STATUSTEXT(s) => Some(Telemetry::StatusText(
+            s.text.to_str().unwrap_or("").to_string(),
+        )),
         _ => None,
     }
 }
@@ -221,8 +225,17 @@ mod tests {
 
     #[test]
     fn mode_names() {
-        assert_eq!(mode_name(MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA, 20), "GUIDED_NOGPS");
-        assert_eq!(mode_number(MavAutopilot::MAV_AUTOPILOT_PX4, "OFFBOARD"), Some(6 << 16));
-        assert_eq!(mode_number(MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA, "GUIDED"), Some(4));
+        assert_eq!(
+            mode_name(MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA, 20),
+            "GUIDED_NOGPS"
+        );
+        assert_eq!(
+            mode_number(MavAutopilot::MAV_AUTOPILOT_PX4, "OFFBOARD"),
+            Some(6 << 16)
+        );
+        assert_eq!(
+            mode_number(MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA, "GUIDED"),
+            Some(4)
+        );
     }
 }

@@ -14,7 +14,9 @@
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use mavlink::dialects::ardupilotmega::{ATTITUDE_DATA, HEARTBEAT_DATA, MavAutopilot, MavMessage, MavModeFlag, MavState, MavType};
+use mavlink::dialects::ardupilotmega::{
+    MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, ATTITUDE_DATA, HEARTBEAT_DATA,
+};
 use mavlink::{AsyncMavConnection, MavHeader};
 use serde::Serialize;
 use serde_json::json;
@@ -82,7 +84,11 @@ struct VehicleResult {
 }
 
 /// The bench vehicle: mavlink crate connection, ATTITUDE at `rate_hz`, timestamps setpoints.
-async fn vehicle(port: u16, rate_hz: f64, stop: tokio::sync::watch::Receiver<bool>) -> anyhow::Result<VehicleResult> {
+async fn vehicle(
+    port: u16,
+    rate_hz: f64,
+    stop: tokio::sync::watch::Receiver<bool>,
+) -> anyhow::Result<VehicleResult> {
     let conn = mavlink::connect_async::<MavMessage>(&format!("udpout:127.0.0.1:{port}"))
         .await
         .context("bench vehicle: connect")?;
@@ -125,7 +131,8 @@ async fn vehicle(port: u16, rate_hz: f64, stop: tokio::sync::watch::Receiver<boo
                 custom_mode: 20,
                 mavtype: MavType::MAV_TYPE_QUADROTOR,
                 autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
-                base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED,
+                base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+                    | MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED,
                 system_status: MavState::MAV_STATE_ACTIVE,
                 mavlink_version: 3,
             });
@@ -155,7 +162,8 @@ async fn vehicle(port: u16, rate_hz: f64, stop: tokio::sync::watch::Receiver<boo
 }
 
 async fn measure(streamer: &str, rate_hz: f64, seconds: f64) -> anyhow::Result<StreamMeasurement> {
-    let (link, mut rx) = Link::open(LinkConfig::new(Address::UdpIn("127.0.0.1:0".parse()?))).await?;
+    let (link, mut rx) =
+        Link::open(LinkConfig::new(Address::UdpIn("127.0.0.1:0".parse()?))).await?;
     let port = link.local_addr()?.port();
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
     let veh = tokio::spawn(vehicle(port, rate_hz, stop_rx));
@@ -211,7 +219,11 @@ async fn measure(streamer: &str, rate_hz: f64, seconds: f64) -> anyhow::Result<S
     let after = link.stats();
     link.close();
     drop(link);
-    let attitude_received = tokio::time::timeout(Duration::from_secs(1), counter).await.ok().and_then(|r| r.ok()).unwrap_or(0);
+    let attitude_received = tokio::time::timeout(Duration::from_secs(1), counter)
+        .await
+        .ok()
+        .and_then(|r| r.ok())
+        .unwrap_or(0);
     let p = period.as_secs_f64();
     let (s50, s99) = period_errors(&sends, p);
     let (v50, v99) = period_errors(&v.arrivals, p);
@@ -228,7 +240,11 @@ async fn measure(streamer: &str, rate_hz: f64, seconds: f64) -> anyhow::Result<S
         rate_hz,
         sent: sends.len() as u64,
         received_by_vehicle: v.arrivals.len() as u64,
-        achieved_rate_hz: if span > 0.0 { (sends.len() - 1) as f64 / span } else { 0.0 },
+        achieved_rate_hz: if span > 0.0 {
+            (sends.len() - 1) as f64 / span
+        } else {
+            0.0
+        },
         sender_p50_ms: s50,
         sender_p99_ms: s99,
         vehicle_p50_ms: v50,
@@ -243,7 +259,10 @@ async fn measure(streamer: &str, rate_hz: f64, seconds: f64) -> anyhow::Result<S
 /// Run `mavid bench stream`.
 pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
     if !(args.seconds > 0.5 && args.seconds <= 600.0) {
-        anyhow::bail!("--seconds {} is out of range: allowed more than 0.5 and at most 600", args.seconds);
+        anyhow::bail!(
+            "--seconds {} is out of range: allowed more than 0.5 and at most 600",
+            args.seconds
+        );
     }
     if let Some(r) = args.rates.iter().find(|r| !(**r >= 1.0 && **r <= 1000.0)) {
         anyhow::bail!("--rates: {r} Hz is out of range: allowed 1 to 1000 Hz");
@@ -268,21 +287,55 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
                 Some(json!({"rate_hz": r, "vehicle_p99_ratio": b.vehicle_p99_ms / m.vehicle_p99_ms.max(1e-6), "drift_ratio": b.drift_ms.abs() / m.drift_ms.abs().max(1e-6)}))
             })
             .collect();
-        println!("{}", serde_json::to_string_pretty(&json!({"seconds": args.seconds, "measurements": results, "baseline_over_mavid": ratios}))?);
+        println!(
+            "{}",
+            serde_json::to_string_pretty(
+                &json!({"seconds": args.seconds, "measurements": results, "baseline_over_mavid": ratios})
+            )?
+        );
         return Ok(());
     }
-    println!("setpoint stream over loopback UDP, {} s per run (period errors |Δt − T| in ms)", args.seconds);
-    println!("{:>8} {:>9} {:>7} {:>9} {:>9} {:>9} {:>9} {:>9} {:>10} {:>13}", "rate Hz", "streamer", "sent", "rate", "send p50", "send p99", "veh p50", "veh p99", "drift ms", "ATTITUDE lost");
+    println!(
+        "setpoint stream over loopback UDP, {} s per run (period errors |Δt − T| in ms)",
+        args.seconds
+    );
+    println!(
+        "{:>8} {:>9} {:>7} {:>9} {:>9} {:>9} {:>9} {:>9} {:>10} {:>13}",
+        "rate Hz",
+        "streamer",
+        "sent",
+        "rate",
+        "send p50",
+        "send p99",
+        "veh p50",
+        "veh p99",
+        "drift ms",
+        "ATTITUDE lost"
+    );
     for m in &results {
         println!(
             "{:>8.0} {:>9} {:>7} {:>9.2} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>10.2} {:>7}/{:<6}",
-            m.rate_hz, m.streamer, m.sent, m.achieved_rate_hz, m.sender_p50_ms, m.sender_p99_ms, m.vehicle_p50_ms, m.vehicle_p99_ms, m.drift_ms, m.attitude_lost, m.attitude_received
+            m.rate_hz,
+            m.streamer,
+            m.sent,
+            m.achieved_rate_hz,
+            m.sender_p50_ms,
+            m.sender_p99_ms,
+            m.vehicle_p50_ms,
+            m.vehicle_p99_ms,
+            m.drift_ms,
+            m.attitude_lost,
+            m.attitude_received
         );
     }
     for r in &args.rates {
         if let (Some(m), Some(b)) = (
-            results.iter().find(|x| x.rate_hz == *r && x.streamer == "mavid"),
-            results.iter().find(|x| x.rate_hz == *r && x.streamer == "baseline"),
+            results
+                .iter()
+                .find(|x| x.rate_hz == *r && x.streamer == "mavid"),
+            results
+                .iter()
+                .find(|x| x.rate_hz == *r && x.streamer == "baseline"),
         ) {
             println!(
                 "{r:.0} Hz: baseline/mavid vehicle-side p99 {:.2}×, drift {:.2} ms vs {:.2} ms",

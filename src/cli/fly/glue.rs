@@ -4,8 +4,8 @@
 use serde_json::json;
 
 use super::Args;
+use crate::flight::identify::{identify_and_validate, OUTPUTS};
 use crate::flight::FlightResult;
-use crate::flight::identify::{OUTPUTS, identify_and_validate};
 use crate::link::{Address, SigningKey};
 
 /// A running bundled simulator.
@@ -27,9 +27,16 @@ pub async fn start(_args: &Args, _signing: Option<SigningKey>) -> anyhow::Result
 /// last 30 % of the first. Writes `model.json` into the first run's folder.
 pub fn identify_runs(runs: &[FlightResult]) -> Result<serde_json::Value, String> {
     let first = runs.first().ok_or("no flight")?;
-    let data = first.dataset.as_ref().ok_or("the flight recorded no dataset")?;
+    let data = first
+        .dataset
+        .as_ref()
+        .ok_or("the flight recorded no dataset")?;
     let (train, validation, on) = match runs.get(1).and_then(|r| r.dataset.as_ref()) {
-        Some(v) => (data.clone(), v.clone(), format!("{}/dataset.csv", runs[1].run_dir.display())),
+        Some(v) => (
+            data.clone(),
+            v.clone(),
+            format!("{}/dataset.csv", runs[1].run_dir.display()),
+        ),
         None => {
             let k = (data.len() as f64 * 0.7).round() as usize;
             let (a, b) = split_rows(data, k);
@@ -37,9 +44,11 @@ pub fn identify_runs(runs: &[FlightResult]) -> Result<serde_json::Value, String>
         }
     };
     let seed = first.run_json["plan"]["seed"].as_u64().unwrap_or(0);
-    let (model_json, vaf) = identify_and_validate(&train, &validation, 4, seed).map_err(|e| e.to_string())?;
+    let (model_json, vaf) =
+        identify_and_validate(&train, &validation, 4, seed).map_err(|e| e.to_string())?;
     let path = first.run_dir.join("model.json");
-    std::fs::write(&path, model_json).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    std::fs::write(&path, model_json)
+        .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
     Ok(json!({
         "model_file": path.display().to_string(),
         "validated_on": on,
