@@ -26,10 +26,7 @@ impl Lcg {
     fn normal(&mut self) -> f64 {
         // Box-Muller on a 64-bit LCG: enough for test excitation.
         let mut u = || {
-            self.0 = self
-                .0
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
+            self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
             ((self.0 >> 11) as f64 + 0.5) / (1u64 << 53) as f64
         };
         let (a, b) = (u(), u());
@@ -51,11 +48,7 @@ fn simulate(ss: &StateSpace, u: &DMatrix<f64>) -> DMatrix<f64> {
 
 fn max_rel_diff(a: &[DMatrix<f64>], b: &[DMatrix<f64>]) -> f64 {
     let scale = a.iter().map(|m| m.norm()).fold(0.0, f64::max);
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).norm())
-        .fold(0.0, f64::max)
-        / scale
+    a.iter().zip(b).map(|(x, y)| (x - y).norm()).fold(0.0, f64::max) / scale
 }
 
 #[test]
@@ -63,18 +56,12 @@ fn era_recovers_known_mimo_system_markov_parameters() {
     let sys = known_system();
     let mk = sys.markov_parameters(20);
     let real = era::era(&mk, 8, 8, 3, 0).unwrap();
-    assert_eq!(
-        real.rank, 3,
-        "exact Markov parameters of a 3rd-order system: Hankel rank 3"
-    );
+    assert_eq!(real.rank, 3, "exact Markov parameters of a 3rd-order system: Hankel rank 3");
     let got = real.state_space.markov_parameters(20);
     let err = max_rel_diff(&mk, &got);
     assert!(err < 1e-9, "impulse responses differ by {err}");
     // Order 4 exceeds the Hankel rank: typed error.
-    assert!(matches!(
-        era::era(&mk, 8, 8, 4, 0),
-        Err(IdentError::OrderTooLarge { rank: 3, .. })
-    ));
+    assert!(matches!(era::era(&mk, 8, 8, 4, 0), Err(IdentError::OrderTooLarge { rank: 3, .. })));
 }
 
 #[test]
@@ -88,8 +75,7 @@ fn okid_recovers_markov_parameters_from_noisy_data() {
         *v += 0.01 * rng.normal();
     }
     let gamma = DMatrix::from_element(1, n, 1.0);
-    let res =
-        okid::observer_markov_parameters(&u, &y, &gamma, 10, okid::LeastSquares::Strict).unwrap();
+    let res = okid::observer_markov_parameters(&u, &y, &gamma, 10, okid::LeastSquares::Strict).unwrap();
     let mk = markov::system_markov_parameters(&res.theta[0], 2, 10, 15).unwrap();
     let truth = sys.markov_parameters(15);
     let err = max_rel_diff(&truth, &mk);
@@ -109,22 +95,11 @@ fn fcm_separates_known_clusters() {
         let c = centres[k % 3];
         (if i == 0 { c.0 } else { c.1 }) + 0.5 * rng.normal()
     });
-    let res = fcm::fuzzy_c_means(
-        &pts,
-        &FcmSettings {
-            clusters: 3,
-            fuzziness: 2.0,
-            seed: 5,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let res = fcm::fuzzy_c_means(&pts, &FcmSettings { clusters: 3, fuzziness: 2.0, seed: 5, ..Default::default() }).unwrap();
     assert!(res.converged);
     for c in centres {
         let best = (0..3)
-            .map(|i| {
-                ((res.centres[(0, i)] - c.0).powi(2) + (res.centres[(1, i)] - c.1).powi(2)).sqrt()
-            })
+            .map(|i| ((res.centres[(0, i)] - c.0).powi(2) + (res.centres[(1, i)] - c.1).powi(2)).sqrt())
             .fold(f64::INFINITY, f64::min);
         assert!(best < 0.3, "no centre near {c:?} (closest {best})");
     }
@@ -137,21 +112,11 @@ fn fcm_separates_known_clusters() {
                 bi = i;
             }
         }
-        let d =
-            ((res.centres[(0, bi)] - c.0).powi(2) + (res.centres[(1, bi)] - c.1).powi(2)).sqrt();
+        let d = ((res.centres[(0, bi)] - c.0).powi(2) + (res.centres[(1, bi)] - c.1).powi(2)).sqrt();
         assert!(d < 0.3);
     }
     // Same seed, same result.
-    let again = fcm::fuzzy_c_means(
-        &pts,
-        &FcmSettings {
-            clusters: 3,
-            fuzziness: 2.0,
-            seed: 5,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let again = fcm::fuzzy_c_means(&pts, &FcmSettings { clusters: 3, fuzziness: 2.0, seed: 5, ..Default::default() }).unwrap();
     assert_eq!(res, again);
 }
 
@@ -160,24 +125,12 @@ fn fcm_separates_known_clusters() {
 #[test]
 fn narendra_golden_numbers() {
     let (rows, model) = narendra::measure(0).unwrap();
-    let one = rows
-        .iter()
-        .find(|r| r.method.contains("fuzzy, one-step"))
-        .unwrap();
-    assert!(
-        one.vaf_y1_pct >= 91.02 && one.vaf_y2_pct >= 71.28,
-        "below the paper: {one:?}"
-    );
+    let one = rows.iter().find(|r| r.method.contains("fuzzy, one-step")).unwrap();
+    assert!(one.vaf_y1_pct >= 91.02 && one.vaf_y2_pct >= 71.28, "below the paper: {one:?}");
     assert!((one.vaf_y1_pct - 98.61).abs() < 0.1, "{one:?}");
     assert!((one.vaf_y2_pct - 71.40).abs() < 0.1, "{one:?}");
-    let lin = rows
-        .iter()
-        .find(|r| r.method.contains("linear, one-step"))
-        .unwrap();
-    assert!(
-        (lin.vaf_y1_pct - 91.39).abs() < 0.1 && (lin.vaf_y2_pct - 54.46).abs() < 0.1,
-        "{lin:?}"
-    );
+    let lin = rows.iter().find(|r| r.method.contains("linear, one-step")).unwrap();
+    assert!((lin.vaf_y1_pct - 91.39).abs() < 0.1 && (lin.vaf_y2_pct - 54.46).abs() < 0.1, "{lin:?}");
     assert_eq!(model.rules.len(), 2);
 }
 
@@ -194,27 +147,12 @@ fn small_dataset(n: usize) -> Dataset {
     let mut v = DMatrix::zeros(n, 4);
     v.columns_mut(0, 2).copy_from(&u);
     v.columns_mut(2, 2).copy_from(&y);
-    let ch = |s: &str| Channel {
-        name: s.into(),
-        unit: String::new(),
-    };
-    Dataset {
-        sample_time: 0.01,
-        start_time: 0.0,
-        channels: vec![ch("u1"), ch("u2"), ch("y1"), ch("y2")],
-        values: v,
-        provenance: "test".into(),
-    }
+    let ch = |s: &str| Channel { name: s.into(), unit: String::new() };
+    Dataset { sample_time: 0.01, start_time: 0.0, channels: vec![ch("u1"), ch("u2"), ch("y1"), ch("y2")], values: v, provenance: "test".into() }
 }
 
 fn settings() -> IdentifySettings {
-    IdentifySettings {
-        s: 4,
-        alpha: 6,
-        beta: 6,
-        order: Some(3),
-        ..Default::default()
-    }
+    IdentifySettings { s: 4, alpha: 6, beta: 6, order: Some(3), ..Default::default() }
 }
 
 #[test]
@@ -224,84 +162,35 @@ fn bad_input_gives_typed_errors() {
     // too few samples
     let short = small_dataset(30);
     match ident::identify(&short, io.0, io.1, &settings()) {
-        Err(IdentError::TooFewSamples {
-            needed, got: 30, ..
-        }) => assert!(needed > 30),
+        Err(IdentError::TooFewSamples { needed, got: 30, .. }) => assert!(needed > 30),
         other => panic!("{other:?}"),
     }
     // NaN
     let mut nan = data.clone();
     nan.values[(17, 2)] = f64::NAN;
-    assert!(matches!(
-        ident::identify(&nan, io.0, io.1, &settings()),
-        Err(IdentError::NonFinite { sample: 17, .. })
-    ));
+    assert!(matches!(ident::identify(&nan, io.0, io.1, &settings()), Err(IdentError::NonFinite { sample: 17, .. })));
     // constant channel
     let mut cst = data.clone();
     cst.values.column_mut(3).fill(1.5);
-    assert!(matches!(
-        ident::identify(&cst, io.0, io.1, &settings()),
-        Err(IdentError::ConstantChannel { .. })
-    ));
+    assert!(matches!(ident::identify(&cst, io.0, io.1, &settings()), Err(IdentError::ConstantChannel { .. })));
     // rank-deficient: u2 duplicates u1
     let mut dup = data.clone();
     let c0 = dup.values.column(0).into_owned();
     dup.values.column_mut(1).copy_from(&c0);
-    assert!(matches!(
-        ident::identify(&dup, io.0, io.1, &settings()),
-        Err(IdentError::RankDeficient { .. })
-    ));
+    assert!(matches!(ident::identify(&dup, io.0, io.1, &settings()), Err(IdentError::RankDeficient { .. })));
     // c < 2, eta <= 1
-    assert!(matches!(
-        ident::identify(
-            &data,
-            io.0,
-            io.1,
-            &IdentifySettings {
-                rules: 1,
-                ..settings()
-            }
-        ),
-        Err(IdentError::InvalidClusters(1))
-    ));
-    assert!(matches!(
-        ident::identify(
-            &data,
-            io.0,
-            io.1,
-            &IdentifySettings {
-                fuzziness: 1.0,
-                ..settings()
-            }
-        ),
-        Err(IdentError::InvalidFuzziness(_))
-    ));
+    assert!(matches!(ident::identify(&data, io.0, io.1, &IdentifySettings { rules: 1, ..settings() }), Err(IdentError::InvalidClusters(1))));
+    assert!(matches!(ident::identify(&data, io.0, io.1, &IdentifySettings { fuzziness: 1.0, ..settings() }), Err(IdentError::InvalidFuzziness(_))));
     // order larger than the Hankel rank allows
-    assert!(matches!(
-        ident::identify(
-            &data,
-            io.0,
-            io.1,
-            &IdentifySettings {
-                order: Some(13),
-                ..settings()
-            }
-        ),
-        Err(IdentError::OrderTooLarge { .. })
-    ));
+    assert!(matches!(ident::identify(&data, io.0, io.1, &IdentifySettings { order: Some(13), ..settings() }), Err(IdentError::OrderTooLarge { .. })));
     // unknown column names list the existing ones
     match ident::identify(&data, &["u1", "nope"], io.1, &settings()) {
-        Err(e @ IdentError::UnknownChannel { .. }) => {
-            assert!(e.to_string().contains("u1, u2, y1, y2"))
-        }
+        Err(e @ IdentError::UnknownChannel { .. }) => assert!(e.to_string().contains("u1, u2, y1, y2")),
         other => panic!("{other:?}"),
     }
     // VAF of a constant validation channel is undefined: said so.
     let model = ident::identify(&data, io.0, io.1, &settings()).unwrap();
-    assert!(matches!(
-        ident::validate(&model, &cst),
-        Err(IdentError::ConstantChannel { .. })
-    ));
+    assert!(matches!(ident::validate(&model, &cst), Err(IdentError::ConstantChannel { .. })));
 }
 
 #[test]

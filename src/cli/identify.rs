@@ -123,10 +123,7 @@ pub fn parse_antecedent(text: Option<&str>, normalise: bool) -> anyhow::Result<A
         bail!("empty antecedent group in `{text}`");
     }
     if structure == AntecedentStructure::Joint && groups.len() > 1 {
-        bail!(
-            "a joint antecedent takes one list of variables (`joint:y1,y2`), got {} groups",
-            groups.len()
-        );
+        bail!("a joint antecedent takes one list of variables (`joint:y1,y2`), got {} groups", groups.len());
     }
     Ok(AntecedentSpec {
         structure,
@@ -161,11 +158,7 @@ pub fn settings_from(a: &Args) -> anyhow::Result<IdentifySettings> {
         order: a.order,
         antecedent: ante,
         simulation,
-        least_squares: if a.min_norm {
-            LeastSquares::MinimumNorm
-        } else {
-            LeastSquares::Strict
-        },
+        least_squares: if a.min_norm { LeastSquares::MinimumNorm } else { LeastSquares::Strict },
     };
     s.validate()?;
     Ok(s)
@@ -176,35 +169,22 @@ fn metrics_json(m: &[OutputMetrics]) -> serde_json::Value {
 }
 
 /// Print metrics as a small table.
-pub fn print_metrics(
-    title: &str,
-    one: &[OutputMetrics],
-    free: &[OutputMetrics],
-    free_err: Option<&str>,
-) {
+pub fn print_metrics(title: &str, one: &[OutputMetrics], free: &[OutputMetrics], free_err: Option<&str>) {
     println!("{title}");
-    println!(
-        "  {:<16} {:>10} {:>10} {:>10} {:>10} {:>12}",
-        "output", "VAF1 %", "fit1 %", "VAFsim %", "fitsim %", "RMSEsim"
-    );
+    println!("  {:<16} {:>10} {:>10} {:>10} {:>10} {:>12}", "output", "VAF1 %", "fit1 %", "VAFsim %", "fitsim %", "RMSEsim");
     for (i, o) in one.iter().enumerate() {
         match free.get(i) {
             Some(f) => println!(
                 "  {:<16} {:>10.2} {:>10.2} {:>10.2} {:>10.2} {:>12.4e}",
                 o.name, o.vaf_pct, o.fit_pct, f.vaf_pct, f.fit_pct, f.rmse
             ),
-            None => println!(
-                "  {:<16} {:>10.2} {:>10.2} {:>10} {:>10} {:>12}",
-                o.name, o.vaf_pct, o.fit_pct, "-", "-", "-"
-            ),
+            None => println!("  {:<16} {:>10.2} {:>10.2} {:>10} {:>10} {:>12}", o.name, o.vaf_pct, o.fit_pct, "-", "-", "-"),
         }
     }
     if let Some(e) = free_err {
         println!("  free-run: {e}");
     }
-    println!(
-        "  (1 = one-step prediction, eq. 19; sim = free-run simulation from the inputs, eq. 5)"
-    );
+    println!("  (1 = one-step prediction, eq. 19; sim = free-run simulation from the inputs, eq. 5)");
 }
 
 /// Peak resident set size of this process (VmHWM from /proc/self/status), Linux only.
@@ -229,10 +209,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         }
         (None, Some(p)) => (
             data,
-            Some(
-                load_dataset(p, args.sample_time)
-                    .with_context(|| format!("loading {}", p.display()))?,
-            ),
+            Some(load_dataset(p, args.sample_time).with_context(|| format!("loading {}", p.display()))?),
         ),
         (None, None) => (data, None),
     };
@@ -245,8 +222,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         None => None,
     };
     if let Some(path) = &args.output {
-        std::fs::write(path, model.to_json()?)
-            .with_context(|| format!("writing {}", path.display()))?;
+        std::fs::write(path, model.to_json()?).with_context(|| format!("writing {}", path.display()))?;
     }
     if args.json {
         let out = json!({
@@ -288,32 +264,11 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         settings.seed
     );
     for (i, r) in model.rules.iter().enumerate() {
-        let sv: Vec<String> = r
-            .hankel_singular_values
-            .iter()
-            .take(12)
-            .map(|v| format!("{v:.4e}"))
-            .collect();
-        println!(
-            "  rule {i}: Hankel singular values {}{}",
-            sv.join(" "),
-            if r.hankel_singular_values.len() > 12 {
-                " ..."
-            } else {
-                ""
-            }
-        );
+        let sv: Vec<String> = r.hankel_singular_values.iter().take(12).map(|v| format!("{v:.4e}")).collect();
+        println!("  rule {i}: Hankel singular values {}{}", sv.join(" "), if r.hankel_singular_values.len() > 12 { " ..." } else { "" });
     }
-    println!(
-        "  FCM iterations {:?}, normal-matrix rcond {:.2e}",
-        model.training.fcm_iterations, model.training.rcond
-    );
-    print_metrics(
-        "training data:",
-        &model.training.one_step,
-        &model.training.free_run,
-        None,
-    );
+    println!("  FCM iterations {:?}, normal-matrix rcond {:.2e}", model.training.fcm_iterations, model.training.rcond);
+    print_metrics("training data:", &model.training.one_step, &model.training.free_run, None);
     if let Some(v) = &held_val {
         print_metrics(
             &format!("held-out data ({} samples):", v.measured.nrows()),

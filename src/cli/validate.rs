@@ -30,10 +30,8 @@ pub struct Args {
 
 /// Run `mavid validate`.
 pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
-    let text = std::fs::read_to_string(&args.model)
-        .with_context(|| format!("reading {}", args.model.display()))?;
-    let model = FuzzyModel::from_json(&text)
-        .with_context(|| format!("loading {}", args.model.display()))?;
+    let text = std::fs::read_to_string(&args.model).with_context(|| format!("reading {}", args.model.display()))?;
+    let model = FuzzyModel::from_json(&text).with_context(|| format!("loading {}", args.model.display()))?;
     let data = super::identify::load_dataset(&args.data, args.sample_time)
         .with_context(|| format!("loading {}", args.data.display()))?;
     if (data.sample_time - model.sample_time).abs() > 1e-6 * model.sample_time {
@@ -45,8 +43,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
     }
     let v = ident::validate(&model, &data)?;
     if let Some(p) = &args.predictions {
-        write_predictions(p, &model, &data, &v)
-            .with_context(|| format!("writing {}", p.display()))?;
+        write_predictions(p, &model, &data, &v).with_context(|| format!("writing {}", p.display()))?;
     }
     if args.json {
         let out = json!({
@@ -80,12 +77,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn write_predictions(
-    path: &std::path::Path,
-    model: &FuzzyModel,
-    data: &crate::data::Dataset,
-    v: &ident::Validation,
-) -> anyhow::Result<()> {
+fn write_predictions(path: &std::path::Path, model: &FuzzyModel, data: &crate::data::Dataset, v: &ident::Validation) -> anyhow::Result<()> {
     let f = std::fs::File::create(path)?;
     let mut w = std::io::BufWriter::new(f);
     let mut header = vec!["t".to_string()];
@@ -100,17 +92,8 @@ fn write_predictions(
         write!(w, "{}", data.start_time + k as f64 * data.sample_time)?;
         for j in 0..model.outputs.len() {
             let one = v.one_step_prediction[(k, j)];
-            let free = v
-                .free_run_prediction
-                .as_ref()
-                .map_or(f64::NAN, |p| p[(k, j)]);
-            let fmt = |x: f64| {
-                if x.is_finite() {
-                    format!("{x}")
-                } else {
-                    String::new()
-                }
-            };
+            let free = v.free_run_prediction.as_ref().map_or(f64::NAN, |p| p[(k, j)]);
+            let fmt = |x: f64| if x.is_finite() { format!("{x}") } else { String::new() };
             write!(w, ",{},{},{}", v.measured[(k, j)], fmt(one), fmt(free))?;
         }
         writeln!(w)?;

@@ -116,11 +116,7 @@ fn split_unit(h: &str) -> Channel {
 }
 
 /// [`read_csv`] from any reader; `name` is used in error messages and the provenance.
-pub fn read_csv_from<R: Read>(
-    reader: R,
-    name: &str,
-    sample_time: Option<f64>,
-) -> Result<Dataset, CsvError> {
+pub fn read_csv_from<R: Read>(reader: R, name: &str, sample_time: Option<f64>) -> Result<Dataset, CsvError> {
     if let Some(dt) = sample_time {
         if !(dt > 0.0 && dt.is_finite()) {
             return Err(CsvError::BadSampleTime(dt));
@@ -135,10 +131,7 @@ pub fn read_csv_from<R: Read>(
     if rd.read_until(b'\n', &mut line).map_err(io_err)? == 0 {
         return Err(CsvError::NoHeader { path: name.into() });
     }
-    let header = String::from_utf8_lossy(&line)
-        .trim_start_matches('\u{feff}')
-        .trim()
-        .to_string();
+    let header = String::from_utf8_lossy(&line).trim_start_matches('\u{feff}').trim().to_string();
     let cols: Vec<Channel> = header.split(',').map(split_unit).collect();
     if header.is_empty() || cols.iter().any(|c| c.name.is_empty()) {
         return Err(CsvError::NoHeader { path: name.into() });
@@ -195,10 +188,7 @@ pub fn read_csv_from<R: Read>(
     }
     let rows = values.len() / ncol;
     if rows < 2 {
-        return Err(CsvError::TooShort {
-            path: name.into(),
-            rows,
-        });
+        return Err(CsvError::TooShort { path: name.into(), rows });
     }
     let (dt, t0) = match time_col {
         Some(tc) => {
@@ -216,7 +206,10 @@ pub fn read_csv_from<R: Read>(
                 if !((d - dt).abs() <= 0.01 * dt) {
                     return Err(CsvError::NonUniformTime {
                         path: name.into(),
-                        detail: format!("step {d} s at line {} against a mean of {dt} s", k + 2),
+                        detail: format!(
+                            "step {d} s at line {} against a mean of {dt} s",
+                            k + 2
+                        ),
                     });
                 }
             }
@@ -248,10 +241,7 @@ pub fn read_csv_from<R: Read>(
 #[inline]
 fn parse_field(f: &[u8]) -> Option<f64> {
     let s = std::str::from_utf8(f).ok()?.trim();
-    let s = s
-        .strip_prefix('"')
-        .and_then(|x| x.strip_suffix('"'))
-        .unwrap_or(s);
+    let s = s.strip_prefix('"').and_then(|x| x.strip_suffix('"')).unwrap_or(s);
     if s.is_empty() {
         return Some(f64::NAN);
     }

@@ -150,14 +150,7 @@ impl Antecedent {
         ActivationEvaluator {
             ante: self,
             centres: self.groups.iter().map(|g| g.centres.transpose()).collect(),
-            zbuf: vec![
-                0.0;
-                self.groups
-                    .iter()
-                    .map(|g| g.variables.len())
-                    .max()
-                    .unwrap_or(0)
-            ],
+            zbuf: vec![0.0; self.groups.iter().map(|g| g.variables.len()).max().unwrap_or(0)],
             mbuf: vec![0.0; self.rules],
         }
     }
@@ -212,12 +205,7 @@ impl ActivationEvaluator<'_> {
                 self.zbuf[q] = (z[offset + q] - g.mean[q]) / g.scale[q];
             }
             offset += p;
-            point_memberships(
-                centres,
-                self.ante.fuzziness,
-                &self.zbuf[..p],
-                &mut self.mbuf,
-            );
+            point_memberships(centres, self.ante.fuzziness, &self.zbuf[..p], &mut self.mbuf);
             // product t-norm (eq. 2)
             for (o, m) in out.iter_mut().zip(&self.mbuf) {
                 *o *= m;
@@ -233,12 +221,7 @@ impl ActivationEvaluator<'_> {
     }
 }
 
-fn fit_group(
-    z: &DMatrix<f64>,
-    vars: &[String],
-    fcm: &FcmSettings,
-    normalise: bool,
-) -> Result<AntecedentGroup> {
+fn fit_group(z: &DMatrix<f64>, vars: &[String], fcm: &FcmSettings, normalise: bool) -> Result<AntecedentGroup> {
     let (n, p) = z.shape();
     if p != vars.len() || p == 0 {
         return Err(IdentError::DimensionMismatch(format!(

@@ -11,10 +11,7 @@
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::{
-    error::Result, metrics, AntecedentStructure, FuzzyModel, IdentError, IdentifySettings, IoData,
-    SimulationMode,
-};
+use super::{error::Result, metrics, AntecedentStructure, FuzzyModel, IdentError, IdentifySettings, IoData, SimulationMode};
 use crate::data::Dataset;
 
 /// The grid to search and the hold-out fraction.
@@ -104,12 +101,7 @@ pub fn free_run_error_from(model: &FuzzyModel, io: &IoData, from: usize) -> Resu
 /// Try every candidate of the grid, identified on the first (1 − holdout) of `data` and scored
 /// on the rest; then re-identify the best on all of `data`. Returns the model and every trial
 /// (sorted best first; failed ones last).
-pub fn auto_identify(
-    data: &Dataset,
-    inputs: &[&str],
-    outputs: &[&str],
-    auto: &AutoSettings,
-) -> Result<(FuzzyModel, Vec<Trial>)> {
+pub fn auto_identify(data: &Dataset, inputs: &[&str], outputs: &[&str], auto: &AutoSettings) -> Result<(FuzzyModel, Vec<Trial>)> {
     let (fit_part, _) = super::split_dataset(data, 1.0 - auto.holdout)?;
     let from = fit_part.len();
     let mut grid = Vec::new();
@@ -121,39 +113,24 @@ pub fn auto_identify(
                         if rules == 1 && simulation == SimulationMode::ParallelStates {
                             continue; // identical to shared state with one rule
                         }
-                        grid.push(Trial {
-                            rules,
-                            s,
-                            hankel,
-                            order,
-                            simulation,
-                            holdout_error_pct: None,
-                            error: None,
-                        });
+                        grid.push(Trial { rules, s, hankel, order, simulation, holdout_error_pct: None, error: None });
                     }
                 }
             }
         }
     }
     if grid.is_empty() {
-        return Err(IdentError::InvalidSetting(
-            "the --auto grid is empty".into(),
-        ));
+        return Err(IdentError::InvalidSetting("the --auto grid is empty".into()));
     }
     let full_io = {
         let names_u: Vec<&str> = inputs.to_vec();
-        IoData {
-            u: super::select_columns(data, &names_u, "inputs")?,
-            y: super::select_columns(data, outputs, "outputs")?,
-        }
+        IoData { u: super::select_columns(data, &names_u, "inputs")?, y: super::select_columns(data, outputs, "outputs")? }
     };
     let mut trials: Vec<Trial> = grid
         .into_par_iter()
         .map(|mut t| {
             let s = candidate_settings(&auto.base, &t);
-            match super::identify(&fit_part, inputs, outputs, &s)
-                .and_then(|m| free_run_error_from(&m, &full_io, from))
-            {
+            match super::identify(&fit_part, inputs, outputs, &s).and_then(|m| free_run_error_from(&m, &full_io, from)) {
                 Ok(e) if e.is_finite() => t.holdout_error_pct = Some(e),
                 Ok(e) => t.error = Some(format!("non-finite error {e}")),
                 Err(e) => t.error = Some(e.to_string()),
@@ -170,21 +147,11 @@ pub fn auto_identify(
     let best = trials
         .iter()
         .find(|t| t.holdout_error_pct.is_some())
-        .ok_or_else(|| {
-            IdentError::InvalidSetting(format!(
-                "no candidate structure could be identified; first failure: {}",
-                trials
-                    .first()
-                    .and_then(|t| t.error.clone())
-                    .unwrap_or_default()
-            ))
-        })?
+        .ok_or_else(|| IdentError::InvalidSetting(format!(
+            "no candidate structure could be identified; first failure: {}",
+            trials.first().and_then(|t| t.error.clone()).unwrap_or_default()
+        )))?
         .clone();
-    let model = super::identify(
-        data,
-        inputs,
-        outputs,
-        &candidate_settings(&auto.base, &best),
-    )?;
+    let model = super::identify(data, inputs, outputs, &candidate_settings(&auto.base, &best))?;
     Ok((model, trials))
 }

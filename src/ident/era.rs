@@ -30,12 +30,7 @@ pub struct Realization {
 
 /// Block Hankel matrix [M_{i+j+shift}] for i = 0..α−1, j = 0..β−1 (αm × βr), so `shift = 1`
 /// gives H_0 (eq. 27) and `shift = 2` gives H_1 (eq. 36). Needs `markov.len() ≥ α+β+shift−1`.
-pub fn hankel(
-    markov: &[DMatrix<f64>],
-    alpha: usize,
-    beta: usize,
-    shift: usize,
-) -> Result<DMatrix<f64>> {
+pub fn hankel(markov: &[DMatrix<f64>], alpha: usize, beta: usize, shift: usize) -> Result<DMatrix<f64>> {
     let need = alpha + beta + shift - 1;
     if markov.len() < need || markov.is_empty() {
         return Err(IdentError::DimensionMismatch(format!(
@@ -55,11 +50,7 @@ pub fn hankel(
 }
 
 /// Singular values of H_0 (descending), the "Hankel singular values" used to choose the order.
-pub fn hankel_singular_values(
-    markov: &[DMatrix<f64>],
-    alpha: usize,
-    beta: usize,
-) -> Result<Vec<f64>> {
+pub fn hankel_singular_values(markov: &[DMatrix<f64>], alpha: usize, beta: usize) -> Result<Vec<f64>> {
     let h0 = hankel(markov, alpha, beta, 1)?;
     let mut sv: Vec<f64> = h0.singular_values().iter().copied().collect();
     sv.sort_by(|a, b| b.total_cmp(a));
@@ -78,13 +69,7 @@ pub fn numerical_rank(sv: &[f64], rows: usize, cols: usize) -> usize {
 
 /// ERA (eq. 27–40) of order `order` from Markov parameters M_0 … M_{α+β} (at least α+β+1).
 /// Errors when `order` exceeds the numerical rank of H_0 or is zero.
-pub fn era(
-    markov: &[DMatrix<f64>],
-    alpha: usize,
-    beta: usize,
-    order: usize,
-    rule: usize,
-) -> Result<Realization> {
+pub fn era(markov: &[DMatrix<f64>], alpha: usize, beta: usize, order: usize, rule: usize) -> Result<Realization> {
     if alpha == 0 || beta == 0 {
         return Err(IdentError::InvalidSetting(
             "alpha and beta (Hankel block rows/columns) must be at least 1".into(),
@@ -96,9 +81,7 @@ pub fn era(
     let (rows, cols) = h0.shape();
     let svd = h0.svd(true, true);
     let (Some(u), Some(vt)) = (svd.u, svd.v_t) else {
-        return Err(IdentError::InvalidSetting(
-            "SVD of the Hankel matrix failed".into(),
-        ));
+        return Err(IdentError::InvalidSetting("SVD of the Hankel matrix failed".into()));
     };
     // nalgebra returns singular values unsorted in general: sort with their vectors.
     let mut idx: Vec<usize> = (0..svd.singular_values.len()).collect();
@@ -106,18 +89,10 @@ pub fn era(
     let sv: Vec<f64> = idx.iter().map(|&i| svd.singular_values[i]).collect();
     let rank = numerical_rank(&sv, rows, cols);
     if order == 0 {
-        return Err(IdentError::InvalidSetting(
-            "model order n must be at least 1".into(),
-        ));
+        return Err(IdentError::InvalidSetting("model order n must be at least 1".into()));
     }
     if order > rank {
-        return Err(IdentError::OrderTooLarge {
-            order,
-            rule,
-            rank,
-            rows,
-            cols,
-        });
+        return Err(IdentError::OrderTooLarge { order, rule, rank, rows, cols });
     }
     let un = DMatrix::from_fn(rows, order, |i, j| u[(i, idx[j])]);
     let vn = DMatrix::from_fn(cols, order, |i, j| vt[(idx[j], i)]);

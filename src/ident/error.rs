@@ -67,9 +67,7 @@ pub enum IdentError {
     #[error("number of clusters/rules must be at least 2 (got {0}); use --rules 2 or more (use the linear baseline for one rule)")]
     InvalidClusters(usize),
     /// Invalid fuzziness exponent.
-    #[error(
-        "fuzziness eta must be a finite number greater than 1 (got {0}); 1.25 or 2 are common"
-    )]
+    #[error("fuzziness eta must be a finite number greater than 1 (got {0}); 1.25 or 2 are common")]
     InvalidFuzziness(f64),
     /// Requested order larger than the Hankel matrix supports.
     #[error(

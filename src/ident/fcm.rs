@@ -167,12 +167,7 @@ impl Exponent {
 /// A point on a centre gets membership one there (shared equally among coincident centres).
 /// Writes c values into `out` and returns the point's objective contribution
 /// $\sum_i \mu_i^\eta d_i^2$ (eq. 6).
-pub fn point_memberships(
-    centres: &DMatrix<f64>,
-    fuzziness: f64,
-    z: &[f64],
-    out: &mut [f64],
-) -> f64 {
+pub fn point_memberships(centres: &DMatrix<f64>, fuzziness: f64, z: &[f64], out: &mut [f64]) -> f64 {
     point_memberships_exp(centres, Exponent::new(fuzziness), z, out)
 }
 
@@ -201,11 +196,7 @@ fn point_memberships_exp(centres: &DMatrix<f64>, ex: Exponent, z: &[f64], out: &
     }
     if zeros > 0 {
         for o in out.iter_mut().take(c) {
-            *o = if o.is_infinite() {
-                1.0 / zeros as f64
-            } else {
-                0.0
-            };
+            *o = if o.is_infinite() { 1.0 / zeros as f64 } else { 0.0 };
         }
         return 0.0;
     }
@@ -311,8 +302,7 @@ pub fn fuzzy_c_means(points: &DMatrix<f64>, settings: &FcmSettings) -> Result<Fc
         // for the next centres, in one pass over the data.
         let pass = membership_pass(&zb, n, p, c, &centres, ex, &mut ub);
         objective = pass.objective;
-        let done =
-            pass.max_change < settings.tolerance || (objective - j_old).abs() < settings.tolerance;
+        let done = pass.max_change < settings.tolerance || (objective - j_old).abs() < settings.tolerance;
         j_old = objective;
         if done {
             // Keep the centres the final memberships were computed from (eq. 7 of the stored
@@ -341,13 +331,7 @@ pub fn fuzzy_c_means(points: &DMatrix<f64>, settings: &FcmSettings) -> Result<Fc
 }
 
 /// Eq. 8 from memberships `u` (c × N). A cluster with no weight keeps its previous centre.
-fn centres_from(
-    points: &DMatrix<f64>,
-    u: &DMatrix<f64>,
-    eta: f64,
-    ex: Exponent,
-    prev: &DMatrix<f64>,
-) -> DMatrix<f64> {
+fn centres_from(points: &DMatrix<f64>, u: &DMatrix<f64>, eta: f64, ex: Exponent, prev: &DMatrix<f64>) -> DMatrix<f64> {
     let p = points.nrows();
     let c = u.nrows();
     let data = points.as_slice();
@@ -456,15 +440,7 @@ fn from_blocks(b: &[f64], n: usize, dim: usize, x: &mut [f64]) {
 /// objective (eq. 6), max |ΔU| (eq. 9) and the sums Σ μ^η z and Σ μ^η of eq. 8 for the next
 /// centres. Uses μ_i^η = μ_i · d_i^{−2} · S^{−1/e} with S = Σ_j d_j^{−2e}, so each point needs a
 /// single root, and Σ_i μ_i^η d_i² = S^{−1/e}. Loops run over points (vectorisable).
-fn membership_pass(
-    zb: &[f64],
-    n: usize,
-    p: usize,
-    c: usize,
-    centres: &DMatrix<f64>,
-    ex: Exponent,
-    ub: &mut [f64],
-) -> PassOut {
+fn membership_pass(zb: &[f64], n: usize, p: usize, c: usize, centres: &DMatrix<f64>, ex: Exponent, ub: &mut [f64]) -> PassOut {
     let cs = centres.as_slice();
     let partials: Vec<PassOut> = ub
         .par_chunks_mut(BLOCK * c)
@@ -657,9 +633,7 @@ mod tests {
         for eta in [1.25, 1.5, 2.0, 1.3, 3.0] {
             let ex = Exponent::new(eta);
             for x in [0.1, 0.7, 2.5, 13.0] {
-                assert!(
-                    (ex.inv_pow(x) - x.powf(-1.0 / (eta - 1.0))).abs() <= 1e-12 * ex.inv_pow(x)
-                );
+                assert!((ex.inv_pow(x) - x.powf(-1.0 / (eta - 1.0))).abs() <= 1e-12 * ex.inv_pow(x));
                 assert!((pow_eta(x.min(1.0), eta, ex) - x.min(1.0).powf(eta)).abs() < 1e-12);
             }
         }

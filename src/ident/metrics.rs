@@ -67,11 +67,7 @@ pub fn output_metrics(y: &[f64], yhat: &[f64], name: &str) -> Result<OutputMetri
         vaf_pct: vaf_pct(y, yhat, name)?,
         fit_pct: 100.0 * (1.0 - (sse / sst).sqrt()),
         rmse: (sse / n).sqrt(),
-        rel_err_pct: if syy > 0.0 {
-            100.0 * (sse / syy).sqrt()
-        } else {
-            f64::NAN
-        },
+        rel_err_pct: if syy > 0.0 { 100.0 * (sse / syy).sqrt() } else { f64::NAN },
         samples: y.len(),
     })
 }

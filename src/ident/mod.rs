@@ -155,9 +155,7 @@ impl IdentifySettings {
             ));
         }
         if self.order == Some(0) {
-            return Err(IdentError::InvalidSetting(
-                "model order n must be at least 1".into(),
-            ));
+            return Err(IdentError::InvalidSetting("model order n must be at least 1".into()));
         }
         Ok(())
     }
@@ -208,11 +206,7 @@ fn check_varies(m: &DMatrix<f64>, names: &[&str], role: &str) -> Result<()> {
                 context: "the training data".into(),
                 why: format!(
                     "a constant {role} carries no information about the dynamics{}",
-                    if role == "output" {
-                        " (its VAF is undefined)"
-                    } else {
-                        ""
-                    }
+                    if role == "output" { " (its VAF is undefined)" } else { "" }
                 ),
             });
         }
@@ -275,12 +269,7 @@ pub fn identify(
             Err(IdentError::UnknownChannel {
                 name: name.to_string(),
                 role: "the antecedent (it must be one of the inputs or outputs)".into(),
-                available: inputs
-                    .iter()
-                    .chain(outputs)
-                    .copied()
-                    .collect::<Vec<_>>()
-                    .join(", "),
+                available: inputs.iter().chain(outputs).copied().collect::<Vec<_>>().join(", "),
             })
         }
     };
@@ -295,9 +284,7 @@ pub fn identify(
             let mut mats = Vec::with_capacity(groups.len());
             for g in &groups {
                 if g.is_empty() {
-                    return Err(IdentError::InvalidSetting(
-                        "an antecedent group is empty".into(),
-                    ));
+                    return Err(IdentError::InvalidSetting("an antecedent group is empty".into()));
                 }
                 let mut mat = DMatrix::zeros(n, g.len());
                 for (j, name) in g.iter().enumerate() {
@@ -305,13 +292,7 @@ pub fn identify(
                 }
                 mats.push(mat);
             }
-            Antecedent::fit(
-                structure,
-                &mats,
-                &groups,
-                &settings.fcm(),
-                settings.antecedent.normalise,
-            )?
+            Antecedent::fit(structure, &mats, &groups, &settings.fcm(), settings.antecedent.normalise)?
         }
     };
     let io = IoData { u, y };
@@ -338,15 +319,9 @@ pub fn identify(
             free_run: Vec::new(),
         },
     };
-    model.training.fcm_iterations = model
-        .antecedent
-        .groups
-        .iter()
-        .map(|g| g.iterations)
-        .collect();
+    model.training.fcm_iterations = model.antecedent.groups.iter().map(|g| g.iterations).collect();
     let gamma = model.activations(&io)?;
-    let ok =
-        okid::observer_markov_parameters(&io.u, &io.y, &gamma, settings.s, settings.least_squares)?;
+    let ok = okid::observer_markov_parameters(&io.u, &io.y, &gamma, settings.s, settings.least_squares)?;
 
     // Markov parameters, Hankel singular values, order, ERA.
     let count = settings.alpha + settings.beta;
@@ -356,11 +331,7 @@ pub fn identify(
     for th in &ok.theta {
         let mk = markov::system_markov_parameters(th, r, settings.s, count)?;
         let sv = era::hankel_singular_values(&mk, settings.alpha, settings.beta)?;
-        ranks.push(era::numerical_rank(
-            &sv,
-            settings.alpha * m,
-            settings.beta * r,
-        ));
+        ranks.push(era::numerical_rank(&sv, settings.alpha * m, settings.beta * r));
         svs.push(sv);
         markovs.push(mk);
     }
@@ -461,12 +432,7 @@ pub fn evaluate(model: &FuzzyModel, io: &IoData) -> Result<Validation> {
     })
 }
 
-fn metrics_of(
-    model: &FuzzyModel,
-    y: &DMatrix<f64>,
-    yhat: &DMatrix<f64>,
-    from: usize,
-) -> Result<Vec<OutputMetrics>> {
+fn metrics_of(model: &FuzzyModel, y: &DMatrix<f64>, yhat: &DMatrix<f64>, from: usize) -> Result<Vec<OutputMetrics>> {
     (0..y.ncols())
         .map(|j| {
             let a: Vec<f64> = y.column(j).iter().skip(from).copied().collect();

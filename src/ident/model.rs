@@ -193,8 +193,8 @@ impl FuzzyModel {
 
     /// Parse a model from JSON, checking the schema version and the matrix sizes.
     pub fn from_json(text: &str) -> Result<Self> {
-        let v: serde_json::Value = serde_json::from_str(text)
-            .map_err(|e| IdentError::ModelFormat(format!("not JSON: {e}")))?;
+        let v: serde_json::Value =
+            serde_json::from_str(text).map_err(|e| IdentError::ModelFormat(format!("not JSON: {e}")))?;
         match v.get("schema_version").and_then(|x| x.as_u64()) {
             Some(x) if x == SCHEMA_VERSION as u64 => {}
             Some(x) => {
@@ -202,11 +202,7 @@ impl FuzzyModel {
                     "schema_version {x} is not supported by this mavid (it reads {SCHEMA_VERSION})"
                 )))
             }
-            None => {
-                return Err(IdentError::ModelFormat(
-                    "no schema_version: not a mavid model".into(),
-                ))
-            }
+            None => return Err(IdentError::ModelFormat("no schema_version: not a mavid model".into())),
         }
         let model: Self =
             serde_json::from_value(v).map_err(|e| IdentError::ModelFormat(e.to_string()))?;
@@ -245,9 +241,7 @@ impl FuzzyModel {
                 || g.mean.len() != g.variables.len()
                 || g.scale.len() != g.variables.len()
             {
-                return Err(IdentError::ModelFormat(
-                    "antecedent group sizes do not match".into(),
-                ));
+                return Err(IdentError::ModelFormat("antecedent group sizes do not match".into()));
             }
         }
         self.variable_sources().map(|_| ())
@@ -319,9 +313,7 @@ impl FuzzyModel {
         // All rules' θ stacked: (R·m) × L, so a chunk of regressors is one matrix product.
         let mut theta = DMatrix::zeros(rules * m, l);
         for (i, rule) in self.rules.iter().enumerate() {
-            theta
-                .view_mut((i * m, 0), (m, l))
-                .copy_from(&rule.observer_markov);
+            theta.view_mut((i * m, 0), (m, l)).copy_from(&rule.observer_markov);
         }
         let mut out = DMatrix::from_element(n, m, f64::NAN);
         const CH: usize = 512;
@@ -381,9 +373,7 @@ impl FuzzyModel {
         }
         let rules = self.rules.len();
         if x0.len() != rules || x0.iter().any(|x| x.len() != self.order) {
-            return Err(IdentError::DimensionMismatch(
-                "initial states do not match the model".into(),
-            ));
+            return Err(IdentError::DimensionMismatch("initial states do not match the model".into()));
         }
         let src = self.variable_sources()?;
         let mut ev = self.antecedent.evaluator();

@@ -251,14 +251,7 @@ pub fn observer_markov_parameters(
     })
 }
 
-fn minimum_norm(
-    ctx: Ctx<'_>,
-    blocks: &[(usize, usize)],
-    g: DMatrix<f64>,
-    b: &DMatrix<f64>,
-    rows: usize,
-    yy: f64,
-) -> Result<OkidResult> {
+fn minimum_norm(ctx: Ctx<'_>, blocks: &[(usize, usize)], g: DMatrix<f64>, b: &DMatrix<f64>, rows: usize, yy: f64) -> Result<OkidResult> {
     let rl = g.nrows();
     let m = b.ncols();
     let eig = nalgebra::SymmetricEigen::new(g);
@@ -444,8 +437,7 @@ impl Ctx<'_> {
             }
             let phit_v = DMatrixView::from_slice(&phit[..l * kc], l, kc);
             // kc × (np·L) view of the sample-major buffer.
-            let yw_v =
-                DMatrixView::from_slice_with_strides(&yw[..kc * np * l], kc, np * l, np * l, 1);
+            let yw_v = DMatrixView::from_slice_with_strides(&yw[..kc * np * l], kc, np * l, np * l, 1);
             for (ti, &(t0, t1)) in tiles.iter().enumerate() {
                 let tw = t1 - t0;
                 gemm_acc(
@@ -504,11 +496,7 @@ struct Acc {
 }
 
 /// Second pass: Ψᵀ(y − ΨΘᵀ) (R·L × m) and the residual sum of squares.
-fn residual_pass(
-    ctx: &Ctx<'_>,
-    blocks: &[(usize, usize)],
-    theta_t: &DMatrix<f64>,
-) -> (DMatrix<f64>, f64) {
+fn residual_pass(ctx: &Ctx<'_>, blocks: &[(usize, usize)], theta_t: &DMatrix<f64>) -> (DMatrix<f64>, f64) {
     let rl = ctx.rules * ctx.l;
     let m = ctx.y.ncols();
     let parts: Vec<(DMatrix<f64>, f64)> = blocks
@@ -558,8 +546,7 @@ fn gemm_acc<S1, S2, S3>(
 {
     let (m, k) = a.shape();
     let n = b.ncols();
-    if (m > 5 && n > 5 && k > 5) || (a.strides().0 == 1 && b.strides().0 == 1 && c.strides().0 == 1)
-    {
+    if (m > 5 && n > 5 && k > 5) || (a.strides().0 == 1 && b.strides().0 == 1 && c.strides().0 == 1) {
         c.gemm(alpha, a, b, 1.0);
         return;
     }
@@ -584,13 +571,10 @@ fn inverse_norm1_estimate(chol: &Cholesky<f64, nalgebra::Dyn>, n: usize) -> f64 
         est = yv.iter().map(|v| v.abs()).sum::<f64>();
         let xi = yv.map(|v| if v >= 0.0 { 1.0 } else { -1.0 });
         let z = chol.solve(&xi);
-        let (jmax, zmax) = z.iter().enumerate().fold((0, 0.0f64), |acc, (j, v)| {
-            if v.abs() > acc.1 {
-                (j, v.abs())
-            } else {
-                acc
-            }
-        });
+        let (jmax, zmax) = z
+            .iter()
+            .enumerate()
+            .fold((0, 0.0f64), |acc, (j, v)| if v.abs() > acc.1 { (j, v.abs()) } else { acc });
         if zmax <= z.dot(&x) {
             break;
         }

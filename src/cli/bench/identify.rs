@@ -53,10 +53,7 @@ fn baselines_dir(given: Option<&Path>) -> anyhow::Result<PathBuf> {
         candidates.push(PathBuf::from(s).join("baselines"));
     }
     candidates.push(PathBuf::from("../shared/baselines"));
-    candidates.push(PathBuf::from(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../shared/baselines"
-    )));
+    candidates.push(PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/baselines")));
     for c in &candidates {
         if c.join("numpy_fokid.py").is_file() && c.join("make_big.py").is_file() {
             return Ok(c.clone());
@@ -82,20 +79,7 @@ fn check_numpy(py: &str) -> anyhow::Result<()> {
 
 /// Settings shared by both sides.
 const SETTINGS: [&str; 14] = [
-    "--inputs",
-    "u1,u2,u3",
-    "--outputs",
-    "y1,y2,y3",
-    "--rules",
-    "4",
-    "--eta",
-    "1.25",
-    "--s",
-    "10",
-    "--alpha",
-    "20",
-    "--beta",
-    "20",
+    "--inputs", "u1,u2,u3", "--outputs", "y1,y2,y3", "--rules", "4", "--eta", "1.25", "--s", "10", "--alpha", "20", "--beta", "20",
 ];
 
 /// Run `mavid bench identify`.
@@ -137,18 +121,14 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
             .output()
             .with_context(|| format!("running {py} numpy_fokid.py"))?;
         if !out.status.success() {
-            bail!(
-                "numpy_fokid.py failed: {}",
-                String::from_utf8_lossy(&out.stderr)
-            );
+            bail!("numpy_fokid.py failed: {}", String::from_utf8_lossy(&out.stderr));
         }
         let text = String::from_utf8_lossy(&out.stdout).to_string();
         Some(parse_baseline(&text).with_context(|| format!("unexpected baseline output: {text}"))?)
     };
     // mavid.
     let exe = std::env::current_exe().context("locating the mavid executable")?;
-    let model =
-        std::env::temp_dir().join(format!("mavid-bench-identify-{}.json", std::process::id()));
+    let model = std::env::temp_dir().join(format!("mavid-bench-identify-{}.json", std::process::id()));
     let mut walls = Vec::new();
     let mut last: Option<serde_json::Value> = None;
     for _ in 0..args.runs.max(1) {
@@ -165,10 +145,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
             .context("running mavid identify")?;
         let wall = t0.elapsed().as_secs_f64();
         if !out.status.success() {
-            bail!(
-                "mavid identify failed: {}",
-                String::from_utf8_lossy(&out.stderr)
-            );
+            bail!("mavid identify failed: {}", String::from_utf8_lossy(&out.stderr));
         }
         walls.push(wall);
         last = Some(serde_json::from_slice(&out.stdout).context("parsing mavid identify --json")?);
@@ -176,10 +153,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
     let _ = std::fs::remove_file(&model);
     let best = walls.iter().copied().fold(f64::INFINITY, f64::min);
     let last = last.unwrap_or_default();
-    let rss = last
-        .get("peak_rss_bytes")
-        .and_then(|v| v.as_f64())
-        .map(|b| b / (1024.0 * 1024.0));
+    let rss = last.get("peak_rss_bytes").and_then(|v| v.as_f64()).map(|b| b / (1024.0 * 1024.0));
     let ratio = baseline.as_ref().map(|b| b.total / best);
     if args.json {
         println!(
@@ -235,9 +209,7 @@ fn parse_baseline(text: &str) -> anyhow::Result<Baseline> {
     let num_after = |key: &str| -> anyhow::Result<f64> {
         let i = text.find(key).with_context(|| format!("no `{key}`"))? + key.len();
         let rest = text[i..].trim_start();
-        let end = rest
-            .find(|c: char| !(c.is_ascii_digit() || c == '.'))
-            .unwrap_or(rest.len());
+        let end = rest.find(|c: char| !(c.is_ascii_digit() || c == '.')).unwrap_or(rest.len());
         Ok(rest[..end].parse()?)
     };
     let iterations = {
@@ -259,10 +231,7 @@ fn parse_baseline(text: &str) -> anyhow::Result<Baseline> {
 mod tests {
     #[test]
     fn parses_the_baseline_line() {
-        let b = super::parse_baseline(
-            "samples 150000  fcm 6.737s (168 iterations)  okid 2.164s  era 0.013s  total 8.914s\n",
-        )
-        .unwrap();
+        let b = super::parse_baseline("samples 150000  fcm 6.737s (168 iterations)  okid 2.164s  era 0.013s  total 8.914s\n").unwrap();
         assert_eq!(b.iterations, 168);
         assert!((b.total - 8.914).abs() < 1e-9 && (b.okid - 2.164).abs() < 1e-9);
     }

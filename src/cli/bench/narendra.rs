@@ -109,15 +109,11 @@ pub struct Row {
 /// free-run), each [VAF y1, VAF y2] in percent, plus the fuzzy model.
 pub fn measure(seed: u64) -> anyhow::Result<(Vec<Row>, ident::FuzzyModel)> {
     let data = dataset(100);
-    let fuzzy = identify_clamped(
-        &data,
-        &paper_settings(AntecedentStructure::PerVariable, seed),
-    )
-    .context("fuzzy identification of the Narendra benchmark")?;
+    let fuzzy = identify_clamped(&data, &paper_settings(AntecedentStructure::PerVariable, seed))
+        .context("fuzzy identification of the Narendra benchmark")?;
     let mut z = paper_settings(AntecedentStructure::PerVariable, seed);
     z.antecedent.normalise = true;
-    let zscored = identify_clamped(&data, &z)
-        .context("z-scored fuzzy identification of the Narendra benchmark")?;
+    let zscored = identify_clamped(&data, &z).context("z-scored fuzzy identification of the Narendra benchmark")?;
     let linear = identify_clamped(&data, &paper_settings(AntecedentStructure::Linear, seed))
         .context("linear identification of the Narendra benchmark")?;
     let row = |method: &str, m: &[ident::OutputMetrics], rules: usize| Row {
@@ -138,22 +134,10 @@ pub fn measure(seed: u64) -> anyhow::Result<(Vec<Row>, ident::FuzzyModel)> {
         published("paper: Proposed (fuzzy OKID/ERA)", 91.02, 71.28, 2),
         published("paper: Rec. Id. 1 (Trabelsi 2004)", 49.79, 38.61, 3),
         published("paper: Rec. Id. 2 (Trabelsi 2004)", 88.81, 69.62, 3),
-        row(
-            "mavid fuzzy, one-step (eq. 19)",
-            &fuzzy.training.one_step,
-            2,
-        ),
+        row("mavid fuzzy, one-step (eq. 19)", &fuzzy.training.one_step, 2),
         row("mavid fuzzy, free-run (eq. 5)", &fuzzy.training.free_run, 2),
-        row(
-            "mavid fuzzy z-scored antecedent, one-step",
-            &zscored.training.one_step,
-            2,
-        ),
-        row(
-            "mavid fuzzy z-scored antecedent, free-run",
-            &zscored.training.free_run,
-            2,
-        ),
+        row("mavid fuzzy z-scored antecedent, one-step", &zscored.training.one_step, 2),
+        row("mavid fuzzy z-scored antecedent, free-run", &zscored.training.free_run, 2),
         row("mavid linear, one-step", &linear.training.one_step, 1),
         row("mavid linear, free-run", &linear.training.free_run, 1),
     ];
@@ -163,10 +147,7 @@ pub fn measure(seed: u64) -> anyhow::Result<(Vec<Row>, ident::FuzzyModel)> {
 /// Identify with the paper's n = 3, or with the Hankel rank when n = 3 exceeds it (with s = 1
 /// every rule is an ARX(1) model of 2 outputs, whose McMillan degree is at most 2; the paper's
 /// n = 3 then rests on a numerically zero singular value). The order used is in the model.
-pub fn identify_clamped(
-    data: &Dataset,
-    settings: &IdentifySettings,
-) -> Result<ident::FuzzyModel, ident::IdentError> {
+pub fn identify_clamped(data: &Dataset, settings: &IdentifySettings) -> Result<ident::FuzzyModel, ident::IdentError> {
     match ident::identify(data, &["u1", "u2"], &["y1", "y2"], settings) {
         Err(ident::IdentError::OrderTooLarge { rank, .. }) if rank > 0 => {
             let mut s = settings.clone();
@@ -195,19 +176,11 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         return Ok(());
     }
     println!("Narendra MIMO benchmark (paper §3.1, Table 2): N = 100, c = 2, eta = 1.25, s = 1, alpha = beta = 5, n = 3, seed {}", args.seed);
-    println!(
-        "{:<44} {:>9} {:>9} {:>6}",
-        "method", "VAF y1 %", "VAF y2 %", "rules"
-    );
+    println!("{:<44} {:>9} {:>9} {:>6}", "method", "VAF y1 %", "VAF y2 %", "rules");
     for r in &rows {
-        println!(
-            "{:<44} {:>9.2} {:>9.2} {:>6}",
-            r.method, r.vaf_y1_pct, r.vaf_y2_pct, r.rules
-        );
+        println!("{:<44} {:>9.2} {:>9.2} {:>6}", r.method, r.vaf_y1_pct, r.vaf_y2_pct, r.rules);
     }
-    println!(
-        "VAF = 100(1 - var(y - yhat)/var(y)) over samples k >= s on the 100 training samples."
-    );
+    println!("VAF = 100(1 - var(y - yhat)/var(y)) over samples k >= s on the 100 training samples.");
     println!(
         "order used: n = {} (paper: 3; Hankel numerical ranks {:?}; one-step prediction uses the observer Markov parameters and does not depend on n)",
         model.order,

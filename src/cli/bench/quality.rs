@@ -44,33 +44,9 @@ struct DaisySet {
 }
 
 const SETS: [DaisySet; 3] = [
-    DaisySet {
-        file: "cd_player_arm.csv",
-        inputs: 2,
-        outputs: 2,
-        ident: 1500,
-        cva: 19.68,
-        n4sid: 23.57,
-        moesp: 18.00,
-    },
-    DaisySet {
-        file: "evaporator.csv",
-        inputs: 3,
-        outputs: 3,
-        ident: 5000,
-        cva: 43.03,
-        n4sid: 42.92,
-        moesp: 37.42,
-    },
-    DaisySet {
-        file: "dryer2.csv",
-        inputs: 3,
-        outputs: 3,
-        ident: 600,
-        cva: 49.23,
-        n4sid: 49.47,
-        moesp: 50.38,
-    },
+    DaisySet { file: "cd_player_arm.csv", inputs: 2, outputs: 2, ident: 1500, cva: 19.68, n4sid: 23.57, moesp: 18.00 },
+    DaisySet { file: "evaporator.csv", inputs: 3, outputs: 3, ident: 5000, cva: 43.03, n4sid: 42.92, moesp: 37.42 },
+    DaisySet { file: "dryer2.csv", inputs: 3, outputs: 3, ident: 600, cva: 49.23, n4sid: 49.47, moesp: 50.38 },
 ];
 
 /// One DaISy result row.
@@ -103,10 +79,7 @@ fn daisy_dir(given: Option<&PathBuf>) -> Option<PathBuf> {
         c.push(PathBuf::from(s).join("daisy"));
     }
     c.push(PathBuf::from("../shared/data/daisy"));
-    c.push(PathBuf::from(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../shared/data/daisy"
-    )));
+    c.push(PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/daisy")));
     c.into_iter().find(|p| p.join("dryer2.csv").is_file())
 }
 
@@ -135,8 +108,7 @@ fn describe(t: &auto::Trial) -> String {
 /// Run the DaISy protocol on one set.
 fn daisy_row(dir: &std::path::Path, set: &DaisySet) -> anyhow::Result<DaisyRow> {
     let path = dir.join(set.file);
-    let mut data = crate::data::csv::read_csv(&path, Some(1.0))
-        .with_context(|| format!("reading {}", path.display()))?;
+    let mut data = crate::data::csv::read_csv(&path, Some(1.0)).with_context(|| format!("reading {}", path.display()))?;
     if let Some(k) = data.index_of("k") {
         data.channels.remove(k);
         data.values = data.values.clone().remove_column(k);
@@ -151,17 +123,11 @@ fn daisy_row(dir: &std::path::Path, set: &DaisySet) -> anyhow::Result<DaisyRow> 
         provenance: format!("{} identification part", set.file),
         ..data.clone()
     };
-    let full_io = IoData {
-        u: ident::select_columns(&data, &iu, "inputs")?,
-        y: ident::select_columns(&data, &iy, "outputs")?,
-    };
+    let full_io = IoData { u: ident::select_columns(&data, &iu, "inputs")?, y: ident::select_columns(&data, &iy, "outputs")? };
     let settings = auto::AutoSettings::default();
     let (model, trials) = auto::auto_identify(&ident_part, &iu, &iy, &settings)?;
     let auto_err = auto::free_run_error_from(&model, &full_io, set.ident)?;
-    let best_auto = trials
-        .iter()
-        .find(|t| t.holdout_error_pct.is_some())
-        .cloned();
+    let best_auto = trials.iter().find(|t| t.holdout_error_pct.is_some()).cloned();
     // Oracle: every grid point identified on the whole identification part, scored on validation.
     let oracle: Vec<(f64, auto::Trial)> = trials
         .par_iter()
@@ -205,10 +171,7 @@ fn narendra_rows() -> anyhow::Result<serde_json::Value> {
     );
     let io = ["u1", "u2"];
     let oo = ["y1", "y2"];
-    let paper = narendra::identify_clamped(
-        &train,
-        &narendra::paper_settings(AntecedentStructure::PerVariable, 0),
-    )?;
+    let paper = narendra::identify_clamped(&train, &narendra::paper_settings(AntecedentStructure::PerVariable, 0))?;
     let mut base = narendra::paper_settings(AntecedentStructure::PerVariable, 0);
     base.order = None;
     let a = auto::AutoSettings {
@@ -244,11 +207,7 @@ fn narendra_rows() -> anyhow::Result<serde_json::Value> {
 pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
     let narendra = narendra_rows()?;
     let daisy: Option<Vec<DaisyRow>> = match daisy_dir(args.daisy.as_ref()) {
-        Some(dir) => Some(
-            SETS.iter()
-                .map(|s| daisy_row(&dir, s))
-                .collect::<anyhow::Result<Vec<_>>>()?,
-        ),
+        Some(dir) => Some(SETS.iter().map(|s| daisy_row(&dir, s)).collect::<anyhow::Result<Vec<_>>>()?),
         None => None,
     };
     if args.json {
@@ -266,18 +225,10 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
     println!("Narendra (paper §3.1), VAF % [y1, y2]; target free-run >= [91.02, 71.28]");
     let f = |v: &serde_json::Value| -> String {
         v.as_array()
-            .map(|a| {
-                a.iter()
-                    .map(|x| x.as_f64().map_or("nan".into(), |x| format!("{x:.2}")))
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            })
+            .map(|a| a.iter().map(|x| x.as_f64().map_or("nan".into(), |x| format!("{x:.2}"))).collect::<Vec<_>>().join(", "))
             .unwrap_or_default()
     };
-    for (name, key) in [
-        ("paper settings", "paper_settings"),
-        ("auto structure", "auto"),
-    ] {
+    for (name, key) in [("paper settings", "paper_settings"), ("auto structure", "auto")] {
         let r = &narendra[key];
         println!(
             "  {name:<16} train one-step [{}] free-run [{}] | fresh input (period 17) one-step [{}] free-run [{}]",
@@ -291,26 +242,14 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         println!("  auto chose: {s}");
     }
     match &daisy {
-        None => {
-            println!("DaISy: skipped (no ../shared/data/daisy; set MAVID_SHARED_DATA or --daisy)")
-        }
+        None => println!("DaISy: skipped (no ../shared/data/daisy; set MAVID_SHARED_DATA or --daisy)"),
         Some(rows) => {
             println!("DaISy free-run relative error % on the validation part (lower is better)");
-            println!(
-                "  {:<14} {:>8} {:>8} {:>8} {:>8} {:>8}  structure (auto | oracle)",
-                "set", "auto", "oracle", "CVA", "N4SID", "MOESP"
-            );
+            println!("  {:<14} {:>8} {:>8} {:>8} {:>8} {:>8}  structure (auto | oracle)", "set", "auto", "oracle", "CVA", "N4SID", "MOESP");
             for r in rows {
                 println!(
                     "  {:<14} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2}  {} | {}",
-                    r.set,
-                    r.auto_error_pct,
-                    r.oracle_error_pct,
-                    r.published[0],
-                    r.published[1],
-                    r.published[2],
-                    r.auto_structure,
-                    r.oracle_structure
+                    r.set, r.auto_error_pct, r.oracle_error_pct, r.published[0], r.published[1], r.published[2], r.auto_structure, r.oracle_structure
                 );
             }
             println!("  auto: structure chosen on the last 25 % of the identification part; oracle: best grid point on the validation part (as the published table).");
