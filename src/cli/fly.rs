@@ -300,7 +300,7 @@ async fn run_async(
     } else {
         args.identify || bundled
     };
-    let (address, time_scale, extra, _sim) = match &args.connect {
+    let (address, time_scale, extra, sim) = match &args.connect {
         Some(c) => (
             Address::parse(c)?,
             args.time_scale,
@@ -333,12 +333,12 @@ async fn run_async(
     opts.set_mode = args.set_mode;
     opts.arm = args.arm;
     opts.takeoff_alt_m = args.takeoff_alt;
-    if bundled {
+    if let Some(sim) = &sim {
         // The bundled simulator starts landed and disarmed in STABILIZE: as a simulator it is
         // put into the plan's mode, armed and taken off without being asked (documented).
         opts.set_mode = true;
         opts.arm = true;
-        opts.takeoff_alt_m = Some(args.takeoff_alt.unwrap_or(3.0));
+        opts.takeoff_alt_m = Some(args.takeoff_alt.unwrap_or(sim.takeoff_alt_m));
     }
     if let Some(a) = opts.takeoff_alt_m {
         if !(a > 0.0 && a <= 100.0) {
@@ -371,12 +371,16 @@ async fn run_async(
         }
     }
     link.close();
+    let sim_stats = match sim {
+        Some(s) => Some(s.shutdown().await),
+        None => None,
+    };
     let ident = if identify && runs[0].outcome == Outcome::Completed {
         Some(glue::identify_runs(&runs))
     } else {
         None
     };
-    report(&args, &runs, ident.as_ref())?;
+    report(&args, &runs, ident.as_ref(), sim_stats.as_ref())?;
     match runs[0].outcome {
         Outcome::Completed => Ok(()),
         _ => bail!(
@@ -456,6 +460,7 @@ fn report(
     args: &Args,
     runs: &[FlightResult],
     ident: Option<&Result<serde_json::Value, String>>,
+    sim: Option<&serde_json::Value>,
 ) -> anyhow::Result<()> {
     let identification = match ident {
         None => serde_json::Value::Null,
@@ -467,6 +472,7 @@ fn report(
             "flight": run_summary(&runs[0]),
             "validation_flight": runs.get(1).map(run_summary),
             "identification": identification,
+            "simulator": sim,
         });
         println!("{}", serde_json::to_string_pretty(&v)?);
         return Ok(());
@@ -490,11 +496,21 @@ fn report(
         );
         println!(
             "  setpoints: {} sent at {:.1} Hz (target {:.1} Hz), period error p50 {:.3} ms, p99 {:.3} ms",
-            s.sent, s.achieved_rate_hz, s.target_rate_hz, s.period_error_p50_ms, s.period_error_p99_ms
+            s.sent,
+            s.achieved_rate_hz,
+            s.target_rate_hz,
+            s.period_error_p50_ms,
+            s.period_error_p99_ms
         );
         println!(
             "  link: {} frames in, {} out, {} lost by sequence gaps, {} CRC errors, {} bad signatures, {} unsigned dropped, {} from other systems ignored",
-            l.frames_received, l.frames_sent, l.packets_lost, l.crc_errors, l.bad_signatures, l.unsigned_rejected, l.other_systems_ignored
+            l.frames_received,
+            l.frames_sent,
+            l.packets_lost,
+            l.crc_errors,
+            l.bad_signatures,
+            l.unsigned_rejected,
+            l.other_systems_ignored
         );
         if let Some(d) = &r.dataset {
             println!("  dataset.csv: {} rows at {:.3} s", d.len(), d.sample_time);

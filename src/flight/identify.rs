@@ -1,43 +1,80 @@
 //! The thin adapter between a flown run and the identification core: the one place where the
-//! flight's dataset columns are mapped to the core's inputs and outputs.
+//! flight's dataset columns are mapped to the core's inputs and outputs, and where the settings
+//! `mavid fly --identify` uses are chosen.
 
 use serde::Serialize;
 
 use crate::data::Dataset;
+use crate::ident::{self, AntecedentStructure, IdentifySettings};
 
 /// Inputs of the identified model: the commanded attitude setpoints (rad).
 pub const INPUTS: [&str; 3] = ["roll_cmd", "pitch_cmd", "yaw_cmd"];
 /// Outputs of the identified model: the measured attitude (rad, yaw unwrapped).
 pub const OUTPUTS: [&str; 3] = ["roll", "pitch", "yaw"];
 
-/// Free-run VAF (paper eq. 44) per output, percent.
+/// Free-run and one-step VAF (paper eq. 44) per output on the validation data, percent.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct VafReport {
     /// Output channel names.
     pub outputs: Vec<String>,
-    /// Free-run VAF per output, %.
+    /// Free-run VAF per output, % (empty when the simulation diverged).
     pub free_run_vaf_pct: Vec<f64>,
     /// One-step VAF per output, %.
     pub one_step_vaf_pct: Vec<f64>,
+    /// Samples of the validation data.
+    pub validation_samples: usize,
+    /// The settings used (as JSON).
+    pub settings: serde_json::Value,
 }
 
 /// Why identification after a flight failed.
 #[derive(Debug, thiserror::Error)]
 pub enum AdapterError {
-    /// The identification core is not part of this build yet.
-    #[error("the identification core is not available in this build: {0}")]
-    Unavailable(String),
+    /// The core refused the data or the settings.
+    #[error("identification failed: {0}")]
+    Ident(#[from] ident::IdentError),
+    /// The model could not be written as JSON.
+    #[error("model serialisation failed: {0}")]
+    Json(String),
 }
 
-/// Identify a model from `train` and validate it on `validation`; returns the model as JSON
-/// text and the validation VAF.
+/// The settings `mavid fly --identify` uses for attitude data at the setpoint rate (50 Hz):
+/// a single rule (linear structure), s = 10 observer Markov parameters, α = β = 20, order 6
+/// (two states per axis). Chosen on bundled-simulator flights: with ±8° excitation the
+/// attitude loop is close to linear, and more rules (joint or per-variable antecedents on the
+/// outputs) scored worse on a held-out flight. `mavid identify` offers the full choice.
+pub fn fly_settings(seed: u64) -> IdentifySettings {
+    let mut s = IdentifySettings {
+        seed,
+        s: 10,
+        alpha: 20,
+        beta: 20,
+        order: Some(6),
+        ..IdentifySettings::default()
+    };
+    s.antecedent.structure = AntecedentStructure::Linear;
+    s
+}
+
+/// Identify a model from `train` (inputs [`INPUTS`], outputs [`OUTPUTS`]) with `settings` and
+/// validate it on `validation`; returns the model as JSON text and the validation metrics.
 pub fn identify_and_validate(
-    _train: &Dataset,
-    _validation: &Dataset,
-    _rules: usize,
-    _seed: u64,
+    train: &Dataset,
+    validation: &Dataset,
+    settings: &IdentifySettings,
 ) -> Result<(String, VafReport), AdapterError> {
-    Err(AdapterError::Unavailable(
-        "branch `core` not merged yet".into(),
+    let model = ident::identify(train, &INPUTS, &OUTPUTS, settings)?;
+    let v = ident::validate(&model, validation)?;
+    let json = model.to_json()?;
+    Ok((
+        json,
+        VafReport {
+            outputs: OUTPUTS.iter().map(|s| s.to_string()).collect(),
+            free_run_vaf_pct: v.free_run.iter().map(|m| m.vaf_pct).collect(),
+            one_step_vaf_pct: v.one_step.iter().map(|m| m.vaf_pct).collect(),
+            validation_samples: validation.len(),
+            settings: serde_json::to_value(settings)
+                .map_err(|e| AdapterError::Json(e.to_string()))?,
+        },
     ))
 }

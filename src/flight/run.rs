@@ -851,7 +851,8 @@ impl Flight<'_> {
             h => Err(AbortReason::VehicleNotReady {
                 message: format!(
                     "takeoff to {alt} m did not settle (height now {}); check the vehicle accepts NAV_TAKEOFF in this mode",
-                    h.map(|(_, h, _)| format!("{h:.2} m")).unwrap_or_else(|| "unknown: no LOCAL_POSITION_NED".into())
+                    h.map(|(_, h, _)| format!("{h:.2} m"))
+                        .unwrap_or_else(|| "unknown: no LOCAL_POSITION_NED".into())
                 ),
             }),
         }

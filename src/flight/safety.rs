@@ -66,11 +66,17 @@ impl std::fmt::Display for AbortReason {
             AbortReason::RateExceeded {
                 rate_deg_s,
                 limit_deg_s,
-            } => write!(f, "body rate {rate_deg_s:.0}°/s exceeded the limit {limit_deg_s:.0}°/s"),
+            } => write!(
+                f,
+                "body rate {rate_deg_s:.0}°/s exceeded the limit {limit_deg_s:.0}°/s"
+            ),
             AbortReason::LinkLost {
                 silent_s,
                 timeout_s,
-            } => write!(f, "link lost: no ATTITUDE for {silent_s:.2} s (timeout {timeout_s} s)"),
+            } => write!(
+                f,
+                "link lost: no ATTITUDE for {silent_s:.2} s (timeout {timeout_s} s)"
+            ),
             AbortReason::PilotTakeover {
                 mode,
                 expected,
@@ -82,7 +88,9 @@ impl std::fmt::Display for AbortReason {
             ),
             AbortReason::VehicleNotReady { message } => write!(f, "vehicle not ready: {message}"),
             AbortReason::Operator => write!(f, "stopped by the operator (Ctrl-C)"),
-            AbortReason::GroundStation { message } => write!(f, "ground station failure: {message}"),
+            AbortReason::GroundStation { message } => {
+                write!(f, "ground station failure: {message}")
+            }
         }
     }
 }

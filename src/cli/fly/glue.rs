@@ -4,23 +4,81 @@
 use serde_json::json;
 
 use super::Args;
-use crate::flight::identify::{identify_and_validate, OUTPUTS};
+use crate::flight::identify::{fly_settings, identify_and_validate, OUTPUTS};
 use crate::flight::FlightResult;
 use crate::link::{Address, SigningKey};
 
 /// A running bundled simulator.
 pub struct SimHandle {
-    /// Where mavid should connect (the simulator sends to it / answers it).
+    /// Where mavid should connect (`udpout:` to the simulator, which answers its sender).
     pub address: Address,
-    /// Simulator settings for run.json.
+    /// Simulator settings for run.json (`extra`).
     pub description: serde_json::Value,
+    /// Height the simulator takes off to after arming in guided mode, m.
+    pub takeoff_alt_m: f64,
+    handle: mavid_sim::endpoint::SimHandle,
 }
 
-/// Start the bundled simulator on loopback UDP.
-pub async fn start(_args: &Args, _signing: Option<SigningKey>) -> anyhow::Result<SimHandle> {
-    anyhow::bail!(
-        "the bundled simulator is not part of this build yet; pass --connect udpin:0.0.0.0:14550 to fly a vehicle"
-    )
+impl SimHandle {
+    /// Stop the simulator; returns its link statistics as JSON (datagrams dropped by the
+    /// injected loss, etc.).
+    pub async fn shutdown(self) -> serde_json::Value {
+        match self.handle.shutdown().await {
+            Ok(s) => serde_json::to_value(s).unwrap_or_default(),
+            Err(e) => json!({"error": e.to_string()}),
+        }
+    }
+}
+
+/// Start the bundled simulator on loopback UDP (ArduCopter personality, port chosen by the OS,
+/// telemetry only to whoever sends to it), with the `--speed`, `--sim-*` settings and the
+/// signing key of the flight.
+pub async fn start(args: &Args, signing: Option<SigningKey>) -> anyhow::Result<SimHandle> {
+    use mavid_sim::endpoint::{self, FaultSchedule, LinkFaults, Signing, SimConfig};
+    let airframe = mavid_sim::Airframe::default();
+    let takeoff_alt_m = airframe.takeoff_altitude;
+    let config = SimConfig {
+        out: None,
+        listen: std::net::SocketAddr::from(([127, 0, 0, 1], 0)),
+        speed: args.speed,
+        seed: args.sim_seed,
+        faults: LinkFaults {
+            loss: args.sim_loss,
+            delay_ms: args.sim_delay_ms,
+            duplicate: 0.0,
+        },
+        schedule: FaultSchedule {
+            cut_link_at: args.sim_cut_at,
+            cut_link_for: None,
+            pilot_mode_change_at: args.sim_mode_change_at,
+        },
+        signing: signing.map(|k| Signing {
+            key: k.key,
+            link_id: 1,
+            allow_unsigned: false,
+        }),
+        airframe,
+        ..SimConfig::default()
+    };
+    let description = json!({
+        "simulator": "mavid-sim (bundled, ArduCopter personality)",
+        "speed": config.speed,
+        "seed": config.seed,
+        "loss": config.faults.loss,
+        "delay_ms": config.faults.delay_ms,
+        "cut_link_at_s": config.schedule.cut_link_at,
+        "pilot_mode_change_at_s": config.schedule.pilot_mode_change_at,
+        "signed": config.signing.is_some(),
+    });
+    let handle = endpoint::spawn(config)
+        .await
+        .map_err(|e| anyhow::anyhow!("cannot start the bundled simulator: {e}"))?;
+    Ok(SimHandle {
+        address: Address::UdpOut(handle.local_addr()),
+        description,
+        takeoff_alt_m,
+        handle,
+    })
 }
 
 /// Identify from the first run; validate on the second run when there is one, else on the
@@ -44,8 +102,8 @@ pub fn identify_runs(runs: &[FlightResult]) -> Result<serde_json::Value, String>
         }
     };
     let seed = first.run_json["plan"]["seed"].as_u64().unwrap_or(0);
-    let (model_json, vaf) =
-        identify_and_validate(&train, &validation, 4, seed).map_err(|e| e.to_string())?;
+    let (model_json, vaf) = identify_and_validate(&train, &validation, &fly_settings(seed))
+        .map_err(|e| e.to_string())?;
     let path = first.run_dir.join("model.json");
     std::fs::write(&path, model_json)
         .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
@@ -55,6 +113,8 @@ pub fn identify_runs(runs: &[FlightResult]) -> Result<serde_json::Value, String>
         "outputs": OUTPUTS,
         "free_run_vaf_pct": vaf.free_run_vaf_pct,
         "one_step_vaf_pct": vaf.one_step_vaf_pct,
+        "validation_samples": vaf.validation_samples,
+        "settings": vaf.settings,
     }))
 }
 
