@@ -117,7 +117,8 @@ def main():
     check(all(b >= a for a, b in zip(stamps, stamps[1:])), "tlog timestamps never go backwards")
     check(abs(stamps[0] - time.time()) < 600, "tlog timestamps are UNIX time")
     ln = run["link"]
-    total = ln["frames_received"] + ln["frames_sent"] + ln["other_systems_ignored"] + ln["unknown_messages"]
+    total = (ln["frames_received"] + ln["frames_sent"] + ln["other_systems_ignored"]
+             + ln["before_target_ignored"] + ln["unknown_messages"])
     check(len(msgs) == total, f"tlog holds {len(msgs)} frames == frames received + sent (+ ignored, unknown) = {total}")
 
     # 3. dataset.csv.

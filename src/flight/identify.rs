@@ -56,15 +56,45 @@ pub fn fly_settings(seed: u64) -> IdentifySettings {
     s
 }
 
-/// Identify a model from `train` (inputs [`INPUTS`], outputs [`OUTPUTS`]) with `settings` and
-/// validate it on `validation`; returns the model as JSON text and the validation metrics.
+/// The dataset as deviations from the operating point: each input and output channel minus its
+/// mean over the `settle_before` rows (`phase` = 0; unchanged when there are none, e.g. a
+/// later part of a flight that was already referred to its trim). A
+/// flight's trim (its yaw in particular) is arbitrary, and a state-space model simulated from a
+/// zero state describes deviations, so both flights are put on the same footing.
+pub fn deviations_from_trim(data: &Dataset) -> Dataset {
+    let mut d = data.clone();
+    let phase = data.index_of("phase");
+    let rows: Vec<usize> = (0..data.len())
+        .filter(|k| phase.is_some_and(|p| data.values[(*k, p)] == 0.0))
+        .collect();
+    if rows.is_empty() {
+        return d;
+    }
+    for name in INPUTS.iter().chain(OUTPUTS.iter()) {
+        if let Some(j) = data.index_of(name) {
+            if data.is_empty() {
+                continue;
+            }
+            let trim = rows.iter().map(|k| data.values[(*k, j)]).sum::<f64>() / rows.len() as f64;
+            for k in 0..d.len() {
+                d.values[(k, j)] -= trim;
+            }
+        }
+    }
+    d
+}
+
+/// Identify a model from `train` (inputs [`INPUTS`], outputs [`OUTPUTS`], both as
+/// [`deviations_from_trim`]) with `settings` and validate it on `validation` (likewise);
+/// returns the model as JSON text and the validation metrics. The model's inputs and outputs
+/// are deviations from the trim of the flight it is applied to.
 pub fn identify_and_validate(
     train: &Dataset,
     validation: &Dataset,
     settings: &IdentifySettings,
 ) -> Result<(String, VafReport), AdapterError> {
-    let model = ident::identify(train, &INPUTS, &OUTPUTS, settings)?;
-    let v = ident::validate(&model, validation)?;
+    let model = ident::identify(&deviations_from_trim(train), &INPUTS, &OUTPUTS, settings)?;
+    let v = ident::validate(&model, &deviations_from_trim(validation))?;
     let json = model.to_json()?;
     Ok((
         json,

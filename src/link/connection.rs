@@ -231,6 +231,8 @@ pub struct LinkStats {
     pub bad_signatures: u64,
     /// Frames from systems other than the target, ignored.
     pub other_systems_ignored: u64,
+    /// Frames heard before any autopilot HEARTBEAT chose the target, ignored.
+    pub before_target_ignored: u64,
     /// Sends that failed at the socket.
     pub send_errors: u64,
 }
@@ -250,6 +252,7 @@ impl LinkStats {
             unsigned_rejected: self.unsigned_rejected - before.unsigned_rejected,
             bad_signatures: self.bad_signatures - before.bad_signatures,
             other_systems_ignored: self.other_systems_ignored - before.other_systems_ignored,
+            before_target_ignored: self.before_target_ignored - before.before_target_ignored,
             send_errors: self.send_errors - before.send_errors,
         }
     }
@@ -666,9 +669,14 @@ impl Link {
             }
             match *target {
                 Some((s, _)) if s == sys => {}
-                _ => {
+                Some(_) => {
                     drop(target);
                     self.log_frame(&bytes, |st| st.other_systems_ignored += 1);
+                    return None;
+                }
+                None => {
+                    drop(target);
+                    self.log_frame(&bytes, |st| st.before_target_ignored += 1);
                     return None;
                 }
             }

@@ -96,8 +96,10 @@ pub fn identify_runs(runs: &[FlightResult]) -> Result<serde_json::Value, String>
             format!("{}/dataset.csv", runs[1].run_dir.display()),
         ),
         None => {
+            // Refer the whole run to its trim first: the held-out tail has no settle rows.
+            let whole = crate::flight::identify::deviations_from_trim(data);
             let k = (data.len() as f64 * 0.7).round() as usize;
-            let (a, b) = split_rows(data, k);
+            let (a, b) = split_rows(&whole, k);
             (a, b, "the last 30 % of the run".to_string())
         }
     };

@@ -1,0 +1,242 @@
+//! Loopback flights against the bundled simulator (`mavid_sim::endpoint`, in-process, real UDP
+//! on 127.0.0.1), sped up: the end-to-end identification check and the fault cases.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use mavid::flight::identify::{fly_settings, identify_and_validate};
+use mavid::flight::{fly, AbortReason, FlightOptions, FlightResult, Outcome};
+use mavid::link::{Address, Link, LinkConfig};
+use mavid_excitation::Plan;
+use mavid_sim::endpoint::{self, FaultSchedule, LinkFaults, SimConfig};
+use tokio::sync::watch;
+
+const SPEED: f64 = 10.0;
+
+fn plan(name: &str, seed: Option<u64>, excite_s: Option<f64>) -> Plan {
+    let path = format!(
+        "{}/excitation/plans/{name}.toml",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let mut raw: mavid_excitation::plan::RawPlan =
+        toml::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    if let Some(s) = seed {
+        raw.seed = s;
+    }
+    if let Some(e) = excite_s {
+        raw.excite_s = e;
+        for a in raw.axes.values_mut() {
+            if a.period_s.is_some() {
+                a.period_s = Some(e);
+            }
+        }
+    }
+    Plan::from_raw(raw).unwrap()
+}
+
+fn log_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("mavid-fly-sim-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// Fly `plan` against a fresh simulator with `faults` and `schedule`; returns the flight and
+/// the simulator's own link statistics.
+async fn fly_sim(
+    plan: Plan,
+    name: &str,
+    seed: u64,
+    faults: LinkFaults,
+    schedule: FaultSchedule,
+) -> (FlightResult, endpoint::LinkStats) {
+    let sim = endpoint::spawn(SimConfig {
+        out: None,
+        speed: SPEED,
+        seed,
+        faults,
+        schedule,
+        ..SimConfig::default()
+    })
+    .await
+    .unwrap();
+    let (link, mut rx) = Link::open(LinkConfig::new(Address::UdpOut(sim.local_addr())))
+        .await
+        .unwrap();
+    let mut o = FlightOptions::new(plan);
+    o.log_dir = log_dir(name);
+    o.time_scale = SPEED;
+    o.set_mode = true;
+    o.arm = true;
+    o.takeoff_alt_m = Some(mavid_sim::Airframe::default().takeoff_altitude);
+    o.vehicle_timeout = Duration::from_secs(5);
+    o.connection = "bundled simulator".into();
+    let (_tx, stop) = watch::channel(false);
+    let r = fly(o, link.clone(), &mut rx, None, stop).await.unwrap();
+    link.close();
+    let stats = sim.shutdown().await.unwrap();
+    (r, stats)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn identified_on_a_multisine_flight_validated_on_a_prbs_flight() {
+    let (train, _) = fly_sim(
+        plan("attitude-multisine", None, None),
+        "train",
+        1,
+        LinkFaults::default(),
+        FaultSchedule::default(),
+    )
+    .await;
+    let (val, _) = fly_sim(
+        plan("attitude-prbs", Some(8), None),
+        "validate",
+        2,
+        LinkFaults::default(),
+        FaultSchedule::default(),
+    )
+    .await;
+    assert_eq!(
+        train.outcome,
+        Outcome::Completed,
+        "{:?}",
+        train.abort_reason
+    );
+    assert_eq!(val.outcome, Outcome::Completed, "{:?}", val.abort_reason);
+    assert_eq!(train.link.packets_lost, 0);
+    let measured = train.run_json["clock"]["measured_scale"].as_f64().unwrap();
+    assert!(
+        (measured - SPEED).abs() < 0.5,
+        "simulator ran at {measured}×"
+    );
+    let vr = train.run_json["stream"]["vehicle_rate_hz"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        (vr - 50.0).abs() < 2.5,
+        "setpoints at {vr} Hz of vehicle time"
+    );
+    let (model, vaf) = identify_and_validate(
+        train.dataset.as_ref().unwrap(),
+        val.dataset.as_ref().unwrap(),
+        &fly_settings(1),
+    )
+    .unwrap();
+    println!(
+        "held-out free-run VAF (roll, pitch, yaw) = {:?} %, one-step {:?} %",
+        vaf.free_run_vaf_pct, vaf.one_step_vaf_pct
+    );
+    assert!(model.contains("schema_version"));
+    let f = &vaf.free_run_vaf_pct;
+    assert_eq!(f.len(), 3, "free run diverged");
+    assert!(f[0] >= 90.0 && f[1] >= 90.0, "roll/pitch VAF {f:?}");
+    assert!(f[2] >= 95.0, "yaw VAF {f:?}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn ten_percent_loss_and_50_ms_delay_completes_with_losses_counted() {
+    let faults = LinkFaults {
+        loss: 0.10,
+        delay_ms: 50.0,
+        duplicate: 0.0,
+    };
+    let (r, sim) = fly_sim(
+        plan("attitude-multisine", None, Some(20.0)),
+        "lossy",
+        3,
+        faults,
+        FaultSchedule::default(),
+    )
+    .await;
+    match r.outcome {
+        Outcome::Completed => {
+            let l = &r.link;
+            let rate = l.packets_lost as f64 / (l.frames_received + l.packets_lost) as f64;
+            assert!(
+                (0.05..0.15).contains(&rate),
+                "lost {} of {} ({rate})",
+                l.packets_lost,
+                l.frames_received + l.packets_lost
+            );
+            // The simulator dropped about 10 % of what mavid sent, too.
+            let sent = r.stream.sent as f64;
+            assert!(sim.stack.setpoints_accepted as f64 > 0.8 * sent);
+            assert!(r.dataset.as_ref().unwrap().len() > 1000);
+        }
+        Outcome::Aborted => {
+            // A clean abort is acceptable: the reason is recorded and the data kept.
+            assert!(r.abort_reason.is_some() && r.run_dir.join("run.tlog").exists());
+        }
+        Outcome::Refused => panic!("refused: {:?}", r.abort_reason),
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn link_cut_aborts_within_the_timeout_keeping_the_data() {
+    // Takeoff (~3 s) and checks take about 5 s of simulated time; cut 10 s in.
+    let schedule = FaultSchedule {
+        cut_link_at: Some(15.0),
+        ..FaultSchedule::default()
+    };
+    let (r, _) = fly_sim(
+        plan("attitude-multisine", None, Some(30.0)),
+        "cut",
+        4,
+        LinkFaults::default(),
+        schedule,
+    )
+    .await;
+    assert_eq!(r.outcome, Outcome::Aborted);
+    match &r.abort_reason {
+        Some(AbortReason::LinkLost {
+            silent_s,
+            timeout_s,
+        }) => assert!(*silent_s <= timeout_s + 0.1, "noticed after {silent_s} s"),
+        other => panic!("expected link loss, got {other:?}"),
+    }
+    let d = r.dataset.expect("data kept");
+    let last_t_boot = d.values[(d.len() - 1, d.index_of("t_boot").unwrap())];
+    assert!(
+        (last_t_boot - 15.0).abs() < 0.5,
+        "data ends at {last_t_boot} s"
+    );
+    assert!(r.run_dir.join("dataset.csv").exists());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn simulated_pilot_mode_change_stops_the_setpoints() {
+    let schedule = FaultSchedule {
+        pilot_mode_change_at: Some(15.0),
+        ..FaultSchedule::default()
+    };
+    let (r, sim) = fly_sim(
+        plan("attitude-multisine", None, Some(30.0)),
+        "takeover",
+        5,
+        LinkFaults::default(),
+        schedule,
+    )
+    .await;
+    match &r.abort_reason {
+        Some(AbortReason::PilotTakeover { mode, .. }) => assert_eq!(mode, "STABILIZE"),
+        other => panic!("expected pilot takeover, got {other:?}"),
+    }
+    // mavid learns of the change from the next HEARTBEAT (1 Hz): at most about one second of
+    // setpoints (50) reach the vehicle after it, then nothing.
+    assert!(
+        sim.stack.setpoints_rejected <= 60,
+        "{} setpoints after the takeover",
+        sim.stack.setpoints_rejected
+    );
+    let abort_at = r.run_json["phases"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["phase"] == "abort_hold")
+        .unwrap()["t_boot_s"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        (15.0..16.3).contains(&abort_at),
+        "takeover seen at {abort_at} s"
+    );
+}
