@@ -706,3 +706,101 @@ impl Link {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn addresses_parse_or_say_what_is_accepted() {
+        assert_eq!(
+            Address::parse("udpin:0.0.0.0:14550").unwrap(),
+            Address::UdpIn("0.0.0.0:14550".parse().unwrap())
+        );
+        assert_eq!(
+            Address::parse("udpout:127.0.0.1:14551").unwrap(),
+            Address::UdpOut("127.0.0.1:14551".parse().unwrap())
+        );
+        let e = Address::parse("tcp:127.0.0.1:5760")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("udpin:HOST:PORT"), "{e}");
+        assert!(Address::parse("udpin:nonsense").is_err());
+    }
+
+    #[test]
+    fn signing_key_files() {
+        let dir = std::env::temp_dir().join(format!("mavid-key-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let hex = dir.join("hex");
+        std::fs::write(&hex, format!("{}\n", "ab".repeat(32))).unwrap();
+        assert_eq!(SigningKey::from_file(&hex).unwrap().key, [0xAB; 32]);
+        let raw = dir.join("raw");
+        std::fs::write(&raw, [7u8; 32]).unwrap();
+        assert_eq!(SigningKey::from_file(&raw).unwrap().key, [7; 32]);
+        let bad = dir.join("bad");
+        std::fs::write(&bad, "short").unwrap();
+        let e = SigningKey::from_file(&bad).unwrap_err().to_string();
+        assert!(e.contains("64 hex digits"), "{e}");
+        assert!(SigningKey::from_file(&dir.join("missing")).is_err());
+    }
+
+    #[tokio::test]
+    async fn sequence_gaps_are_counted_as_lost() {
+        use mavlink::dialects::ardupilotmega::ATTITUDE_DATA;
+        let (link, mut rx) = Link::open(LinkConfig::new(Address::UdpIn(
+            "127.0.0.1:0".parse().unwrap(),
+        )))
+        .await
+        .unwrap();
+        let to = link.local_addr().unwrap();
+        let tx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        let hb = HEARTBEAT_DATA {
+            custom_mode: 20,
+            mavtype: MavType::MAV_TYPE_QUADROTOR,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+            base_mode: MavModeFlag::empty(),
+            system_status: MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        };
+        let h = |seq| MavHeader {
+            system_id: 1,
+            component_id: 1,
+            sequence: seq,
+        };
+        tx.send_to(&encode(h(0), &MavMessage::HEARTBEAT(hb), None), to)
+            .unwrap();
+        for seq in [1u8, 2, 5, 6] {
+            let m = MavMessage::ATTITUDE(ATTITUDE_DATA::default());
+            tx.send_to(&encode(h(seq), &m, None), to).unwrap();
+        }
+        // Another system is ignored, and a corrupt frame counted.
+        let other = MavHeader {
+            system_id: 7,
+            component_id: 1,
+            sequence: 0,
+        };
+        tx.send_to(
+            &encode(other, &MavMessage::ATTITUDE(ATTITUDE_DATA::default()), None),
+            to,
+        )
+        .unwrap();
+        let mut bad = encode(h(7), &MavMessage::ATTITUDE(ATTITUDE_DATA::default()), None);
+        bad[12] ^= 1;
+        tx.send_to(&bad, to).unwrap();
+        for _ in 0..5 {
+            tokio::time::timeout(Duration::from_secs(2), rx.recv())
+                .await
+                .unwrap()
+                .unwrap();
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+        let s = link.stats();
+        assert_eq!(s.frames_received, 5);
+        assert_eq!(s.packets_lost, 2);
+        assert_eq!(s.other_systems_ignored, 1);
+        assert_eq!(s.crc_errors, 1);
+        assert_eq!(link.target(), Some((1, 1)));
+        link.close();
+    }
+}
