@@ -33,6 +33,7 @@ pub mod plots;
 pub mod progress;
 
 pub use error::ReportError;
+pub use from_model::{write_model_report, ReportContext, ReportDataset};
 pub use html::{escape, natural_frequency_damping};
 pub use input::{
     ActivationSeries, Complex, CurveStyle, DatasetComparison, DatasetRole, KeyValue,
