@@ -93,6 +93,7 @@ pub struct Controller {
     alt_target: f64,
     vel_i: f64,
     d_alpha_cache: (f64, f64),
+    lean_cache: Option<(UnitQuaternion<f64>, UnitQuaternion<f64>)>,
     /// Target attitude after the lean-angle limit (as used), updated by `update`.
     pub used_attitude: UnitQuaternion<f64>,
     /// Rate target of the last update, rad/s.
@@ -113,6 +114,7 @@ impl Controller {
             alt_target: 0.0,
             vel_i: 0.0,
             d_alpha_cache: (f64::NAN, 0.0),
+            lean_cache: None,
             used_attitude: UnitQuaternion::identity(),
             rate_target: Vector3::zeros(),
             collective: 0.0,
@@ -172,7 +174,15 @@ impl Controller {
         }
         let alpha = self.d_alpha(dt);
         let af = &self.af;
-        let target = Self::limit_lean(&d.attitude, af.angle_max_deg.to_radians());
+        // The demand changes only when a new setpoint arrives: reuse the limited target.
+        let target = match self.lean_cache {
+            Some((input, limited)) if input == d.attitude => limited,
+            _ => {
+                let limited = Self::limit_lean(&d.attitude, af.angle_max_deg.to_radians());
+                self.lean_cache = Some((d.attitude, limited));
+                limited
+            }
+        };
         self.used_attitude = target;
         // Angle loop.
         let q_err = m.attitude.inverse() * target;
