@@ -99,10 +99,27 @@ pub struct Args {
     pub json: bool,
 }
 
-/// Load a dataset for identification or validation. The one place that reads data files, so
-/// that other formats (tlog, ULog, DataFlash) can be routed here later.
+/// Load a dataset for identification or validation: the one place that reads data files.
+/// `.csv` goes through the streaming CSV reader (uniform grid required); any other file (tlog,
+/// ULog, DataFlash) through [`crate::data::open`] with the named channels, resampled at its
+/// default 50 Hz.
+pub fn load_dataset_for(path: &Path, sample_time: Option<f64>, inputs: &[String], outputs: &[String]) -> anyhow::Result<Dataset> {
+    let is_csv = path.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("csv"));
+    if is_csv || (inputs.is_empty() && outputs.is_empty()) {
+        return Ok(crate::data::csv::read_csv(path, sample_time)?);
+    }
+    let opts = crate::data::open::OpenOptions {
+        inputs: inputs.to_vec(),
+        outputs: outputs.to_vec(),
+        csv_sample_time: sample_time,
+        ..Default::default()
+    };
+    Ok(crate::data::open::open(path, &opts)?.dataset)
+}
+
+/// [`load_dataset_for`] of a CSV (no channel selection).
 pub fn load_dataset(path: &Path, sample_time: Option<f64>) -> anyhow::Result<Dataset> {
-    Ok(crate::data::csv::read_csv(path, sample_time)?)
+    load_dataset_for(path, sample_time, &[], &[])
 }
 
 /// Parse `--antecedent`.
@@ -235,7 +252,7 @@ pub fn peak_rss_bytes() -> Option<u64> {
 pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
     let t0 = Instant::now();
     let settings = settings_from(&args)?;
-    let data = load_dataset(&args.data, args.sample_time)
+    let data = load_dataset_for(&args.data, args.sample_time, &args.inputs, &args.outputs)
         .with_context(|| format!("loading {}", args.data.display()))?;
     let t_load = t0.elapsed().as_secs_f64();
     let (train, held) = match (args.split, &args.validate_on) {
