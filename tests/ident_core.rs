@@ -363,3 +363,21 @@ proptest! {
         prop_assert!((a[0][1].as_f64().unwrap() - model.rules[0].state_space.a[(0, 1)]).abs() < 1e-12);
     }
 }
+
+#[test]
+fn common_basis_realization_reproduces_every_rule() {
+    let s1 = known_system();
+    let mut s2 = known_system();
+    s2.a[(0, 0)] = 0.3;
+    s2.a[(2, 2)] = -0.6;
+    s2.b[(1, 0)] = -0.8;
+    let mk = vec![s1.markov_parameters(20), s2.markov_parameters(20)];
+    // The two rules' Hankel matrices side by side have rank ≤ 6: order 6 reproduces both.
+    let reals = era::era_common_basis(&mk, 8, 8, 6).unwrap();
+    for (r, m) in reals.iter().zip(&mk) {
+        let got = r.state_space.markov_parameters(20);
+        assert!(max_rel_diff(m, &got) < 1e-8, "{}", max_rel_diff(m, &got));
+    }
+    // One C for all rules: a common state basis.
+    assert_eq!(reals[0].state_space.c, reals[1].state_space.c);
+}

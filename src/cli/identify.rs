@@ -63,6 +63,9 @@ pub struct Args {
     /// Accept a rank-deficient regressor and take the minimum-norm solution (the paper's Φ†).
     #[arg(long)]
     pub min_norm: bool,
+    /// Realize all rules in one common state basis (joint SVD of the rules' Hankel matrices).
+    #[arg(long)]
+    pub common_basis: bool,
     /// Free-run blending: `shared-state` (eq. 5, default) or `parallel-states`.
     #[arg(long, default_value = "shared-state")]
     pub simulation: String,
@@ -103,8 +106,16 @@ pub struct Args {
 /// `.csv` goes through the streaming CSV reader (uniform grid required); any other file (tlog,
 /// ULog, DataFlash) through [`crate::data::open`] with the named channels, resampled at its
 /// default 50 Hz.
-pub fn load_dataset_for(path: &Path, sample_time: Option<f64>, inputs: &[String], outputs: &[String]) -> anyhow::Result<Dataset> {
-    let is_csv = path.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("csv"));
+pub fn load_dataset_for(
+    path: &Path,
+    sample_time: Option<f64>,
+    inputs: &[String],
+    outputs: &[String],
+) -> anyhow::Result<Dataset> {
+    let is_csv = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("csv"));
     if is_csv || (inputs.is_empty() && outputs.is_empty()) {
         return Ok(crate::data::csv::read_csv(path, sample_time)?);
     }
@@ -199,6 +210,7 @@ pub fn settings_from(a: &Args) -> anyhow::Result<IdentifySettings> {
         } else {
             LeastSquares::Strict
         },
+        common_basis: a.common_basis,
     };
     s.validate()?;
     Ok(s)

@@ -35,8 +35,13 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
     let model = FuzzyModel::from_json(&text)
         .with_context(|| format!("loading {}", args.model.display()))?;
     let names = |c: &[crate::data::Channel]| c.iter().map(|x| x.name.clone()).collect::<Vec<_>>();
-    let data = super::identify::load_dataset_for(&args.data, args.sample_time, &names(&model.inputs), &names(&model.outputs))
-        .with_context(|| format!("loading {}", args.data.display()))?;
+    let data = super::identify::load_dataset_for(
+        &args.data,
+        args.sample_time,
+        &names(&model.inputs),
+        &names(&model.outputs),
+    )
+    .with_context(|| format!("loading {}", args.data.display()))?;
     if (data.sample_time - model.sample_time).abs() > 1e-6 * model.sample_time {
         tracing::warn!(
             "the data's sample time {} s differs from the model's {} s",

@@ -168,3 +168,81 @@ pub fn choose_order(singular_values: &[Vec<f64>], ranks: &[usize], max_order: us
     }
     best
 }
+
+/// ERA with one state basis shared by all rules (issue 7): the extended observability matrix is
+/// taken from the SVD of the rules' Hankel matrices side by side, [H_0^1 … H_0^R] ≈ U_n Σ_n V_nᵀ,
+/// as O = U_n Σ_n^{1/2}; then for every rule Q^i = O⁺ H_0^i, A^i = O⁺ H_1^i Q^{i+},
+/// B^i = first r columns of Q^i, C^i = first m rows of O (common), D^i = M_0^i. Blending the
+/// states of such rules (eq. 5) is meaningful, which TS controller design (PDC/LMI) needs.
+/// Returns one realization per rule (their `singular_values` are those of the joint matrix).
+pub fn era_common_basis(
+    markovs: &[Vec<DMatrix<f64>>],
+    alpha: usize,
+    beta: usize,
+    order: usize,
+) -> Result<Vec<Realization>> {
+    let first = markovs
+        .first()
+        .ok_or_else(|| IdentError::InvalidSetting("no rules".into()))?;
+    let (m, r) = first[0].shape();
+    let h0s: Vec<DMatrix<f64>> = markovs
+        .iter()
+        .map(|mk| hankel(mk, alpha, beta, 1))
+        .collect::<Result<_>>()?;
+    let h1s: Vec<DMatrix<f64>> = markovs
+        .iter()
+        .map(|mk| hankel(mk, alpha, beta, 2))
+        .collect::<Result<_>>()?;
+    let (rows, cols) = h0s[0].shape();
+    let mut joint = DMatrix::zeros(rows, cols * h0s.len());
+    for (i, h) in h0s.iter().enumerate() {
+        joint.view_mut((0, i * cols), (rows, cols)).copy_from(h);
+    }
+    let jcols = joint.ncols();
+    let svd = joint.svd(true, false);
+    let Some(u) = svd.u else {
+        return Err(IdentError::InvalidSetting(
+            "SVD of the joint Hankel matrix failed".into(),
+        ));
+    };
+    let mut idx: Vec<usize> = (0..svd.singular_values.len()).collect();
+    idx.sort_by(|&a, &b| svd.singular_values[b].total_cmp(&svd.singular_values[a]));
+    let sv: Vec<f64> = idx.iter().map(|&i| svd.singular_values[i]).collect();
+    let rank = numerical_rank(&sv, rows, jcols);
+    if order == 0 || order > rank {
+        return Err(IdentError::OrderTooLarge {
+            order,
+            rule: 0,
+            rank,
+            rows,
+            cols: jcols,
+        });
+    }
+    let o = DMatrix::from_fn(rows, order, |i, j| u[(i, idx[j])] * sv[j].sqrt());
+    let o_pinv = o
+        .clone()
+        .pseudo_inverse(0.0)
+        .map_err(|e| IdentError::InvalidSetting(e.to_string()))?;
+    let c = o.rows(0, m).into_owned();
+    let mut out = Vec::with_capacity(markovs.len());
+    for ((h0, h1), mk) in h0s.iter().zip(&h1s).zip(markovs) {
+        let q = &o_pinv * h0;
+        let q_pinv = q
+            .clone()
+            .pseudo_inverse(sv[0] * 1e-12)
+            .map_err(|e| IdentError::InvalidSetting(e.to_string()))?;
+        let a = &o_pinv * h1 * q_pinv;
+        let b = q.columns(0, r).into_owned();
+        out.push(Realization {
+            state_space: StateSpace {
+                a,
+                b,
+                c: c.clone(),
+                d: mk[0].clone(),
+            },
+            singular_values: sv.clone(),
+            rank,
+        });
+    }
+    Ok(out)
+}

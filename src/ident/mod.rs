@@ -97,6 +97,10 @@ pub struct IdentifySettings {
     /// Rank-deficient OKID regressor: reject (strict, default) or minimum-norm solution.
     #[serde(default)]
     pub least_squares: okid::LeastSquares,
+    /// Realize all rules in one common state basis ([`era::era_common_basis`]) instead of one
+    /// ERA per rule (eq. 27–40).
+    #[serde(default)]
+    pub common_basis: bool,
 }
 
 impl Default for IdentifySettings {
@@ -114,6 +118,7 @@ impl Default for IdentifySettings {
             antecedent: AntecedentSpec::default(),
             simulation: SimulationMode::default(),
             least_squares: okid::LeastSquares::Strict,
+            common_basis: false,
         }
     }
 }
@@ -369,8 +374,20 @@ pub fn identify(
         Some(n) => n,
         None => era::choose_order(&svs, &ranks, max_order),
     };
-    for (i, (mk, th)) in markovs.iter().zip(&ok.theta).enumerate() {
-        let real = era::era(mk, settings.alpha, settings.beta, order, i)?;
+    let reals: Vec<era::Realization> = if settings.common_basis {
+        era::era_common_basis(&markovs, settings.alpha, settings.beta, order)?
+    } else {
+        markovs
+            .iter()
+            .enumerate()
+            .map(|(i, mk)| era::era(mk, settings.alpha, settings.beta, order, i))
+            .collect::<Result<_>>()?
+    };
+    for ((real, th), sv) in reals.into_iter().zip(&ok.theta).zip(&svs) {
+        let real = era::Realization {
+            singular_values: sv.clone(),
+            ..real
+        };
         model.rules.push(Rule {
             state_space: real.state_space,
             observer_markov: th.clone(),

@@ -87,6 +87,7 @@ pub fn paper_settings(structure: AntecedentStructure, seed: u64) -> IdentifySett
         // u_{k-1} is a linear combination of u_k for eq. 42's sine/cosine pair, so the
         // regressor is rank-deficient by construction: the paper's Φ† (minimum norm) is needed.
         least_squares: ident::okid::LeastSquares::MinimumNorm,
+        common_basis: false,
     }
 }
 
@@ -118,6 +119,10 @@ pub fn measure(seed: u64) -> anyhow::Result<(Vec<Row>, ident::FuzzyModel)> {
     z.antecedent.normalise = true;
     let zscored = identify_clamped(&data, &z)
         .context("z-scored fuzzy identification of the Narendra benchmark")?;
+    let mut cb = paper_settings(AntecedentStructure::PerVariable, seed);
+    cb.common_basis = true;
+    let common = identify_clamped(&data, &cb)
+        .context("common-basis fuzzy identification of the Narendra benchmark")?;
     let linear = identify_clamped(&data, &paper_settings(AntecedentStructure::Linear, seed))
         .context("linear identification of the Narendra benchmark")?;
     let row = |method: &str, m: &[ident::OutputMetrics], rules: usize| Row {
@@ -144,6 +149,11 @@ pub fn measure(seed: u64) -> anyhow::Result<(Vec<Row>, ident::FuzzyModel)> {
             2,
         ),
         row("mavid fuzzy, free-run (eq. 5)", &fuzzy.training.free_run, 2),
+        row(
+            "mavid fuzzy common state basis, free-run",
+            &common.training.free_run,
+            2,
+        ),
         row(
             "mavid fuzzy z-scored antecedent, one-step",
             &zscored.training.one_step,
@@ -199,10 +209,20 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         "{:<44} {:>9} {:>9} {:>6}",
         "method", "VAF y1 %", "VAF y2 %", "rules"
     );
+    let cell = |v: f64| {
+        if v < -1000.0 {
+            "diverged".to_string()
+        } else {
+            format!("{v:.2}")
+        }
+    };
     for r in &rows {
         println!(
-            "{:<44} {:>9.2} {:>9.2} {:>6}",
-            r.method, r.vaf_y1_pct, r.vaf_y2_pct, r.rules
+            "{:<44} {:>9} {:>9} {:>6}",
+            r.method,
+            cell(r.vaf_y1_pct),
+            cell(r.vaf_y2_pct),
+            r.rules
         );
     }
     println!(
