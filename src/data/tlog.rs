@@ -429,8 +429,8 @@ pub(crate) fn arducopter_mode_name(n: u32) -> String {
 /// the record times, except that samples of loaded messages with a `time_boot_ms` field are
 /// placed on the vehicle's clock, `time_boot_ms + offset`, with `offset` the median of
 /// (record time − boot time) over those samples — this removes link and recording jitter while
-/// keeping one clock for all channels (a sample more than 1 s from its record time, e.g. after
-/// a reboot, keeps its record time). `ATTITUDE_TARGET` gains `roll`, `pitch`, `yaw` (rad) from its
+/// keeping one clock for all channels; a reboot (boot time going back) starts a new offset.
+/// `ATTITUDE_TARGET` gains `roll`, `pitch`, `yaw` (rad) from its
 /// quaternion; fields in degrees are converted to radians (see docs/data.md). Flight modes come
 /// from the autopilot's HEARTBEAT (`custom_mode`, ArduCopter names).
 pub fn read_tlog(data: &[u8], want: &dyn Fn(&str) -> bool) -> Log {
@@ -494,36 +494,52 @@ pub fn read_tlog(data: &[u8], want: &dyn Fn(&str) -> bool) -> Log {
 }
 
 /// Put samples with `time_boot_ms` on the vehicle clock (see [`read_tlog`]).
+///
+/// All loaded samples with a boot time, in record order, are split into boot segments wherever
+/// the boot time goes back by more than 1 s (a reboot); each segment gets its own offset, the
+/// median of (record time − boot time) over its samples.
 fn align_to_vehicle_clock(topics: &mut [crate::data::log::Topic]) {
-    let boot =
+    let boot_col =
         |t: &crate::data::log::Topic| t.columns.iter().position(|c| c.name == "time_boot_ms");
-    let mut offsets: Vec<f64> = Vec::new();
-    for t in topics.iter() {
-        if let Some(j) = boot(t) {
-            for (rec, tb) in t.times.iter().zip(&t.columns[j].values) {
-                let o = rec - tb * 1e-3;
-                if o.is_finite() {
-                    offsets.push(o);
+    // (record time, boot time s, topic, sample)
+    let mut all: Vec<(f64, f64, usize, usize)> = Vec::new();
+    for (ti, t) in topics.iter().enumerate() {
+        if let Some(j) = boot_col(t) {
+            for (k, (rec, tb)) in t.times.iter().zip(&t.columns[j].values).enumerate() {
+                if rec.is_finite() && tb.is_finite() {
+                    all.push((*rec, tb * 1e-3, ti, k));
                 }
             }
         }
     }
-    if offsets.is_empty() {
+    if all.is_empty() {
         return;
     }
-    offsets.sort_by(f64::total_cmp);
-    let offset = offsets[offsets.len() / 2];
-    for t in topics.iter_mut() {
-        let Some(j) = boot(t) else { continue };
-        let mut changed = false;
-        for (rec, tb) in t.times.iter_mut().zip(&t.columns[j].values) {
-            let v = tb * 1e-3 + offset;
-            if v.is_finite() && (v - *rec).abs() < 1.0 {
-                *rec = v;
-                changed = true;
-            }
+    all.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut start = 0;
+    let mut max_boot = f64::NEG_INFINITY;
+    let mut segments: Vec<(usize, usize)> = Vec::new();
+    for (i, s) in all.iter().enumerate() {
+        if s.1 < max_boot - 1.0 {
+            segments.push((start, i));
+            start = i;
+            max_boot = f64::NEG_INFINITY;
         }
-        if changed {
+        max_boot = max_boot.max(s.1);
+    }
+    segments.push((start, all.len()));
+    let mut changed = vec![false; topics.len()];
+    for (a, b) in segments {
+        let mut offsets: Vec<f64> = all[a..b].iter().map(|s| s.0 - s.1).collect();
+        offsets.sort_by(f64::total_cmp);
+        let offset = offsets[offsets.len() / 2];
+        for &(_, tb, ti, k) in &all[a..b] {
+            topics[ti].times[k] = tb + offset;
+            changed[ti] = true;
+        }
+    }
+    for (t, c) in topics.iter_mut().zip(changed) {
+        if c {
             t.first_time = t.times.iter().copied().fold(f64::NAN, f64::min);
             t.last_time = t.times.iter().copied().fold(f64::NAN, f64::max);
         }
