@@ -81,6 +81,22 @@ pub struct Args {
     /// Where to write the model JSON.
     #[arg(short = 'o', long)]
     pub output: Option<PathBuf>,
+    /// Choose rules, s, alpha = beta, order and blending automatically by free-run error on the
+    /// last 25 % of the training data (time-ordered); prints the table of what was tried.
+    #[arg(long)]
+    pub auto: bool,
+    /// Rule counts tried by --auto (1 = linear).
+    #[arg(long, value_delimiter = ',', default_values_t = vec![1usize, 2, 3])]
+    pub auto_rules: Vec<usize>,
+    /// Observer horizons s tried by --auto.
+    #[arg(long, value_delimiter = ',', default_values_t = vec![2usize, 5, 10, 15])]
+    pub auto_s: Vec<usize>,
+    /// Hankel sizes alpha = beta tried by --auto.
+    #[arg(long, value_delimiter = ',', default_values_t = vec![15usize])]
+    pub auto_hankel: Vec<usize>,
+    /// Orders tried by --auto.
+    #[arg(long, value_delimiter = ',', default_values_t = vec![1usize, 2, 3, 4, 5, 6, 7, 8])]
+    pub auto_orders: Vec<usize>,
     /// Print JSON (stable keys, docs/identification.md) instead of text.
     #[arg(long)]
     pub json: bool,
@@ -196,7 +212,10 @@ pub fn parse_antecedent(text: Option<&str>, normalise: bool) -> anyhow::Result<A
         bail!("empty antecedent group in `{text}`");
     }
     if structure == AntecedentStructure::Joint && groups.len() > 1 {
-        bail!("a joint antecedent takes one list of variables (`joint:y1,y2`), got {} groups", groups.len());
+        bail!(
+            "a joint antecedent takes one list of variables (`joint:y1,y2`), got {} groups",
+            groups.len()
+        );
     }
     Ok(AntecedentSpec {
         structure,
@@ -231,7 +250,11 @@ pub fn settings_from(a: &Args) -> anyhow::Result<IdentifySettings> {
         order: a.order,
         antecedent: ante,
         simulation,
-        least_squares: if a.min_norm { LeastSquares::MinimumNorm } else { LeastSquares::Strict },
+        least_squares: if a.min_norm {
+            LeastSquares::MinimumNorm
+        } else {
+            LeastSquares::Strict
+        },
     };
     s.validate()?;
     Ok(s)
@@ -242,22 +265,35 @@ fn metrics_json(m: &[OutputMetrics]) -> serde_json::Value {
 }
 
 /// Print metrics as a small table.
-pub fn print_metrics(title: &str, one: &[OutputMetrics], free: &[OutputMetrics], free_err: Option<&str>) {
+pub fn print_metrics(
+    title: &str,
+    one: &[OutputMetrics],
+    free: &[OutputMetrics],
+    free_err: Option<&str>,
+) {
     println!("{title}");
-    println!("  {:<16} {:>10} {:>10} {:>10} {:>10} {:>12}", "output", "VAF1 %", "fit1 %", "VAFsim %", "fitsim %", "RMSEsim");
+    println!(
+        "  {:<16} {:>10} {:>10} {:>10} {:>10} {:>12}",
+        "output", "VAF1 %", "fit1 %", "VAFsim %", "fitsim %", "RMSEsim"
+    );
     for (i, o) in one.iter().enumerate() {
         match free.get(i) {
             Some(f) => println!(
                 "  {:<16} {:>10.2} {:>10.2} {:>10.2} {:>10.2} {:>12.4e}",
                 o.name, o.vaf_pct, o.fit_pct, f.vaf_pct, f.fit_pct, f.rmse
             ),
-            None => println!("  {:<16} {:>10.2} {:>10.2} {:>10} {:>10} {:>12}", o.name, o.vaf_pct, o.fit_pct, "-", "-", "-"),
+            None => println!(
+                "  {:<16} {:>10.2} {:>10.2} {:>10} {:>10} {:>12}",
+                o.name, o.vaf_pct, o.fit_pct, "-", "-", "-"
+            ),
         }
     }
     if let Some(e) = free_err {
         println!("  free-run: {e}");
     }
-    println!("  (1 = one-step prediction, eq. 19; sim = free-run simulation from the inputs, eq. 5)");
+    println!(
+        "  (1 = one-step prediction, eq. 19; sim = free-run simulation from the inputs, eq. 5)"
+    );
 }
 
 /// Peak resident set size of this process (VmHWM from /proc/self/status), Linux only.
@@ -282,20 +318,38 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         }
         (None, Some(p)) => (
             data,
-            Some(load_dataset(p, args.sample_time).with_context(|| format!("loading {}", p.display()))?),
+            Some(
+                load_dataset(p, args.sample_time)
+                    .with_context(|| format!("loading {}", p.display()))?,
+            ),
         ),
         (None, None) => (data, None),
     };
     let inputs: Vec<&str> = input_names.iter().map(|s| s.as_str()).collect();
     let outputs: Vec<&str> = output_names.iter().map(|s| s.as_str()).collect();
-    let model = ident::identify(&train, &inputs, &outputs, &settings)?;
+    let (model, trials) = if args.auto {
+        let a = ident::auto::AutoSettings {
+            rules: args.auto_rules.clone(),
+            s: args.auto_s.clone(),
+            hankel: args.auto_hankel.clone(),
+            orders: args.auto_orders.clone(),
+            base: settings.clone(),
+            ..Default::default()
+        };
+        let (m, t) = ident::auto::auto_identify(&train, &inputs, &outputs, &a)?;
+        (m, Some(t))
+    } else {
+        (ident::identify(&train, &inputs, &outputs, &settings)?, None)
+    };
+    let settings = model.settings.clone();
     let t_ident = t0.elapsed().as_secs_f64() - t_load;
     let held_val = match &held {
         Some(h) => Some(ident::validate(&model, h)?),
         None => None,
     };
     if let Some(path) = &args.output {
-        std::fs::write(path, model.to_json()?).with_context(|| format!("writing {}", path.display()))?;
+        std::fs::write(path, model.to_json()?)
+            .with_context(|| format!("writing {}", path.display()))?;
     }
     if args.json {
         let out = json!({
@@ -320,6 +374,8 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
             })),
             "seconds": { "load": t_load, "identify": t_ident },
             "peak_rss_bytes": peak_rss_bytes(),
+            "spectral_radius": model.rules.iter().map(|r| r.state_space.spectral_radius()).collect::<Vec<_>>(),
+            "auto_trials": trials,
         });
         println!("{}", serde_json::to_string_pretty(&out)?);
         return Ok(());
@@ -328,7 +384,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         "identified {} rule(s), order n = {} ({}), from {} samples of {} (s = {}, alpha = {}, beta = {}, seed {})",
         model.rules.len(),
         model.order,
-        if model.order_auto { "largest Hankel singular-value gap" } else { "given" },
+        if trials.is_some() { "chosen by --auto" } else if model.order_auto { "largest Hankel singular-value gap" } else { "given" },
         model.training.samples,
         args.data.display(),
         settings.s,
@@ -337,11 +393,62 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         settings.seed
     );
     for (i, r) in model.rules.iter().enumerate() {
-        let sv: Vec<String> = r.hankel_singular_values.iter().take(12).map(|v| format!("{v:.4e}")).collect();
-        println!("  rule {i}: Hankel singular values {}{}", sv.join(" "), if r.hankel_singular_values.len() > 12 { " ..." } else { "" });
+        let sv: Vec<String> = r
+            .hankel_singular_values
+            .iter()
+            .take(12)
+            .map(|v| format!("{v:.4e}"))
+            .collect();
+        println!(
+            "  rule {i}: Hankel singular values {}{}",
+            sv.join(" "),
+            if r.hankel_singular_values.len() > 12 {
+                " ..."
+            } else {
+                ""
+            }
+        );
     }
-    println!("  FCM iterations {:?}, normal-matrix rcond {:.2e}", model.training.fcm_iterations, model.training.rcond);
-    print_metrics("training data:", &model.training.one_step, &model.training.free_run, None);
+    println!(
+        "  FCM iterations {:?}, normal-matrix rcond {:.2e}",
+        model.training.fcm_iterations, model.training.rcond
+    );
+    let radii: Vec<String> = model
+        .rules
+        .iter()
+        .map(|r| format!("{:.4}", r.state_space.spectral_radius()))
+        .collect();
+    println!(
+        "  spectral radius of A per rule: {} (>= 1: that local model is unstable)",
+        radii.join(" ")
+    );
+    if let Some(t) = &trials {
+        println!("  --auto tried {} structures (free-run error % on the last 25 % of the training data), best first:", t.len());
+        for tr in t.iter().take(10) {
+            println!(
+                "    rules {} s {:>2} alpha=beta {:>2} n {:>2} {:<15} {}",
+                tr.rules,
+                tr.s,
+                tr.hankel,
+                tr.order,
+                format!("{:?}", tr.simulation),
+                tr.holdout_error_pct.map_or_else(
+                    || format!("failed: {}", tr.error.clone().unwrap_or_default()),
+                    |e| format!("{e:.2}")
+                )
+            );
+        }
+        let failed = t.iter().filter(|x| x.holdout_error_pct.is_none()).count();
+        if failed > 0 {
+            println!("    ({failed} structures failed, e.g. order above the Hankel rank or a diverging simulation)");
+        }
+    }
+    print_metrics(
+        "training data:",
+        &model.training.one_step,
+        &model.training.free_run,
+        None,
+    );
     if let Some(v) = &held_val {
         print_metrics(
             &format!("held-out data ({} samples):", v.measured.nrows()),

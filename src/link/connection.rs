@@ -14,22 +14,22 @@
 
 use std::net::SocketAddr;
 use std::path::Path;
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use mavlink::dialects::ardupilotmega::{
-    COMMAND_LONG_DATA, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavState,
-    MavType,
+    MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavState, MavType, COMMAND_LONG_DATA,
+    HEARTBEAT_DATA,
 };
 use mavlink::{MavHeader, SigningConfig, SigningData};
 use serde::Serialize;
 use tokio::net::UdpSocket;
 use tokio::sync::{broadcast, mpsc};
 
-use super::codec::{Decoded, decode_datagram, encode};
-use super::telemetry::{Telemetry, decode};
+use super::codec::{decode_datagram, encode, Decoded};
+use super::telemetry::{decode, Telemetry};
 use crate::data::tlog::TlogWriter;
 
 /// Errors of the MAVLink link.
@@ -231,6 +231,8 @@ pub struct LinkStats {
     pub bad_signatures: u64,
     /// Frames from systems other than the target, ignored.
     pub other_systems_ignored: u64,
+    /// Frames heard before any autopilot HEARTBEAT chose the target, ignored.
+    pub before_target_ignored: u64,
     /// Sends that failed at the socket.
     pub send_errors: u64,
 }
@@ -250,6 +252,7 @@ impl LinkStats {
             unsigned_rejected: self.unsigned_rejected - before.unsigned_rejected,
             bad_signatures: self.bad_signatures - before.bad_signatures,
             other_systems_ignored: self.other_systems_ignored - before.other_systems_ignored,
+            before_target_ignored: self.before_target_ignored - before.before_target_ignored,
             send_errors: self.send_errors - before.send_errors,
         }
     }
@@ -323,7 +326,9 @@ pub fn mav_result_name(result: u32) -> &'static str {
 impl Link {
     /// Bind the socket and start the receiver task. Returns the link and the channel of
     /// messages from the target vehicle.
-    pub async fn open(config: LinkConfig) -> Result<(Link, mpsc::UnboundedReceiver<Received>), LinkError> {
+    pub async fn open(
+        config: LinkConfig,
+    ) -> Result<(Link, mpsc::UnboundedReceiver<Received>), LinkError> {
         let (bind, peer) = match config.address {
             Address::UdpIn(a) => (a, None),
             Address::UdpOut(a) => {
@@ -374,10 +379,13 @@ impl Link {
 
     /// Local address of the socket (useful with port 0).
     pub fn local_addr(&self) -> Result<SocketAddr, LinkError> {
-        self.shared.socket.local_addr().map_err(|e| LinkError::Socket {
-            what: "local_addr".into(),
-            source: e,
-        })
+        self.shared
+            .socket
+            .local_addr()
+            .map_err(|e| LinkError::Socket {
+                what: "local_addr".into(),
+                source: e,
+            })
     }
 
     /// Start logging every frame sent and received into `tlog` (from now on). Returns the
@@ -403,7 +411,9 @@ impl Link {
 
     /// The first tlog write error, if any happened (logging stops at the first one).
     pub fn tlog_error(&self) -> Option<String> {
-        lock(&self.shared.tlog_error).as_ref().map(|e| e.to_string())
+        lock(&self.shared.tlog_error)
+            .as_ref()
+            .map(|e| e.to_string())
     }
 
     /// A copy of the statistics so far.
@@ -418,7 +428,8 @@ impl Link {
 
     /// Seconds since the link was opened (ground-station monotonic clock).
     pub fn gcs_time(&self, at: Instant) -> f64 {
-        at.saturating_duration_since(self.shared.opened).as_secs_f64()
+        at.saturating_duration_since(self.shared.opened)
+            .as_secs_f64()
     }
 
     /// Stop the receiver task.
@@ -481,7 +492,10 @@ impl Link {
     }
 
     /// Spawn the 1 Hz heartbeat task; it stops when `stop` becomes true.
-    pub fn spawn_heartbeat(&self, stop: tokio::sync::watch::Receiver<bool>) -> tokio::task::JoinHandle<()> {
+    pub fn spawn_heartbeat(
+        &self,
+        stop: tokio::sync::watch::Receiver<bool>,
+    ) -> tokio::task::JoinHandle<()> {
         let link = self.clone();
         let mut stop = stop;
         tokio::spawn(async move {
@@ -601,7 +615,7 @@ impl Link {
             match d {
                 Decoded::Message {
                     header, msg, bytes, ..
-                } => (header, msg, bytes),
+                } => (header, *msg, bytes),
                 Decoded::BadCrc { .. } => {
                     st.crc_errors += 1;
                     return None;
@@ -655,9 +669,14 @@ impl Link {
             }
             match *target {
                 Some((s, _)) if s == sys => {}
-                _ => {
+                Some(_) => {
                     drop(target);
                     self.log_frame(&bytes, |st| st.other_systems_ignored += 1);
+                    return None;
+                }
+                None => {
+                    drop(target);
+                    self.log_frame(&bytes, |st| st.before_target_ignored += 1);
                     return None;
                 }
             }
@@ -685,5 +704,103 @@ impl Link {
             msg,
             telemetry,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn addresses_parse_or_say_what_is_accepted() {
+        assert_eq!(
+            Address::parse("udpin:0.0.0.0:14550").unwrap(),
+            Address::UdpIn("0.0.0.0:14550".parse().unwrap())
+        );
+        assert_eq!(
+            Address::parse("udpout:127.0.0.1:14551").unwrap(),
+            Address::UdpOut("127.0.0.1:14551".parse().unwrap())
+        );
+        let e = Address::parse("tcp:127.0.0.1:5760")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("udpin:HOST:PORT"), "{e}");
+        assert!(Address::parse("udpin:nonsense").is_err());
+    }
+
+    #[test]
+    fn signing_key_files() {
+        let dir = std::env::temp_dir().join(format!("mavid-key-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let hex = dir.join("hex");
+        std::fs::write(&hex, format!("{}\n", "ab".repeat(32))).unwrap();
+        assert_eq!(SigningKey::from_file(&hex).unwrap().key, [0xAB; 32]);
+        let raw = dir.join("raw");
+        std::fs::write(&raw, [7u8; 32]).unwrap();
+        assert_eq!(SigningKey::from_file(&raw).unwrap().key, [7; 32]);
+        let bad = dir.join("bad");
+        std::fs::write(&bad, "short").unwrap();
+        let e = SigningKey::from_file(&bad).unwrap_err().to_string();
+        assert!(e.contains("64 hex digits"), "{e}");
+        assert!(SigningKey::from_file(&dir.join("missing")).is_err());
+    }
+
+    #[tokio::test]
+    async fn sequence_gaps_are_counted_as_lost() {
+        use mavlink::dialects::ardupilotmega::ATTITUDE_DATA;
+        let (link, mut rx) = Link::open(LinkConfig::new(Address::UdpIn(
+            "127.0.0.1:0".parse().unwrap(),
+        )))
+        .await
+        .unwrap();
+        let to = link.local_addr().unwrap();
+        let tx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        let hb = HEARTBEAT_DATA {
+            custom_mode: 20,
+            mavtype: MavType::MAV_TYPE_QUADROTOR,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+            base_mode: MavModeFlag::empty(),
+            system_status: MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        };
+        let h = |seq| MavHeader {
+            system_id: 1,
+            component_id: 1,
+            sequence: seq,
+        };
+        tx.send_to(&encode(h(0), &MavMessage::HEARTBEAT(hb), None), to)
+            .unwrap();
+        for seq in [1u8, 2, 5, 6] {
+            let m = MavMessage::ATTITUDE(ATTITUDE_DATA::default());
+            tx.send_to(&encode(h(seq), &m, None), to).unwrap();
+        }
+        // Another system is ignored, and a corrupt frame counted.
+        let other = MavHeader {
+            system_id: 7,
+            component_id: 1,
+            sequence: 0,
+        };
+        tx.send_to(
+            &encode(other, &MavMessage::ATTITUDE(ATTITUDE_DATA::default()), None),
+            to,
+        )
+        .unwrap();
+        let mut bad = encode(h(7), &MavMessage::ATTITUDE(ATTITUDE_DATA::default()), None);
+        bad[12] ^= 1;
+        tx.send_to(&bad, to).unwrap();
+        for _ in 0..5 {
+            tokio::time::timeout(Duration::from_secs(2), rx.recv())
+                .await
+                .unwrap()
+                .unwrap();
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+        let s = link.stats();
+        assert_eq!(s.frames_received, 5);
+        assert_eq!(s.packets_lost, 2);
+        assert_eq!(s.other_systems_ignored, 1);
+        assert_eq!(s.crc_errors, 1);
+        assert_eq!(link.target(), Some((1, 1)));
+        link.close();
     }
 }
