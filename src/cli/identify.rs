@@ -28,7 +28,7 @@ pub struct Args {
     pub outputs: Vec<String>,
     /// Logs (tlog, ULog, DataFlash) read through `data::open`; see docs/data.md.
     #[command(flatten)]
-    pub log: LogArgs,
+    pub log: Box<LogArgs>,
     /// Number of rules R (FCM clusters c, ≥ 2).
     #[arg(long, default_value_t = 2)]
     pub rules: usize,
