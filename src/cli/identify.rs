@@ -84,6 +84,13 @@ pub struct Args {
     /// Where to write the model JSON.
     #[arg(short = 'o', long)]
     pub output: Option<PathBuf>,
+    /// Where to write the HTML report (docs/report.md). Default with `-o M.json`: `M.report.html`
+    /// beside the model; without `-o` no report unless this is given.
+    #[arg(long, conflicts_with = "no_report")]
+    pub report: Option<PathBuf>,
+    /// Do not write the HTML report.
+    #[arg(long)]
+    pub no_report: bool,
     /// Choose rules, s, alpha = beta, order and blending automatically by free-run error on the
     /// last 25 % of the training data (time-ordered); prints the table of what was tried.
     #[arg(long)]
@@ -380,9 +387,14 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         std::fs::write(path, model.to_json()?)
             .with_context(|| format!("writing {}", path.display()))?;
     }
+    let report_file = report_path(&args);
+    if let Some(html) = &report_file {
+        write_identify_report(&model, &train, held.as_ref(), &args, html)?;
+    }
     if args.json {
         let out = json!({
             "model_file": args.output.as_ref().map(|p| p.display().to_string()),
+            "report_file": report_file.as_ref().map(|p| p.display().to_string()),
             "samples": model.training.samples,
             "rules": model.rules.len(),
             "order": model.order,
@@ -489,5 +501,60 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
     if let Some(p) = &args.output {
         println!("model written to {}", p.display());
     }
+    if let Some(p) = &report_file {
+        println!("report written to {}", p.display());
+    }
+    Ok(())
+}
+
+/// The report file of this run: `--report`, else `<model stem>.report.html` beside `-o`, else none.
+fn report_path(args: &Args) -> Option<PathBuf> {
+    if args.no_report {
+        return None;
+    }
+    if let Some(p) = &args.report {
+        return Some(p.clone());
+    }
+    let model = args.output.as_ref()?;
+    let stem = model.file_stem()?.to_string_lossy().into_owned();
+    Some(model.with_file_name(format!("{stem}.report.html")))
+}
+
+/// Write the HTML report of a freshly identified model: training data, and held-out data when
+/// there is some.
+fn write_identify_report(
+    model: &ident::FuzzyModel,
+    train: &Dataset,
+    held: Option<&Dataset>,
+    args: &Args,
+    html: &Path,
+) -> anyhow::Result<()> {
+    use crate::report::{
+        utc_timestamp_now, write_model_report, DatasetRole, ReportContext, ReportDataset,
+        ReportOptions,
+    };
+    let mut datasets = vec![ReportDataset {
+        name: "training",
+        role: DatasetRole::Training,
+        data: train,
+    }];
+    if let Some(h) = held {
+        datasets.push(ReportDataset {
+            name: "held-out",
+            role: DatasetRole::HeldOut,
+            data: h,
+        });
+    }
+    let ctx = ReportContext {
+        model_path: args.output.as_ref().map(|p| p.display().to_string()),
+        generated_at: Some(utc_timestamp_now()),
+        ..Default::default()
+    };
+    let options = ReportOptions {
+        html_path: html.to_path_buf(),
+        svg_dir: None,
+    };
+    write_model_report(model, &datasets, &ctx, &options)
+        .with_context(|| format!("writing the report {}", html.display()))?;
     Ok(())
 }
