@@ -15,6 +15,14 @@ mod glue;
 use crate::flight::{fly, FlightOptions, FlightResult, Outcome, Progress};
 use crate::link::{Address, Link, LinkConfig, SigningKey};
 
+/// Print a line to stdout, ignoring a closed pipe (`mavid ... | head` must not panic).
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout(), $($arg)*);
+    }};
+}
+
 /// Flags of `mavid fly`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -195,7 +203,7 @@ pub fn schedule_json(plan: &Plan, hand_back_s: f64) -> serde_json::Value {
 }
 
 fn print_schedule(s: &serde_json::Value) {
-    println!(
+    say!(
         "plan {} — {} setpoints at {} Hz over {:.1} s (seed {})",
         s["plan"].as_str().unwrap_or(""),
         s["setpoints"],
@@ -205,7 +213,7 @@ fn print_schedule(s: &serde_json::Value) {
     );
     if let Some(ph) = s["phases"].as_array() {
         for p in ph {
-            println!(
+            say!(
                 "  {:>14}  from {:>7.2} s  for {:>7.2} s",
                 p["phase"].as_str().unwrap_or(""),
                 p["start_s"].as_f64().unwrap_or(0.0),
@@ -220,14 +228,14 @@ fn print_schedule(s: &serde_json::Value) {
                 .and_then(|v| v.as_f64())
                 .map(|d| format!("{d:.2}°"))
                 .unwrap_or_else(|| format!("{:.3}", a["peak"].as_f64().unwrap_or(0.0)));
-            println!(
+            say!(
                 "  axis {:<6} {:<9} peak {peak}",
                 a["axis"].as_str().unwrap_or(""),
                 a["signal"].as_str().unwrap_or("")
             );
         }
     }
-    println!(
+    say!(
         "  safety: max tilt {}°, max rate {}°/s, link timeout {} s; needs mode {}{}",
         s["safety"]["max_tilt_deg"],
         s["safety"]["max_rate_deg_s"],
@@ -239,7 +247,7 @@ fn print_schedule(s: &serde_json::Value) {
             ""
         }
     );
-    println!("dry run: nothing was sent");
+    say!("dry run: nothing was sent");
 }
 
 /// Run `mavid fly`.
@@ -255,7 +263,7 @@ pub fn run(args: Args, global: Global) -> anyhow::Result<()> {
             s["validation"] = schedule_json(v, 1.0);
         }
         if args.json {
-            println!("{}", serde_json::to_string_pretty(&s)?);
+            say!("{}", serde_json::to_string_pretty(&s)?);
         } else {
             print_schedule(&s);
             if let Some(v) = s.get("validation") {
@@ -474,13 +482,13 @@ fn report(
             "identification": identification,
             "simulator": sim,
         });
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        say!("{}", serde_json::to_string_pretty(&v)?);
         return Ok(());
     }
     for (i, r) in runs.iter().enumerate() {
         let s = &r.stream;
         let l = &r.link;
-        println!(
+        say!(
             "{} {}: {} — {}",
             if i == 0 {
                 "flight"
@@ -494,7 +502,7 @@ fn report(
                 .map(|a| a.to_string())
                 .unwrap_or_else(|| "plan flown to the end".into())
         );
-        println!(
+        say!(
             "  setpoints: {} sent at {:.1} Hz (target {:.1} Hz), period error p50 {:.3} ms, p99 {:.3} ms",
             s.sent,
             s.achieved_rate_hz,
@@ -502,7 +510,7 @@ fn report(
             s.period_error_p50_ms,
             s.period_error_p99_ms
         );
-        println!(
+        say!(
             "  link: {} frames in, {} out, {} lost by sequence gaps, {} CRC errors, {} bad signatures, {} unsigned dropped, {} from other systems ignored",
             l.frames_received,
             l.frames_sent,
@@ -513,12 +521,12 @@ fn report(
             l.other_systems_ignored
         );
         if let Some(d) = &r.dataset {
-            println!("  dataset.csv: {} rows at {:.3} s", d.len(), d.sample_time);
+            say!("  dataset.csv: {} rows at {:.3} s", d.len(), d.sample_time);
         }
     }
     match ident {
         Some(Ok(v)) => {
-            println!("model: {}", v["model_file"].as_str().unwrap_or(""));
+            say!("model: {}", v["model_file"].as_str().unwrap_or(""));
             if let (Some(o), Some(f)) = (v["outputs"].as_array(), v["free_run_vaf_pct"].as_array())
             {
                 let parts: Vec<String> = o
@@ -532,14 +540,14 @@ fn report(
                         )
                     })
                     .collect();
-                println!(
+                say!(
                     "  free-run VAF on {}: {}",
                     v["validated_on"].as_str().unwrap_or(""),
                     parts.join(", ")
                 );
             }
         }
-        Some(Err(e)) => println!("identification failed: {e}"),
+        Some(Err(e)) => say!("identification failed: {e}"),
         None => {}
     }
     Ok(())

@@ -25,6 +25,14 @@ use crate::cli::Global;
 use crate::link::stream::{attitude_setpoint, percentile};
 use crate::link::{Address, Link, LinkConfig, Streamer, Tick};
 
+/// Print a line to stdout, ignoring a closed pipe (`mavid ... | head` must not panic).
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout(), $($arg)*);
+    }};
+}
+
 /// Flags of `mavid bench stream`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -287,7 +295,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
                 Some(json!({"rate_hz": r, "vehicle_p99_ratio": b.vehicle_p99_ms / m.vehicle_p99_ms.max(1e-6), "drift_ratio": b.drift_ms.abs() / m.drift_ms.abs().max(1e-6)}))
             })
             .collect();
-        println!(
+        say!(
             "{}",
             serde_json::to_string_pretty(
                 &json!({"seconds": args.seconds, "measurements": results, "baseline_over_mavid": ratios})
@@ -295,11 +303,11 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         );
         return Ok(());
     }
-    println!(
+    say!(
         "setpoint stream over loopback UDP, {} s per run (period errors |Δt − T| in ms)",
         args.seconds
     );
-    println!(
+    say!(
         "{:>8} {:>9} {:>7} {:>9} {:>9} {:>9} {:>9} {:>9} {:>10} {:>13}",
         "rate Hz",
         "streamer",
@@ -313,7 +321,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         "ATTITUDE lost"
     );
     for m in &results {
-        println!(
+        say!(
             "{:>8.0} {:>9} {:>7} {:>9.2} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>10.2} {:>7}/{:<6}",
             m.rate_hz,
             m.streamer,
@@ -337,7 +345,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
                 .iter()
                 .find(|x| x.rate_hz == *r && x.streamer == "baseline"),
         ) {
-            println!(
+            say!(
                 "{r:.0} Hz: baseline/mavid vehicle-side p99 {:.2}×, drift {:.2} ms vs {:.2} ms",
                 b.vehicle_p99_ms / m.vehicle_p99_ms.max(1e-6),
                 b.drift_ms,
