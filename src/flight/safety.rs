@@ -141,18 +141,24 @@ impl SafetyMonitor {
     pub fn check_attitude(&mut self, a: &AttitudeSample, at: Instant) -> Option<AbortReason> {
         self.last_attitude = Some(at);
         self.samples_checked += 1;
-        let tilt = a.roll.abs().max(a.pitch.abs());
+        // f64::max ignores NaN, so a NaN angle or rate is caught explicitly: it is unsafe.
+        let tilt = if a.roll.is_nan() || a.pitch.is_nan() {
+            f64::NAN
+        } else {
+            a.roll.abs().max(a.pitch.abs())
+        };
         if tilt.is_nan() || tilt > self.envelope.max_tilt {
             return Some(AbortReason::TiltExceeded {
                 angle_deg: tilt.to_degrees(),
                 limit_deg: self.envelope.max_tilt.to_degrees(),
             });
         }
-        let rate = a
-            .rollspeed
-            .abs()
-            .max(a.pitchspeed.abs())
-            .max(a.yawspeed.abs());
+        let rates = [a.rollspeed, a.pitchspeed, a.yawspeed];
+        let rate = if rates.iter().any(|r| r.is_nan()) {
+            f64::NAN
+        } else {
+            rates.iter().fold(0.0f64, |m, r| m.max(r.abs()))
+        };
         if rate.is_nan() || rate > self.envelope.max_rate {
             return Some(AbortReason::RateExceeded {
                 rate_deg_s: rate.to_degrees(),
@@ -229,6 +235,7 @@ mod tests {
             Some(AbortReason::RateExceeded { .. })
         ));
         assert!(m.check_attitude(&sample(f64::NAN, 0.0), t).is_some());
+        assert!(m.check_attitude(&sample(0.0, f64::NAN), t).is_some());
         assert_eq!(m.check_link(t + Duration::from_millis(50)), None);
         assert!(matches!(
             m.check_link(t + Duration::from_millis(150)),
