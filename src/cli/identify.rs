@@ -66,6 +66,9 @@ pub struct Args {
     /// Accept a rank-deficient regressor and take the minimum-norm solution (the paper's Φ†).
     #[arg(long)]
     pub min_norm: bool,
+    /// Realize all rules in one common state basis (joint SVD of the rules' Hankel matrices).
+    #[arg(long)]
+    pub common_basis: bool,
     /// Free-run blending: `shared-state` (eq. 5, default) or `parallel-states`.
     #[arg(long, default_value = "shared-state")]
     pub simulation: String,
@@ -172,10 +175,35 @@ fn load_for_identify(args: &Args) -> anyhow::Result<(Dataset, Vec<String>, Vec<S
 
 // ---- end of `mavid identify LOG` ----
 
-/// Load a dataset for identification or validation. The one place that reads data files, so
-/// that other formats (tlog, ULog, DataFlash) can be routed here later.
+/// Load a dataset for identification or validation: the one place that reads data files.
+/// `.csv` goes through the streaming CSV reader (uniform grid required); any other file (tlog,
+/// ULog, DataFlash) through [`crate::data::open`] with the named channels, resampled at its
+/// default 50 Hz.
+pub fn load_dataset_for(
+    path: &Path,
+    sample_time: Option<f64>,
+    inputs: &[String],
+    outputs: &[String],
+) -> anyhow::Result<Dataset> {
+    let is_csv = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("csv"));
+    if is_csv || (inputs.is_empty() && outputs.is_empty()) {
+        return Ok(crate::data::csv::read_csv(path, sample_time)?);
+    }
+    let opts = crate::data::open::OpenOptions {
+        inputs: inputs.to_vec(),
+        outputs: outputs.to_vec(),
+        csv_sample_time: sample_time,
+        ..Default::default()
+    };
+    Ok(crate::data::open::open(path, &opts)?.dataset)
+}
+
+/// [`load_dataset_for`] of a CSV (no channel selection).
 pub fn load_dataset(path: &Path, sample_time: Option<f64>) -> anyhow::Result<Dataset> {
-    Ok(crate::data::csv::read_csv(path, sample_time)?)
+    load_dataset_for(path, sample_time, &[], &[])
 }
 
 /// Parse `--antecedent`.
@@ -255,6 +283,7 @@ pub fn settings_from(a: &Args) -> anyhow::Result<IdentifySettings> {
         } else {
             LeastSquares::Strict
         },
+        common_basis: a.common_basis,
     };
     s.validate()?;
     Ok(s)
@@ -319,7 +348,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         (None, Some(p)) => (
             data,
             Some(
-                load_dataset(p, args.sample_time)
+                load_dataset_for(p, args.sample_time, &input_names, &output_names)
                     .with_context(|| format!("loading {}", p.display()))?,
             ),
         ),
