@@ -1,10 +1,9 @@
 //! Loopback flights against the bundled simulator (`mavid_sim::endpoint`, in-process, real UDP
-//! on 127.0.0.1), sped up: the end-to-end identification check and the fault cases.
+//! on 127.0.0.1), sped up: the fault cases (the end-to-end identification is `fly_e2e.rs`).
 
 use std::path::PathBuf;
 use std::time::Duration;
 
-use mavid::flight::identify::{fly_settings, identify_and_validate};
 use mavid::flight::{fly, AbortReason, FlightOptions, FlightResult, Outcome};
 use mavid::link::{Address, Link, LinkConfig};
 use mavid_excitation::Plan;
@@ -75,61 +74,6 @@ async fn fly_sim(
     link.close();
     let stats = sim.shutdown().await.unwrap();
     (r, stats)
-}
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn identified_on_a_multisine_flight_validated_on_a_prbs_flight() {
-    let (train, _) = fly_sim(
-        plan("attitude-multisine", None, None),
-        "train",
-        1,
-        LinkFaults::default(),
-        FaultSchedule::default(),
-    )
-    .await;
-    let (val, _) = fly_sim(
-        plan("attitude-prbs", Some(8), None),
-        "validate",
-        2,
-        LinkFaults::default(),
-        FaultSchedule::default(),
-    )
-    .await;
-    assert_eq!(
-        train.outcome,
-        Outcome::Completed,
-        "{:?}",
-        train.abort_reason
-    );
-    assert_eq!(val.outcome, Outcome::Completed, "{:?}", val.abort_reason);
-    assert_eq!(train.link.packets_lost, 0);
-    let measured = train.run_json["clock"]["measured_scale"].as_f64().unwrap();
-    assert!(
-        (measured - SPEED).abs() < 0.5,
-        "simulator ran at {measured}×"
-    );
-    let vr = train.run_json["stream"]["vehicle_rate_hz"]
-        .as_f64()
-        .unwrap();
-    assert!(
-        (vr - 50.0).abs() < 2.5,
-        "setpoints at {vr} Hz of vehicle time"
-    );
-    let (model, vaf) = identify_and_validate(
-        train.dataset.as_ref().unwrap(),
-        val.dataset.as_ref().unwrap(),
-        &fly_settings(1),
-    )
-    .unwrap();
-    println!(
-        "held-out free-run VAF (roll, pitch, yaw) = {:?} %, one-step {:?} %",
-        vaf.free_run_vaf_pct, vaf.one_step_vaf_pct
-    );
-    assert!(model.contains("schema_version"));
-    let f = &vaf.free_run_vaf_pct;
-    assert_eq!(f.len(), 3, "free run diverged");
-    assert!(f[0] >= 90.0 && f[1] >= 90.0, "roll/pitch VAF {f:?}");
-    assert!(f[2] >= 95.0, "yaw VAF {f:?}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

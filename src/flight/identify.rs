@@ -40,7 +40,8 @@ pub enum AdapterError {
 
 /// The settings `mavid fly --identify` uses for attitude data at the setpoint rate (50 Hz):
 /// a single rule (linear structure), s = 10 observer Markov parameters, α = β = 20, order 6
-/// (two states per axis). Chosen on bundled-simulator flights: with ±8° excitation the
+/// (two states per axis), minimum-norm least squares (the OKID regressor of 50 Hz attitude
+/// data is sometimes just below the strict conditioning limit). Chosen on bundled-simulator flights: with ±8° excitation the
 /// attitude loop is close to linear, and more rules (joint or per-variable antecedents on the
 /// outputs) scored worse on a held-out flight. `mavid identify` offers the full choice.
 pub fn fly_settings(seed: u64) -> IdentifySettings {
@@ -50,6 +51,7 @@ pub fn fly_settings(seed: u64) -> IdentifySettings {
         alpha: 20,
         beta: 20,
         order: Some(6),
+        least_squares: ident::okid::LeastSquares::MinimumNorm,
         ..IdentifySettings::default()
     };
     s.antecedent.structure = AntecedentStructure::Linear;
