@@ -546,6 +546,9 @@ fn report(
                     parts.join(", ")
                 );
             }
+            if let Some(r) = v["report_file"].as_str() {
+                say!("report: {r}");
+            }
         }
         Some(Err(e)) => say!("identification failed: {e}"),
         None => {}

@@ -107,10 +107,12 @@ pub fn identify_runs(runs: &[FlightResult]) -> Result<serde_json::Value, String>
     let (model_json, vaf) = identify_and_validate(&train, &validation, &fly_settings(seed))
         .map_err(|e| e.to_string())?;
     let path = first.run_dir.join("model.json");
-    std::fs::write(&path, model_json)
+    std::fs::write(&path, &model_json)
         .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    let report = write_flight_report(first, &model_json, &train, &validation)?;
     Ok(json!({
         "model_file": path.display().to_string(),
+        "report_file": report.display().to_string(),
         "validated_on": on,
         "outputs": OUTPUTS,
         "free_run_vaf_pct": vaf.free_run_vaf_pct,
@@ -118,6 +120,49 @@ pub fn identify_runs(runs: &[FlightResult]) -> Result<serde_json::Value, String>
         "validation_samples": vaf.validation_samples,
         "settings": vaf.settings,
     }))
+}
+
+/// Write `report.html` into the first run's folder: the model, the training flight and the
+/// validation data (both referred to their trim, as the model sees them) and the run summary.
+fn write_flight_report(
+    first: &FlightResult,
+    model_json: &str,
+    train: &crate::data::Dataset,
+    validation: &crate::data::Dataset,
+) -> Result<std::path::PathBuf, String> {
+    use crate::flight::identify::deviations_from_trim;
+    use crate::report::{
+        utc_timestamp_now, write_model_report, DatasetRole, ReportContext, ReportDataset,
+        ReportOptions,
+    };
+    let model = crate::ident::FuzzyModel::from_json(model_json).map_err(|e| e.to_string())?;
+    let (train, validation) = (deviations_from_trim(train), deviations_from_trim(validation));
+    let datasets = [
+        ReportDataset {
+            name: "training flight",
+            role: DatasetRole::Training,
+            data: &train,
+        },
+        ReportDataset {
+            name: "validation",
+            role: DatasetRole::HeldOut,
+            data: &validation,
+        },
+    ];
+    let html = first.run_dir.join("report.html");
+    let ctx = ReportContext {
+        model_path: Some(first.run_dir.join("model.json").display().to_string()),
+        generated_at: Some(utc_timestamp_now()),
+        run_summary: Some(first.run_json.clone()),
+        ..Default::default()
+    };
+    let options = ReportOptions {
+        html_path: html.clone(),
+        svg_dir: None,
+    };
+    write_model_report(&model, &datasets, &ctx, &options)
+        .map_err(|e| format!("cannot write {}: {e}", html.display()))?;
+    Ok(html)
 }
 
 fn split_rows(d: &crate::data::Dataset, k: usize) -> (crate::data::Dataset, crate::data::Dataset) {
