@@ -136,7 +136,10 @@ fn write_flight_report(
         ReportOptions,
     };
     let model = crate::ident::FuzzyModel::from_json(model_json).map_err(|e| e.to_string())?;
-    let (train, validation) = (deviations_from_trim(train), deviations_from_trim(validation));
+    let (train, validation) = (
+        deviations_from_trim(train),
+        deviations_from_trim(validation),
+    );
     let datasets = [
         ReportDataset {
             name: "training flight",
