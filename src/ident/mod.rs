@@ -352,6 +352,8 @@ pub fn identify(
     let gamma = model.activations(&io)?;
     let ok =
         okid::observer_markov_parameters(&io.u, &io.y, &gamma, settings.s, settings.least_squares)?;
+    // R × N activations: not needed any more; free them before the evaluation's buffers.
+    drop(gamma);
 
     // Markov parameters, Hankel singular values, order, ERA.
     let count = settings.alpha + settings.beta;
@@ -458,9 +460,11 @@ pub fn evaluate(model: &FuzzyModel, io: &IoData) -> Result<Validation> {
             got: n,
         });
     }
-    let one = model.predict_one_step(io)?;
+    // The two predictions are independent: compute them on both cores.
+    let (one, simulated) = rayon::join(|| model.predict_one_step(io), || model.simulate(&io.u));
+    let one = one?;
     let one_step = metrics_of(model, &io.y, &one, s)?;
-    let (free_run, free_pred, free_err) = match model.simulate(&io.u) {
+    let (free_run, free_pred, free_err) = match simulated {
         Ok(p) => match metrics_of(model, &io.y, &p, s) {
             Ok(mt) => (mt, Some(p), None),
             Err(e) => (Vec::new(), Some(p), Some(e.to_string())),

@@ -313,7 +313,12 @@ impl FuzzyModel {
     pub fn predict_one_step(&self, io: &IoData) -> Result<DMatrix<f64>> {
         self.check_io(io)?;
         let (n, r, m, s) = (io.u.nrows(), self.r(), self.m(), self.s());
-        let gamma = self.activations(io)?;
+        // Activations are computed chunk by chunk beside the regressors (as in
+        // [`Self::activations`]), so no R × N matrix is held.
+        let src = self.variable_sources()?;
+        let mut ev = self.antecedent.evaluator();
+        let mut z = vec![0.0; src.len()];
+        let mut g = vec![0.0; self.antecedent.rules];
         let l = super::okid::regressor_len(r, m, s);
         let rules = self.rules.len();
         // All rules' θ stacked: (R·m) × L, so a chunk of regressors is one matrix product.
@@ -326,11 +331,16 @@ impl FuzzyModel {
         let mut out = DMatrix::from_element(n, m, f64::NAN);
         const CH: usize = 512;
         let mut phi = DMatrix::zeros(l, CH);
+        let mut gamma = DMatrix::zeros(self.antecedent.rules, CH);
         let mut k0 = s;
         while k0 < n {
             let kc = CH.min(n - k0);
             for t in 0..kc {
                 let k = k0 + t;
+                let (uk, yk) = (io.u.row(k).transpose(), io.y.row(k).transpose());
+                fill_z(&src, &uk, &yk, &mut z);
+                ev.activations(&z, &mut g);
+                gamma.column_mut(t).copy_from_slice(&g);
                 let mut col = phi.column_mut(t);
                 for i in 0..r {
                     col[i] = io.u[(k, i)];
@@ -350,7 +360,7 @@ impl FuzzyModel {
                 for o in 0..m {
                     let mut v = 0.0;
                     for i in 0..rules {
-                        v += gamma[(i, k0 + t)] * local[(i * m + o, t)];
+                        v += gamma[(i, t)] * local[(i * m + o, t)];
                     }
                     out[(k0 + t, o)] = v;
                 }
