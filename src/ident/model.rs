@@ -2,6 +2,7 @@
 //! rule, and its evaluation by one-step prediction (eq. 19) and free-run simulation (eq. 5).
 
 use nalgebra::{Complex, DMatrix, DVector};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::antecedent::Antecedent;
@@ -294,16 +295,24 @@ impl FuzzyModel {
     pub fn activations(&self, io: &IoData) -> Result<DMatrix<f64>> {
         let src = self.variable_sources()?;
         let n = io.u.nrows();
-        let mut ev = self.antecedent.evaluator();
-        let mut z = vec![0.0; src.len()];
-        let mut g = vec![0.0; self.antecedent.rules];
-        let mut out = DMatrix::zeros(self.antecedent.rules, n);
-        for k in 0..n {
-            let (uk, yk) = (io.u.row(k).transpose(), io.y.row(k).transpose());
-            fill_z(&src, &uk, &yk, &mut z);
-            ev.activations(&z, &mut g);
-            out.column_mut(k).copy_from_slice(&g);
-        }
+        let rules = self.antecedent.rules;
+        let mut out = DMatrix::zeros(rules, n);
+        // Samples are independent: fixed blocks of columns on all cores (same values for any
+        // thread count).
+        const BLOCK: usize = 4096;
+        out.as_mut_slice()
+            .par_chunks_mut(rules * BLOCK)
+            .enumerate()
+            .for_each(|(b, blk)| {
+                let mut ev = self.antecedent.evaluator();
+                let mut z = vec![0.0; src.len()];
+                for (t, g) in blk.chunks_exact_mut(rules).enumerate() {
+                    let k = b * BLOCK + t;
+                    let (uk, yk) = (io.u.row(k).transpose(), io.y.row(k).transpose());
+                    fill_z(&src, &uk, &yk, &mut z);
+                    ev.activations(&z, g);
+                }
+            });
         Ok(out)
     }
 
