@@ -297,6 +297,31 @@ mod tests {
     }
 
     #[test]
+    fn large_files_with_blank_and_crlf_lines_keep_line_numbers() {
+        // 200,000 rows with a blank line and CRLF endings.
+        let rows = 200_000;
+        let mut text = String::from("t,u1,y1\n");
+        for k in 0..rows {
+            text.push_str(&format!("{},{},{}\r\n", k as f64 * 0.01, k, 2 * k));
+            if k == 1000 {
+                text.push('\n');
+            }
+        }
+        let d = read_csv_from(text.as_bytes(), "x", None).unwrap();
+        assert_eq!(d.len(), rows);
+        for k in [0, 1000, 1001, rows / 2, rows - 1] {
+            assert_eq!(d.values[(k, 0)], k as f64);
+            assert_eq!(d.values[(k, 1)], 2.0 * k as f64);
+        }
+        // A bad field near the end: line = header + data lines before it + the blank line + 1.
+        let bad = text.replacen(&format!(",{},", rows - 10), ",oops,", 1);
+        match read_csv_from(bad.as_bytes(), "x", None) {
+            Err(CsvError::NotANumber { line, .. }) => assert_eq!(line, 1 + (rows - 10) + 1 + 1),
+            other => panic!("expected NotANumber, got {other:?}"),
+        }
+    }
+
+    #[test]
     fn errors_are_specific() {
         assert!(matches!(
             read_csv_from("a,b\n1,2\n3\n".as_bytes(), "x", Some(1.0)),
