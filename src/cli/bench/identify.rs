@@ -159,7 +159,14 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
             .arg(&data)
             .args(SETTINGS)
             // The baseline clusters the raw outputs: same algorithm, so no z-scoring here.
-            .args(["--order", "6", "--no-normalise", "--json", "-o"])
+            .args([
+                "--order",
+                "6",
+                "--no-normalise",
+                "--no-report",
+                "--json",
+                "-o",
+            ])
             .arg(&model)
             .output()
             .context("running mavid identify")?;
