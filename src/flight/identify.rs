@@ -38,9 +38,10 @@ pub enum AdapterError {
     Json(String),
 }
 
-/// The settings `mavid fly --identify` uses for attitude data at the setpoint rate (50 Hz):
-/// a single rule (linear structure), s = 10 observer Markov parameters, α = β = 20, order 6
-/// (two states per axis), minimum-norm least squares (the OKID regressor of 50 Hz attitude
+/// The base settings `mavid fly --identify` uses for attitude data at the setpoint rate (50 Hz):
+/// a single rule (linear structure), minimum-norm least squares; s, α = β and the order given
+/// here (10, 20, 6) are replaced by the structure [`identify_and_validate`] chooses on the
+/// training flight (the OKID regressor of 50 Hz attitude
 /// data is sometimes just below the strict conditioning limit). Chosen on bundled-simulator flights: with ±8° excitation the
 /// attitude loop is close to linear, and more rules (joint or per-variable antecedents on the
 /// outputs) scored worse on a held-out flight. `mavid identify` offers the full choice.
@@ -95,7 +96,20 @@ pub fn identify_and_validate(
     validation: &Dataset,
     settings: &IdentifySettings,
 ) -> Result<(String, VafReport), AdapterError> {
-    let model = ident::identify(&deviations_from_trim(train), &INPUTS, &OUTPUTS, settings)?;
+    // The structure (s, α = β, n) is chosen by free-run error on the last 25 % of the training
+    // flight (ident::auto, time-ordered): a fixed structure sometimes gave a model whose free run
+    // diverged on a separate flight (the 50 Hz attitude regressor is close to collinear).
+    let auto = ident::auto::AutoSettings {
+        rules: vec![1],
+        s: vec![2, 4, 6, 10],
+        hankel: vec![10, 20],
+        orders: (2..=8).collect(),
+        simulation: vec![ident::SimulationMode::SharedState],
+        holdout: 0.25,
+        base: settings.clone(),
+    };
+    let (model, _trials) =
+        ident::auto::auto_identify(&deviations_from_trim(train), &INPUTS, &OUTPUTS, &auto)?;
     let v = ident::validate(&model, &deviations_from_trim(validation))?;
     let json = model.to_json()?;
     Ok((
