@@ -69,6 +69,14 @@ pub struct Args {
     /// Realize all rules in one common state basis (joint SVD of the rules' Hankel matrices).
     #[arg(long)]
     pub common_basis: bool,
+    /// After ERA, refine every consequent matrix and the initial state by Levenberg-Marquardt
+    /// on the free-run (simulation) error of the training data (shared-state simulation).
+    #[arg(long)]
+    pub refine: bool,
+    /// With --refine and several rules: start every rule from the refined linear model instead
+    /// of the rules' own ERA models.
+    #[arg(long)]
+    pub refine_from_linear: bool,
     /// Free-run blending: `shared-state` (eq. 5, default) or `parallel-states`.
     #[arg(long, default_value = "shared-state")]
     pub simulation: String,
@@ -291,6 +299,14 @@ pub fn settings_from(a: &Args) -> anyhow::Result<IdentifySettings> {
             LeastSquares::Strict
         },
         common_basis: a.common_basis,
+        refine: a.refine.then(|| ident::refine::RefineSettings {
+            start: if a.refine_from_linear {
+                ident::refine::RefineStart::Linear
+            } else {
+                ident::refine::RefineStart::Rules
+            },
+            ..Default::default()
+        }),
     };
     s.validate()?;
     Ok(s)
@@ -467,12 +483,8 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         println!("  --auto tried {} structures (free-run error % on the last 25 % of the training data), best first:", t.len());
         for tr in t.iter().take(10) {
             println!(
-                "    rules {} s {:>2} alpha=beta {:>2} n {:>2} {:<15} {}",
-                tr.rules,
-                tr.s,
-                tr.hankel,
-                tr.order,
-                format!("{:?}", tr.simulation),
+                "    {:<72} {}",
+                tr.describe(),
                 tr.holdout_error_pct.map_or_else(
                     || format!("failed: {}", tr.error.clone().unwrap_or_default()),
                     |e| format!("{e:.2}")

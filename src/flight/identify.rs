@@ -107,6 +107,7 @@ pub fn identify_and_validate(
         simulation: vec![ident::SimulationMode::SharedState],
         holdout: 0.25,
         base: settings.clone(),
+        ..Default::default()
     };
     let (model, _trials) =
         ident::auto::auto_identify(&deviations_from_trim(train), &INPUTS, &OUTPUTS, &auto)?;

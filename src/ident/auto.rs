@@ -11,9 +11,10 @@
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use super::refine::{RefineSettings, RefineStart};
 use super::{
-    error::Result, metrics, AntecedentStructure, FuzzyModel, IdentError, IdentifySettings, IoData,
-    SimulationMode,
+    error::Result, metrics, AntecedentSpec, AntecedentStructure, FuzzyModel, IdentError,
+    IdentifySettings, IoData, SimulationMode,
 };
 use crate::data::Dataset;
 
@@ -30,10 +31,27 @@ pub struct AutoSettings {
     pub orders: Vec<usize>,
     /// Free-run blendings.
     pub simulation: Vec<SimulationMode>,
+    /// Antecedent variable sets and structures tried for rule counts ≥ 2 (empty: the base
+    /// settings' antecedent only).
+    #[serde(default)]
+    pub antecedents: Vec<AntecedentSpec>,
     /// Fraction of the training samples (at its end) held out for scoring.
     pub holdout: f64,
     /// Everything else (fuzziness, antecedent, seed, ...).
     pub base: IdentifySettings,
+    /// Output-error refinement ([`super::refine`]) tried on the most promising structures
+    /// (`None`: never).
+    pub refine: Option<RefineSettings>,
+    /// Fuzzy structures refined from the linear model: for every rule count ≥ 2 and antecedent,
+    /// this many of the best refined linear structures are tried as starting points.
+    pub refine_fuzzy_top: usize,
+    /// Ridges toward the linear start tried for every fuzzy refinement
+    /// ([`RefineSettings::ridge`]).
+    #[serde(default)]
+    pub refine_ridges: Vec<f64>,
+    /// Largest fuzzy refinement tried, in multiply-adds per Levenberg–Marquardt iteration
+    /// (parameters² × samples × outputs); larger ones are listed as skipped.
+    pub refine_budget: f64,
 }
 
 impl Default for AutoSettings {
@@ -42,10 +60,15 @@ impl Default for AutoSettings {
             rules: vec![1, 2, 3],
             s: vec![2, 5, 10, 15],
             hankel: vec![15],
-            orders: (1..=8).collect(),
+            orders: (1..=10).collect(),
             simulation: vec![SimulationMode::SharedState, SimulationMode::ParallelStates],
+            antecedents: Vec::new(),
             holdout: 0.25,
             base: IdentifySettings::default(),
+            refine: Some(RefineSettings::default()),
+            refine_fuzzy_top: 2,
+            refine_ridges: vec![0.0, 0.01],
+            refine_budget: 2.5e8,
         }
     }
 }
@@ -63,18 +86,63 @@ pub struct Trial {
     pub order: usize,
     /// Blending.
     pub simulation: SimulationMode,
+    /// Index into [`AutoSettings::antecedents`] (0 when that list is empty; unused with one rule).
+    #[serde(default)]
+    pub antecedent: usize,
+    /// Output-error refinement after ERA, and where it started (`None`: the OKID/ERA model).
+    #[serde(default)]
+    pub refined: Option<RefineStart>,
+    /// Ridge of the refinement toward its start (0: none).
+    #[serde(default)]
+    pub ridge: f64,
     /// Mean DaISy relative error of the free run on the hold-out, percent (None: failed).
     pub holdout_error_pct: Option<f64>,
-    /// Why it failed, if it did.
+    /// Why it failed or was skipped, if it was.
     pub error: Option<String>,
 }
 
+impl Trial {
+    /// One line: "2 rule(s), s 5, alpha=beta 15, n 4, shared-state, antecedent 1, refined from linear".
+    pub fn describe(&self) -> String {
+        format!(
+            "{} rule(s), s {}, alpha=beta {}, n {}, {}{}{}{}",
+            self.rules,
+            self.s,
+            self.hankel,
+            self.order,
+            match self.simulation {
+                SimulationMode::SharedState => "shared-state",
+                SimulationMode::ParallelStates => "parallel-states",
+            },
+            if self.rules > 1 {
+                format!(", antecedent {}", self.antecedent)
+            } else {
+                String::new()
+            },
+            match self.refined {
+                None => "",
+                Some(RefineStart::Rules) => ", refined",
+                Some(RefineStart::Linear) if self.rules > 1 => ", refined from linear",
+                Some(RefineStart::Linear) => ", refined",
+            },
+            if self.ridge > 0.0 {
+                format!(", ridge {}", self.ridge)
+            } else {
+                String::new()
+            }
+        )
+    }
+}
+
 /// Settings of one candidate.
-pub fn candidate_settings(base: &IdentifySettings, t: &Trial) -> IdentifySettings {
-    let mut s = base.clone();
+pub fn candidate_settings(auto: &AutoSettings, t: &Trial) -> IdentifySettings {
+    let mut s = auto.base.clone();
     if t.rules == 1 {
         s.antecedent.structure = AntecedentStructure::Linear;
     } else {
+        if let Some(a) = auto.antecedents.get(t.antecedent) {
+            s.antecedent = a.clone();
+        }
         if s.antecedent.structure == AntecedentStructure::Linear {
             s.antecedent.structure = AntecedentStructure::Joint;
         }
@@ -85,13 +153,22 @@ pub fn candidate_settings(base: &IdentifySettings, t: &Trial) -> IdentifySetting
     s.beta = t.hankel;
     s.order = Some(t.order);
     s.simulation = t.simulation;
+    s.refine = match (t.refined, &auto.refine) {
+        (Some(start), Some(r)) => Some(RefineSettings {
+            start,
+            ridge: t.ridge,
+            ..r.clone()
+        }),
+        _ => None,
+    };
     s
 }
 
 /// Free-run error (mean DaISy relative error, percent) of `model` simulated over all of `io`
-/// from the inputs alone and compared on rows `from..`.
+/// from the inputs alone — from the model's estimated initial state of the training data,
+/// which must start where `io` starts — and compared on rows `from..`.
 pub fn free_run_error_from(model: &FuzzyModel, io: &IoData, from: usize) -> Result<f64> {
-    let sim = model.simulate(&io.u)?;
+    let sim = model.simulate_from_training_start(&io.u)?;
     let mut ms = Vec::new();
     for j in 0..io.y.ncols() {
         let a: Vec<f64> = io.y.column(j).iter().skip(from).copied().collect();
@@ -101,9 +178,15 @@ pub fn free_run_error_from(model: &FuzzyModel, io: &IoData, from: usize) -> Resu
     Ok(metrics::daisy_error_pct(&ms))
 }
 
-/// Try every candidate of the grid, identified on the first (1 − holdout) of `data` and scored
-/// on the rest; then re-identify the best on all of `data`. Returns the model and every trial
-/// (sorted best first; failed ones last).
+/// The structure search, in three stages, each scored on the hold-out (identified on the first
+/// 1 − holdout of `data`):
+/// 1. every grid point as OKID/ERA gives it (rules × antecedents × s × α=β × n × blending);
+/// 2. for every order n, the best linear (s, α=β) of stage 1, refined (output error);
+/// 3. for every rule count ≥ 2 and antecedent, fuzzy models refined from the best
+///    `refine_fuzzy_top` refined linear structures (within `refine_budget`).
+///
+/// The best trial is re-identified on all of `data`. Returns the model and every trial (best
+/// first; failed and skipped ones last).
 pub fn auto_identify(
     data: &Dataset,
     inputs: &[&str],
@@ -112,24 +195,30 @@ pub fn auto_identify(
 ) -> Result<(FuzzyModel, Vec<Trial>)> {
     let (fit_part, _) = super::split_dataset(data, 1.0 - auto.holdout)?;
     let from = fit_part.len();
+    let antecedents = auto.antecedents.len().max(1);
     let mut grid = Vec::new();
     for &rules in &auto.rules {
-        for &s in &auto.s {
-            for &hankel in &auto.hankel {
-                for &order in &auto.orders {
-                    for &simulation in &auto.simulation {
-                        if rules == 1 && simulation == SimulationMode::ParallelStates {
-                            continue; // identical to shared state with one rule
+        for antecedent in 0..if rules == 1 { 1 } else { antecedents } {
+            for &s in &auto.s {
+                for &hankel in &auto.hankel {
+                    for &order in &auto.orders {
+                        for &simulation in &auto.simulation {
+                            if rules == 1 && simulation == SimulationMode::ParallelStates {
+                                continue; // identical to shared state with one rule
+                            }
+                            grid.push(Trial {
+                                rules,
+                                s,
+                                hankel,
+                                order,
+                                simulation,
+                                antecedent,
+                                refined: None,
+                                ridge: 0.0,
+                                holdout_error_pct: None,
+                                error: None,
+                            });
                         }
-                        grid.push(Trial {
-                            rules,
-                            s,
-                            hankel,
-                            order,
-                            simulation,
-                            holdout_error_pct: None,
-                            error: None,
-                        });
                     }
                 }
             }
@@ -140,33 +229,87 @@ pub fn auto_identify(
             "the --auto grid is empty".into(),
         ));
     }
-    let full_io = {
-        let names_u: Vec<&str> = inputs.to_vec();
-        IoData {
-            u: super::select_columns(data, &names_u, "inputs")?,
-            y: super::select_columns(data, outputs, "outputs")?,
-        }
+    let full_io = IoData {
+        u: super::select_columns(data, inputs, "inputs")?,
+        y: super::select_columns(data, outputs, "outputs")?,
     };
-    let mut trials: Vec<Trial> = grid
-        .into_par_iter()
-        .map(|mut t| {
-            let s = candidate_settings(&auto.base, &t);
-            match super::identify(&fit_part, inputs, outputs, &s)
-                .and_then(|m| free_run_error_from(&m, &full_io, from))
-            {
-                Ok(e) if e.is_finite() => t.holdout_error_pct = Some(e),
-                Ok(e) => t.error = Some(format!("non-finite error {e}")),
-                Err(e) => t.error = Some(e.to_string()),
+    let score = |mut t: Trial| {
+        let s = candidate_settings(auto, &t);
+        match super::identify(&fit_part, inputs, outputs, &s)
+            .and_then(|m| free_run_error_from(&m, &full_io, from))
+        {
+            Ok(e) if e.is_finite() => t.holdout_error_pct = Some(e),
+            Ok(e) => t.error = Some(format!("non-finite error {e}")),
+            Err(e) => t.error = Some(e.to_string()),
+        }
+        t
+    };
+    let mut trials: Vec<Trial> = grid.into_par_iter().map(score).collect();
+    sort_trials(&mut trials);
+    if auto.refine.is_some() {
+        // Stage 2: the best linear (s, α=β) per order, refined.
+        let mut picks: Vec<Trial> = Vec::new();
+        for t in trials
+            .iter()
+            .filter(|t| t.rules == 1 && t.holdout_error_pct.is_some())
+        {
+            if !picks.iter().any(|p| p.order == t.order) {
+                picks.push(Trial {
+                    refined: Some(RefineStart::Linear),
+                    holdout_error_pct: None,
+                    error: None,
+                    ..t.clone()
+                });
             }
-            t
-        })
-        .collect();
-    trials.sort_by(|a, b| match (a.holdout_error_pct, b.holdout_error_pct) {
-        (Some(x), Some(y)) => x.total_cmp(&y),
-        (Some(_), None) => std::cmp::Ordering::Less,
-        (None, Some(_)) => std::cmp::Ordering::Greater,
-        (None, None) => std::cmp::Ordering::Equal,
-    });
+        }
+        let mut linear: Vec<Trial> = picks.into_par_iter().map(score).collect();
+        sort_trials(&mut linear);
+        // Stage 3: fuzzy models started from the best refined linear ones.
+        let samples = (fit_part.len() * outputs.len()) as f64;
+        let (r, m) = (inputs.len(), outputs.len());
+        let mut fuzzy = Vec::new();
+        for &rules in auto.rules.iter().filter(|&&c| c > 1) {
+            for antecedent in 0..antecedents {
+                for base in linear
+                    .iter()
+                    .filter(|t| t.holdout_error_pct.is_some())
+                    .take(auto.refine_fuzzy_top)
+                {
+                    let n = base.order;
+                    let p = (rules * (n * n + n * r + m * n + m * r) + n) as f64;
+                    let ridges: &[f64] = if auto.refine_ridges.is_empty() {
+                        &[0.0]
+                    } else {
+                        &auto.refine_ridges
+                    };
+                    for &ridge in ridges {
+                        let mut t = Trial {
+                            rules,
+                            antecedent,
+                            simulation: SimulationMode::SharedState,
+                            ridge,
+                            holdout_error_pct: None,
+                            error: None,
+                            ..base.clone()
+                        };
+                        if p * p * samples > auto.refine_budget {
+                            t.error = Some(format!(
+                                "skipped: refinement of {p} parameters over {samples} residuals exceeds the --auto budget"
+                            ));
+                        }
+                        fuzzy.push(t);
+                    }
+                }
+            }
+        }
+        let fuzzy: Vec<Trial> = fuzzy
+            .into_par_iter()
+            .map(|t| if t.error.is_some() { t } else { score(t) })
+            .collect();
+        trials.extend(linear);
+        trials.extend(fuzzy);
+        sort_trials(&mut trials);
+    }
     let best = trials
         .iter()
         .find(|t| t.holdout_error_pct.is_some())
@@ -180,11 +323,48 @@ pub fn auto_identify(
             ))
         })?
         .clone();
-    let model = super::identify(
-        data,
-        inputs,
-        outputs,
-        &candidate_settings(&auto.base, &best),
-    )?;
+    let model = finalise(data, inputs, outputs, auto, &best)?;
     Ok((model, trials))
+}
+
+/// Identify `trial`'s structure on all of `data` — the final step of [`auto_identify`]. A
+/// refined trial is warm-started: the model that won on the hold-out (its antecedent, OKID/ERA
+/// and refined matrices from the first 1 − holdout of `data`) is refined further on all of the
+/// data, so the result stays in the basin that was validated instead of a new local minimum.
+/// Both parts start at the same sample, so its initial state carries over.
+pub fn finalise(
+    data: &Dataset,
+    inputs: &[&str],
+    outputs: &[&str],
+    auto: &AutoSettings,
+    trial: &Trial,
+) -> Result<FuzzyModel> {
+    let settings = candidate_settings(auto, trial);
+    let Some(rs) = &settings.refine else {
+        return super::identify(data, inputs, outputs, &settings);
+    };
+    let (fit_part, _) = super::split_dataset(data, 1.0 - auto.holdout)?;
+    let full_io = IoData {
+        u: super::select_columns(data, inputs, "inputs")?,
+        y: super::select_columns(data, outputs, "outputs")?,
+    };
+    let m = super::identify(&fit_part, inputs, outputs, &settings)?;
+    let first = m.training.refinement.clone();
+    let (mut refined, summary) = super::refine::refine(&m, &full_io, rs)?;
+    refined.training.refinement = Some(super::refine::RefineSummary {
+        iterations: summary.iterations + first.map_or(0, |f| f.iterations),
+        ..summary
+    });
+    super::summarise_training(&mut refined, &full_io)?;
+    Ok(refined)
+}
+
+/// Best first; failed trials last.
+fn sort_trials(trials: &mut [Trial]) {
+    trials.sort_by(|a, b| match (a.holdout_error_pct, b.holdout_error_pct) {
+        (Some(x), Some(y)) => x.total_cmp(&y),
+        (Some(_), None) => std::cmp::Ordering::Less,
+        (None, Some(_)) => std::cmp::Ordering::Greater,
+        (None, None) => std::cmp::Ordering::Equal,
+    });
 }

@@ -27,6 +27,7 @@ pub mod markov;
 pub mod metrics;
 pub mod model;
 pub mod okid;
+pub mod refine;
 pub mod serde_rowmajor;
 
 use nalgebra::DMatrix;
@@ -101,6 +102,10 @@ pub struct IdentifySettings {
     /// ERA per rule (eq. 27–40).
     #[serde(default)]
     pub common_basis: bool,
+    /// Output-error refinement of the consequents and the initial state after ERA
+    /// ([`refine::refine`]; shared-state simulation); `None` is the paper's method.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub refine: Option<refine::RefineSettings>,
 }
 
 impl Default for IdentifySettings {
@@ -119,6 +124,7 @@ impl Default for IdentifySettings {
             simulation: SimulationMode::default(),
             least_squares: okid::LeastSquares::Strict,
             common_basis: false,
+            refine: None,
         }
     }
 }
@@ -341,7 +347,9 @@ pub fn identify(
             fcm_iterations: Vec::new(),
             one_step: Vec::new(),
             free_run: Vec::new(),
+            refinement: None,
         },
+        initial_state: Vec::new(),
     };
     model.training.fcm_iterations = model
         .antecedent
@@ -403,10 +411,38 @@ pub fn identify(
     model.training.rcond = ok.rcond;
     model.training.refined = ok.refined;
     model.training.residual_rms = ok.residual_rms;
-    let v = evaluate(&model, &io)?;
+    if let Some(rs) = &settings.refine {
+        if rules > 1 && rs.start == refine::RefineStart::Linear {
+            let mut lin = settings.clone();
+            lin.antecedent.structure = AntecedentStructure::Linear;
+            lin.order = Some(order);
+            let linear = identify(data, inputs, outputs, &lin)?;
+            for rule in &mut model.rules {
+                rule.state_space = linear.rules[0].state_space.clone();
+            }
+            model.initial_state = linear.initial_state.clone();
+        }
+        let (refined, summary) = refine::refine(&model, &io, rs)?;
+        model = refined;
+        model.training.refinement = Some(summary);
+    }
+    summarise_training(&mut model, &io)?;
+    Ok(model)
+}
+
+/// Fill the training summary's one-step and free-run metrics of `model` on its training data
+/// (the free run from the estimated initial state, when there is one).
+pub(crate) fn summarise_training(model: &mut FuzzyModel, io: &IoData) -> Result<()> {
+    let v = evaluate(model, io)?;
     model.training.one_step = v.one_step;
     model.training.free_run = v.free_run;
-    Ok(model)
+    model.training.samples = io.u.nrows();
+    if !model.initial_state.is_empty() {
+        // The training data starts in the estimated state, not at rest.
+        let sim = model.simulate_from_training_start(&io.u)?;
+        model.training.free_run = metrics_of(model, &io.y, &sim, model.s())?;
+    }
+    Ok(())
 }
 
 fn channels(data: &Dataset, names: &[&str]) -> Vec<crate::data::Channel> {

@@ -133,8 +133,11 @@ pub struct TrainingSummary {
     pub fcm_iterations: Vec<usize>,
     /// Training metrics, one-step prediction.
     pub one_step: Vec<super::metrics::OutputMetrics>,
-    /// Training metrics, free-run simulation.
+    /// Training metrics, free-run simulation (from [`FuzzyModel::initial_state`] when set).
     pub free_run: Vec<super::metrics::OutputMetrics>,
+    /// What output-error refinement did, if it ran.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub refinement: Option<super::refine::RefineSummary>,
 }
 
 /// A fuzzy Takagi-Sugeno model (eq. 1–5) as identified by batch fuzzy OKID/ERA.
@@ -162,6 +165,11 @@ pub struct FuzzyModel {
     pub settings: IdentifySettings,
     /// Training figures.
     pub training: TrainingSummary,
+    /// Estimated state x̃_0 at the first training sample (shared state; set by output-error
+    /// refinement, [`super::refine`]); empty when the training data started from rest. Free
+    /// runs over other data start from zero.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub initial_state: Vec<f64>,
 }
 
 /// Inputs and outputs of a dataset arranged for a model (samples are rows).
@@ -386,6 +394,18 @@ impl FuzzyModel {
     pub fn simulate(&self, u: &DMatrix<f64>) -> Result<DMatrix<f64>> {
         let x0 = vec![DVector::zeros(self.order); self.rules.len()];
         self.simulate_from(u, &x0)
+    }
+
+    /// Free run from the estimated initial state of the training data
+    /// ([`Self::initial_state`]; zero when not estimated): for data that starts where the
+    /// training data started.
+    pub fn simulate_from_training_start(&self, u: &DMatrix<f64>) -> Result<DMatrix<f64>> {
+        let x = if self.initial_state.len() == self.order {
+            DVector::from_column_slice(&self.initial_state)
+        } else {
+            DVector::zeros(self.order)
+        };
+        self.simulate_from(u, &vec![x; self.rules.len()])
     }
 
     /// [`Self::simulate`] from given initial states (one per rule; in

@@ -88,6 +88,7 @@ pub fn paper_settings(structure: AntecedentStructure, seed: u64) -> IdentifySett
         // regressor is rank-deficient by construction: the paper's Φ† (minimum norm) is needed.
         least_squares: ident::okid::LeastSquares::MinimumNorm,
         common_basis: false,
+        refine: None,
     }
 }
 

@@ -19,7 +19,7 @@ use serde_json::json;
 
 use crate::cli::Global;
 use crate::data::Dataset;
-use crate::ident::{self, auto, AntecedentStructure, IoData};
+use crate::ident::{self, auto, AntecedentSpec, AntecedentStructure, IoData};
 
 /// Flags of `mavid bench quality`.
 #[derive(Debug, clap::Args)]
@@ -92,6 +92,10 @@ pub struct DaisyRow {
     pub best_published_pct: f64,
     /// Candidates tried.
     pub trials: usize,
+    /// Wall time of the automatic selection (grid, refinements, final model), seconds.
+    pub auto_seconds: f64,
+    /// Wall time of the oracle (every trial re-identified on the identification part), seconds.
+    pub oracle_seconds: f64,
 }
 
 fn daisy_dir(given: Option<&PathBuf>) -> Option<PathBuf> {
@@ -119,17 +123,7 @@ pub fn remove_means(d: &mut Dataset) {
 }
 
 fn describe(t: &auto::Trial) -> String {
-    format!(
-        "{} rule(s), s {}, alpha=beta {}, n {}, {}",
-        t.rules,
-        t.s,
-        t.hankel,
-        t.order,
-        match t.simulation {
-            ident::SimulationMode::SharedState => "shared-state",
-            ident::SimulationMode::ParallelStates => "parallel-states",
-        }
-    )
+    t.describe()
 }
 
 /// Run the DaISy protocol on one set.
@@ -156,17 +150,22 @@ fn daisy_row(dir: &std::path::Path, set: &DaisySet) -> anyhow::Result<DaisyRow> 
         y: ident::select_columns(&data, &iy, "outputs")?,
     };
     let settings = auto::AutoSettings::default();
+    let t0 = std::time::Instant::now();
     let (model, trials) = auto::auto_identify(&ident_part, &iu, &iy, &settings)?;
+    let auto_seconds = t0.elapsed().as_secs_f64();
+    let t0 = std::time::Instant::now();
     let auto_err = auto::free_run_error_from(&model, &full_io, set.ident)?;
     let best_auto = trials
         .iter()
         .find(|t| t.holdout_error_pct.is_some())
         .cloned();
     // Oracle: every grid point identified on the whole identification part, scored on validation.
+    // (Fuzzy refinements are left out of the oracle: re-running them all costs minutes.)
     let oracle: Vec<(f64, auto::Trial)> = trials
         .par_iter()
+        .filter(|t| t.rules == 1 || t.refined.is_none())
         .filter_map(|t| {
-            let s = auto::candidate_settings(&settings.base, t);
+            let s = auto::candidate_settings(&settings, t);
             let m = ident::identify(&ident_part, &iu, &iy, &s).ok()?;
             let e = auto::free_run_error_from(&m, &full_io, set.ident).ok()?;
             e.is_finite().then(|| (e, t.clone()))
@@ -187,6 +186,8 @@ fn daisy_row(dir: &std::path::Path, set: &DaisySet) -> anyhow::Result<DaisyRow> 
         published,
         best_published_pct: published.iter().copied().fold(f64::INFINITY, f64::min),
         trials: trials.len(),
+        auto_seconds,
+        oracle_seconds: t0.elapsed().as_secs_f64(),
     })
 }
 
@@ -211,15 +212,36 @@ fn narendra_rows() -> anyhow::Result<serde_json::Value> {
     )?;
     let mut base = narendra::paper_settings(AntecedentStructure::PerVariable, 0);
     base.order = None;
+    let joint = |vars: &[&str]| AntecedentSpec {
+        structure: AntecedentStructure::Joint,
+        groups: vec![vars.iter().map(|v| v.to_string()).collect()],
+        normalise: false,
+    };
     let a = auto::AutoSettings {
-        rules: vec![2, 3],
+        // The linear model is tried as the starting point of the fuzzy refinement; the model
+        // chosen has 2 or 3 rules (the target).
+        rules: vec![1, 2, 3],
         s: vec![1, 2, 3],
         hankel: vec![5],
         orders: (1..=4).collect(),
+        antecedents: vec![
+            base.antecedent.clone(),
+            joint(&["y1", "y2"]),
+            joint(&["y2"]),
+        ],
         base,
+        refine_fuzzy_top: 4,
+        refine_ridges: vec![0.0, 1e-3, 1e-2, 1e-1],
         ..Default::default()
     };
-    let (model, trials) = auto::auto_identify(&train, &io, &oo, &a)?;
+    let (_, trials) = auto::auto_identify(&train, &io, &oo, &a)?;
+    // The best fuzzy structure on the hold-out (the linear ones are only starting points).
+    let best = trials
+        .iter()
+        .find(|t| t.rules > 1 && t.holdout_error_pct.is_some())
+        .cloned()
+        .context("no fuzzy structure could be identified on the Narendra data")?;
+    let model = auto::finalise(&train, &io, &oo, &a, &best)?;
     let vaf = |m: &ident::FuzzyModel, d: &Dataset| -> (Vec<f64>, Vec<f64>) {
         match ident::validate(m, d) {
             Ok(v) => (
@@ -235,7 +257,7 @@ fn narendra_rows() -> anyhow::Result<serde_json::Value> {
     let (a1x, afx) = vaf(&model, &fresh);
     Ok(json!({
         "paper_settings": {"train_one_step_vaf_pct": p1, "train_free_run_vaf_pct": pf, "fresh_one_step_vaf_pct": p1x, "fresh_free_run_vaf_pct": pfx},
-        "auto": {"structure": trials.first().map(describe), "train_one_step_vaf_pct": a1, "train_free_run_vaf_pct": af, "fresh_one_step_vaf_pct": a1x, "fresh_free_run_vaf_pct": afx},
+        "auto": {"structure": best.describe(), "antecedent": a.antecedents[best.antecedent].groups, "train_one_step_vaf_pct": a1, "train_free_run_vaf_pct": af, "fresh_one_step_vaf_pct": a1x, "fresh_free_run_vaf_pct": afx},
         "target_free_run_vaf_pct": [91.02, 71.28],
     }))
 }
@@ -297,18 +319,19 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         Some(rows) => {
             println!("DaISy free-run relative error % on the validation part (lower is better)");
             println!(
-                "  {:<14} {:>8} {:>8} {:>8} {:>8} {:>8}  structure (auto | oracle)",
-                "set", "auto", "oracle", "CVA", "N4SID", "MOESP"
+                "  {:<14} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7}  structure (auto | oracle)",
+                "set", "auto", "oracle", "CVA", "N4SID", "MOESP", "auto s"
             );
             for r in rows {
                 println!(
-                    "  {:<14} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2}  {} | {}",
+                    "  {:<14} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>7.1}  {} | {}",
                     r.set,
                     r.auto_error_pct,
                     r.oracle_error_pct,
                     r.published[0],
                     r.published[1],
                     r.published[2],
+                    r.auto_seconds,
                     r.auto_structure,
                     r.oracle_structure
                 );

@@ -1,0 +1,669 @@
+//! Output-error refinement (issue 7, beyond the paper): starting from the OKID/ERA model, every
+//! consequent matrix (A^i, B^i, C^i, D^i of every rule) and the initial state x̃_0 are adjusted by
+//! Levenberg–Marquardt to minimise the **free-run** simulation error (eq. 5, shared state) on the
+//! training data, each output weighted by 1/std(y_j) so that all outputs count alike (the sum of
+//! the squared residuals is then Σ_j (1 − VAF_j) · N).
+//!
+//! OKID/ERA minimises a one-step (observer) error and takes the state-space model from the
+//! observer's Markov parameters; the model a user simulates is then not the one that simulates
+//! best. This is the prediction-error / output-error step of classical system identification
+//! (Ljung, *System Identification*, 2nd ed., ch. 10; MATLAB `ssest`/`pem` refine a subspace
+//! initial model the same way), applied to the TS model with its antecedent kept fixed.
+//!
+//! - The Jacobian is taken by forward differences, one simulation per parameter, in parallel.
+//! - Steps solve (JᵀJ + λ·diag(JᵀJ)) δ = −Jᵀr (Marquardt scaling: the similarity-transform
+//!   directions of a full state-space parametrisation, where JᵀJ is singular, are damped).
+//! - A step is accepted only if it lowers the cost and keeps every rule's spectral radius below
+//!   1 (or, for a rule that started at or above 1, not above where it started): refinement never
+//!   turns a stable model unstable.
+//! - The antecedent (FCM memberships) and the observer Markov parameters (one-step prediction,
+//!   eq. 19) are not changed.
+
+use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::error::{IdentError, Result};
+use super::model::{FuzzyModel, IoData, SimulationMode, VariableSource};
+
+/// Settings of [`refine`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RefineSettings {
+    /// Levenberg–Marquardt iterations (Jacobian evaluations) at most.
+    pub max_iterations: usize,
+    /// Stop when an accepted step lowers the cost by less than this fraction.
+    pub tolerance: f64,
+    /// Estimate the initial state x̃_0 of the training data with the matrices (otherwise zero).
+    pub estimate_initial_state: bool,
+    /// Where a fuzzy model's refinement starts (a linear model ignores it).
+    #[serde(default)]
+    pub start: RefineStart,
+    /// Ridge toward the starting matrices: the cost gains ridge · N · ‖θ − θ_start‖² over the
+    /// rule matrices (N samples), so rules refined from the linear model stay near it unless
+    /// the data pay for the difference. 0 = none; chosen by hold-out in `--auto`.
+    #[serde(default)]
+    pub ridge: f64,
+}
+
+/// Starting point of a fuzzy model's refinement.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RefineStart {
+    /// The rules' own OKID/ERA models (each in its ERA basis).
+    #[default]
+    Rules,
+    /// Every rule starts as the refined linear (one-rule) OKID/ERA model with the same s, α, β
+    /// and n: the blended model starts exactly at the best linear model (stable when it is, and
+    /// all rules in one state basis) and the refinement lets the rules differ where the
+    /// antecedent separates them.
+    Linear,
+}
+
+impl Default for RefineSettings {
+    fn default() -> Self {
+        Self {
+            max_iterations: 25,
+            tolerance: 1e-4,
+            estimate_initial_state: true,
+            start: RefineStart::Rules,
+            ridge: 0.0,
+        }
+    }
+}
+
+/// What a refinement did.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RefineSummary {
+    /// Parameters adjusted.
+    pub parameters: usize,
+    /// Jacobian evaluations made.
+    pub iterations: usize,
+    /// Σ_j (1 − VAF_j/100) of the free run on the training data before refinement (with the
+    /// initial state it started from).
+    pub initial_cost: f64,
+    /// The same after refinement.
+    pub final_cost: f64,
+    /// Why it stopped: "converged", "iteration limit" or "no further decrease".
+    pub stopped: String,
+}
+
+/// Largest Jacobian held in memory (bytes); larger problems are refused with a clear error.
+const MAX_JACOBIAN_BYTES: usize = 768 << 20;
+
+/// The output-error problem of one model on one dataset.
+struct Problem<'a> {
+    model: &'a FuzzyModel,
+    src: Vec<VariableSource>,
+    /// N × r inputs, row-major.
+    u: Vec<f64>,
+    /// N × m outputs, row-major.
+    y: Vec<f64>,
+    /// Weight of each output (1 / std).
+    w: Vec<f64>,
+    samples: usize,
+    n: usize,
+    r: usize,
+    m: usize,
+    rules: usize,
+    estimate_x0: bool,
+}
+
+impl<'a> Problem<'a> {
+    fn new(model: &'a FuzzyModel, io: &IoData, estimate_x0: bool) -> Result<Self> {
+        let (samples, r, m) = (io.u.nrows(), io.u.ncols(), io.y.ncols());
+        if io.y.nrows() != samples || r != model.inputs.len() || m != model.outputs.len() {
+            return Err(IdentError::DimensionMismatch(format!(
+                "the model has {} inputs and {} outputs, the data {r} and {m}",
+                model.inputs.len(),
+                model.outputs.len()
+            )));
+        }
+        let mut u = Vec::with_capacity(samples * r);
+        let mut y = Vec::with_capacity(samples * m);
+        for k in 0..samples {
+            u.extend(io.u.row(k).iter());
+            y.extend(io.y.row(k).iter());
+        }
+        let w = (0..m)
+            .map(|j| {
+                let col = io.y.column(j);
+                let mean = col.mean();
+                let var = col.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / samples as f64;
+                if var > 0.0 && var.is_finite() {
+                    1.0 / var.sqrt()
+                } else {
+                    1.0
+                }
+            })
+            .collect();
+        Ok(Self {
+            model,
+            src: model.variable_sources()?,
+            u,
+            y,
+            w,
+            samples,
+            n: model.order,
+            r,
+            m,
+            rules: model.rules.len(),
+            estimate_x0,
+        })
+    }
+
+    fn per_rule(&self) -> usize {
+        let (n, r, m) = (self.n, self.r, self.m);
+        n * n + n * r + m * n + m * r
+    }
+
+    fn len(&self) -> usize {
+        self.rules * self.per_rule() + if self.estimate_x0 { self.n } else { 0 }
+    }
+
+    /// θ from the model's matrices (row-major A, B, C, D per rule) and x̃_0.
+    fn pack(&self, x0: &[f64]) -> Vec<f64> {
+        let mut t = Vec::with_capacity(self.len());
+        for rule in &self.model.rules {
+            let ss = &rule.state_space;
+            for mat in [&ss.a, &ss.b, &ss.c, &ss.d] {
+                for i in 0..mat.nrows() {
+                    t.extend(mat.row(i).iter());
+                }
+            }
+        }
+        if self.estimate_x0 {
+            t.extend_from_slice(x0);
+        }
+        t
+    }
+
+    /// Write θ into a copy of the model; returns the model and x̃_0.
+    fn unpack(&self, theta: &[f64]) -> (FuzzyModel, Vec<f64>) {
+        let mut model = self.model.clone();
+        let mut p = 0;
+        for rule in &mut model.rules {
+            let ss = &mut rule.state_space;
+            for mat in [&mut ss.a, &mut ss.b, &mut ss.c, &mut ss.d] {
+                let (rows, cols) = mat.shape();
+                for i in 0..rows {
+                    for j in 0..cols {
+                        mat[(i, j)] = theta[p];
+                        p += 1;
+                    }
+                }
+            }
+        }
+        let x0 = if self.estimate_x0 {
+            theta[p..p + self.n].to_vec()
+        } else {
+            vec![0.0; self.n]
+        };
+        (model, x0)
+    }
+
+    /// Weighted free-run residuals w_j (y_kj − ŷ_kj) into `out` (N·m, sample-major). Mirrors
+    /// [`FuzzyModel::simulate_from`] in shared-state mode step for step. False if the
+    /// simulation left the finite numbers.
+    fn residuals(&self, theta: &[f64], x0_fixed: &[f64], out: &mut [f64]) -> bool {
+        let (n, r, m, rules) = (self.n, self.r, self.m, self.rules);
+        let pr = self.per_rule();
+        let (oa, ob, oc, od) = (0, n * n, n * n + n * r, n * n + n * r + m * n);
+        let mut x: Vec<f64> = if self.estimate_x0 {
+            theta[rules * pr..rules * pr + n].to_vec()
+        } else {
+            x0_fixed.to_vec()
+        };
+        let mut next = vec![0.0; n];
+        let mut local = vec![0.0; rules * m];
+        let mut gamma = vec![1.0 / rules as f64; rules];
+        let mut pre = vec![0.0; m];
+        let mut z = vec![0.0; self.src.len()];
+        let mut ev = self.model.antecedent.evaluator();
+        for k in 0..self.samples {
+            let uk = &self.u[k * r..(k + 1) * r];
+            for i in 0..rules {
+                let t = &theta[i * pr..(i + 1) * pr];
+                for o in 0..m {
+                    let c = &t[oc + o * n..oc + (o + 1) * n];
+                    let d = &t[od + o * r..od + (o + 1) * r];
+                    let mut v = 0.0;
+                    for l in 0..n {
+                        v += c[l] * x[l];
+                    }
+                    for q in 0..r {
+                        v += d[q] * uk[q];
+                    }
+                    local[i * m + o] = v;
+                }
+            }
+            if rules > 1 {
+                pre.fill(0.0);
+                for i in 0..rules {
+                    for o in 0..m {
+                        pre[o] += gamma[i] * local[i * m + o];
+                    }
+                }
+                for (zi, s) in z.iter_mut().zip(&self.src) {
+                    *zi = match *s {
+                        VariableSource::Input(i) => uk[i],
+                        VariableSource::Output(i) => pre[i],
+                    };
+                }
+                ev.activations(&z, &mut gamma);
+            }
+            let res = &mut out[k * m..(k + 1) * m];
+            for o in 0..m {
+                let mut v = 0.0;
+                for i in 0..rules {
+                    v += gamma[i] * local[i * m + o];
+                }
+                let e = self.w[o] * (self.y[k * m + o] - v);
+                if !e.is_finite() {
+                    return false;
+                }
+                res[o] = e;
+            }
+            next.fill(0.0);
+            for i in 0..rules {
+                let t = &theta[i * pr..(i + 1) * pr];
+                let g = gamma[i];
+                for row in 0..n {
+                    let a = &t[oa + row * n..oa + (row + 1) * n];
+                    let b = &t[ob + row * r..ob + (row + 1) * r];
+                    let mut v = 0.0;
+                    for l in 0..n {
+                        v += a[l] * x[l];
+                    }
+                    for q in 0..r {
+                        v += b[q] * uk[q];
+                    }
+                    next[row] += g * v;
+                }
+            }
+            std::mem::swap(&mut x, &mut next);
+        }
+        true
+    }
+
+    /// Orthonormal basis (p × (p − n²)) of the parameter directions orthogonal to the tangent of
+    /// the similarity orbit at θ: for T = I + εE, δA^i = EA^i − A^iE, δB^i = EB^i,
+    /// δC^i = −C^iE, δD^i = 0, δx̃_0 = E x̃_0 (one E for all rules: the shared state).
+    fn output_directions(&self, theta: &[f64]) -> DMatrix<f64> {
+        let (n, r, m, pr) = (self.n, self.r, self.m, self.per_rule());
+        let p = self.len();
+        let k = n * n;
+        if k >= p {
+            return DMatrix::identity(p, p);
+        }
+        let (oa, ob, oc) = (0, n * n, n * n + n * r);
+        let mut wide = DMatrix::zeros(p, k + p);
+        for i in 0..n {
+            for j in 0..n {
+                let col = i * n + j;
+                for rule in 0..self.rules {
+                    let t = &theta[rule * pr..(rule + 1) * pr];
+                    let base = rule * pr;
+                    // (EA)_{ib} = A_{jb}; (AE)_{aj} = A_{ai}.
+                    for b in 0..n {
+                        wide[(base + oa + i * n + b, col)] += t[oa + j * n + b];
+                    }
+                    for a in 0..n {
+                        wide[(base + oa + a * n + j, col)] -= t[oa + a * n + i];
+                    }
+                    for q in 0..r {
+                        wide[(base + ob + i * r + q, col)] += t[ob + j * r + q];
+                    }
+                    for o in 0..m {
+                        wide[(base + oc + o * n + j, col)] -= t[oc + o * n + i];
+                    }
+                }
+                if self.estimate_x0 {
+                    let x0 = self.rules * pr;
+                    wide[(x0 + i, col)] += theta[x0 + j];
+                }
+            }
+        }
+        for i in 0..p {
+            wide[(i, k + i)] = 1.0;
+        }
+        // Householder QR of [tangent | I]: the first n² columns of Q span the tangent (when it
+        // has full rank), the rest is an orthonormal complement.
+        let q = wide.qr().q();
+        q.columns(k, p - k).into_owned()
+    }
+
+    /// Spectral radius of each rule's A in θ.
+    fn radii(&self, theta: &[f64]) -> Vec<f64> {
+        let (n, pr) = (self.n, self.per_rule());
+        (0..self.rules)
+            .map(|i| {
+                let a = DMatrix::from_row_slice(n, n, &theta[i * pr..i * pr + n * n]);
+                a.complex_eigenvalues()
+                    .iter()
+                    .map(|c| c.norm())
+                    .fold(0.0, f64::max)
+            })
+            .collect()
+    }
+}
+
+fn sum_sq(v: &[f64]) -> f64 {
+    v.iter().map(|x| x * x).sum()
+}
+
+/// Refine `model` on `io` (see the module documentation). The returned model has the refined
+/// matrices and, when estimated, `initial_state` set to x̃_0 of `io`'s first sample; its
+/// training summary is left to the caller.
+pub fn refine(
+    model: &FuzzyModel,
+    io: &IoData,
+    settings: &RefineSettings,
+) -> Result<(FuzzyModel, RefineSummary)> {
+    if model.simulation != SimulationMode::SharedState && model.rules.len() > 1 {
+        return Err(IdentError::InvalidSetting(
+            "output-error refinement works on the shared-state simulation (eq. 5); use --simulation shared-state".into(),
+        ));
+    }
+    if !(settings.ridge >= 0.0 && settings.ridge.is_finite()) {
+        return Err(IdentError::InvalidSetting(format!(
+            "the refinement ridge must be a non-negative number (got {})",
+            settings.ridge
+        )));
+    }
+    if !(settings.tolerance >= 0.0 && settings.tolerance.is_finite()) {
+        return Err(IdentError::InvalidSetting(format!(
+            "the refinement tolerance must be a non-negative number (got {})",
+            settings.tolerance
+        )));
+    }
+    let started = std::time::Instant::now();
+    let prob = Problem::new(model, io, settings.estimate_initial_state)?;
+    let p = prob.len();
+    let rows = prob.samples * prob.m;
+    let bytes = rows.saturating_mul(p).saturating_mul(8);
+    if bytes > MAX_JACOBIAN_BYTES {
+        return Err(IdentError::InvalidSetting(format!(
+            "output-error refinement would hold a {} MiB Jacobian ({} samples × {} outputs × {p} parameters); use fewer samples (a lower --rate or a shorter window), a lower order, or turn refinement off",
+            bytes >> 20,
+            prob.samples,
+            prob.m
+        )));
+    }
+    let x0_start: Vec<f64> = if model.initial_state.len() == prob.n {
+        model.initial_state.clone()
+    } else {
+        vec![0.0; prob.n]
+    };
+    let mut theta = prob.pack(&x0_start);
+    let mut r0 = vec![0.0; rows];
+    let per_sample = |c: f64| c / prob.samples as f64;
+    if !prob.residuals(&theta, &x0_start, &mut r0) {
+        return Err(IdentError::InvalidSetting(
+            "output-error refinement needs a model whose free run stays finite on the training data; lower the order or change s".into(),
+        ));
+    }
+    let theta0 = theta.clone();
+    let rho = settings.ridge * prob.samples as f64;
+    let ridged = prob.rules * prob.per_rule();
+    let penalty = |t: &[f64]| -> f64 {
+        rho * t[..ridged]
+            .iter()
+            .zip(&theta0)
+            .map(|(a, b)| (a - b) * (a - b))
+            .sum::<f64>()
+    };
+    let mut fit = sum_sq(&r0);
+    let initial_cost = fit;
+    let mut cost = fit;
+    let limits: Vec<f64> = prob
+        .radii(&theta)
+        .into_iter()
+        .map(|rho| if rho < 1.0 { 1.0 } else { rho })
+        .collect();
+    let mut lambda = 1e-3;
+    let mut iterations = 0;
+    let mut small = 0;
+    let mut stopped = "iteration limit".to_string();
+    while iterations < settings.max_iterations {
+        iterations += 1;
+        // Directions that change the outputs: the complement of the similarity-transform
+        // tangent (x̃ ↦ T x̃ moves θ without changing ŷ), q = p − n² of them.
+        let basis = prob.output_directions(&theta);
+        let q = basis.ncols();
+        // Forward-difference Jacobian along each direction, one simulation each, on all cores.
+        let scale = 1e-7 * (1.0 + (sum_sq(&theta) / p as f64).sqrt());
+        let cols: Vec<Vec<f64>> = (0..q)
+            .into_par_iter()
+            .map(|j| {
+                let t: Vec<f64> = theta
+                    .iter()
+                    .zip(basis.column(j).iter())
+                    .map(|(a, d)| a + scale * d)
+                    .collect();
+                let mut rj = vec![0.0; rows];
+                if prob.residuals(&t, &x0_start, &mut rj) {
+                    for (a, b) in rj.iter_mut().zip(&r0) {
+                        *a = (*a - *b) / scale;
+                    }
+                } else {
+                    rj.fill(0.0);
+                }
+                rj
+            })
+            .collect();
+        let mut jac = DMatrix::zeros(rows, q);
+        for (j, c) in cols.into_iter().enumerate() {
+            jac.column_mut(j).copy_from_slice(&c);
+        }
+        // JᵀJ on both cores (two halves of the rows).
+        let half = rows / 2;
+        let (top, bottom) = rayon::join(
+            || {
+                let v = jac.rows(0, half);
+                v.tr_mul(&v)
+            },
+            || {
+                let v = jac.rows(half, rows - half);
+                v.tr_mul(&v)
+            },
+        );
+        let mut jtj = top + bottom;
+        let mut jtr = jac.tr_mul(&DVector::from_column_slice(&r0));
+        drop(jac);
+        if rho > 0.0 {
+            // ρ‖θ − θ_0‖² over the rule matrices, in the reduced coordinates.
+            let mut sq = basis.clone();
+            sq.rows_mut(ridged, p - ridged).fill(0.0);
+            let delta = DVector::from_iterator(
+                p,
+                (0..p).map(|i| {
+                    if i < ridged {
+                        theta[i] - theta0[i]
+                    } else {
+                        0.0
+                    }
+                }),
+            );
+            jtj += sq.tr_mul(&sq) * rho;
+            jtr += sq.tr_mul(&delta) * rho;
+        }
+        let dmax = jtj.diagonal().iter().copied().fold(0.0, f64::max);
+        if dmax <= 0.0 || !dmax.is_finite() {
+            stopped = "no further decrease".into();
+            break;
+        }
+        let mut accepted = false;
+        while lambda < 1e12 {
+            let mut h = jtj.clone();
+            for i in 0..q {
+                h[(i, i)] += lambda * h[(i, i)].max(1e-12 * dmax);
+            }
+            let step = match h.cholesky() {
+                Some(ch) => &basis * ch.solve(&(-&jtr)),
+                None => {
+                    lambda *= 4.0;
+                    continue;
+                }
+            };
+            let cand: Vec<f64> = theta.iter().zip(step.iter()).map(|(a, b)| a + b).collect();
+            let mut rc = vec![0.0; rows];
+            let ok = prob.residuals(&cand, &x0_start, &mut rc)
+                && prob
+                    .radii(&cand)
+                    .iter()
+                    .zip(&limits)
+                    .all(|(rho, lim)| rho < lim);
+            let f = if ok { sum_sq(&rc) } else { f64::INFINITY };
+            let c = f + penalty(&cand);
+            if c < cost {
+                fit = f;
+                let gain = (cost - c) / cost;
+                theta = cand;
+                r0 = rc;
+                cost = c;
+                lambda = (lambda / 3.0).max(1e-9);
+                accepted = true;
+                // Converged after two small gains in a row (one small step can be followed by
+                // larger ones, e.g. when rules that start equal begin to separate).
+                small = if gain < settings.tolerance {
+                    small + 1
+                } else {
+                    0
+                };
+                if small >= 2 {
+                    stopped = "converged".into();
+                }
+                break;
+            }
+            lambda *= 4.0;
+        }
+        if !accepted {
+            stopped = "no further decrease".into();
+            break;
+        }
+        if stopped == "converged" {
+            break;
+        }
+    }
+    tracing::debug!(
+        parameters = p,
+        samples = prob.samples,
+        rules = prob.rules,
+        order = prob.n,
+        iterations,
+        initial = per_sample(initial_cost),
+        final_cost = per_sample(fit),
+        seconds = started.elapsed().as_secs_f64(),
+        "output-error refinement: {stopped}"
+    );
+    let (mut refined, x0) = prob.unpack(&theta);
+    refined.initial_state = if settings.estimate_initial_state {
+        x0
+    } else {
+        x0_start
+    };
+    Ok((
+        refined,
+        RefineSummary {
+            parameters: p,
+            iterations,
+            initial_cost: per_sample(initial_cost),
+            final_cost: per_sample(fit),
+            stopped,
+        },
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ident::{self, AntecedentStructure, IdentifySettings};
+
+    fn second_order(n: usize, seed: u64) -> crate::data::Dataset {
+        let mut v = DMatrix::zeros(n, 2);
+        let (mut x1, mut x2) = (0.0f64, 0.0f64);
+        let mut s = seed;
+        for k in 0..n {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let u = if (s >> 33) & 1 == 1 { 1.0 } else { -1.0 };
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let noise = ((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.2;
+            v[(k, 0)] = u;
+            v[(k, 1)] = x1 + noise;
+            let n1 = 1.5 * x1 - 0.7 * x2 + u;
+            x2 = x1;
+            x1 = n1;
+        }
+        crate::data::Dataset {
+            sample_time: 1.0,
+            start_time: 0.0,
+            channels: vec![
+                crate::data::Channel {
+                    name: "u".into(),
+                    unit: String::new(),
+                },
+                crate::data::Channel {
+                    name: "y".into(),
+                    unit: String::new(),
+                },
+            ],
+            values: v,
+            provenance: "test".into(),
+        }
+    }
+
+    #[test]
+    fn residuals_match_the_model_simulation() {
+        let data = second_order(300, 1);
+        let mut s = IdentifySettings {
+            s: 3,
+            alpha: 6,
+            beta: 6,
+            order: Some(2),
+            ..IdentifySettings::default()
+        };
+        s.antecedent.structure = AntecedentStructure::Joint;
+        s.antecedent.groups = vec![vec!["y".into(), "u".into()]];
+        let model = ident::identify(&data, &["u"], &["y"], &s).unwrap();
+        let io = model.io_data(&data).unwrap();
+        let prob = Problem::new(&model, &io, false).unwrap();
+        let theta = prob.pack(&[0.0, 0.0]);
+        let mut r = vec![0.0; 300];
+        assert!(prob.residuals(&theta, &[0.0, 0.0], &mut r));
+        let sim = model.simulate(&io.u).unwrap();
+        for k in 0..300 {
+            let e = prob.w[0] * (io.y[(k, 0)] - sim[(k, 0)]);
+            assert!(
+                (e - r[k]).abs() < 1e-9 * (1.0 + e.abs()),
+                "k {k}: {e} vs {}",
+                r[k]
+            );
+        }
+    }
+
+    #[test]
+    fn refinement_lowers_the_free_run_error_and_keeps_stability() {
+        let data = second_order(400, 7);
+        let mut s = IdentifySettings {
+            s: 2,
+            alpha: 6,
+            beta: 6,
+            order: Some(2),
+            ..IdentifySettings::default()
+        };
+        s.antecedent.structure = AntecedentStructure::Linear;
+        let model = ident::identify(&data, &["u"], &["y"], &s).unwrap();
+        let io = model.io_data(&data).unwrap();
+        let (refined, summary) = refine(&model, &io, &RefineSettings::default()).unwrap();
+        assert!(summary.final_cost <= summary.initial_cost);
+        assert!(refined.rules[0].state_space.spectral_radius() < 1.0);
+        // The true plant: poles of z² − 1.5z + 0.7, |p| = sqrt(0.7).
+        let rho = refined.rules[0].state_space.spectral_radius();
+        assert!((rho - 0.7f64.sqrt()).abs() < 0.02, "spectral radius {rho}");
+        assert_eq!(refined.initial_state.len(), 2);
+    }
+}
