@@ -142,15 +142,26 @@ async fn train_and_validate() -> Vec<f64> {
 // figure, printing every attempt.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn identified_on_a_multisine_flight_validated_on_a_prbs_flight() {
+    // MAVID_E2E_PAIRS=N flies N pairs whatever the result (to measure the spread).
+    let measure: Option<usize> = std::env::var("MAVID_E2E_PAIRS")
+        .ok()
+        .and_then(|v| v.parse().ok());
     let mut attempts = Vec::new();
-    for attempt in 1..=3 {
+    for attempt in 1..=measure.unwrap_or(3) {
         let f = train_and_validate().await;
         println!("attempt {attempt}: free-run VAF {f:?}");
         let ok = f[0] >= 90.0 && f[1] >= 90.0 && f[2] >= 95.0;
         attempts.push(f);
-        if ok {
+        if ok && measure.is_none() {
             return;
         }
+    }
+    if measure.is_some()
+        && attempts
+            .iter()
+            .any(|f| f[0] >= 90.0 && f[1] >= 90.0 && f[2] >= 95.0)
+    {
+        return;
     }
     panic!("no pair of flights reached 90 % roll/pitch and 95 % yaw: {attempts:?}");
 }

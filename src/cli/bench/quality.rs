@@ -12,7 +12,6 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use nalgebra::DMatrix;
 use rayon::prelude::*;
 use serde::Serialize;
 use serde_json::json;
@@ -30,6 +29,12 @@ pub struct Args {
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
+    /// Pairs of simulator flights (training multisine, held-out PRBS) to fly; 0 skips them.
+    #[arg(long, default_value_t = 2)]
+    pub sim_pairs: usize,
+    /// Speed of the simulator flights (times real time).
+    #[arg(long, default_value_t = 10.0)]
+    pub sim_speed: f64,
 }
 
 /// A DaISy set and its published errors (Favoreel et al. 1998, Table 4).
@@ -262,9 +267,133 @@ fn narendra_rows() -> anyhow::Result<serde_json::Value> {
     }))
 }
 
+/// One simulator pair: free-run VAF (roll, pitch, yaw) % on the held-out flight.
+#[derive(Debug, Clone, Serialize)]
+pub struct SimRow {
+    /// Pair number (1-based).
+    pub pair: usize,
+    /// Free-run VAF on the held-out PRBS flight, roll / pitch / yaw, percent.
+    pub free_run_vaf_pct: Vec<f64>,
+    /// One-step VAF on the held-out flight, percent.
+    pub one_step_vaf_pct: Vec<f64>,
+    /// The structure `fly` chose.
+    pub structure: serde_json::Value,
+}
+
+fn embedded_plan(text: &str, seed: Option<u64>) -> anyhow::Result<mavid_excitation::Plan> {
+    let mut raw: mavid_excitation::plan::RawPlan = toml::from_str(text)?;
+    if let Some(s) = seed {
+        raw.seed = s;
+    }
+    Ok(mavid_excitation::Plan::from_raw(raw)?)
+}
+
+/// Fly one plan against a fresh in-process simulator (real UDP on 127.0.0.1).
+async fn sim_flight(
+    plan: mavid_excitation::Plan,
+    seed: u64,
+    speed: f64,
+    dir: &std::path::Path,
+) -> anyhow::Result<crate::flight::FlightResult> {
+    use mavid_sim::endpoint::{self, SimConfig};
+    let sim = endpoint::spawn(SimConfig {
+        out: None,
+        speed,
+        seed,
+        ..SimConfig::default()
+    })
+    .await?;
+    let (link, mut rx) = crate::link::Link::open(crate::link::LinkConfig::new(
+        crate::link::Address::UdpOut(sim.local_addr()),
+    ))
+    .await?;
+    let mut o = crate::flight::FlightOptions::new(plan);
+    o.log_dir = dir.to_path_buf();
+    o.time_scale = speed;
+    o.set_mode = true;
+    o.arm = true;
+    o.takeoff_alt_m = Some(mavid_sim::Airframe::default().takeoff_altitude);
+    o.vehicle_timeout = std::time::Duration::from_secs(5);
+    o.connection = "bundled simulator".into();
+    let (_tx, stop) = tokio::sync::watch::channel(false);
+    let r = crate::flight::fly(o, link.clone(), &mut rx, None, stop).await?;
+    link.close();
+    let _ = sim.shutdown().await;
+    if r.outcome != crate::flight::Outcome::Completed {
+        anyhow::bail!("simulator flight did not complete: {:?}", r.abort_reason);
+    }
+    Ok(r)
+}
+
+/// The simulator figure: `pairs` times, a multisine training flight and a PRBS validation
+/// flight with other seeds, identified the way `mavid fly` does (flight::identify).
+fn simulator_rows(pairs: usize, speed: f64) -> anyhow::Result<Vec<SimRow>> {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    let base = std::env::temp_dir().join(format!("mavid-bench-quality-{}", std::process::id()));
+    let mut rows = Vec::new();
+    for pair in 1..=pairs {
+        let train_plan = embedded_plan(
+            include_str!("../../../excitation/plans/attitude-multisine.toml"),
+            None,
+        )?;
+        let val_plan = embedded_plan(
+            include_str!("../../../excitation/plans/attitude-prbs.toml"),
+            Some(8 + pair as u64),
+        )?;
+        let (train, val) = rt.block_on(async {
+            let t = sim_flight(
+                train_plan,
+                2 * pair as u64 - 1,
+                speed,
+                &base.join(format!("train{pair}")),
+            )
+            .await?;
+            let v = sim_flight(
+                val_plan,
+                2 * pair as u64,
+                speed,
+                &base.join(format!("val{pair}")),
+            )
+            .await?;
+            anyhow::Ok((t, v))
+        })?;
+        let (td, vd) = (
+            train
+                .dataset
+                .as_ref()
+                .context("the training flight recorded no dataset")?,
+            val.dataset
+                .as_ref()
+                .context("the validation flight recorded no dataset")?,
+        );
+        let (model, vaf) = crate::flight::identify::identify_and_validate(
+            td,
+            vd,
+            &crate::flight::identify::fly_settings(1),
+        )?;
+        let m: serde_json::Value = serde_json::from_str(&model)?;
+        rows.push(SimRow {
+            pair,
+            free_run_vaf_pct: vaf.free_run_vaf_pct,
+            one_step_vaf_pct: vaf.one_step_vaf_pct,
+            structure: json!({"s": m["settings"]["s"], "alpha": m["settings"]["alpha"], "order": m["order"], "rules": m["rules"].as_array().map(|r| r.len()), "refined": m["training"].get("refinement").is_some()}),
+        });
+    }
+    let _ = std::fs::remove_dir_all(&base);
+    Ok(rows)
+}
+
 /// Run `mavid bench quality`.
 pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
     let narendra = narendra_rows()?;
+    let simulator = if args.sim_pairs > 0 {
+        Some(simulator_rows(args.sim_pairs, args.sim_speed)?)
+    } else {
+        None
+    };
     let daisy: Option<Vec<DaisyRow>> = match daisy_dir(args.daisy.as_ref()) {
         Some(dir) => Some(
             SETS.iter()
@@ -280,7 +409,9 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
                 "narendra": narendra,
                 "daisy": daisy,
                 "daisy_skipped": daisy.is_none(),
-                "simulator": null,
+                "simulator": simulator,
+                "simulator_target_free_run_vaf_pct": [95.0, 95.0, 99.0],
+                "simulator_paper_ardrone_vaf_pct": [86.26, 82.81, 99.98],
             }))?
         );
         return Ok(());
@@ -339,7 +470,28 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
             println!("  auto: structure chosen on the last 25 % of the identification part; oracle: best grid point on the validation part (as the published table).");
         }
     }
-    println!("Bundled simulator: not measured by this command yet.");
-    let _ = DMatrix::<f64>::zeros(0, 0);
+    match &simulator {
+        None => println!("Bundled simulator: skipped (--sim-pairs 0)"),
+        Some(rows) => {
+            println!("Bundled simulator: free-run VAF % on a held-out PRBS flight after a multisine training flight (roll, pitch, yaw); target >= [95, 95, 99], paper on a real AR.Drone 2.0: [86.26, 82.81, 99.98]");
+            for r in rows {
+                println!(
+                    "  pair {}: free-run [{}] one-step [{}]  structure {}",
+                    r.pair,
+                    r.free_run_vaf_pct
+                        .iter()
+                        .map(|v| format!("{v:.2}"))
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                    r.one_step_vaf_pct
+                        .iter()
+                        .map(|v| format!("{v:.2}"))
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                    r.structure
+                );
+            }
+        }
+    }
     Ok(())
 }
