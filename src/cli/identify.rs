@@ -77,6 +77,10 @@ pub struct Args {
     /// of the rules' own ERA models.
     #[arg(long)]
     pub refine_from_linear: bool,
+    /// Locally weighted least squares per rule with this dimensionless ridge (e.g. 0.01)
+    /// instead of the paper's global least squares.
+    #[arg(long, value_name = "RIDGE")]
+    pub local_ls: Option<f64>,
     /// Free-run blending: `shared-state` (eq. 5, default) or `parallel-states`.
     #[arg(long, default_value = "shared-state")]
     pub simulation: String,
@@ -307,6 +311,7 @@ pub fn settings_from(a: &Args) -> anyhow::Result<IdentifySettings> {
             },
             ..Default::default()
         }),
+        local_ridge: a.local_ls,
     };
     s.validate()?;
     Ok(s)

@@ -49,6 +49,10 @@ pub struct AutoSettings {
     /// ([`RefineSettings::ridge`]).
     #[serde(default)]
     pub refine_ridges: Vec<f64>,
+    /// Ridges of the locally weighted least squares per rule tried beside the paper's global
+    /// least squares for rule counts ≥ 2 (empty: global only).
+    #[serde(default)]
+    pub local_ridges: Vec<f64>,
     /// Largest fuzzy refinement tried, in multiply-adds per Levenberg–Marquardt iteration
     /// (parameters² × samples × outputs); larger ones are listed as skipped.
     pub refine_budget: f64,
@@ -68,6 +72,7 @@ impl Default for AutoSettings {
             refine: Some(RefineSettings::default()),
             refine_fuzzy_top: 2,
             refine_ridges: vec![0.0, 0.01],
+            local_ridges: vec![1e-4, 1e-2],
             refine_budget: 2.5e8,
         }
     }
@@ -95,6 +100,9 @@ pub struct Trial {
     /// Ridge of the refinement toward its start (0: none).
     #[serde(default)]
     pub ridge: f64,
+    /// Locally weighted least squares with this ridge (None: the paper's global one).
+    #[serde(default)]
+    pub local_ridge: Option<f64>,
     /// Mean DaISy relative error of the free run on the hold-out, percent (None: failed).
     pub holdout_error_pct: Option<f64>,
     /// Why it failed or was skipped, if it was.
@@ -105,7 +113,7 @@ impl Trial {
     /// One line: "2 rule(s), s 5, alpha=beta 15, n 4, shared-state, antecedent 1, refined from linear".
     pub fn describe(&self) -> String {
         format!(
-            "{} rule(s), s {}, alpha=beta {}, n {}, {}{}{}{}",
+            "{} rule(s), s {}, alpha=beta {}, n {}, {}{}{}{}{}",
             self.rules,
             self.s,
             self.hankel,
@@ -129,6 +137,10 @@ impl Trial {
                 format!(", ridge {}", self.ridge)
             } else {
                 String::new()
+            },
+            match self.local_ridge {
+                Some(r) if self.rules > 1 => format!(", local LS ridge {r}"),
+                _ => String::new(),
             }
         )
     }
@@ -153,6 +165,7 @@ pub fn candidate_settings(auto: &AutoSettings, t: &Trial) -> IdentifySettings {
     s.beta = t.hankel;
     s.order = Some(t.order);
     s.simulation = t.simulation;
+    s.local_ridge = if t.rules > 1 { t.local_ridge } else { None };
     s.refine = match (t.refined, &auto.refine) {
         (Some(start), Some(r)) => Some(RefineSettings {
             start,
@@ -215,6 +228,7 @@ pub fn auto_identify(
                                 antecedent,
                                 refined: None,
                                 ridge: 0.0,
+                                local_ridge: None,
                                 holdout_error_pct: None,
                                 error: None,
                             });
@@ -224,6 +238,17 @@ pub fn auto_identify(
             }
         }
     }
+    let local: Vec<Trial> = grid
+        .iter()
+        .filter(|t| t.rules > 1)
+        .flat_map(|t| {
+            auto.local_ridges.iter().map(move |&r| Trial {
+                local_ridge: Some(r),
+                ..t.clone()
+            })
+        })
+        .collect();
+    grid.extend(local);
     if grid.is_empty() {
         return Err(IdentError::InvalidSetting(
             "the --auto grid is empty".into(),
@@ -357,6 +382,36 @@ pub fn finalise(
     });
     super::summarise_training(&mut refined, &full_io)?;
     Ok(refined)
+}
+
+/// The best hold-out error of each family of trials (the comparison the issue asks for):
+/// `linear`, `fuzzy global LS` (the paper), `fuzzy local LS`, `linear refined`,
+/// `fuzzy refined from linear`, `fuzzy refined`; families without a finished trial are left out.
+pub fn best_by_family(trials: &[Trial]) -> Vec<(String, f64, String)> {
+    let family = |t: &Trial| -> &'static str {
+        match (t.rules > 1, t.refined, t.local_ridge.is_some()) {
+            (false, None, _) => "linear",
+            (true, None, false) => "fuzzy global LS",
+            (true, None, true) => "fuzzy local LS",
+            (false, Some(_), _) => "linear refined",
+            (true, Some(RefineStart::Linear), _) => "fuzzy refined from linear",
+            (true, Some(RefineStart::Rules), _) => "fuzzy refined",
+        }
+    };
+    let mut out: Vec<(String, f64, String)> = Vec::new();
+    for t in trials {
+        let Some(e) = t.holdout_error_pct else {
+            continue;
+        };
+        let f = family(t);
+        match out.iter_mut().find(|x| x.0 == f) {
+            Some(x) if e < x.1 => *x = (f.to_string(), e, t.describe()),
+            Some(_) => {}
+            None => out.push((f.to_string(), e, t.describe())),
+        }
+    }
+    out.sort_by(|a, b| a.1.total_cmp(&b.1));
+    out
 }
 
 /// Best first; failed trials last.

@@ -106,6 +106,11 @@ pub struct IdentifySettings {
     /// ([`refine::refine`]; shared-state simulation); `None` is the paper's method.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub refine: Option<refine::RefineSettings>,
+    /// Locally weighted least squares per rule with this dimensionless ridge
+    /// ([`okid::local_observer_markov_parameters`]) instead of the paper's global least squares
+    /// (eq. 21–22, `None`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub local_ridge: Option<f64>,
 }
 
 impl Default for IdentifySettings {
@@ -125,6 +130,7 @@ impl Default for IdentifySettings {
             least_squares: okid::LeastSquares::Strict,
             common_basis: false,
             refine: None,
+            local_ridge: None,
         }
     }
 }
@@ -358,8 +364,18 @@ pub fn identify(
         .map(|g| g.iterations)
         .collect();
     let gamma = model.activations(&io)?;
-    let ok =
-        okid::observer_markov_parameters(&io.u, &io.y, &gamma, settings.s, settings.least_squares)?;
+    let ok = match settings.local_ridge {
+        Some(ridge) if rules > 1 => {
+            okid::local_observer_markov_parameters(&io.u, &io.y, &gamma, settings.s, ridge)?
+        }
+        _ => okid::observer_markov_parameters(
+            &io.u,
+            &io.y,
+            &gamma,
+            settings.s,
+            settings.least_squares,
+        )?,
+    };
     // R × N activations: not needed any more; free them before the evaluation's buffers.
     drop(gamma);
 

@@ -603,3 +603,159 @@ fn inverse_norm1_estimate(chol: &Cholesky<f64, nalgebra::Dyn>, n: usize) -> f64 
         f64::INFINITY
     }
 }
+
+/// Locally weighted least squares per rule (issue 7; the alternative to the paper's global
+/// eq. 21–22): for each rule i, θ^i = argmin Σ_k γ^i_k ‖y_k − θ^i φ_k‖² + λ_i ‖θ^i‖², with
+/// λ_i = `ridge` · tr(G_i)/L (G_i = Σ_k γ^i_k φ_k φ_kᵀ), so `ridge` is dimensionless. Each rule
+/// is then a local linear model of the data where its activation is high, instead of one
+/// component of a global blend; with `ridge` > 0 a rule that sees little data stays small
+/// rather than ill-conditioned. Same result layout as [`observer_markov_parameters`]
+/// (`rcond` is the smallest over the rules; `residual_rms` of the blended one-step prediction).
+pub fn local_observer_markov_parameters(
+    u: &DMatrix<f64>,
+    y: &DMatrix<f64>,
+    gamma: &DMatrix<f64>,
+    s: usize,
+    ridge: f64,
+) -> Result<OkidResult> {
+    let (n, r) = u.shape();
+    let m = y.ncols();
+    let rules = gamma.nrows();
+    if y.nrows() != n || gamma.ncols() != n {
+        return Err(IdentError::DimensionMismatch(format!(
+            "OKID: u has {n} samples, y {} and the activations {}",
+            y.nrows(),
+            gamma.ncols()
+        )));
+    }
+    if s == 0 || r == 0 || m == 0 || rules == 0 {
+        return Err(IdentError::InvalidSetting(
+            "OKID needs s >= 1, at least one input, one output and one rule".into(),
+        ));
+    }
+    if !(ridge >= 0.0 && ridge.is_finite()) {
+        return Err(IdentError::InvalidSetting(format!(
+            "the local least-squares ridge must be a non-negative number (got {ridge})"
+        )));
+    }
+    let l = regressor_len(r, m, s);
+    let needed = s + l + 1;
+    if n < needed {
+        return Err(IdentError::TooFewSamples {
+            what: format!("local OKID with s = {s} ({l} unknowns per output and rule)"),
+            needed,
+            got: n,
+        });
+    }
+    let rows = n - s;
+    // Φ: rows × L in the paper's order [u_k, (u_{k−1}, y_{k−1}), …, (u_{k−s}, y_{k−s})].
+    let mut phi = DMatrix::zeros(rows, l);
+    for k in s..n {
+        let row = k - s;
+        for i in 0..r {
+            phi[(row, i)] = u[(k, i)];
+        }
+        for lag in 1..=s {
+            let base = r + (lag - 1) * (r + m);
+            for i in 0..r {
+                phi[(row, base + i)] = u[(k - lag, i)];
+            }
+            for i in 0..m {
+                phi[(row, base + r + i)] = y[(k - lag, i)];
+            }
+        }
+    }
+    let yt = y.rows(s, rows).into_owned();
+    let results: Vec<Result<(DMatrix<f64>, f64)>> = (0..rules)
+        .into_par_iter()
+        .map(|i| {
+            let mut pw = phi.clone();
+            let mut yw = yt.clone();
+            for row in 0..rows {
+                let g = gamma[(i, row + s)].max(0.0).sqrt();
+                pw.row_mut(row).scale_mut(g);
+                yw.row_mut(row).scale_mut(g);
+            }
+            let mut gm = pw.tr_mul(&pw);
+            let b = pw.tr_mul(&yw);
+            let tr = gm.trace() / l as f64;
+            for j in 0..l {
+                gm[(j, j)] += ridge * tr;
+            }
+            let diag_max = gm.diagonal().iter().copied().fold(0.0, f64::max);
+            let diag_min = gm.diagonal().iter().copied().fold(f64::INFINITY, f64::min);
+            let chol = Cholesky::new(gm).ok_or_else(|| IdentError::RankDeficient {
+                what: format!("local OKID of rule {i} (try a ridge > 0)"),
+                rcond: 0.0,
+                limit: RCOND_LIMIT,
+                unknowns: l,
+            })?;
+            let x = chol.solve(&b); // L × m
+            Ok((x.transpose(), diag_min / diag_max))
+        })
+        .collect();
+    let mut theta = Vec::with_capacity(rules);
+    let mut rcond = f64::INFINITY;
+    for res in results {
+        let (t, rc) = res?;
+        rcond = rcond.min(rc);
+        theta.push(t);
+    }
+    // Blended one-step residual.
+    let mut ssr = 0.0;
+    for row in 0..rows {
+        for o in 0..m {
+            let mut v = 0.0;
+            for (i, t) in theta.iter().enumerate() {
+                let g = gamma[(i, row + s)];
+                let mut p = 0.0;
+                for j in 0..l {
+                    p += t[(o, j)] * phi[(row, j)];
+                }
+                v += g * p;
+            }
+            ssr += (yt[(row, o)] - v).powi(2);
+        }
+    }
+    Ok(OkidResult {
+        theta,
+        rows,
+        unknowns: rules * l,
+        rcond,
+        refined: false,
+        residual_rms: (ssr / (rows * m) as f64).sqrt(),
+    })
+}
+
+#[cfg(test)]
+mod local_tests {
+    use super::*;
+
+    #[test]
+    fn local_least_squares_with_one_rule_and_no_ridge_is_the_global_one() {
+        let n = 300;
+        let mut u = DMatrix::zeros(n, 2);
+        let mut y = DMatrix::zeros(n, 1);
+        let mut st = 12345u64;
+        let mut x = 0.0;
+        for k in 0..n {
+            for i in 0..2 {
+                st = st.wrapping_mul(6364136223846793005).wrapping_add(1);
+                u[(k, i)] = (st >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+            }
+            st = st.wrapping_mul(6364136223846793005).wrapping_add(1);
+            let noise = ((st >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.1;
+            y[(k, 0)] = x + 0.3 * u[(k, 1)] + noise;
+            x = 0.8 * x + u[(k, 0)];
+        }
+        let gamma = DMatrix::from_element(1, n, 1.0);
+        let g = observer_markov_parameters(&u, &y, &gamma, 3, LeastSquares::Strict).unwrap();
+        let l = local_observer_markov_parameters(&u, &y, &gamma, 3, 0.0).unwrap();
+        assert!((&g.theta[0] - &l.theta[0]).abs().max() < 1e-8);
+        assert!((g.residual_rms - l.residual_rms).abs() < 1e-9);
+        // A ridge shrinks the solution.
+        let r = local_observer_markov_parameters(&u, &y, &gamma, 3, 0.5).unwrap();
+        assert!(r.theta[0].norm() < l.theta[0].norm());
+        assert!(local_observer_markov_parameters(&u, &y, &gamma, 3, -1.0).is_err());
+    }
+}

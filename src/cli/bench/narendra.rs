@@ -89,6 +89,7 @@ pub fn paper_settings(structure: AntecedentStructure, seed: u64) -> IdentifySett
         least_squares: ident::okid::LeastSquares::MinimumNorm,
         common_basis: false,
         refine: None,
+        local_ridge: None,
     }
 }
 

@@ -97,6 +97,8 @@ pub struct DaisyRow {
     pub best_published_pct: f64,
     /// Candidates tried.
     pub trials: usize,
+    /// Best hold-out error per family of models ([`auto::best_by_family`]): name, percent, structure.
+    pub families: Vec<(String, f64, String)>,
     /// Wall time of the automatic selection (grid, refinements, final model), seconds.
     pub auto_seconds: f64,
     /// Wall time of the oracle (every trial re-identified on the identification part), seconds.
@@ -191,6 +193,7 @@ fn daisy_row(dir: &std::path::Path, set: &DaisySet) -> anyhow::Result<DaisyRow> 
         published,
         best_published_pct: published.iter().copied().fold(f64::INFINITY, f64::min),
         trials: trials.len(),
+        families: auto::best_by_family(&trials),
         auto_seconds,
         oracle_seconds: t0.elapsed().as_secs_f64(),
     })
@@ -262,7 +265,7 @@ fn narendra_rows() -> anyhow::Result<serde_json::Value> {
     let (a1x, afx) = vaf(&model, &fresh);
     Ok(json!({
         "paper_settings": {"train_one_step_vaf_pct": p1, "train_free_run_vaf_pct": pf, "fresh_one_step_vaf_pct": p1x, "fresh_free_run_vaf_pct": pfx},
-        "auto": {"structure": best.describe(), "antecedent": a.antecedents[best.antecedent].groups, "train_one_step_vaf_pct": a1, "train_free_run_vaf_pct": af, "fresh_one_step_vaf_pct": a1x, "fresh_free_run_vaf_pct": afx},
+        "families_holdout_error_pct": auto::best_by_family(&trials), "auto": {"structure": best.describe(), "antecedent": a.antecedents[best.antecedent].groups, "train_one_step_vaf_pct": a1, "train_free_run_vaf_pct": af, "fresh_one_step_vaf_pct": a1x, "fresh_free_run_vaf_pct": afx},
         "target_free_run_vaf_pct": [91.02, 71.28],
     }))
 }
@@ -443,6 +446,19 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
     if let Some(s) = narendra["auto"]["structure"].as_str() {
         println!("  auto chose: {s}");
     }
+    if let Some(f) = narendra["families_holdout_error_pct"].as_array() {
+        let f: Vec<String> = f
+            .iter()
+            .map(|x| {
+                format!(
+                    "{} {:.2}",
+                    x[0].as_str().unwrap_or(""),
+                    x[1].as_f64().unwrap_or(f64::NAN)
+                )
+            })
+            .collect();
+        println!("  best hold-out error % per family: {}", f.join(" | "));
+    }
     match &daisy {
         None => {
             println!("DaISy: skipped (no ../shared/data/daisy; set MAVID_SHARED_DATA or --daisy)")
@@ -468,6 +484,17 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
                 );
             }
             println!("  auto: structure chosen on the last 25 % of the identification part; oracle: best grid point on the validation part (as the published table).");
+            println!(
+                "  best hold-out error % per family of models (global LS = the paper's eq. 21-22):"
+            );
+            for r in rows {
+                let f: Vec<String> = r
+                    .families
+                    .iter()
+                    .map(|(name, e, _)| format!("{name} {e:.2}"))
+                    .collect();
+                println!("    {:<14} {}", r.set, f.join(" | "));
+            }
         }
     }
     match &simulator {
