@@ -38,17 +38,24 @@ pub struct Args {
 }
 
 /// A DaISy set and its published errors (Favoreel et al. 1998, Table 4).
-struct DaisySet {
-    file: &'static str,
-    inputs: usize,
-    outputs: usize,
-    ident: usize,
-    cva: f64,
-    n4sid: f64,
-    moesp: f64,
+pub struct DaisySet {
+    /// File name in the DaISy folder.
+    pub file: &'static str,
+    /// Inputs r.
+    pub inputs: usize,
+    /// Outputs m.
+    pub outputs: usize,
+    /// Samples of the identification part.
+    pub ident: usize,
+    /// Published CVA error, percent.
+    pub cva: f64,
+    /// Published N4SID error, percent.
+    pub n4sid: f64,
+    /// Published MOESP error, percent.
+    pub moesp: f64,
 }
 
-const SETS: [DaisySet; 3] = [
+pub const SETS: [DaisySet; 3] = [
     DaisySet {
         file: "cd_player_arm.csv",
         inputs: 2,
@@ -105,7 +112,8 @@ pub struct DaisyRow {
     pub oracle_seconds: f64,
 }
 
-fn daisy_dir(given: Option<&PathBuf>) -> Option<PathBuf> {
+/// The DaISy folder: `given`, `$MAVID_SHARED_DATA/daisy`, `../shared/data/daisy` (None if absent).
+pub fn daisy_dir(given: Option<&PathBuf>) -> Option<PathBuf> {
     let mut c: Vec<PathBuf> = Vec::new();
     if let Some(g) = given {
         c.push(g.clone());
@@ -133,8 +141,8 @@ fn describe(t: &auto::Trial) -> String {
     t.describe()
 }
 
-/// Run the DaISy protocol on one set.
-fn daisy_row(dir: &std::path::Path, set: &DaisySet) -> anyhow::Result<DaisyRow> {
+/// Run the DaISy protocol on one set (auto and oracle figures).
+pub fn daisy_row(dir: &std::path::Path, set: &DaisySet) -> anyhow::Result<DaisyRow> {
     let path = dir.join(set.file);
     let mut data = crate::data::csv::read_csv(&path, Some(1.0))
         .with_context(|| format!("reading {}", path.display()))?;
@@ -201,7 +209,8 @@ fn daisy_row(dir: &std::path::Path, set: &DaisySet) -> anyhow::Result<DaisyRow> 
 
 /// Narendra in free run: the paper's settings, and automatic structure selection (2–3 rules),
 /// checked on a fresh input sequence (sine/cosine of period 17 instead of 25, 200 samples).
-fn narendra_rows() -> anyhow::Result<serde_json::Value> {
+/// Narendra in free run: paper settings and the automatic fuzzy structure, on the training and a fresh input.
+pub fn narendra_rows() -> anyhow::Result<serde_json::Value> {
     use super::narendra;
     let train = narendra::dataset(100);
     let fresh = narendra::dataset_with(

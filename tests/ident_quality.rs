@@ -1,0 +1,38 @@
+//! Issue 7's model-quality figures as checks: the Narendra free run with 2–3 rules and the
+//! DaISy dryer2 set (skipped with a message when ../shared/data/daisy is absent).
+
+use mavid::cli::bench::quality;
+
+#[test]
+fn narendra_free_run_with_fuzzy_refinement_reaches_the_papers_table() {
+    let r = quality::narendra_rows().unwrap();
+    let train: Vec<f64> = r["auto"]["train_free_run_vaf_pct"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    println!("Narendra auto: {}", r["auto"]);
+    // The paper's Table 2 (91.02 / 71.28), here in free run; the paper's own structure
+    // diverges in free run (bench narendra).
+    assert!(train[0] >= 91.02 && train[1] >= 71.28, "{train:?}");
+    assert!(r["auto"]["structure"]
+        .as_str()
+        .unwrap()
+        .starts_with(['2', '3']));
+}
+
+#[test]
+fn dryer2_simulation_error_is_below_the_best_published_subspace_result() {
+    let Some(dir) = quality::daisy_dir(None) else {
+        eprintln!("skipped: no ../shared/data/daisy (set MAVID_SHARED_DATA)");
+        return;
+    };
+    let set = quality::SETS
+        .iter()
+        .find(|s| s.file == "dryer2.csv")
+        .unwrap();
+    let row = quality::daisy_row(&dir, set).unwrap();
+    println!("{row:?}");
+    assert!(row.auto_error_pct < 49.23, "{}", row.auto_error_pct);
+}
