@@ -423,6 +423,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
             "hankel_singular_values": model.rules.iter().map(|r| r.hankel_singular_values.clone()).collect::<Vec<_>>(),
             "hankel_ranks": model.rules.iter().map(|r| r.hankel_rank).collect::<Vec<_>>(),
             "fcm_iterations": model.training.fcm_iterations,
+            "refinement": model.training.refinement,
             "rcond": model.training.rcond,
             "training": {
                 "one_step": metrics_json(&model.training.one_step),
@@ -475,6 +476,12 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         "  FCM iterations {:?}, normal-matrix rcond {:.2e}",
         model.training.fcm_iterations, model.training.rcond
     );
+    if let Some(r) = &model.training.refinement {
+        println!(
+            "  output-error refinement: {} parameters, {} iterations, training sum(1 - VAF) {:.4} -> {:.4} ({})",
+            r.parameters, r.iterations, r.initial_cost, r.final_cost, r.stopped
+        );
+    }
     let radii: Vec<String> = model
         .rules
         .iter()

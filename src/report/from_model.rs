@@ -146,6 +146,29 @@ fn settings_rows(model: &FuzzyModel) -> Vec<KeyValue> {
             "OKID residual RMS (all outputs)",
             format!("{:.4e}", t.residual_rms),
         ),
+        KeyValue::new(
+            "output-error refinement",
+            match &t.refinement {
+                None => "none (the OKID/ERA matrices as realized)".to_string(),
+                Some(r) => format!(
+                    "{} parameters, {} iterations, training Σ(1 − VAF) {:.4} → {:.4} ({}), start {:?}, ridge {}",
+                    r.parameters,
+                    r.iterations,
+                    r.initial_cost,
+                    r.final_cost,
+                    r.stopped,
+                    s.refine.as_ref().map(|x| x.start).unwrap_or_default(),
+                    s.refine.as_ref().map_or(0.0, |x| x.ridge)
+                ),
+            },
+        ),
+        KeyValue::new(
+            "consequent least squares",
+            match s.local_ridge {
+                Some(r) if model.rules.len() > 1 => format!("locally weighted per rule, ridge {r}"),
+                _ => "global (eq. 21–22)".to_string(),
+            },
+        ),
         KeyValue::new("model schema_version", model.schema_version),
     ];
     rows.retain(|r| !r.value.is_empty());
