@@ -224,3 +224,55 @@ fn daisy_cd_player_identifies() {
         assert!(m["vaf_pct"].as_f64().unwrap() > 90.0, "{m}");
     }
 }
+
+#[test]
+fn auto_tries_the_given_antecedents_and_refinement_and_reports_them() {
+    let dir = tmpdir("auto");
+    let data = dir.join("data.csv");
+    write_linear_csv(&data, 1200);
+    let out = mavid()
+        .args(["identify"])
+        .arg(&data)
+        .args(["--inputs", "u1,u2", "--outputs", "y1,y2", "--auto"])
+        .args([
+            "--auto-rules",
+            "1,2",
+            "--auto-s",
+            "2,4",
+            "--auto-orders",
+            "2,3",
+        ])
+        .args([
+            "--auto-antecedent",
+            "joint:y1",
+            "--json",
+            "-q",
+            "--no-report",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let trials = j["auto_trials"].as_array().unwrap();
+    let fuzzy_with = |a: u64| {
+        trials
+            .iter()
+            .any(|t| t["rules"] == 2 && t["antecedent"] == a && t["holdout_error_pct"].is_number())
+    };
+    assert!(fuzzy_with(0) && fuzzy_with(1), "both antecedents tried");
+    assert!(trials.iter().any(|t| t["refined"] == "linear"));
+    assert!(trials.iter().any(|t| t["local_ridge"].is_number()));
+    // The system is linear and second order: the winner simulates the training data closely.
+    let free: Vec<f64> = j["training"]["free_run"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| m["vaf_pct"].as_f64().unwrap())
+        .collect();
+    assert!(free.iter().all(|v| *v > 99.0), "{free:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -117,8 +117,13 @@ pub struct Args {
     #[arg(long, value_delimiter = ',', default_values_t = vec![15usize])]
     pub auto_hankel: Vec<usize>,
     /// Orders tried by --auto.
-    #[arg(long, value_delimiter = ',', default_values_t = vec![1usize, 2, 3, 4, 5, 6, 7, 8])]
+    #[arg(long, value_delimiter = ',', default_values_t = vec![1usize, 2, 3, 4, 5, 6, 7, 8, 9, 10])]
     pub auto_orders: Vec<usize>,
+    /// More antecedents tried by --auto for rule counts >= 2, beside --antecedent (repeat the
+    /// flag; same syntax as --antecedent, e.g. `--auto-antecedent joint:y2`). The table's
+    /// `antecedent` index counts --antecedent as 0.
+    #[arg(long)]
+    pub auto_antecedent: Vec<String>,
     /// Print JSON (stable keys, docs/identification.md) instead of text.
     #[arg(long)]
     pub json: bool,
@@ -390,6 +395,15 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
             s: args.auto_s.clone(),
             hankel: args.auto_hankel.clone(),
             orders: args.auto_orders.clone(),
+            antecedents: if args.auto_antecedent.is_empty() {
+                Vec::new()
+            } else {
+                let mut v = vec![settings.antecedent.clone()];
+                for a in &args.auto_antecedent {
+                    v.push(parse_antecedent(Some(a), !args.no_normalise)?);
+                }
+                v
+            },
             base: settings.clone(),
             ..Default::default()
         };
