@@ -90,26 +90,7 @@ pub fn observer_markov_parameters(
     s: usize,
     solver: LeastSquares,
 ) -> Result<OkidResult> {
-    let (n, r) = u.shape();
-    let m = y.ncols();
-    let rules = gamma.nrows();
-    if y.nrows() != n || gamma.ncols() != n {
-        return Err(IdentError::DimensionMismatch(format!(
-            "OKID: u has {n} samples, y {} and the activations {}",
-            y.nrows(),
-            gamma.ncols()
-        )));
-    }
-    if s == 0 {
-        return Err(IdentError::InvalidSetting(
-            "s (number of observer Markov parameters) must be at least 1".into(),
-        ));
-    }
-    if r == 0 || m == 0 || rules == 0 {
-        return Err(IdentError::InvalidSetting(
-            "OKID needs at least one input, one output and one rule".into(),
-        ));
-    }
+    let (n, r, m, rules) = check_inputs(u, y, gamma, s)?;
     let l = regressor_len(r, m, s);
     let rl = rules * l;
     let needed = min_samples(r, m, s, rules);
@@ -604,6 +585,36 @@ fn inverse_norm1_estimate(chol: &Cholesky<f64, nalgebra::Dyn>, n: usize) -> f64 
     }
 }
 
+/// Shapes of the OKID inputs checked against each other: (N, r, m, R).
+fn check_inputs(
+    u: &DMatrix<f64>,
+    y: &DMatrix<f64>,
+    gamma: &DMatrix<f64>,
+    s: usize,
+) -> Result<(usize, usize, usize, usize)> {
+    let (n, r) = u.shape();
+    let m = y.ncols();
+    let rules = gamma.nrows();
+    if y.nrows() != n || gamma.ncols() != n {
+        return Err(IdentError::DimensionMismatch(format!(
+            "OKID: u has {n} samples, y {} and the activations {}",
+            y.nrows(),
+            gamma.ncols()
+        )));
+    }
+    if s == 0 {
+        return Err(IdentError::InvalidSetting(
+            "s (number of observer Markov parameters) must be at least 1".into(),
+        ));
+    }
+    if r == 0 || m == 0 || rules == 0 {
+        return Err(IdentError::InvalidSetting(
+            "OKID needs at least one input, one output and one rule".into(),
+        ));
+    }
+    Ok((n, r, m, rules))
+}
+
 /// Locally weighted least squares per rule (issue 7; the alternative to the paper's global
 /// eq. 21–22): for each rule i, θ^i = argmin Σ_k γ^i_k ‖y_k − θ^i φ_k‖² + λ_i ‖θ^i‖², with
 /// λ_i = `ridge` · tr(G_i)/L (G_i = Σ_k γ^i_k φ_k φ_kᵀ), so `ridge` is dimensionless. Each rule
@@ -618,21 +629,7 @@ pub fn local_observer_markov_parameters(
     s: usize,
     ridge: f64,
 ) -> Result<OkidResult> {
-    let (n, r) = u.shape();
-    let m = y.ncols();
-    let rules = gamma.nrows();
-    if y.nrows() != n || gamma.ncols() != n {
-        return Err(IdentError::DimensionMismatch(format!(
-            "OKID: u has {n} samples, y {} and the activations {}",
-            y.nrows(),
-            gamma.ncols()
-        )));
-    }
-    if s == 0 || r == 0 || m == 0 || rules == 0 {
-        return Err(IdentError::InvalidSetting(
-            "OKID needs s >= 1, at least one input, one output and one rule".into(),
-        ));
-    }
+    let (n, r, m, rules) = check_inputs(u, y, gamma, s)?;
     if !(ridge >= 0.0 && ridge.is_finite()) {
         return Err(IdentError::InvalidSetting(format!(
             "the local least-squares ridge must be a non-negative number (got {ridge})"
