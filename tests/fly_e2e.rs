@@ -3,81 +3,12 @@
 //! simulator seed and plan seed). In its own test binary so that it does not share the two
 //! cores with the fault flights of `fly_sim.rs` (the flights are timed in wall time).
 
-use std::path::PathBuf;
-use std::time::Duration;
-
 use mavid::flight::identify::{fly_settings, identify_and_validate};
-use mavid::flight::{fly, FlightOptions, FlightResult, Outcome};
-use mavid::link::{Address, Link, LinkConfig};
-use mavid_excitation::Plan;
-use mavid_sim::endpoint::{self, FaultSchedule, LinkFaults, SimConfig};
-use tokio::sync::watch;
+use mavid::flight::Outcome;
+use mavid_sim::endpoint::{FaultSchedule, LinkFaults};
 
-const SPEED: f64 = 10.0;
-
-fn plan(name: &str, seed: Option<u64>, excite_s: Option<f64>) -> Plan {
-    let path = format!(
-        "{}/excitation/plans/{name}.toml",
-        env!("CARGO_MANIFEST_DIR")
-    );
-    let mut raw: mavid_excitation::plan::RawPlan =
-        toml::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
-    if let Some(s) = seed {
-        raw.seed = s;
-    }
-    if let Some(e) = excite_s {
-        raw.excite_s = e;
-        for a in raw.axes.values_mut() {
-            if a.period_s.is_some() {
-                a.period_s = Some(e);
-            }
-        }
-    }
-    Plan::from_raw(raw).unwrap()
-}
-
-fn log_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("mavid-fly-sim-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
-}
-
-/// Fly `plan` against a fresh simulator with `faults` and `schedule`; returns the flight and
-/// the simulator's own link statistics.
-async fn fly_sim(
-    plan: Plan,
-    name: &str,
-    seed: u64,
-    faults: LinkFaults,
-    schedule: FaultSchedule,
-) -> (FlightResult, endpoint::LinkStats) {
-    let sim = endpoint::spawn(SimConfig {
-        out: None,
-        speed: SPEED,
-        seed,
-        faults,
-        schedule,
-        ..SimConfig::default()
-    })
-    .await
-    .unwrap();
-    let (link, mut rx) = Link::open(LinkConfig::new(Address::UdpOut(sim.local_addr())))
-        .await
-        .unwrap();
-    let mut o = FlightOptions::new(plan);
-    o.log_dir = log_dir(name);
-    o.time_scale = SPEED;
-    o.set_mode = true;
-    o.arm = true;
-    o.takeoff_alt_m = Some(mavid_sim::Airframe::default().takeoff_altitude);
-    o.vehicle_timeout = Duration::from_secs(5);
-    o.connection = "bundled simulator".into();
-    let (_tx, stop) = watch::channel(false);
-    let r = fly(o, link.clone(), &mut rx, None, stop).await.unwrap();
-    link.close();
-    let stats = sim.shutdown().await.unwrap();
-    (r, stats)
-}
+mod common;
+use common::{fly_sim, plan, SPEED};
 
 /// Fly the training and the validation flight, check both, identify and validate; returns the
 /// held-out free-run VAF (roll, pitch, yaw) %.

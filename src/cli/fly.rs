@@ -107,10 +107,19 @@ pub struct Args {
 pub fn load_plan(path: &Path, excite_s: Option<f64>, seed: Option<u64>) -> anyhow::Result<Plan> {
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("cannot read plan {}", path.display()))?;
-    let mut raw: mavid_excitation::plan::RawPlan = toml::from_str(&text).map_err(|e| {
+    parse_plan(&text, &path.display().to_string(), excite_s, seed)
+}
+
+/// Parse, override and check a plan's TOML text; `origin` names it in errors.
+pub fn parse_plan(
+    text: &str,
+    origin: &str,
+    excite_s: Option<f64>,
+    seed: Option<u64>,
+) -> anyhow::Result<Plan> {
+    let mut raw: mavid_excitation::plan::RawPlan = toml::from_str(text).map_err(|e| {
         anyhow::anyhow!(
-            "plan {}: {}",
-            path.display(),
+            "plan {origin}: {}",
             mavid_excitation::PlanError::Toml(e.to_string())
         )
     })?;
@@ -120,7 +129,39 @@ pub fn load_plan(path: &Path, excite_s: Option<f64>, seed: Option<u64>) -> anyho
     if let Some(s) = seed {
         raw.seed = s;
     }
-    Plan::from_raw(raw).map_err(|e| anyhow::anyhow!("plan {}: {e}", path.display()))
+    Plan::from_raw(raw).map_err(|e| anyhow::anyhow!("plan {origin}: {e}"))
+}
+
+/// Fly `plan` against a fresh in-process bundled simulator (real UDP on 127.0.0.1) configured
+/// by `sim`, at its speed, switching mode, arming and taking off as `mavid fly` does with the
+/// bundled simulator; the run folder goes under `log_dir`. Returns the flight (whatever its
+/// outcome) and the simulator's own link statistics. Used by `bench quality` and the tests.
+pub async fn fly_bundled_sim(
+    plan: Plan,
+    sim: mavid_sim::endpoint::SimConfig,
+    log_dir: PathBuf,
+) -> anyhow::Result<(FlightResult, mavid_sim::endpoint::LinkStats)> {
+    let speed = sim.speed;
+    let sim = mavid_sim::endpoint::spawn(sim)
+        .await
+        .context("starting the bundled simulator")?;
+    let (link, mut rx) = Link::open(LinkConfig::new(Address::UdpOut(sim.local_addr()))).await?;
+    let mut o = FlightOptions::new(plan);
+    o.log_dir = log_dir;
+    o.time_scale = speed;
+    o.set_mode = true;
+    o.arm = true;
+    o.takeoff_alt_m = Some(mavid_sim::Airframe::default().takeoff_altitude);
+    o.vehicle_timeout = Duration::from_secs(5);
+    o.connection = "bundled simulator".into();
+    let (_tx, stop) = watch::channel(false);
+    let flown = fly(o, link.clone(), &mut rx, None, stop).await;
+    link.close();
+    let stats = sim
+        .shutdown()
+        .await
+        .context("stopping the bundled simulator")?;
+    Ok((flown?, stats))
 }
 
 fn describe_signal(s: &Signal) -> serde_json::Value {

@@ -292,51 +292,6 @@ pub struct SimRow {
     pub structure: serde_json::Value,
 }
 
-fn embedded_plan(text: &str, seed: Option<u64>) -> anyhow::Result<mavid_excitation::Plan> {
-    let mut raw: mavid_excitation::plan::RawPlan = toml::from_str(text)?;
-    if let Some(s) = seed {
-        raw.seed = s;
-    }
-    Ok(mavid_excitation::Plan::from_raw(raw)?)
-}
-
-/// Fly one plan against a fresh in-process simulator (real UDP on 127.0.0.1).
-async fn sim_flight(
-    plan: mavid_excitation::Plan,
-    seed: u64,
-    speed: f64,
-    dir: &std::path::Path,
-) -> anyhow::Result<crate::flight::FlightResult> {
-    use mavid_sim::endpoint::{self, SimConfig};
-    let sim = endpoint::spawn(SimConfig {
-        out: None,
-        speed,
-        seed,
-        ..SimConfig::default()
-    })
-    .await?;
-    let (link, mut rx) = crate::link::Link::open(crate::link::LinkConfig::new(
-        crate::link::Address::UdpOut(sim.local_addr()),
-    ))
-    .await?;
-    let mut o = crate::flight::FlightOptions::new(plan);
-    o.log_dir = dir.to_path_buf();
-    o.time_scale = speed;
-    o.set_mode = true;
-    o.arm = true;
-    o.takeoff_alt_m = Some(mavid_sim::Airframe::default().takeoff_altitude);
-    o.vehicle_timeout = std::time::Duration::from_secs(5);
-    o.connection = "bundled simulator".into();
-    let (_tx, stop) = tokio::sync::watch::channel(false);
-    let r = crate::flight::fly(o, link.clone(), &mut rx, None, stop).await?;
-    link.close();
-    let _ = sim.shutdown().await;
-    if r.outcome != crate::flight::Outcome::Completed {
-        anyhow::bail!("simulator flight did not complete: {:?}", r.abort_reason);
-    }
-    Ok(r)
-}
-
 /// The simulator figure: `pairs` times, a multisine training flight and a PRBS validation
 /// flight with other seeds, identified the way `mavid fly` does (flight::identify).
 fn simulator_rows(pairs: usize, speed: f64) -> anyhow::Result<Vec<SimRow>> {
@@ -347,27 +302,44 @@ fn simulator_rows(pairs: usize, speed: f64) -> anyhow::Result<Vec<SimRow>> {
     let base = std::env::temp_dir().join(format!("mavid-bench-quality-{}", std::process::id()));
     let mut rows = Vec::new();
     for pair in 1..=pairs {
-        let train_plan = embedded_plan(
+        let train_plan = crate::cli::fly::parse_plan(
             include_str!("../../../excitation/plans/attitude-multisine.toml"),
+            "attitude-multisine (built in)",
+            None,
             None,
         )?;
-        let val_plan = embedded_plan(
+        let val_plan = crate::cli::fly::parse_plan(
             include_str!("../../../excitation/plans/attitude-prbs.toml"),
+            "attitude-prbs (built in)",
+            None,
             Some(8 + pair as u64),
         )?;
+        let sim_flight = |plan, seed, speed, dir| async move {
+            let config = mavid_sim::endpoint::SimConfig {
+                out: None,
+                speed,
+                seed,
+                ..Default::default()
+            };
+            let (r, _) = crate::cli::fly::fly_bundled_sim(plan, config, dir).await?;
+            if r.outcome != crate::flight::Outcome::Completed {
+                anyhow::bail!("simulator flight did not complete: {:?}", r.abort_reason);
+            }
+            anyhow::Ok(r)
+        };
         let (train, val) = rt.block_on(async {
             let t = sim_flight(
                 train_plan,
                 2 * pair as u64 - 1,
                 speed,
-                &base.join(format!("train{pair}")),
+                base.join(format!("train{pair}")),
             )
             .await?;
             let v = sim_flight(
                 val_plan,
                 2 * pair as u64,
                 speed,
-                &base.join(format!("val{pair}")),
+                base.join(format!("val{pair}")),
             )
             .await?;
             anyhow::Ok((t, v))
