@@ -276,3 +276,118 @@ fn auto_tries_the_given_antecedents_and_refinement_and_reports_them() {
     assert!(free.iter().all(|v| *v > 99.0), "{free:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A periodic input (period 40 samples) through the same linear system.
+fn write_periodic_csv(path: &Path, n: usize) {
+    let mut s = String::from("t,u1,u2,y1,y2\n");
+    let (mut x1, mut x2) = (0.0f64, 0.0f64);
+    for k in 0..n {
+        let a = 2.0 * std::f64::consts::PI * k as f64 / 40.0;
+        // Several harmonics so that the regressor is not rank-deficient, and output noise.
+        let u1 = a.sin() + 0.5 * (3.0 * a).sin() + 0.3 * (5.0 * a).cos() + 0.2 * (7.0 * a).sin();
+        let u2 = a.cos() + 0.4 * (2.0 * a).sin() + 0.3 * (4.0 * a).cos() + 0.2 * (6.0 * a).sin();
+        let noise = 0.001 * (((k * 7919) % 997) as f64 / 997.0 - 0.5);
+        let (y1, y2) = (x1 + noise, x1 - x2 - noise);
+        s.push_str(&format!("{},{u1},{u2},{y1},{y2}\n", k as f64 * 0.01));
+        let n1 = 0.9 * x1 + 0.2 * x2 + u1;
+        let n2 = -0.1 * x1 + 0.7 * x2 + 0.5 * u2;
+        x1 = n1;
+        x2 = n2;
+    }
+    std::fs::write(path, s).unwrap();
+}
+
+#[test]
+fn gustafson_kessel_derived_antecedent_and_a_separate_selection_set() {
+    let dir = tmpdir("gk");
+    let data = dir.join("data.csv");
+    let other = dir.join("other.csv");
+    let periodic = dir.join("periodic.csv");
+    write_linear_csv(&data, 1200);
+    write_linear_csv(&other, 600);
+    write_periodic_csv(&periodic, 800);
+    let model = dir.join("m.json");
+    // GK clustering on a derived variable (input minus output) and an output.
+    let out = mavid()
+        .args(["identify"])
+        .arg(&data)
+        .args(["--inputs", "u1,u2", "--outputs", "y1,y2", "--rules", "2"])
+        .args(["--antecedent", "joint:u1-y1,y2@gk", "--order", "2", "-q"])
+        .args(["--no-report", "--json", "-o"])
+        .arg(&model)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&model).unwrap()).unwrap();
+    assert_eq!(m["antecedent"]["clustering"], "gk");
+    let g = &m["antecedent"]["groups"][0];
+    assert_eq!(g["variables"], serde_json::json!(["u1-y1", "y2"]));
+    assert_eq!(g["norms"].as_array().unwrap().len(), 2);
+    // The saved model validates on other data (the derived variable is computed there too).
+    let v = mavid()
+        .args(["validate"])
+        .arg(&model)
+        .arg(&other)
+        .args(["--json"])
+        .output()
+        .unwrap();
+    assert!(v.status.success(), "{}", String::from_utf8_lossy(&v.stderr));
+    let vj: serde_json::Value = serde_json::from_slice(&v.stdout).unwrap();
+    assert!(
+        vj["free_run"][0]["vaf_pct"].as_f64().unwrap() > 95.0,
+        "{vj}"
+    );
+    // An unknown clustering and an unresolvable derived variable are clear errors.
+    for (ante, needle) in [
+        ("joint:y1@kmeans", "unknown clustering"),
+        ("joint:u1-q", "u1-q"),
+    ] {
+        let e = mavid()
+            .args(["identify"])
+            .arg(&data)
+            .args([
+                "--inputs",
+                "u1,u2",
+                "--outputs",
+                "y1,y2",
+                "--antecedent",
+                ante,
+            ])
+            .args(["-q", "--no-report"])
+            .output()
+            .unwrap();
+        assert!(!e.status.success());
+        let msg = String::from_utf8_lossy(&e.stderr);
+        assert!(msg.contains(needle), "{ante}: {msg}");
+        assert!(!msg.contains("panicked"), "{msg}");
+    }
+    // Periodic training input: --auto says so; --auto-select scores on the other file instead.
+    let auto = |extra: &[&str]| {
+        let o = mavid()
+            .args(["identify"])
+            .arg(&periodic)
+            .args(["--inputs", "u1,u2", "--outputs", "y1,y2", "--auto"])
+            .args(["--auto-rules", "1", "--auto-s", "2", "--auto-orders", "2,3"])
+            .args(["--json", "-q", "--no-report"])
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice::<serde_json::Value>(&o.stdout).unwrap()
+    };
+    let j = auto(&[]);
+    assert_eq!(j["auto_holdout_input_period"], 40);
+    assert_eq!(j["auto_selected_on"], "holdout");
+    let other_s = other.display().to_string();
+    let j = auto(&["--auto-select", &other_s]);
+    assert_eq!(j["auto_selected_on"], other_s.as_str());
+    assert!(j["auto_holdout_input_period"].is_null());
+    let best = j["auto_trials"][0]["holdout_error_pct"].as_f64().unwrap();
+    assert!(best < 5.0, "the linear system is found: {best}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -347,7 +347,7 @@ proptest! {
     #[test]
     fn model_json_round_trip(seed in 0u64..50, rules in 2usize..4) {
         let data = small_dataset(600);
-        let s = IdentifySettings { seed, rules, antecedent: AntecedentSpec { structure: AntecedentStructure::Joint, groups: vec![vec!["y1".into(), "u1".into()]], normalise: true }, ..settings() };
+        let s = IdentifySettings { seed, rules, antecedent: AntecedentSpec { structure: AntecedentStructure::Joint, groups: vec![vec!["y1".into(), "u1".into()]], normalise: true, clustering: Default::default() }, ..settings() };
         let model = ident::identify(&data, &["u1", "u2"], &["y1", "y2"], &s).unwrap();
         let text = model.to_json().unwrap();
         let back = FuzzyModel::from_json(&text).unwrap();

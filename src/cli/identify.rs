@@ -11,8 +11,8 @@ use serde_json::json;
 use super::Global;
 use crate::data::Dataset;
 use crate::ident::{
-    self, okid::LeastSquares, AntecedentSpec, AntecedentStructure, IdentifySettings, OutputMetrics,
-    SimulationMode,
+    self, okid::LeastSquares, AntecedentSpec, AntecedentStructure, Clustering, IdentifySettings,
+    OutputMetrics, SimulationMode,
 };
 
 /// Flags of `mavid identify`.
@@ -56,10 +56,15 @@ pub struct Args {
     /// Model order n (default: largest gap of the Hankel singular values).
     #[arg(long)]
     pub order: Option<usize>,
-    /// Antecedent: `joint[:v1,v2,..]`, `per-variable[:a,b/c,d/..]` or `linear`.
+    /// Antecedent: `joint[:v1,v2,..]`, `per-variable[:a,b/c,d/..]` or `linear`, optionally
+    /// followed by `@fcm` or `@gk` (the clustering, overriding --clustering).
     /// Default: joint on all outputs. Variables must be inputs or outputs.
     #[arg(long)]
     pub antecedent: Option<String>,
+    /// Clustering of the antecedent: `fcm` (Fuzzy C-Means, the paper) or `gk`
+    /// (Gustafson–Kessel: one ellipsoidal norm per fuzzy set).
+    #[arg(long, default_value = "fcm")]
+    pub clustering: String,
     /// Cluster raw antecedent values instead of z-scores.
     #[arg(long)]
     pub no_normalise: bool,
@@ -124,6 +129,12 @@ pub struct Args {
     /// `antecedent` index counts --antecedent as 0.
     #[arg(long)]
     pub auto_antecedent: Vec<String>,
+    /// Score the --auto candidates on this separate data set (a second experiment; same
+    /// channels) instead of the last 25 % of the training data; every candidate is then
+    /// identified on all the training data. Use it when the training input is periodic: the
+    /// hold-out then repeats input the model was fitted on and cannot show overfitting.
+    #[arg(long, requires = "auto")]
+    pub auto_select: Option<PathBuf>,
     /// Print JSON (stable keys, docs/identification.md) instead of text.
     #[arg(long)]
     pub json: bool,
@@ -230,13 +241,32 @@ pub fn load_dataset(path: &Path, sample_time: Option<f64>) -> anyhow::Result<Dat
     load_dataset_for(path, sample_time, &[], &[])
 }
 
-/// Parse `--antecedent`.
-pub fn parse_antecedent(text: Option<&str>, normalise: bool) -> anyhow::Result<AntecedentSpec> {
+/// Parse a clustering name (`fcm` or `gk`).
+pub fn parse_clustering(text: &str) -> anyhow::Result<Clustering> {
+    match text.trim() {
+        "fcm" => Ok(Clustering::Fcm),
+        "gk" => Ok(Clustering::Gk),
+        other => bail!("unknown clustering `{other}`: use fcm or gk"),
+    }
+}
+
+/// Parse `--antecedent` (`structure[:vars][@clustering]`); `clustering` applies when the text
+/// names none.
+pub fn parse_antecedent(
+    text: Option<&str>,
+    normalise: bool,
+    clustering: Clustering,
+) -> anyhow::Result<AntecedentSpec> {
     let Some(text) = text else {
         return Ok(AntecedentSpec {
             normalise,
+            clustering,
             ..AntecedentSpec::default()
         });
+    };
+    let (text, clustering) = match text.rsplit_once('@') {
+        Some((t, c)) => (t, parse_clustering(c)?),
+        None => (text, clustering),
     };
     let (kind, vars) = match text.split_once(':') {
         Some((k, v)) => (k.trim(), Some(v)),
@@ -273,12 +303,17 @@ pub fn parse_antecedent(text: Option<&str>, normalise: bool) -> anyhow::Result<A
         structure,
         groups,
         normalise,
+        clustering,
     })
 }
 
 /// Turn the flags into validated settings.
 pub fn settings_from(a: &Args) -> anyhow::Result<IdentifySettings> {
-    let mut ante = parse_antecedent(a.antecedent.as_deref(), !a.no_normalise)?;
+    let mut ante = parse_antecedent(
+        a.antecedent.as_deref(),
+        !a.no_normalise,
+        parse_clustering(&a.clustering)?,
+    )?;
     if ante.structure == AntecedentStructure::PerVariable && ante.groups.is_empty() {
         ante.groups = a.outputs.iter().map(|o| vec![o.clone()]).collect();
     }
@@ -389,6 +424,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
     };
     let inputs: Vec<&str> = input_names.iter().map(|s| s.as_str()).collect();
     let outputs: Vec<&str> = output_names.iter().map(|s| s.as_str()).collect();
+    let mut periodic: Option<usize> = None;
     let (model, trials) = if args.auto {
         let a = ident::auto::AutoSettings {
             rules: args.auto_rules.clone(),
@@ -400,18 +436,43 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
             } else {
                 let mut v = vec![settings.antecedent.clone()];
                 for a in &args.auto_antecedent {
-                    v.push(parse_antecedent(Some(a), !args.no_normalise)?);
+                    v.push(parse_antecedent(
+                        Some(a),
+                        !args.no_normalise,
+                        parse_clustering(&args.clustering)?,
+                    )?);
                 }
                 v
             },
             base: settings.clone(),
             ..Default::default()
         };
-        let (m, t) = ident::auto::auto_identify(&train, &inputs, &outputs, &a)?;
+        let (m, t) = match &args.auto_select {
+            Some(p) => {
+                let sel = load_dataset_for(p, args.sample_time, &input_names, &output_names)
+                    .with_context(|| format!("loading the --auto-select data {}", p.display()))?;
+                ident::auto::auto_identify_selected(&train, &sel, &inputs, &outputs, &a)?
+            }
+            None => {
+                let u = ident::select_columns(&train, &inputs, "inputs")?;
+                periodic = ident::auto::periodic_input_period(&u, a.holdout);
+                if let (Some(p), false) = (periodic, args.json) {
+                    eprintln!(
+                        "warning: the input repeats with a period of {p} samples over the --auto \
+                         hold-out, so the hold-out only replays input the candidates were fitted \
+                         on and cannot show overfitting; check the model on other data \
+                         (--validate-on) or score the candidates on it (--auto-select)"
+                    );
+                }
+                ident::auto::auto_identify(&train, &inputs, &outputs, &a)?
+            }
+        };
         (m, Some(t))
     } else {
         (ident::identify(&train, &inputs, &outputs, &settings)?, None)
     };
+    let mut model = model;
+    ident::annotate_stability(&mut model, &train)?;
     let settings = model.settings.clone();
     let t_ident = t0.elapsed().as_secs_f64() - t_load;
     let held_val = match &held {
@@ -452,7 +513,13 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
             "seconds": { "load": t_load, "identify": t_ident },
             "peak_rss_bytes": peak_rss_bytes(),
             "spectral_radius": model.rules.iter().map(|r| r.state_space.spectral_radius()).collect::<Vec<_>>(),
+            "blended_stability": model.training.blended,
             "auto_trials": trials,
+            "auto_selected_on": if trials.is_none() { None } else { Some(match &args.auto_select {
+                Some(p) => p.display().to_string(),
+                None => "holdout".to_string(),
+            }) },
+            "auto_holdout_input_period": periodic,
         });
         println!("{}", serde_json::to_string_pretty(&out)?);
         return Ok(());
@@ -505,6 +572,17 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         "  spectral radius of A per rule: {} (>= 1: that local model is unstable)",
         radii.join(" ")
     );
+    if let Some(b) = &model.training.blended {
+        println!(
+            "  blended model: largest spectral radius of sum(gamma_i A_i) on the training data {:.4} (sample {}); {}",
+            b.max_spectral_radius_on_data,
+            b.at_sample,
+            match &b.lyapunov_candidate {
+                Some(c) => format!("common Lyapunov function found ({c}): stable for any activations"),
+                None => "no common Lyapunov function found (not a proof of instability)".into(),
+            }
+        );
+    }
     if let Some(t) = &trials {
         println!("  --auto tried {} structures (free-run error % on the last 25 % of the training data), best first:", t.len());
         for tr in t.iter().take(10) {

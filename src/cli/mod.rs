@@ -38,7 +38,7 @@ pub enum Command {
     /// Fly an excitation plan against a vehicle (default: the bundled simulator), record, identify.
     Fly(fly::Args),
     /// Identify a fuzzy TS model from a dataset or log.
-    Identify(identify::Args),
+    Identify(Box<identify::Args>),
     /// Validate a model on a dataset: VAF, fit %, RMSE, one-step and free-run.
     Validate(validate::Args),
     /// Convert a log (tlog, ULog, DataFlash, CSV) into a uniform dataset CSV.
@@ -78,7 +78,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     };
     match cli.command {
         Command::Fly(a) => fly::run(a, global),
-        Command::Identify(a) => identify::run(a, global),
+        Command::Identify(a) => identify::run(*a, global),
         Command::Validate(a) => validate::run(a, global),
         Command::Import(a) => import::run(a, global),
         Command::Inspect(a) => inspect::run(a, global),

@@ -11,6 +11,9 @@ use crate::ident::{self, AntecedentStructure, IdentifySettings};
 pub const INPUTS: [&str; 3] = ["roll_cmd", "pitch_cmd", "yaw_cmd"];
 /// Outputs of the identified model: the measured attitude (rad, yaw unwrapped).
 pub const OUTPUTS: [&str; 3] = ["roll", "pitch", "yaw"];
+/// Antecedent of the fuzzy candidates `fly` tries: the yaw tracking error (a derived variable,
+/// input minus output, so the free run computes it from the model's own yaw).
+pub const SCHEDULING: [&str; 1] = ["yaw_cmd-yaw"];
 
 /// Free-run and one-step VAF (paper eq. 44) per output on the validation data, percent.
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -42,9 +45,9 @@ pub enum AdapterError {
 /// a single rule (linear structure), minimum-norm least squares; s, α = β and the order given
 /// here (10, 20, 6) are replaced by the structure [`identify_and_validate`] chooses on the
 /// training flight (the OKID regressor of 50 Hz attitude
-/// data is sometimes just below the strict conditioning limit). Chosen on bundled-simulator flights: with ±8° excitation the
-/// attitude loop is close to linear, and more rules (joint or per-variable antecedents on the
-/// outputs) scored worse on a held-out flight. `mavid identify` offers the full choice.
+/// data is sometimes just below the strict conditioning limit). The antecedent here is linear;
+/// [`identify_and_validate`] adds the fuzzy candidates scheduled on [`SCHEDULING`].
+/// `mavid identify` offers the full choice.
 pub fn fly_settings(seed: u64) -> IdentifySettings {
     let mut s = IdentifySettings {
         seed,
@@ -96,21 +99,46 @@ pub fn identify_and_validate(
     validation: &Dataset,
     settings: &IdentifySettings,
 ) -> Result<(String, VafReport), AdapterError> {
-    // The structure (s, α = β, n) is chosen by free-run error on the last 25 % of the training
-    // flight (ident::auto, time-ordered): a fixed structure sometimes gave a model whose free run
-    // diverged on a separate flight (the 50 Hz attitude regressor is close to collinear).
+    // The structure (s, α = β, n, and linear or fuzzy) is chosen by free-run error on the last
+    // 25 % of the training flight (ident::auto, time-ordered): a fixed structure sometimes gave
+    // a model whose free run diverged on a separate flight (the 50 Hz attitude regressor is
+    // close to collinear).
+    //
+    // The fuzzy candidates have three rules scheduled on the yaw tracking error yaw_cmd − yaw
+    // ([`SCHEDULING`]). Under yaw steps the attitude loop is not linear: the controller works on
+    // the body-frame error of the target attitude, so while yaw lags its target the roll and
+    // pitch errors are rotated into each other by the yaw error (a product of yaw error and
+    // roll/pitch error), and large yaw errors saturate the yaw torque. A linear model stops at
+    // about 95 % roll/pitch on a PRBS flight; rules on the yaw error (negative, near zero,
+    // positive) capture most of it (docs/fly.md has the figures).
+    let scheduling = ident::AntecedentSpec {
+        structure: ident::AntecedentStructure::Joint,
+        groups: vec![SCHEDULING.iter().map(|s| s.to_string()).collect()],
+        normalise: true,
+        clustering: ident::Clustering::Fcm,
+    };
     let auto = ident::auto::AutoSettings {
-        rules: vec![1],
+        rules: vec![1, 3],
         s: vec![2, 4, 6, 10],
         hankel: vec![10, 20],
         orders: (2..=8).collect(),
         simulation: vec![ident::SimulationMode::SharedState],
+        antecedents: vec![scheduling],
         holdout: 0.25,
         base: settings.clone(),
+        // The fuzzy models start from the best refined linear one, with a small ridge toward it
+        // (without it a 3-rule model sometimes scored best on the hold-out and then diverged on
+        // another flight); the local least squares is not needed with that start.
+        refine_fuzzy_top: 1,
+        refine_ridges: vec![0.01],
+        local_ridges: Vec::new(),
+        // 3 rules × n = 8 over a 60 s flight: about 10⁹ multiply-adds per iteration, ~10 s.
+        refine_budget: 3e9,
         ..Default::default()
     };
-    let (model, _trials) =
-        ident::auto::auto_identify(&deviations_from_trim(train), &INPUTS, &OUTPUTS, &auto)?;
+    let train = deviations_from_trim(train);
+    let (mut model, _trials) = ident::auto::auto_identify(&train, &INPUTS, &OUTPUTS, &auto)?;
+    ident::annotate_stability(&mut model, &train)?;
     let v = ident::validate(&model, &deviations_from_trim(validation))?;
     let json = model.to_json()?;
     Ok((

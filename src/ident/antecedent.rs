@@ -15,7 +15,8 @@ use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
 use super::error::{IdentError, Result};
-use super::fcm::{fuzzy_c_means, point_memberships, FcmSettings};
+use super::fcm::{fuzzy_c_means, memberships_from_d2, point_memberships, FcmSettings};
+use super::gk::{gk_distance2, gustafson_kessel};
 use super::serde_rowmajor;
 
 /// How the rule activations are built from the antecedent variables.
@@ -30,6 +31,28 @@ pub enum AntecedentStructure {
     Linear,
 }
 
+/// The clustering that builds the fuzzy sets of an antecedent vector.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Clustering {
+    /// Fuzzy C-Means (paper eq. 6–10): Euclidean distances, round fuzzy sets.
+    #[default]
+    Fcm,
+    /// Gustafson–Kessel ([`super::gk`]): every fuzzy set has its own norm (an ellipsoid of unit
+    /// volume fitted to its fuzzy covariance).
+    Gk,
+}
+
+impl Clustering {
+    /// "fcm" or "gk".
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Clustering::Fcm => "fcm",
+            Clustering::Gk => "gk",
+        }
+    }
+}
+
 /// One antecedent vector z^j: its variables, their z-score scaling and its fuzzy sets.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct AntecedentGroup {
@@ -42,6 +65,10 @@ pub struct AntecedentGroup {
     /// Cluster centres in z-scored coordinates, one row per fuzzy set (c × p_j).
     #[serde(with = "serde_rowmajor")]
     pub centres: DMatrix<f64>,
+    /// Gustafson–Kessel norm matrices A_i (p_j × p_j, row-major, z-scored coordinates), one per
+    /// fuzzy set in the order of `centres`; empty for FCM (Euclidean distances).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub norms: Vec<Vec<f64>>,
     /// FCM iterations used and whether a stopping rule fired.
     pub iterations: usize,
     /// True when FCM converged before its iteration cap.
@@ -57,6 +84,9 @@ pub struct Antecedent {
     pub rules: usize,
     /// Fuzziness η used by eq. 7 for new samples.
     pub fuzziness: f64,
+    /// The clustering the fuzzy sets came from (FCM for models written before GK existed).
+    #[serde(default)]
+    pub clustering: Clustering,
     /// The antecedent vectors (one for joint, p for per-variable, none for linear).
     pub groups: Vec<AntecedentGroup>,
 }
@@ -68,19 +98,22 @@ impl Antecedent {
             structure: AntecedentStructure::Linear,
             rules: 1,
             fuzziness: 2.0,
+            clustering: Clustering::Fcm,
             groups: Vec::new(),
         }
     }
 
     /// Fit the antecedent: `groups[j]` holds z^j for every training sample as an N × p_j matrix
     /// (samples are rows) with `names[j]` its variable names. `structure` must be per-variable or
-    /// joint (joint takes exactly one group). Returns the fitted antecedent.
+    /// joint (joint takes exactly one group), `clustering` FCM or Gustafson–Kessel. Returns the
+    /// fitted antecedent.
     pub fn fit(
         structure: AntecedentStructure,
         groups: &[DMatrix<f64>],
         names: &[Vec<String>],
         fcm: &FcmSettings,
         normalise: bool,
+        clustering: Clustering,
     ) -> Result<Self> {
         if structure == AntecedentStructure::Linear {
             return Ok(Self::linear());
@@ -98,12 +131,13 @@ impl Antecedent {
         }
         let mut out = Vec::with_capacity(groups.len());
         for (z, vars) in groups.iter().zip(names) {
-            out.push(fit_group(z, vars, fcm, normalise)?);
+            out.push(fit_group(z, vars, fcm, normalise, clustering)?);
         }
         Ok(Self {
             structure,
             rules: fcm.clusters,
             fuzziness: fcm.fuzziness,
+            clustering,
             groups: out,
         })
     }
@@ -141,7 +175,9 @@ impl Antecedent {
             .zip(g.mean.iter().zip(&g.scale))
             .map(|(v, (m, s))| (v - m) / s)
             .collect();
-        point_memberships(&centres, self.fuzziness, &zn, out);
+        let mut d2 = vec![0.0; self.rules];
+        let mut diff = vec![0.0; zn.len()];
+        group_memberships_of(g, &centres, self.fuzziness, &zn, out, &mut d2, &mut diff);
         Ok(())
     }
 
@@ -159,6 +195,15 @@ impl Antecedent {
                     .unwrap_or(0)
             ],
             mbuf: vec![0.0; self.rules],
+            d2buf: vec![0.0; self.rules],
+            diffbuf: vec![
+                0.0;
+                self.groups
+                    .iter()
+                    .map(|g| g.variables.len())
+                    .max()
+                    .unwrap_or(0)
+            ],
         }
     }
 
@@ -194,6 +239,32 @@ pub struct ActivationEvaluator<'a> {
     centres: Vec<DMatrix<f64>>,
     zbuf: Vec<f64>,
     mbuf: Vec<f64>,
+    d2buf: Vec<f64>,
+    diffbuf: Vec<f64>,
+}
+
+/// Memberships of the z-scored values `zn` of group `g` (centres transposed: p × c) in its
+/// fuzzy sets: Euclidean distances for FCM, the stored norms for Gustafson–Kessel.
+fn group_memberships_of(
+    g: &AntecedentGroup,
+    centres_t: &DMatrix<f64>,
+    fuzziness: f64,
+    zn: &[f64],
+    out: &mut [f64],
+    d2: &mut [f64],
+    diff: &mut [f64],
+) {
+    if g.norms.is_empty() {
+        point_memberships(centres_t, fuzziness, zn, out);
+        return;
+    }
+    let p = zn.len();
+    let cs = centres_t.as_slice();
+    for (i, (d, a)) in d2.iter_mut().zip(&g.norms).enumerate() {
+        // Row-major and symmetric: the same slice serves as column-major.
+        *d = gk_distance2(a, &cs[i * p..(i + 1) * p], zn, &mut diff[..p]);
+    }
+    memberships_from_d2(d2, fuzziness, out);
 }
 
 impl ActivationEvaluator<'_> {
@@ -212,11 +283,14 @@ impl ActivationEvaluator<'_> {
                 self.zbuf[q] = (z[offset + q] - g.mean[q]) / g.scale[q];
             }
             offset += p;
-            point_memberships(
+            group_memberships_of(
+                g,
                 centres,
                 self.ante.fuzziness,
                 &self.zbuf[..p],
                 &mut self.mbuf,
+                &mut self.d2buf,
+                &mut self.diffbuf,
             );
             // product t-norm (eq. 2)
             for (o, m) in out.iter_mut().zip(&self.mbuf) {
@@ -238,6 +312,7 @@ fn fit_group(
     vars: &[String],
     fcm: &FcmSettings,
     normalise: bool,
+    clustering: Clustering,
 ) -> Result<AntecedentGroup> {
     let (n, p) = z.shape();
     if p != vars.len() || p == 0 {
@@ -276,12 +351,21 @@ fn fit_group(
             pts[(q, k)] = (z[(k, q)] - mean[q]) / scale[q];
         }
     }
-    let res = fuzzy_c_means(&pts, fcm)?;
+    let (res_centres, res_norms, iterations, converged) = match clustering {
+        Clustering::Fcm => {
+            let r = fuzzy_c_means(&pts, fcm)?;
+            (r.centres, Vec::new(), r.iterations, r.converged)
+        }
+        Clustering::Gk => {
+            let r = gustafson_kessel(&pts, fcm)?;
+            (r.centres, r.norms, r.iterations, r.converged)
+        }
+    };
     // Order the fuzzy sets by the first coordinate of their centres (deterministic pairing).
-    let c = res.centres.ncols();
+    let c = res_centres.ncols();
     let mut order: Vec<usize> = (0..c).collect();
     order.sort_by(|&a, &b| {
-        let (va, vb) = (res.centres.column(a), res.centres.column(b));
+        let (va, vb) = (res_centres.column(a), res_centres.column(b));
         va.iter()
             .zip(vb.iter())
             .map(|(x, y)| x.total_cmp(y))
@@ -291,15 +375,22 @@ fn fit_group(
     let mut centres = DMatrix::zeros(c, p);
     for (row, &i) in order.iter().enumerate() {
         for q in 0..p {
-            centres[(row, q)] = res.centres[(q, i)];
+            centres[(row, q)] = res_centres[(q, i)];
         }
     }
+    // Norms in the same order, row-major (they are symmetric).
+    let norms = order
+        .iter()
+        .filter_map(|&i| res_norms.get(i))
+        .map(|a: &DMatrix<f64>| a.transpose().as_slice().to_vec())
+        .collect();
     Ok(AntecedentGroup {
         variables: vars.to_vec(),
         mean,
         scale,
         centres,
-        iterations: res.iterations,
-        converged: res.converged,
+        norms,
+        iterations,
+        converged,
     })
 }

@@ -207,7 +207,166 @@ pub fn auto_identify(
     auto: &AutoSettings,
 ) -> Result<(FuzzyModel, Vec<Trial>)> {
     let (fit_part, _) = super::split_dataset(data, 1.0 - auto.holdout)?;
-    let from = fit_part.len();
+    let scoring = Scoring::HoldOut {
+        from: fit_part.len(),
+        io: IoData {
+            u: super::select_columns(data, inputs, "inputs")?,
+            y: super::select_columns(data, outputs, "outputs")?,
+        },
+    };
+    let trials = search(&fit_part, inputs, outputs, auto, &scoring)?;
+    let best = first_finished(&trials)?;
+    let model = finalise(data, inputs, outputs, auto, &best)?;
+    Ok((model, trials))
+}
+
+/// [`auto_identify`] with a separate selection data set instead of the hold-out: every
+/// candidate is identified on all of `data` and scored by its free run on `selection` (from the
+/// inputs alone, from a zero state; the error counts from the first sample). Use it when a second
+/// experiment exists, or when the training input is periodic — then the last part of the
+/// training data repeats its first part and a hold-out cannot tell a model that generalises from
+/// one that only fits that input ([`periodic_input_period`]).
+pub fn auto_identify_selected(
+    data: &Dataset,
+    selection: &Dataset,
+    inputs: &[&str],
+    outputs: &[&str],
+    auto: &AutoSettings,
+) -> Result<(FuzzyModel, Vec<Trial>)> {
+    let scoring = Scoring::Separate {
+        io: IoData {
+            u: super::select_columns(selection, inputs, "inputs of the selection data")?,
+            y: super::select_columns(selection, outputs, "outputs of the selection data")?,
+        },
+    };
+    let trials = search(data, inputs, outputs, auto, &scoring)?;
+    let best = first_finished(&trials)?;
+    let model = super::identify(data, inputs, outputs, &candidate_settings(auto, &best))?;
+    Ok((model, trials))
+}
+
+/// The smallest lag L (samples) with u_k = u_{k−L} for every sample k of the hold-out (the last
+/// `holdout` fraction of `u`, N × r), to a relative tolerance of 10⁻⁹ of the input's range —
+/// i.e. the hold-out only repeats input the model was fitted on. `None` when there is none.
+pub fn periodic_input_period(u: &nalgebra::DMatrix<f64>, holdout: f64) -> Option<usize> {
+    let n = u.nrows();
+    let from = n - ((n as f64 * holdout).round() as usize).min(n);
+    if from == 0 || from == n {
+        return None;
+    }
+    let range = u.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    if !(range > 0.0 && range.is_finite()) {
+        return None;
+    }
+    let tol = 1e-9 * range;
+    (1..=from).find(|&lag| {
+        (from..n).all(|k| (0..u.ncols()).all(|j| (u[(k, j)] - u[(k - lag, j)]).abs() <= tol))
+    })
+}
+
+/// The antecedents of a set of trials fitted once each: the antecedent depends only on the rule
+/// count and the antecedent candidate (and the data), so trials that differ in s, α, β, n, the
+/// blending or the least squares share it.
+pub struct AntecedentCache {
+    fitted: Vec<((usize, usize), Option<super::Antecedent>)>,
+}
+
+impl AntecedentCache {
+    /// Fit (in parallel) the antecedent of every (rules ≥ 2, antecedent) pair in `trials` on
+    /// `data`. A pair whose fit fails is left out ([`Self::get`] gives `None` and the trial then
+    /// reports the error itself).
+    pub fn new(
+        data: &Dataset,
+        inputs: &[&str],
+        outputs: &[&str],
+        auto: &AutoSettings,
+        trials: &[Trial],
+    ) -> Self {
+        let mut keys: Vec<(usize, usize)> = trials
+            .iter()
+            .filter(|t| t.rules > 1)
+            .map(|t| (t.rules, t.antecedent))
+            .collect();
+        keys.sort_unstable();
+        keys.dedup();
+        let fitted = keys
+            .into_par_iter()
+            .filter_map(|(rules, antecedent)| {
+                let probe = trials
+                    .iter()
+                    .find(|t| t.rules == rules && t.antecedent == antecedent)?;
+                let s = candidate_settings(auto, probe);
+                let a = super::fit_antecedent(data, inputs, outputs, &s).ok();
+                Some(((rules, antecedent), a))
+            })
+            .collect();
+        Self { fitted }
+    }
+
+    /// The fitted antecedent of `t` (`None` for one rule, or when its fit failed).
+    pub fn get(&self, t: &Trial) -> Option<&super::Antecedent> {
+        if t.rules < 2 {
+            return None;
+        }
+        self.fitted
+            .iter()
+            .find(|(k, _)| *k == (t.rules, t.antecedent))
+            .and_then(|(_, a)| a.as_ref())
+    }
+}
+
+/// How trials are scored.
+enum Scoring {
+    /// Identified on the first part; free run over `io` (all of the data) from the training
+    /// start, error on rows `from..`.
+    HoldOut { from: usize, io: IoData },
+    /// Identified on all the data; free run on a separate data set from a zero state.
+    Separate { io: IoData },
+}
+
+impl Scoring {
+    fn error(&self, model: &FuzzyModel) -> Result<f64> {
+        match self {
+            Scoring::HoldOut { from, io } => free_run_error_from(model, io, *from),
+            Scoring::Separate { io } => {
+                let sim = model.simulate(&io.u)?;
+                let mut ms = Vec::new();
+                for j in 0..io.y.ncols() {
+                    let a: Vec<f64> = io.y.column(j).iter().copied().collect();
+                    let b: Vec<f64> = sim.column(j).iter().copied().collect();
+                    ms.push(metrics::output_metrics(&a, &b, &model.outputs[j].name)?);
+                }
+                Ok(metrics::daisy_error_pct(&ms))
+            }
+        }
+    }
+}
+
+fn first_finished(trials: &[Trial]) -> Result<Trial> {
+    trials
+        .iter()
+        .find(|t| t.holdout_error_pct.is_some())
+        .cloned()
+        .ok_or_else(|| {
+            IdentError::InvalidSetting(format!(
+                "no candidate structure could be identified; first failure: {}",
+                trials
+                    .first()
+                    .and_then(|t| t.error.clone())
+                    .unwrap_or_default()
+            ))
+        })
+}
+
+/// The three stages of [`auto_identify`]: candidates identified on `fit_part`, scored by
+/// `scoring`; every trial, best first.
+fn search(
+    fit_part: &Dataset,
+    inputs: &[&str],
+    outputs: &[&str],
+    auto: &AutoSettings,
+    scoring: &Scoring,
+) -> Result<Vec<Trial>> {
     let antecedents = auto.antecedents.len().max(1);
     let mut grid = Vec::new();
     for &rules in &auto.rules {
@@ -254,14 +413,11 @@ pub fn auto_identify(
             "the --auto grid is empty".into(),
         ));
     }
-    let full_io = IoData {
-        u: super::select_columns(data, inputs, "inputs")?,
-        y: super::select_columns(data, outputs, "outputs")?,
-    };
+    let cache = AntecedentCache::new(fit_part, inputs, outputs, auto, &grid);
     let score = |mut t: Trial| {
         let s = candidate_settings(auto, &t);
-        match super::identify(&fit_part, inputs, outputs, &s)
-            .and_then(|m| free_run_error_from(&m, &full_io, from))
+        match super::identify_with_antecedent(fit_part, inputs, outputs, &s, cache.get(&t))
+            .and_then(|m| scoring.error(&m))
         {
             Ok(e) if e.is_finite() => t.holdout_error_pct = Some(e),
             Ok(e) => t.error = Some(format!("non-finite error {e}")),
@@ -335,21 +491,7 @@ pub fn auto_identify(
         trials.extend(fuzzy);
         sort_trials(&mut trials);
     }
-    let best = trials
-        .iter()
-        .find(|t| t.holdout_error_pct.is_some())
-        .ok_or_else(|| {
-            IdentError::InvalidSetting(format!(
-                "no candidate structure could be identified; first failure: {}",
-                trials
-                    .first()
-                    .and_then(|t| t.error.clone())
-                    .unwrap_or_default()
-            ))
-        })?
-        .clone();
-    let model = finalise(data, inputs, outputs, auto, &best)?;
-    Ok((model, trials))
+    Ok(trials)
 }
 
 /// Identify `trial`'s structure on all of `data` — the final step of [`auto_identify`]. A

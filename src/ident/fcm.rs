@@ -181,8 +181,6 @@ fn point_memberships_exp(centres: &DMatrix<f64>, ex: Exponent, z: &[f64], out: &
     let p = centres.nrows();
     let c = centres.ncols();
     let cs = centres.as_slice();
-    let mut zeros = 0usize;
-    let mut sum = 0.0;
     for i in 0..c {
         let v = &cs[i * p..(i + 1) * p];
         let mut d2 = 0.0;
@@ -190,17 +188,44 @@ fn point_memberships_exp(centres: &DMatrix<f64>, ex: Exponent, z: &[f64], out: &
             let t = a - b;
             d2 += t * t;
         }
+        out[i] = d2;
+    }
+    memberships_from_d2_exp(ex, &mut out[..c])
+}
+
+/// Eq. 7 from given squared distances `d2` (one per cluster, any norm — Euclidean for FCM, the
+/// cluster norms for Gustafson–Kessel): writes the memberships into `out` and returns
+/// Σ μ_i^η d_i². A zero distance gets membership one (shared among ties).
+pub fn memberships_from_d2(d2: &[f64], fuzziness: f64, out: &mut [f64]) -> f64 {
+    let c = d2.len();
+    out[..c].copy_from_slice(d2);
+    memberships_from_d2_exp(Exponent::new(fuzziness), &mut out[..c])
+}
+
+/// In place: `w` holds squared distances on entry and memberships on return.
+#[inline]
+fn memberships_from_d2_exp(ex: Exponent, w: &mut [f64]) -> f64 {
+    let mut zeros = 0usize;
+    let mut sum = 0.0;
+    let mut best = 0;
+    let mut best_d = f64::INFINITY;
+    for (i, o) in w.iter_mut().enumerate() {
+        let d2 = *o;
+        if d2 < best_d {
+            best_d = d2;
+            best = i;
+        }
         if d2 <= f64::MIN_POSITIVE {
             zeros += 1;
-            out[i] = f64::INFINITY;
+            *o = f64::INFINITY;
         } else {
-            let w = ex.inv_pow(d2);
-            out[i] = w;
-            sum += w;
+            let x = ex.inv_pow(d2);
+            *o = x;
+            sum += x;
         }
     }
     if zeros > 0 {
-        for o in out.iter_mut().take(c) {
+        for o in w.iter_mut() {
             *o = if o.is_infinite() {
                 1.0 / zeros as f64
             } else {
@@ -211,24 +236,14 @@ fn point_memberships_exp(centres: &DMatrix<f64>, ex: Exponent, z: &[f64], out: &
     }
     if !(sum.is_finite() && sum > 0.0) {
         // All distances so large that every weight underflowed (or so small it overflowed):
-        // fall back to the nearest-centre decision computed in log space.
-        let mut best = 0;
-        let mut best_d = f64::INFINITY;
-        for i in 0..c {
-            let v = &cs[i * p..(i + 1) * p];
-            let d2: f64 = z.iter().zip(v).map(|(a, b)| (a - b) * (a - b)).sum();
-            if d2 < best_d {
-                best_d = d2;
-                best = i;
-            }
-        }
-        for (i, o) in out.iter_mut().take(c).enumerate() {
+        // fall back to the nearest-centre decision.
+        for (i, o) in w.iter_mut().enumerate() {
             *o = if i == best { 1.0 } else { 0.0 };
         }
         return best_d;
     }
     let inv = 1.0 / sum;
-    for o in out.iter_mut().take(c) {
+    for o in w.iter_mut() {
         *o *= inv;
     }
     // Σ μ_i^η d_i² = S^(−1/e) (because μ_i^(1/e) = d_i^(−2) S^(−1/e) and Σ μ_i = 1).
@@ -390,6 +405,14 @@ fn centres_from(
         }
     }
     v
+}
+
+/// μ^η in place for every value (fast paths for η = 1 + 1/e with integer e, e.g. 1.25).
+pub(crate) fn pow_fuzziness(values: &mut [f64], eta: f64) {
+    let ex = Exponent::new(eta);
+    for v in values {
+        *v = pow_eta(*v, eta, ex);
+    }
 }
 
 #[inline]

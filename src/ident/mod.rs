@@ -23,17 +23,19 @@ pub mod auto;
 pub mod era;
 pub mod error;
 pub mod fcm;
+pub mod gk;
 pub mod markov;
 pub mod metrics;
 pub mod model;
 pub mod okid;
 pub mod refine;
 pub mod serde_rowmajor;
+pub mod stability;
 
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
-pub use antecedent::{Antecedent, AntecedentStructure};
+pub use antecedent::{Antecedent, AntecedentStructure, Clustering};
 pub use error::{IdentError, Result};
 pub use fcm::FcmSettings;
 pub use metrics::OutputMetrics;
@@ -53,6 +55,9 @@ pub struct AntecedentSpec {
     /// raw values, so variables with larger spread dominate the distances.
     #[serde(default = "yes")]
     pub normalise: bool,
+    /// Clustering that builds the fuzzy sets: the paper's FCM (default) or Gustafson–Kessel.
+    #[serde(default)]
+    pub clustering: Clustering,
 }
 
 fn yes() -> bool {
@@ -65,6 +70,7 @@ impl Default for AntecedentSpec {
             structure: AntecedentStructure::Joint,
             groups: Vec::new(),
             normalise: true,
+            clustering: Clustering::Fcm,
         }
     }
 }
@@ -180,6 +186,81 @@ impl IdentifySettings {
     }
 }
 
+/// The antecedent of `settings` fitted on inputs `u` and outputs `y` (n samples).
+fn fit_antecedent_of(
+    u: &DMatrix<f64>,
+    y: &DMatrix<f64>,
+    n: usize,
+    inputs: &[&str],
+    outputs: &[&str],
+    settings: &IdentifySettings,
+) -> Result<Antecedent> {
+    // Antecedent.
+    let groups: Vec<Vec<String>> = if settings.antecedent.groups.is_empty() {
+        vec![outputs.iter().map(|s| s.to_string()).collect()]
+    } else {
+        settings.antecedent.groups.clone()
+    };
+    let channel_of = |name: &str| -> Result<DMatrix<f64>> {
+        match model::resolve_variable(name, inputs, outputs) {
+            Some(model::VariableSource::Input(i)) => Ok(u.columns(i, 1).into_owned()),
+            Some(model::VariableSource::Output(i)) => Ok(y.columns(i, 1).into_owned()),
+            Some(src @ model::VariableSource::Difference(..)) => {
+                let mut col = DMatrix::zeros(n, 1);
+                for k in 0..n {
+                    let uk: Vec<f64> = u.row(k).iter().copied().collect();
+                    let yk: Vec<f64> = y.row(k).iter().copied().collect();
+                    col[(k, 0)] = src.value(&uk, &yk);
+                }
+                Ok(col)
+            }
+            None => Err(IdentError::UnknownChannel {
+                name: name.to_string(),
+                role: "the antecedent (it must be an input, an output, or `a-b` of two of them, \
+                       e.g. a tracking error yaw_cmd-yaw)"
+                    .into(),
+                available: inputs
+                    .iter()
+                    .chain(outputs)
+                    .copied()
+                    .collect::<Vec<_>>()
+                    .join(", "),
+            }),
+        }
+    };
+    Ok(match settings.antecedent.structure {
+        AntecedentStructure::Linear => Antecedent::linear(),
+        structure => {
+            if structure == AntecedentStructure::Joint && groups.len() != 1 {
+                return Err(IdentError::InvalidSetting(
+                    "a joint antecedent takes one list of variables".into(),
+                ));
+            }
+            let mut mats = Vec::with_capacity(groups.len());
+            for g in &groups {
+                if g.is_empty() {
+                    return Err(IdentError::InvalidSetting(
+                        "an antecedent group is empty".into(),
+                    ));
+                }
+                let mut mat = DMatrix::zeros(n, g.len());
+                for (j, name) in g.iter().enumerate() {
+                    mat.column_mut(j).copy_from(&channel_of(name)?.column(0));
+                }
+                mats.push(mat);
+            }
+            Antecedent::fit(
+                structure,
+                &mats,
+                &groups,
+                &settings.fcm(),
+                settings.antecedent.normalise,
+                settings.antecedent.clustering,
+            )?
+        }
+    })
+}
+
 /// Columns of `data` named `names`, as an N × names.len() matrix; errors on unknown names
 /// (listing the channels that exist) and on non-finite values.
 pub fn select_columns(data: &Dataset, names: &[&str], role: &str) -> Result<DMatrix<f64>> {
@@ -248,6 +329,33 @@ pub fn identify(
     outputs: &[&str],
     settings: &IdentifySettings,
 ) -> Result<FuzzyModel> {
+    identify_with_antecedent(data, inputs, outputs, settings, None)
+}
+
+/// The antecedent [`identify`] would fit on `data` with `settings` (FCM or Gustafson–Kessel on
+/// the antecedent variables). Fitting it once and passing it to [`identify_with_antecedent`]
+/// saves the clustering when many structures share it (`--auto`).
+pub fn fit_antecedent(
+    data: &Dataset,
+    inputs: &[&str],
+    outputs: &[&str],
+    settings: &IdentifySettings,
+) -> Result<Antecedent> {
+    settings.validate()?;
+    let u = select_columns(data, inputs, "inputs")?;
+    let y = select_columns(data, outputs, "outputs")?;
+    fit_antecedent_of(&u, &y, data.len(), inputs, outputs, settings)
+}
+
+/// [`identify`] with an antecedent fitted beforehand ([`fit_antecedent`] on the same data and
+/// antecedent settings); `None` fits it here.
+pub fn identify_with_antecedent(
+    data: &Dataset,
+    inputs: &[&str],
+    outputs: &[&str],
+    settings: &IdentifySettings,
+    antecedent: Option<&Antecedent>,
+) -> Result<FuzzyModel> {
     settings.validate()?;
     if inputs.is_empty() || outputs.is_empty() {
         return Err(IdentError::InvalidSetting(
@@ -279,57 +387,20 @@ pub fn identify(
     check_varies(&u, inputs, "input")?;
     check_varies(&y, outputs, "output")?;
 
-    // Antecedent.
-    let groups: Vec<Vec<String>> = if settings.antecedent.groups.is_empty() {
-        vec![outputs.iter().map(|s| s.to_string()).collect()]
-    } else {
-        settings.antecedent.groups.clone()
-    };
-    let channel_of = |name: &str| -> Result<DMatrix<f64>> {
-        if inputs.contains(&name) || outputs.contains(&name) {
-            select_columns(data, &[name], "the antecedent")
-        } else {
-            Err(IdentError::UnknownChannel {
-                name: name.to_string(),
-                role: "the antecedent (it must be one of the inputs or outputs)".into(),
-                available: inputs
-                    .iter()
-                    .chain(outputs)
-                    .copied()
-                    .collect::<Vec<_>>()
-                    .join(", "),
-            })
-        }
-    };
-    let antecedent = match settings.antecedent.structure {
-        AntecedentStructure::Linear => Antecedent::linear(),
-        structure => {
-            if structure == AntecedentStructure::Joint && groups.len() != 1 {
-                return Err(IdentError::InvalidSetting(
-                    "a joint antecedent takes one list of variables".into(),
-                ));
+    let antecedent = match antecedent {
+        Some(pre) => {
+            if pre.rules != rules
+                || (pre.structure == AntecedentStructure::Linear)
+                    != (settings.antecedent.structure == AntecedentStructure::Linear)
+            {
+                return Err(IdentError::InvalidSetting(format!(
+                    "the pre-fitted antecedent has {} rule(s) ({:?}); the settings ask for {rules}",
+                    pre.rules, pre.structure
+                )));
             }
-            let mut mats = Vec::with_capacity(groups.len());
-            for g in &groups {
-                if g.is_empty() {
-                    return Err(IdentError::InvalidSetting(
-                        "an antecedent group is empty".into(),
-                    ));
-                }
-                let mut mat = DMatrix::zeros(n, g.len());
-                for (j, name) in g.iter().enumerate() {
-                    mat.column_mut(j).copy_from(&channel_of(name)?.column(0));
-                }
-                mats.push(mat);
-            }
-            Antecedent::fit(
-                structure,
-                &mats,
-                &groups,
-                &settings.fcm(),
-                settings.antecedent.normalise,
-            )?
+            pre.clone()
         }
+        None => fit_antecedent_of(&u, &y, n, inputs, outputs, settings)?,
     };
     let io = IoData { u, y };
     let mut model = FuzzyModel {
@@ -354,6 +425,7 @@ pub fn identify(
             one_step: Vec::new(),
             free_run: Vec::new(),
             refinement: None,
+            blended: None,
         },
         initial_state: Vec::new(),
     };
@@ -444,6 +516,21 @@ pub fn identify(
     }
     summarise_training(&mut model, &io)?;
     Ok(model)
+}
+
+/// Record the stability of the blended model on the training data `data`
+/// (`training.blended`, [`stability::blended_stability`]; nothing for one rule). Not part of
+/// [`identify`] because the Lyapunov search can take a noticeable fraction of a second and
+/// `--auto` identifies hundreds of candidates: call it on the model you keep.
+pub fn annotate_stability(model: &mut FuzzyModel, data: &Dataset) -> Result<()> {
+    model.training.blended = if model.rules.len() > 1 {
+        let io = model.io_data(data)?;
+        let gamma = model.activations(&io)?;
+        stability::blended_stability(model, &gamma)
+    } else {
+        None
+    };
+    Ok(())
 }
 
 /// Fill the training summary's one-step and free-run metrics of `model` on its training data

@@ -112,6 +112,66 @@ pub enum VariableSource {
     Input(usize),
     /// The i-th output channel (measured in one-step prediction, the model's own in free run).
     Output(usize),
+    /// A derived variable `a-b`: the difference of two channels (e.g. a tracking error
+    /// `yaw_cmd-yaw`, an input minus an output), each an input or an output as above.
+    Difference(Operand, Operand),
+}
+
+/// One side of a [`VariableSource::Difference`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Operand {
+    /// The i-th input.
+    Input(usize),
+    /// The i-th output.
+    Output(usize),
+}
+
+impl Operand {
+    #[inline]
+    fn value(self, u: &[f64], y: &[f64]) -> f64 {
+        match self {
+            Operand::Input(i) => u[i],
+            Operand::Output(i) => y[i],
+        }
+    }
+}
+
+impl VariableSource {
+    /// The variable's value given the inputs `u` and outputs `y` of one sample.
+    #[inline]
+    pub fn value(self, u: &[f64], y: &[f64]) -> f64 {
+        match self {
+            VariableSource::Input(i) => u[i],
+            VariableSource::Output(i) => y[i],
+            VariableSource::Difference(a, b) => a.value(u, y) - b.value(u, y),
+        }
+    }
+}
+
+/// How an antecedent variable name resolves against the model's channel names: a channel
+/// (input first, then output), or `a-b` with both a and b channels (a name that is itself a
+/// channel always means that channel). `None` when it is neither.
+pub fn resolve_variable(name: &str, inputs: &[&str], outputs: &[&str]) -> Option<VariableSource> {
+    let one = |n: &str| -> Option<Operand> {
+        if let Some(i) = inputs.iter().position(|c| *c == n) {
+            Some(Operand::Input(i))
+        } else {
+            outputs.iter().position(|c| *c == n).map(Operand::Output)
+        }
+    };
+    match one(name) {
+        Some(Operand::Input(i)) => return Some(VariableSource::Input(i)),
+        Some(Operand::Output(i)) => return Some(VariableSource::Output(i)),
+        None => {}
+    }
+    // Try every '-' as the split point (channel names may contain '-').
+    for (pos, _) in name.match_indices('-') {
+        let (a, b) = (name[..pos].trim(), name[pos + 1..].trim());
+        if let (Some(x), Some(y)) = (one(a), one(b)) {
+            return Some(VariableSource::Difference(x, y));
+        }
+    }
+    None
 }
 
 /// Summary of the training run (numbers to judge it by).
@@ -138,6 +198,11 @@ pub struct TrainingSummary {
     /// What output-error refinement did, if it ran.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub refinement: Option<super::refine::RefineSummary>,
+    /// Stability of the blended model (rules ≥ 2): largest frozen-time spectral radius of
+    /// Σγ^i A^i on the training data and whether a common Lyapunov function was found
+    /// ([`super::stability`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub blended: Option<super::stability::BlendedStability>,
 }
 
 /// A fuzzy Takagi-Sugeno model (eq. 1–5) as identified by batch fuzzy OKID/ERA.
@@ -268,14 +333,16 @@ impl FuzzyModel {
             .flat_variables()
             .iter()
             .map(|v| {
-                if let Some(i) = self.inputs.iter().position(|c| &c.name == v) {
-                    Ok(VariableSource::Input(i))
-                } else if let Some(i) = self.outputs.iter().position(|c| &c.name == v) {
-                    Ok(VariableSource::Output(i))
+                let ins: Vec<&str> = self.inputs.iter().map(|c| c.name.as_str()).collect();
+                let outs: Vec<&str> = self.outputs.iter().map(|c| c.name.as_str()).collect();
+                if let Some(src) = resolve_variable(v, &ins, &outs) {
+                    Ok(src)
                 } else {
                     Err(IdentError::UnknownChannel {
                         name: v.clone(),
-                        role: "the antecedent (must be an input or an output)".into(),
+                        role:
+                            "the antecedent (must be an input, an output or `a-b` of two of them)"
+                                .into(),
                         available: self
                             .inputs
                             .iter()
@@ -502,9 +569,42 @@ impl FuzzyModel {
 
 fn fill_z(src: &[VariableSource], u: &DVector<f64>, y: &DVector<f64>, z: &mut [f64]) {
     for (zi, s) in z.iter_mut().zip(src) {
-        *zi = match *s {
-            VariableSource::Input(i) => u[i],
-            VariableSource::Output(i) => y[i],
-        };
+        *zi = s.value(u.as_slice(), y.as_slice());
+    }
+}
+
+#[cfg(test)]
+mod variable_tests {
+    use super::*;
+
+    #[test]
+    fn antecedent_variable_names_resolve_to_channels_and_differences() {
+        let ins = ["yaw_cmd", "roll-cmd"];
+        let outs = ["yaw", "roll"];
+        assert_eq!(
+            resolve_variable("yaw", &ins, &outs),
+            Some(VariableSource::Output(0))
+        );
+        // A channel whose name contains '-' is that channel, not a difference.
+        assert_eq!(
+            resolve_variable("roll-cmd", &ins, &outs),
+            Some(VariableSource::Input(1))
+        );
+        let d = resolve_variable("yaw_cmd-yaw", &ins, &outs).unwrap();
+        assert_eq!(
+            d,
+            VariableSource::Difference(Operand::Input(0), Operand::Output(0))
+        );
+        assert_eq!(d.value(&[0.5, 9.0], &[0.2, 9.0]), 0.5 - 0.2);
+        // Split at the '-' that leaves two channels.
+        assert_eq!(
+            resolve_variable("roll-cmd-roll", &ins, &outs),
+            Some(VariableSource::Difference(
+                Operand::Input(1),
+                Operand::Output(1)
+            ))
+        );
+        assert_eq!(resolve_variable("yaw_cmd-pitch", &ins, &outs), None);
+        assert_eq!(resolve_variable("nothing", &ins, &outs), None);
     }
 }

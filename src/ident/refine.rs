@@ -244,10 +244,7 @@ impl<'a> Problem<'a> {
                     }
                 }
                 for (zi, s) in z.iter_mut().zip(&self.src) {
-                    *zi = match *s {
-                        VariableSource::Input(i) => uk[i],
-                        VariableSource::Output(i) => pre[i],
-                    };
+                    *zi = s.value(uk, &pre);
                 }
                 ev.activations(&z, &mut gamma);
             }
@@ -618,30 +615,52 @@ mod tests {
 
     #[test]
     fn residuals_match_the_model_simulation() {
+        // Plain channels, a derived variable (input minus output) and Gustafson–Kessel sets:
+        // the refinement's own simulation must match the model's in every case.
         let data = second_order(300, 1);
-        let mut s = IdentifySettings {
-            s: 3,
-            alpha: 6,
-            beta: 6,
-            order: Some(2),
-            ..IdentifySettings::default()
-        };
-        s.antecedent.structure = AntecedentStructure::Joint;
-        s.antecedent.groups = vec![vec!["y".into(), "u".into()]];
-        let model = ident::identify(&data, &["u"], &["y"], &s).unwrap();
-        let io = model.io_data(&data).unwrap();
-        let prob = Problem::new(&model, &io, false).unwrap();
-        let theta = prob.pack(&[0.0, 0.0]);
-        let mut r = vec![0.0; 300];
-        assert!(prob.residuals(&theta, &[0.0, 0.0], &mut r));
-        let sim = model.simulate(&io.u).unwrap();
-        for k in 0..300 {
-            let e = prob.w[0] * (io.y[(k, 0)] - sim[(k, 0)]);
-            assert!(
-                (e - r[k]).abs() < 1e-9 * (1.0 + e.abs()),
-                "k {k}: {e} vs {}",
-                r[k]
+        for (vars, clustering) in [
+            (vec!["y", "u"], crate::ident::Clustering::Fcm),
+            (vec!["u-y"], crate::ident::Clustering::Fcm),
+            (vec!["y", "u"], crate::ident::Clustering::Gk),
+        ] {
+            let mut s = IdentifySettings {
+                s: 3,
+                alpha: 6,
+                beta: 6,
+                order: Some(2),
+                ..IdentifySettings::default()
+            };
+            s.antecedent.structure = AntecedentStructure::Joint;
+            s.antecedent.groups = vec![vars.iter().map(|v| v.to_string()).collect()];
+            s.antecedent.clustering = clustering;
+            let model = ident::identify(&data, &["u"], &["y"], &s).unwrap();
+            assert_eq!(model.antecedent.clustering, clustering);
+            assert_eq!(
+                model.antecedent.groups[0].norms.len(),
+                if clustering == crate::ident::Clustering::Gk {
+                    2
+                } else {
+                    0
+                }
             );
+            let io = model.io_data(&data).unwrap();
+            let prob = Problem::new(&model, &io, false).unwrap();
+            let theta = prob.pack(&[0.0, 0.0]);
+            let mut r = vec![0.0; 300];
+            assert!(prob.residuals(&theta, &[0.0, 0.0], &mut r));
+            let sim = model.simulate(&io.u).unwrap();
+            for k in 0..300 {
+                let e = prob.w[0] * (io.y[(k, 0)] - sim[(k, 0)]);
+                assert!(
+                    (e - r[k]).abs() < 1e-9 * (1.0 + e.abs()),
+                    "{vars:?} {clustering:?} k {k}: {e} vs {}",
+                    r[k]
+                );
+            }
+            // The model file round-trips with its antecedent (norms, derived variables).
+            let back = crate::ident::FuzzyModel::from_json(&model.to_json().unwrap()).unwrap();
+            let again = back.simulate(&io.u).unwrap();
+            assert!((again - &sim).amax() < 1e-9 * (1.0 + sim.amax()));
         }
     }
 

@@ -69,13 +69,41 @@ fn signal(c: &crate::data::Channel) -> Signal {
 }
 
 fn channel_unit(model: &FuzzyModel, data: &Dataset, name: &str) -> String {
-    model
-        .inputs
-        .iter()
-        .chain(&model.outputs)
-        .chain(&data.channels)
-        .find(|c| c.name == name)
-        .map_or(String::new(), |c| c.unit.clone())
+    let unit = |n: &str| {
+        model
+            .inputs
+            .iter()
+            .chain(&model.outputs)
+            .chain(&data.channels)
+            .find(|c| c.name == n)
+            .map(|c| c.unit.clone())
+    };
+    if let Some(u) = unit(name) {
+        return u;
+    }
+    // A derived variable `a-b` has the unit of its operands.
+    name.match_indices('-')
+        .find_map(|(i, _)| unit(&name[..i]).filter(|_| unit(&name[i + 1..]).is_some()))
+        .unwrap_or_default()
+}
+
+/// The values of antecedent variable `name` over `data`: a channel, or a derived `a-b` of two
+/// channels (crate::ident::model::resolve_variable); `None` when the data lack it.
+fn variable_values(data: &Dataset, name: &str) -> Option<Vec<f64>> {
+    let names = data.channel_names();
+    let names: Vec<&str> = names.iter().map(|s| s.as_ref()).collect();
+    let src = crate::ident::model::resolve_variable(name, &names, &[])?;
+    let mut row = vec![0.0; names.len()];
+    Some(
+        (0..data.len())
+            .map(|k| {
+                for (j, r) in row.iter_mut().enumerate() {
+                    *r = data.values[(k, j)];
+                }
+                src.value(&row, &[])
+            })
+            .collect(),
+    )
 }
 
 fn antecedent_text(model: &FuzzyModel) -> String {
@@ -86,13 +114,17 @@ fn antecedent_text(model: &FuzzyModel) -> String {
         .enumerate()
         .map(|(j, g)| format!("z{} = [{}]", j + 1, g.variables.join(", ")))
         .collect();
+    let clustering = match a.clustering {
+        crate::ident::Clustering::Fcm => "FCM",
+        crate::ident::Clustering::Gk => "Gustafson-Kessel clustering",
+    };
     match a.structure {
         AntecedentStructure::PerVariable => format!(
-            "per-variable (one FCM per antecedent vector, product t-norm): {}",
+            "per-variable (one {clustering} per antecedent vector, product t-norm): {}",
             groups.join("; ")
         ),
         AntecedentStructure::Joint => format!(
-            "joint (one FCM on the stacked vector): {}",
+            "joint (one {clustering} on the stacked vector): {}",
             groups.join("; ")
         ),
         AntecedentStructure::Linear => "linear (a single rule, no antecedent)".into(),
@@ -185,8 +217,12 @@ fn memberships(model: &FuzzyModel, data: &Dataset) -> Result<Vec<MembershipCurve
     let r = a.rules;
     let mut out = Vec::new();
     for (j, g) in a.groups.iter().enumerate() {
-        let cols: Vec<Option<usize>> = g.variables.iter().map(|v| data.index_of(v)).collect();
-        let Some(cols) = cols.into_iter().collect::<Option<Vec<usize>>>() else {
+        let cols: Vec<Option<Vec<f64>>> = g
+            .variables
+            .iter()
+            .map(|v| variable_values(data, v))
+            .collect();
+        let Some(cols) = cols.into_iter().collect::<Option<Vec<Vec<f64>>>>() else {
             continue; // The dataset lacks a variable: the data section reports it elsewhere.
         };
         let variable = format!("z{} = [{}]", j + 1, g.variables.join(", "));
@@ -206,8 +242,7 @@ fn memberships(model: &FuzzyModel, data: &Dataset) -> Result<Vec<MembershipCurve
         let centre = |i: usize, v: usize| g.mean[v] + g.scale[v] * g.centres[(i, v)];
         let mut mu = vec![0.0; r];
         if g.variables.len() == 1 {
-            let col = data.values.column(cols[0]);
-            let Some((lo, hi)) = super::plots::finite_range(col.iter().copied()) else {
+            let Some((lo, hi)) = super::plots::finite_range(cols[0].iter().copied()) else {
                 continue;
             };
             let (lo, hi) = if hi > lo {
@@ -245,7 +280,7 @@ fn memberships(model: &FuzzyModel, data: &Dataset) -> Result<Vec<MembershipCurve
         let mut z = vec![0.0; cols.len()];
         for k in 0..n {
             for (zi, c) in z.iter_mut().zip(&cols) {
-                *zi = data.values[(k, *c)];
+                *zi = c[k];
             }
             if z.iter().all(|v| v.is_finite()) {
                 a.group_memberships(j, &z, &mut mu)?;
@@ -267,7 +302,7 @@ fn memberships(model: &FuzzyModel, data: &Dataset) -> Result<Vec<MembershipCurve
                     g.variables[v].clone(),
                     channel_unit(model, data, &g.variables[v]),
                 ),
-                x: data.values.column(cols[v]).iter().copied().collect(),
+                x: cols[v].clone(),
                 memberships: per_sample.clone(),
                 set_labels: set_labels.clone(),
                 centres: (0..r).map(|i| centre(i, v)).collect(),
@@ -431,6 +466,23 @@ pub fn from_model(
                 r.label
             ));
         }
+    }
+    if let Some(b) = &model.training.blended {
+        notes.push(format!(
+            "Blended model (Σ γ^i A^i): largest spectral radius on the training data {:.4}{}; {}.",
+            b.max_spectral_radius_on_data,
+            if b.max_spectral_radius_on_data >= 1.0 {
+                " (unstable at some training samples)"
+            } else {
+                ""
+            },
+            match &b.lyapunov_candidate {
+                Some(c) => format!(
+                    "a common quadratic Lyapunov function exists (candidate {c}), so it is stable for any rule activations"
+                ),
+                None => "no common quadratic Lyapunov function was found (this does not prove instability)".into(),
+            }
+        ));
     }
     let names = |c: &[crate::data::Channel]| {
         c.iter()

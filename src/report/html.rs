@@ -569,7 +569,7 @@ pub(crate) fn page(input: &ReportInput, figs: &[Figure]) -> String {
     figures_section(
         &mut out,
         Section::Memberships,
-        "Fuzzy sets found by Fuzzy C-Means for each antecedent variable (paper Fig. 1 and 6).",
+        "Fuzzy sets found by clustering (Fuzzy C-Means as in the paper, or Gustafson-Kessel; see the antecedent above) for each antecedent variable (paper Fig. 1 and 6).",
         &ordered,
         "No membership functions: the model has a single rule (a linear model) or none were supplied.",
         true,

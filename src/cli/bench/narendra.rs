@@ -82,6 +82,7 @@ pub fn paper_settings(structure: AntecedentStructure, seed: u64) -> IdentifySett
             // The paper clusters the raw signals (its Fig. 1 shows memberships over y in its own
             // units); z-scoring is mavid's default elsewhere and is reported as an extra row.
             normalise: false,
+            clustering: ident::Clustering::Fcm,
         },
         simulation: ident::SimulationMode::SharedState,
         // u_{k-1} is a linear combination of u_k for eq. 42's sine/cosine pair, so the

@@ -106,10 +106,27 @@ pub struct DaisyRow {
     pub trials: usize,
     /// Best hold-out error per family of models ([`auto::best_by_family`]): name, percent, structure.
     pub families: Vec<(String, f64, String)>,
+    /// FCM against Gustafson–Kessel (`fcm`, `gk`) on the unrefined fuzzy grid (2–3 rules): best
+    /// hold-out error and best validation error (oracle), percent.
+    pub clustering: Vec<ClusteringRow>,
     /// Wall time of the automatic selection (grid, refinements, final model), seconds.
     pub auto_seconds: f64,
     /// Wall time of the oracle (every trial re-identified on the identification part), seconds.
     pub oracle_seconds: f64,
+}
+
+/// Fuzzy models of one clustering on a DaISy set.
+#[derive(Debug, Clone, Serialize)]
+pub struct ClusteringRow {
+    /// `fcm` or `gk`.
+    pub clustering: String,
+    /// Best hold-out error of an unrefined fuzzy grid point, percent.
+    pub fuzzy_holdout_error_pct: Option<f64>,
+    /// Best validation error of an unrefined fuzzy grid point (oracle), percent.
+    pub fuzzy_oracle_error_pct: Option<f64>,
+    /// Wall time of the extra grid search and its oracle, seconds (`None` for FCM: part of the
+    /// main search).
+    pub seconds: Option<f64>,
 }
 
 /// The DaISy folder: `given`, `$MAVID_SHARED_DATA/daisy`, `../shared/data/daisy` (None if absent).
@@ -176,12 +193,14 @@ pub fn daisy_row(dir: &std::path::Path, set: &DaisySet) -> anyhow::Result<DaisyR
         .cloned();
     // Oracle: every grid point identified on the whole identification part, scored on validation.
     // (Fuzzy refinements are left out of the oracle: re-running them all costs minutes.)
+    let cache = auto::AntecedentCache::new(&ident_part, &iu, &iy, &settings, &trials);
     let oracle: Vec<(f64, auto::Trial)> = trials
         .par_iter()
         .filter(|t| t.rules == 1 || t.refined.is_none())
         .filter_map(|t| {
             let s = auto::candidate_settings(&settings, t);
-            let m = ident::identify(&ident_part, &iu, &iy, &s).ok()?;
+            let m =
+                ident::identify_with_antecedent(&ident_part, &iu, &iy, &s, cache.get(t)).ok()?;
             let e = auto::free_run_error_from(&m, &full_io, set.ident).ok()?;
             e.is_finite().then(|| (e, t.clone()))
         })
@@ -192,7 +211,52 @@ pub fn daisy_row(dir: &std::path::Path, set: &DaisySet) -> anyhow::Result<DaisyR
         .cloned()
         .context("no grid point could be validated")?;
     let published = [set.cva, set.n4sid, set.moesp];
+    // FCM (the paper's clustering) against Gustafson–Kessel: the unrefined fuzzy grid (2 and 3
+    // rules, joint antecedent on the outputs, global and local LS) with each, best hold-out and
+    // best validation (oracle) error. The refined fuzzy stage is left out: with GK it doubles the
+    // time of --auto and never won on these sets.
+    let grid = auto::AutoSettings {
+        rules: vec![2, 3],
+        refine: None,
+        ..Default::default()
+    };
+    // FCM: the main search's unrefined fuzzy trials (its oracle re-identified them already).
+    let mut clustering = vec![ClusteringRow {
+        clustering: "fcm".into(),
+        fuzzy_holdout_error_pct: trials
+            .iter()
+            .filter(|t| t.rules > 1 && t.refined.is_none())
+            .find_map(|t| t.holdout_error_pct),
+        fuzzy_oracle_error_pct: oracle
+            .iter()
+            .filter(|(_, t)| t.rules > 1 && t.refined.is_none())
+            .map(|(e, _)| *e)
+            .reduce(f64::min),
+        seconds: None,
+    }];
+    let mut g = grid;
+    g.base.antecedent.clustering = ident::Clustering::Gk;
+    let t_gk = std::time::Instant::now();
+    let (_, tr) = auto::auto_identify(&ident_part, &iu, &iy, &g)?;
+    let gk_cache = auto::AntecedentCache::new(&ident_part, &iu, &iy, &g, &tr);
+    let oracle_err = tr
+        .par_iter()
+        .filter_map(|t| {
+            let s = auto::candidate_settings(&g, t);
+            let m =
+                ident::identify_with_antecedent(&ident_part, &iu, &iy, &s, gk_cache.get(t)).ok()?;
+            let e = auto::free_run_error_from(&m, &full_io, set.ident).ok()?;
+            e.is_finite().then_some(e)
+        })
+        .reduce_with(f64::min);
+    clustering.push(ClusteringRow {
+        clustering: "gk".into(),
+        fuzzy_holdout_error_pct: tr.iter().find_map(|t| t.holdout_error_pct),
+        fuzzy_oracle_error_pct: oracle_err,
+        seconds: Some(t_gk.elapsed().as_secs_f64()),
+    });
     Ok(DaisyRow {
+        clustering,
         set: set.file.trim_end_matches(".csv").to_string(),
         auto_error_pct: auto_err,
         auto_structure: best_auto.as_ref().map(describe).unwrap_or_default(),
@@ -229,11 +293,13 @@ pub fn narendra_rows() -> anyhow::Result<serde_json::Value> {
     )?;
     let mut base = narendra::paper_settings(AntecedentStructure::PerVariable, 0);
     base.order = None;
-    let joint = |vars: &[&str]| AntecedentSpec {
+    let joint = |vars: &[&str], clustering| AntecedentSpec {
         structure: AntecedentStructure::Joint,
         groups: vec![vars.iter().map(|v| v.to_string()).collect()],
         normalise: false,
+        clustering,
     };
+    use ident::Clustering::{Fcm, Gk};
     let a = auto::AutoSettings {
         // The linear model is tried as the starting point of the fuzzy refinement; the model
         // chosen has 2 or 3 rules (the target).
@@ -243,8 +309,9 @@ pub fn narendra_rows() -> anyhow::Result<serde_json::Value> {
         orders: (1..=4).collect(),
         antecedents: vec![
             base.antecedent.clone(),
-            joint(&["y1", "y2"]),
-            joint(&["y2"]),
+            joint(&["y1", "y2"], Fcm),
+            joint(&["y2"], Fcm),
+            joint(&["y1", "y2"], Gk),
         ],
         base,
         refine_fuzzy_top: 4,
@@ -268,6 +335,24 @@ pub fn narendra_rows() -> anyhow::Result<serde_json::Value> {
             Err(_) => (vec![f64::NAN; 2], vec![f64::NAN; 2]),
         }
     };
+    // The best fuzzy trial of each antecedent candidate, on the training and the fresh input.
+    let mut per_antecedent = Vec::new();
+    for (i, spec) in a.antecedents.iter().enumerate() {
+        let Some(t) = trials
+            .iter()
+            .find(|t| t.rules > 1 && t.antecedent == i && t.holdout_error_pct.is_some())
+        else {
+            continue;
+        };
+        let Ok(m) = auto::finalise(&train, &io, &oo, &a, t) else {
+            continue;
+        };
+        per_antecedent.push(json!({
+            "antecedent": spec.groups, "structure": format!("{:?}", spec.structure).to_lowercase(),
+            "clustering": spec.clustering.as_str(), "holdout_error_pct": t.holdout_error_pct,
+            "trial": t.describe(), "train_free_run_vaf_pct": vaf(&m, &train).1, "fresh_free_run_vaf_pct": vaf(&m, &fresh).1,
+        }));
+    }
     let (p1, pf) = vaf(&paper, &train);
     let (p1x, pfx) = vaf(&paper, &fresh);
     let (a1, af) = vaf(&model, &train);
@@ -276,6 +361,7 @@ pub fn narendra_rows() -> anyhow::Result<serde_json::Value> {
         "paper_settings": {"train_one_step_vaf_pct": p1, "train_free_run_vaf_pct": pf, "fresh_one_step_vaf_pct": p1x, "fresh_free_run_vaf_pct": pfx},
         "families_holdout_error_pct": auto::best_by_family(&trials), "auto": {"structure": best.describe(), "antecedent": a.antecedents[best.antecedent].groups, "train_one_step_vaf_pct": a1, "train_free_run_vaf_pct": af, "fresh_one_step_vaf_pct": a1x, "fresh_free_run_vaf_pct": afx},
         "target_free_run_vaf_pct": [91.02, 71.28],
+        "per_antecedent": per_antecedent,
     }))
 }
 
@@ -284,6 +370,9 @@ pub fn narendra_rows() -> anyhow::Result<serde_json::Value> {
 pub struct SimRow {
     /// Pair number (1-based).
     pub pair: usize,
+    /// The training flight's plan: `attitude-prbs` (another seed than the held-out flight) or
+    /// `attitude-multisine` (a different kind of signal: the harder test).
+    pub training: String,
     /// Free-run VAF on the held-out PRBS flight, roll / pitch / yaw, percent.
     pub free_run_vaf_pct: Vec<f64>,
     /// One-step VAF on the held-out flight, percent.
@@ -292,79 +381,64 @@ pub struct SimRow {
     pub structure: serde_json::Value,
 }
 
-/// The simulator figure: `pairs` times, a multisine training flight and a PRBS validation
-/// flight with other seeds, identified the way `mavid fly` does (flight::identify).
+/// The simulator figure: `pairs` times, a held-out PRBS flight and two training flights with
+/// other seeds — a PRBS one (same kind of signal, another realisation) and a multisine one (a
+/// different signal) — each identified the way `mavid fly` does (flight::identify) and validated
+/// on the held-out flight.
 fn simulator_rows(pairs: usize, speed: f64) -> anyhow::Result<Vec<SimRow>> {
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
         .build()?;
     let base = std::env::temp_dir().join(format!("mavid-bench-quality-{}", std::process::id()));
+    let multisine = include_str!("../../../excitation/plans/attitude-multisine.toml");
+    let prbs = include_str!("../../../excitation/plans/attitude-prbs.toml");
     let mut rows = Vec::new();
     for pair in 1..=pairs {
-        let train_plan = crate::cli::fly::parse_plan(
-            include_str!("../../../excitation/plans/attitude-multisine.toml"),
-            "attitude-multisine (built in)",
-            None,
-            None,
-        )?;
-        let val_plan = crate::cli::fly::parse_plan(
-            include_str!("../../../excitation/plans/attitude-prbs.toml"),
-            "attitude-prbs (built in)",
-            None,
-            Some(8 + pair as u64),
-        )?;
-        let sim_flight = |plan, seed, speed, dir| async move {
-            let config = mavid_sim::endpoint::SimConfig {
-                out: None,
-                speed,
-                seed,
-                ..Default::default()
-            };
-            let (r, _) = crate::cli::fly::fly_bundled_sim(plan, config, dir).await?;
-            if r.outcome != crate::flight::Outcome::Completed {
-                anyhow::bail!("simulator flight did not complete: {:?}", r.abort_reason);
+        let sim_flight = |text: &'static str, plan_seed: u64, sim_seed: u64, name: String| {
+            let dir = base.join(name);
+            async move {
+                let plan =
+                    crate::cli::fly::parse_plan(text, "built-in plan", None, Some(plan_seed))?;
+                let config = mavid_sim::endpoint::SimConfig {
+                    out: None,
+                    speed,
+                    seed: sim_seed,
+                    ..Default::default()
+                };
+                let (r, _) = crate::cli::fly::fly_bundled_sim(plan, config, dir).await?;
+                if r.outcome != crate::flight::Outcome::Completed {
+                    anyhow::bail!("simulator flight did not complete: {:?}", r.abort_reason);
+                }
+                r.dataset
+                    .context("the simulator flight recorded no dataset")
             }
-            anyhow::Ok(r)
         };
-        let (train, val) = rt.block_on(async {
-            let t = sim_flight(
-                train_plan,
-                2 * pair as u64 - 1,
-                speed,
-                base.join(format!("train{pair}")),
-            )
-            .await?;
-            let v = sim_flight(
-                val_plan,
-                2 * pair as u64,
-                speed,
-                base.join(format!("val{pair}")),
-            )
-            .await?;
-            anyhow::Ok((t, v))
+        let p = pair as u64;
+        let (val, train_prbs, train_ms) = rt.block_on(async {
+            let v = sim_flight(prbs, 8 + p, 3 * p - 1, format!("val{pair}")).await?;
+            let tp = sim_flight(prbs, 100 + p, 3 * p, format!("prbs{pair}")).await?;
+            let tm = sim_flight(multisine, 1, 3 * p - 2, format!("ms{pair}")).await?;
+            anyhow::Ok((v, tp, tm))
         })?;
-        let (td, vd) = (
-            train
-                .dataset
-                .as_ref()
-                .context("the training flight recorded no dataset")?,
-            val.dataset
-                .as_ref()
-                .context("the validation flight recorded no dataset")?,
-        );
-        let (model, vaf) = crate::flight::identify::identify_and_validate(
-            td,
-            vd,
-            &crate::flight::identify::fly_settings(1),
-        )?;
-        let m: serde_json::Value = serde_json::from_str(&model)?;
-        rows.push(SimRow {
-            pair,
-            free_run_vaf_pct: vaf.free_run_vaf_pct,
-            one_step_vaf_pct: vaf.one_step_vaf_pct,
-            structure: json!({"s": m["settings"]["s"], "alpha": m["settings"]["alpha"], "order": m["order"], "rules": m["rules"].as_array().map(|r| r.len()), "refined": m["training"].get("refinement").is_some()}),
-        });
+        for (training, td) in [
+            (format!("attitude-prbs (seed {})", 100 + p), &train_prbs),
+            ("attitude-multisine".to_string(), &train_ms),
+        ] {
+            let (model, vaf) = crate::flight::identify::identify_and_validate(
+                td,
+                &val,
+                &crate::flight::identify::fly_settings(1),
+            )?;
+            let m: serde_json::Value = serde_json::from_str(&model)?;
+            rows.push(SimRow {
+                pair,
+                training,
+                free_run_vaf_pct: vaf.free_run_vaf_pct,
+                one_step_vaf_pct: vaf.one_step_vaf_pct,
+                structure: json!({"s": m["settings"]["s"], "alpha": m["settings"]["alpha"], "order": m["order"], "rules": m["rules"].as_array().map(|r| r.len()), "antecedent": m["antecedent"]["groups"].as_array().map(|g| g.iter().map(|g| g["variables"].clone()).collect::<Vec<_>>()), "refined": m["training"].get("refinement").is_some()}),
+            });
+        }
     }
     let _ = std::fs::remove_dir_all(&base);
     Ok(rows)
@@ -440,6 +514,20 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
             .collect();
         println!("  best hold-out error % per family: {}", f.join(" | "));
     }
+    if let Some(rows) = narendra["per_antecedent"].as_array() {
+        println!("  best fuzzy model per antecedent candidate: hold-out error % | free-run VAF train | fresh");
+        for r in rows {
+            println!(
+                "    {} {} {:<22} {:>7.2} | [{}] | [{}]",
+                r["structure"].as_str().unwrap_or(""),
+                r["clustering"].as_str().unwrap_or(""),
+                r["antecedent"].to_string(),
+                r["holdout_error_pct"].as_f64().unwrap_or(f64::NAN),
+                f(&r["train_free_run_vaf_pct"]),
+                f(&r["fresh_free_run_vaf_pct"])
+            );
+        }
+    }
     match &daisy {
         None => {
             println!("DaISy: skipped (no ../shared/data/daisy; set MAVID_SHARED_DATA or --daisy)")
@@ -476,16 +564,36 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
                     .collect();
                 println!("    {:<14} {}", r.set, f.join(" | "));
             }
+            println!("  unrefined fuzzy grid (2-3 rules) by clustering: best hold-out error % / best validation error % (oracle):");
+            for r in rows {
+                let f: Vec<String> = r
+                    .clustering
+                    .iter()
+                    .map(|c| {
+                        format!(
+                            "{} {} / {}{}",
+                            c.clustering,
+                            c.fuzzy_holdout_error_pct
+                                .map_or("-".into(), |v| format!("{v:.2}")),
+                            c.fuzzy_oracle_error_pct
+                                .map_or("-".into(), |v| format!("{v:.2}")),
+                            c.seconds.map_or(String::new(), |v| format!(" ({v:.1} s)"))
+                        )
+                    })
+                    .collect();
+                println!("    {:<14} {}", r.set, f.join(" | "));
+            }
         }
     }
     match &simulator {
         None => println!("Bundled simulator: skipped (--sim-pairs 0)"),
         Some(rows) => {
-            println!("Bundled simulator: free-run VAF % on a held-out PRBS flight after a multisine training flight (roll, pitch, yaw); target >= [95, 95, 99], paper on a real AR.Drone 2.0: [86.26, 82.81, 99.98]");
+            println!("Bundled simulator: free-run VAF % on a held-out PRBS flight (roll, pitch, yaw); target >= [95, 95, 99], paper on a real AR.Drone 2.0: [86.26, 82.81, 99.98]");
             for r in rows {
                 println!(
-                    "  pair {}: free-run [{}] one-step [{}]  structure {}",
+                    "  pair {}, trained on {}: free-run [{}] one-step [{}]  structure {}",
                     r.pair,
+                    r.training,
                     r.free_run_vaf_pct
                         .iter()
                         .map(|v| format!("{v:.2}"))
