@@ -524,9 +524,20 @@ pub fn identify_with_antecedent(
 /// `--auto` identifies hundreds of candidates: call it on the model you keep.
 pub fn annotate_stability(model: &mut FuzzyModel, data: &Dataset) -> Result<()> {
     model.training.blended = if model.rules.len() > 1 {
+        // Activations depend on each sample alone (measured outputs): about 2000 evenly spaced
+        // samples are enough for the frozen-time check.
         let io = model.io_data(data)?;
-        let gamma = model.activations(&io)?;
-        stability::blended_stability(model, &gamma)
+        let step = (io.u.nrows() / 2000).max(1);
+        let rows: Vec<usize> = (0..io.u.nrows()).step_by(step).collect();
+        let sub = IoData {
+            u: io.u.select_rows(rows.iter()),
+            y: io.y.select_rows(rows.iter()),
+        };
+        let gamma = model.activations(&sub)?;
+        stability::blended_stability(model, &gamma).map(|mut b| {
+            b.at_sample *= step;
+            b
+        })
     } else {
         None
     };
