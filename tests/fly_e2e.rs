@@ -10,20 +10,30 @@ use mavid_sim::endpoint::{FaultSchedule, LinkFaults};
 mod common;
 use common::{fly_sim, plan, SPEED};
 
+/// The two tests fly one after the other: the flights are timed on the wall clock and two pairs
+/// at once would share the two cores.
+static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
 /// Fly the training and the validation flight, check both, identify and validate; returns the
-/// held-out free-run VAF (roll, pitch, yaw) %.
-async fn train_and_validate() -> Vec<f64> {
+/// held-out free-run VAF (roll, pitch, yaw) %. `training` is `attitude-multisine` (simulator
+/// seed 1) or `attitude-prbs` (plan seed 101, simulator seed 3).
+async fn train_and_validate(training: &str) -> Vec<f64> {
+    let (plan_seed, sim_seed) = if training == "attitude-prbs" {
+        (Some(101), 3)
+    } else {
+        (None, 1)
+    };
     let (train, _) = fly_sim(
-        plan("attitude-multisine", None, None),
-        "train",
-        1,
+        plan(training, plan_seed, None),
+        &format!("train-{training}"),
+        sim_seed,
         LinkFaults::default(),
         FaultSchedule::default(),
     )
     .await;
     let (val, _) = fly_sim(
         plan("attitude-prbs", Some(8), None),
-        "validate",
+        &format!("validate-{training}"),
         2,
         LinkFaults::default(),
         FaultSchedule::default(),
@@ -77,9 +87,10 @@ async fn identified_on_a_multisine_flight_validated_on_a_prbs_flight() {
     let measure: Option<usize> = std::env::var("MAVID_E2E_PAIRS")
         .ok()
         .and_then(|v| v.parse().ok());
+    let _one_at_a_time = SERIAL.lock().await;
     let mut attempts = Vec::new();
     for attempt in 1..=measure.unwrap_or(3) {
-        let f = train_and_validate().await;
+        let f = train_and_validate("attitude-multisine").await;
         println!("attempt {attempt}: free-run VAF {f:?}");
         let ok = f[0] >= 90.0 && f[1] >= 90.0 && f[2] >= 95.0;
         attempts.push(f);
@@ -95,4 +106,25 @@ async fn identified_on_a_multisine_flight_validated_on_a_prbs_flight() {
         return;
     }
     panic!("no pair of flights reached 90 % roll/pitch and 95 % yaw: {attempts:?}");
+}
+
+// Issue 7's simulator figure: trained on a PRBS flight and validated on another (other plan and
+// simulator seeds), the held-out free-run VAF is >= 95 % roll/pitch and >= 99 % yaw. Six pairs
+// measured by `mavid bench quality` gave 98.6-99.3 / 98.6-99.3 / 99.44-99.72 with the 3-rule
+// model on the yaw tracking error (a linear model stops near 95 / 95 / 99.6). Up to three pairs,
+// as above, because the flights are timed on the wall clock.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn identified_on_a_prbs_flight_meets_the_issue_7_figure_on_another_prbs_flight() {
+    let _one_at_a_time = SERIAL.lock().await;
+    let mut attempts = Vec::new();
+    for attempt in 1..=3 {
+        let f = train_and_validate("attitude-prbs").await;
+        println!("attempt {attempt}: free-run VAF {f:?}");
+        let ok = f[0] >= 95.0 && f[1] >= 95.0 && f[2] >= 99.0;
+        attempts.push(f);
+        if ok {
+            return;
+        }
+    }
+    panic!("no pair of PRBS flights reached 95 % roll/pitch and 99 % yaw: {attempts:?}");
 }
