@@ -15,21 +15,15 @@ fn tmpdir(tag: &str) -> PathBuf {
     d
 }
 
-/// A second-order two-input two-output system with a little noise, sampled at 100 Hz.
-fn write_linear_csv(path: &Path, n: usize) {
+/// The second-order two-input two-output system of these tests, sampled at 100 Hz:
+/// `sample(k)` gives the inputs u1, u2 and the output noise of y1, y2 at sample k.
+fn write_system_csv(path: &Path, n: usize, mut sample: impl FnMut(usize) -> [f64; 4]) {
     let mut s = String::from("t,u1,u2,y1,y2\n");
     let (mut x1, mut x2) = (0.0f64, 0.0f64);
-    let mut seed = 12345u64;
-    let mut rnd = || {
-        seed = seed
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
-    };
     for k in 0..n {
-        let (u1, u2) = (rnd(), rnd());
-        let y1 = x1 + 0.001 * rnd();
-        let y2 = x1 - x2 + 0.001 * rnd();
+        let [u1, u2, e1, e2] = sample(k);
+        let y1 = x1 + e1;
+        let y2 = x1 - x2 + e2;
         s.push_str(&format!("{},{u1},{u2},{y1},{y2}\n", k as f64 * 0.01));
         let n1 = 0.9 * x1 + 0.2 * x2 + u1;
         let n2 = -0.1 * x1 + 0.7 * x2 + 0.5 * u2;
@@ -37,6 +31,21 @@ fn write_linear_csv(path: &Path, n: usize) {
         x2 = n2;
     }
     std::fs::write(path, s).unwrap();
+}
+
+/// The system driven by white noise, with a little output noise.
+fn write_linear_csv(path: &Path, n: usize) {
+    let mut seed = 12345u64;
+    let mut rnd = move || {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+    };
+    write_system_csv(path, n, |_| {
+        let (u1, u2) = (rnd(), rnd());
+        [u1, u2, 0.001 * rnd(), 0.001 * rnd()]
+    });
 }
 
 fn vaf(y: &[f64], yh: &[f64]) -> f64 {
@@ -279,22 +288,14 @@ fn auto_tries_the_given_antecedents_and_refinement_and_reports_them() {
 
 /// A periodic input (period 40 samples) through the same linear system.
 fn write_periodic_csv(path: &Path, n: usize) {
-    let mut s = String::from("t,u1,u2,y1,y2\n");
-    let (mut x1, mut x2) = (0.0f64, 0.0f64);
-    for k in 0..n {
+    write_system_csv(path, n, |k| {
         let a = 2.0 * std::f64::consts::PI * k as f64 / 40.0;
         // Several harmonics so that the regressor is not rank-deficient, and output noise.
         let u1 = a.sin() + 0.5 * (3.0 * a).sin() + 0.3 * (5.0 * a).cos() + 0.2 * (7.0 * a).sin();
         let u2 = a.cos() + 0.4 * (2.0 * a).sin() + 0.3 * (4.0 * a).cos() + 0.2 * (6.0 * a).sin();
         let noise = 0.001 * (((k * 7919) % 997) as f64 / 997.0 - 0.5);
-        let (y1, y2) = (x1 + noise, x1 - x2 - noise);
-        s.push_str(&format!("{},{u1},{u2},{y1},{y2}\n", k as f64 * 0.01));
-        let n1 = 0.9 * x1 + 0.2 * x2 + u1;
-        let n2 = -0.1 * x1 + 0.7 * x2 + 0.5 * u2;
-        x1 = n1;
-        x2 = n2;
-    }
-    std::fs::write(path, s).unwrap();
+        [u1, u2, noise, -noise]
+    });
 }
 
 #[test]

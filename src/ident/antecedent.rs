@@ -183,27 +183,19 @@ impl Antecedent {
 
     /// Prepared evaluator (centres transposed once) for many samples.
     pub fn evaluator(&self) -> ActivationEvaluator<'_> {
+        let widest = self
+            .groups
+            .iter()
+            .map(|g| g.variables.len())
+            .max()
+            .unwrap_or(0);
         ActivationEvaluator {
             ante: self,
             centres: self.groups.iter().map(|g| g.centres.transpose()).collect(),
-            zbuf: vec![
-                0.0;
-                self.groups
-                    .iter()
-                    .map(|g| g.variables.len())
-                    .max()
-                    .unwrap_or(0)
-            ],
+            zbuf: vec![0.0; widest],
             mbuf: vec![0.0; self.rules],
             d2buf: vec![0.0; self.rules],
-            diffbuf: vec![
-                0.0;
-                self.groups
-                    .iter()
-                    .map(|g| g.variables.len())
-                    .max()
-                    .unwrap_or(0)
-            ],
+            diffbuf: vec![0.0; widest],
         }
     }
 
