@@ -9,6 +9,17 @@ fn mavid() -> Command {
     Command::new(env!("CARGO_BIN_EXE_mavid"))
 }
 
+/// Run `cmd`, require success (showing its stderr otherwise) and parse its stdout as JSON.
+fn json_of(cmd: &mut Command) -> serde_json::Value {
+    let out = cmd.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
 fn tmpdir(tag: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("mavid-ident-cli-{tag}-{}", std::process::id()));
     std::fs::create_dir_all(&d).unwrap();
@@ -64,34 +75,28 @@ fn identify_split_then_validate_with_predictions() {
     let data = dir.join("data.csv");
     write_linear_csv(&data, 2000);
     let model = dir.join("model.json");
-    let out = mavid()
-        .args(["identify"])
-        .arg(&data)
-        .args([
-            "--inputs",
-            "u1,u2",
-            "--outputs",
-            "y1,y2",
-            "--s",
-            "4",
-            "--alpha",
-            "8",
-            "--beta",
-            "8",
-            "--split",
-            "0.7",
-            "--json",
-            "-o",
-        ])
-        .arg(&model)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let j = json_of(
+        mavid()
+            .args(["identify"])
+            .arg(&data)
+            .args([
+                "--inputs",
+                "u1,u2",
+                "--outputs",
+                "y1,y2",
+                "--s",
+                "4",
+                "--alpha",
+                "8",
+                "--beta",
+                "8",
+                "--split",
+                "0.7",
+                "--json",
+                "-o",
+            ])
+            .arg(&model),
     );
-    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(j["samples"], 1400);
     assert_eq!(j["rules"], 2);
     assert!(j["order"].as_u64().unwrap() >= 1);
@@ -102,21 +107,15 @@ fn identify_split_then_validate_with_predictions() {
     }
     // validate on the full file, writing predictions; recompute VAF from the file.
     let pred = dir.join("pred.csv");
-    let out = mavid()
-        .arg("validate")
-        .arg(&model)
-        .arg(&data)
-        .arg("--predictions")
-        .arg(&pred)
-        .arg("--json")
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let v = json_of(
+        mavid()
+            .arg("validate")
+            .arg(&model)
+            .arg(&data)
+            .arg("--predictions")
+            .arg(&pred)
+            .arg("--json"),
     );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let first = v["first_sample"].as_u64().unwrap() as usize;
     let text = std::fs::read_to_string(&pred).unwrap();
     let mut lines = text.lines();
@@ -196,38 +195,32 @@ fn daisy_cd_player_identifies() {
         println!("SKIP: ../shared/data/daisy not found (set MAVID_SHARED_DATA)");
         return;
     };
-    let out = mavid()
-        .arg("identify")
-        .arg(root.join("daisy/cd_player_arm.csv"))
-        .args([
-            "--inputs",
-            "u1,u2",
-            "--outputs",
-            "y1,y2",
-            "--sample-time",
-            "1",
-            "--antecedent",
-            "linear",
-            "--s",
-            "2",
-            "--alpha",
-            "15",
-            "--beta",
-            "15",
-            "--order",
-            "4",
-            "--split",
-            "0.7324",
-            "--json",
-        ])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let j = json_of(
+        mavid()
+            .arg("identify")
+            .arg(root.join("daisy/cd_player_arm.csv"))
+            .args([
+                "--inputs",
+                "u1,u2",
+                "--outputs",
+                "y1,y2",
+                "--sample-time",
+                "1",
+                "--antecedent",
+                "linear",
+                "--s",
+                "2",
+                "--alpha",
+                "15",
+                "--beta",
+                "15",
+                "--order",
+                "4",
+                "--split",
+                "0.7324",
+                "--json",
+            ]),
     );
-    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(j["samples"], 1500);
     for m in j["held_out"]["one_step"].as_array().unwrap() {
         assert!(m["vaf_pct"].as_f64().unwrap() > 90.0, "{m}");
@@ -239,33 +232,27 @@ fn auto_tries_the_given_antecedents_and_refinement_and_reports_them() {
     let dir = tmpdir("auto");
     let data = dir.join("data.csv");
     write_linear_csv(&data, 1200);
-    let out = mavid()
-        .args(["identify"])
-        .arg(&data)
-        .args(["--inputs", "u1,u2", "--outputs", "y1,y2", "--auto"])
-        .args([
-            "--auto-rules",
-            "1,2",
-            "--auto-s",
-            "2,4",
-            "--auto-orders",
-            "2,3",
-        ])
-        .args([
-            "--auto-antecedent",
-            "joint:y1",
-            "--json",
-            "-q",
-            "--no-report",
-        ])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let j = json_of(
+        mavid()
+            .args(["identify"])
+            .arg(&data)
+            .args(["--inputs", "u1,u2", "--outputs", "y1,y2", "--auto"])
+            .args([
+                "--auto-rules",
+                "1,2",
+                "--auto-s",
+                "2,4",
+                "--auto-orders",
+                "2,3",
+            ])
+            .args([
+                "--auto-antecedent",
+                "joint:y1",
+                "--json",
+                "-q",
+                "--no-report",
+            ]),
     );
-    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let trials = j["auto_trials"].as_array().unwrap();
     let fuzzy_with = |a: u64| {
         trials
@@ -330,15 +317,13 @@ fn gustafson_kessel_derived_antecedent_and_a_separate_selection_set() {
     assert_eq!(g["variables"], serde_json::json!(["u1-y1", "y2"]));
     assert_eq!(g["norms"].as_array().unwrap().len(), 2);
     // The saved model validates on other data (the derived variable is computed there too).
-    let v = mavid()
-        .args(["validate"])
-        .arg(&model)
-        .arg(&other)
-        .args(["--json"])
-        .output()
-        .unwrap();
-    assert!(v.status.success(), "{}", String::from_utf8_lossy(&v.stderr));
-    let vj: serde_json::Value = serde_json::from_slice(&v.stdout).unwrap();
+    let vj = json_of(
+        mavid()
+            .args(["validate"])
+            .arg(&model)
+            .arg(&other)
+            .args(["--json"]),
+    );
     assert!(
         vj["free_run"][0]["vaf_pct"].as_f64().unwrap() > 95.0,
         "{vj}"
@@ -369,17 +354,15 @@ fn gustafson_kessel_derived_antecedent_and_a_separate_selection_set() {
     }
     // Periodic training input: --auto says so; --auto-select scores on the other file instead.
     let auto = |extra: &[&str]| {
-        let o = mavid()
-            .args(["identify"])
-            .arg(&periodic)
-            .args(["--inputs", "u1,u2", "--outputs", "y1,y2", "--auto"])
-            .args(["--auto-rules", "1", "--auto-s", "2", "--auto-orders", "2,3"])
-            .args(["--json", "-q", "--no-report"])
-            .args(extra)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        serde_json::from_slice::<serde_json::Value>(&o.stdout).unwrap()
+        json_of(
+            mavid()
+                .args(["identify"])
+                .arg(&periodic)
+                .args(["--inputs", "u1,u2", "--outputs", "y1,y2", "--auto"])
+                .args(["--auto-rules", "1", "--auto-s", "2", "--auto-orders", "2,3"])
+                .args(["--json", "-q", "--no-report"])
+                .args(extra),
+        )
     };
     let j = auto(&[]);
     assert_eq!(j["auto_holdout_input_period"], 40);

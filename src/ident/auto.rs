@@ -182,9 +182,20 @@ pub fn candidate_settings(auto: &AutoSettings, t: &Trial) -> IdentifySettings {
 /// which must start where `io` starts — and compared on rows `from..`.
 pub fn free_run_error_from(model: &FuzzyModel, io: &IoData, from: usize) -> Result<f64> {
     let sim = model.simulate_from_training_start(&io.u)?;
+    daisy_error(model, &io.y, &sim, from)
+}
+
+/// Mean DaISy relative error (percent) of simulated outputs `sim` against measured `y` on rows
+/// `from..`.
+fn daisy_error(
+    model: &FuzzyModel,
+    y: &nalgebra::DMatrix<f64>,
+    sim: &nalgebra::DMatrix<f64>,
+    from: usize,
+) -> Result<f64> {
     let mut ms = Vec::new();
-    for j in 0..io.y.ncols() {
-        let a: Vec<f64> = io.y.column(j).iter().skip(from).copied().collect();
+    for j in 0..y.ncols() {
+        let a: Vec<f64> = y.column(j).iter().skip(from).copied().collect();
         let b: Vec<f64> = sim.column(j).iter().skip(from).copied().collect();
         ms.push(metrics::output_metrics(&a, &b, &model.outputs[j].name)?);
     }
@@ -328,16 +339,7 @@ impl Scoring {
     fn error(&self, model: &FuzzyModel) -> Result<f64> {
         match self {
             Scoring::HoldOut { from, io } => free_run_error_from(model, io, *from),
-            Scoring::Separate { io } => {
-                let sim = model.simulate(&io.u)?;
-                let mut ms = Vec::new();
-                for j in 0..io.y.ncols() {
-                    let a: Vec<f64> = io.y.column(j).iter().copied().collect();
-                    let b: Vec<f64> = sim.column(j).iter().copied().collect();
-                    ms.push(metrics::output_metrics(&a, &b, &model.outputs[j].name)?);
-                }
-                Ok(metrics::daisy_error_pct(&ms))
-            }
+            Scoring::Separate { io } => daisy_error(model, &io.y, &model.simulate(&io.u)?, 0),
         }
     }
 }

@@ -207,9 +207,14 @@ fn fit_antecedent_of(
             Some(model::VariableSource::Output(i)) => Ok(y.columns(i, 1).into_owned()),
             Some(src @ model::VariableSource::Difference(..)) => {
                 let mut col = DMatrix::zeros(n, 1);
+                let (mut uk, mut yk) = (vec![0.0; u.ncols()], vec![0.0; y.ncols()]);
                 for k in 0..n {
-                    let uk: Vec<f64> = u.row(k).iter().copied().collect();
-                    let yk: Vec<f64> = y.row(k).iter().copied().collect();
+                    uk.iter_mut()
+                        .zip(u.row(k).iter())
+                        .for_each(|(a, b)| *a = *b);
+                    yk.iter_mut()
+                        .zip(y.row(k).iter())
+                        .for_each(|(a, b)| *a = *b);
                     col[(k, 0)] = src.value(&uk, &yk);
                 }
                 Ok(col)

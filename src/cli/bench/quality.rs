@@ -158,6 +158,30 @@ fn describe(t: &auto::Trial) -> String {
     t.describe()
 }
 
+/// The oracle: every OKID/ERA trial (fuzzy refinements left out: re-running them all costs
+/// minutes) identified on the whole identification part `ident_part` and scored on the
+/// validation part of `full_io` (rows after `ident_part`).
+fn oracle_errors(
+    ident_part: &Dataset,
+    iu: &[&str],
+    iy: &[&str],
+    full_io: &IoData,
+    settings: &auto::AutoSettings,
+    trials: &[auto::Trial],
+) -> Vec<(f64, auto::Trial)> {
+    let cache = auto::AntecedentCache::new(ident_part, iu, iy, settings, trials);
+    trials
+        .par_iter()
+        .filter(|t| t.rules == 1 || t.refined.is_none())
+        .filter_map(|t| {
+            let s = auto::candidate_settings(settings, t);
+            let m = ident::identify_with_antecedent(ident_part, iu, iy, &s, cache.get(t)).ok()?;
+            let e = auto::free_run_error_from(&m, full_io, ident_part.len()).ok()?;
+            e.is_finite().then(|| (e, t.clone()))
+        })
+        .collect()
+}
+
 /// Run the DaISy protocol on one set (auto and oracle figures).
 pub fn daisy_row(dir: &std::path::Path, set: &DaisySet) -> anyhow::Result<DaisyRow> {
     let path = dir.join(set.file);
@@ -193,18 +217,7 @@ pub fn daisy_row(dir: &std::path::Path, set: &DaisySet) -> anyhow::Result<DaisyR
         .cloned();
     // Oracle: every grid point identified on the whole identification part, scored on validation.
     // (Fuzzy refinements are left out of the oracle: re-running them all costs minutes.)
-    let cache = auto::AntecedentCache::new(&ident_part, &iu, &iy, &settings, &trials);
-    let oracle: Vec<(f64, auto::Trial)> = trials
-        .par_iter()
-        .filter(|t| t.rules == 1 || t.refined.is_none())
-        .filter_map(|t| {
-            let s = auto::candidate_settings(&settings, t);
-            let m =
-                ident::identify_with_antecedent(&ident_part, &iu, &iy, &s, cache.get(t)).ok()?;
-            let e = auto::free_run_error_from(&m, &full_io, set.ident).ok()?;
-            e.is_finite().then(|| (e, t.clone()))
-        })
-        .collect();
+    let oracle = oracle_errors(&ident_part, &iu, &iy, &full_io, &settings, &trials);
     let (oe, ot) = oracle
         .iter()
         .min_by(|a, b| a.0.total_cmp(&b.0))
@@ -238,17 +251,10 @@ pub fn daisy_row(dir: &std::path::Path, set: &DaisySet) -> anyhow::Result<DaisyR
     g.base.antecedent.clustering = ident::Clustering::Gk;
     let t_gk = std::time::Instant::now();
     let (_, tr) = auto::auto_identify(&ident_part, &iu, &iy, &g)?;
-    let gk_cache = auto::AntecedentCache::new(&ident_part, &iu, &iy, &g, &tr);
-    let oracle_err = tr
-        .par_iter()
-        .filter_map(|t| {
-            let s = auto::candidate_settings(&g, t);
-            let m =
-                ident::identify_with_antecedent(&ident_part, &iu, &iy, &s, gk_cache.get(t)).ok()?;
-            let e = auto::free_run_error_from(&m, &full_io, set.ident).ok()?;
-            e.is_finite().then_some(e)
-        })
-        .reduce_with(f64::min);
+    let oracle_err = oracle_errors(&ident_part, &iu, &iy, &full_io, &g, &tr)
+        .into_iter()
+        .map(|(e, _)| e)
+        .reduce(f64::min);
     clustering.push(ClusteringRow {
         clustering: "gk".into(),
         fuzzy_holdout_error_pct: tr.iter().find_map(|t| t.holdout_error_pct),
