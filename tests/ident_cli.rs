@@ -328,6 +328,44 @@ fn gustafson_kessel_derived_antecedent_and_a_separate_selection_set() {
         vj["free_run"][0]["vaf_pct"].as_f64().unwrap() > 95.0,
         "{vj}"
     );
+    // Possibilistic FCM by flag: round fuzzy sets (no norms), recorded in the model.
+    let pmodel = dir.join("p.json");
+    let out = mavid()
+        .args(["identify"])
+        .arg(&data)
+        .args(["--inputs", "u1,u2", "--outputs", "y1,y2", "--rules", "2"])
+        .args([
+            "--clustering",
+            "pfcm",
+            "--order",
+            "2",
+            "-q",
+            "--no-report",
+            "-o",
+        ])
+        .arg(&pmodel)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let pm: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&pmodel).unwrap()).unwrap();
+    assert_eq!(pm["antecedent"]["clustering"], "pfcm");
+    assert!(pm["antecedent"]["groups"][0].get("norms").is_none());
+    let pv = json_of(
+        mavid()
+            .args(["validate"])
+            .arg(&pmodel)
+            .arg(&other)
+            .args(["--json"]),
+    );
+    assert!(
+        pv["free_run"][0]["vaf_pct"].as_f64().unwrap() > 95.0,
+        "{pv}"
+    );
     // An unknown clustering and an unresolvable derived variable are clear errors.
     for (ante, needle) in [
         ("joint:y1@kmeans", "unknown clustering"),

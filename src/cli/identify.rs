@@ -57,12 +57,13 @@ pub struct Args {
     #[arg(long)]
     pub order: Option<usize>,
     /// Antecedent: `joint[:v1,v2,..]`, `per-variable[:a,b/c,d/..]` or `linear`, optionally
-    /// followed by `@fcm` or `@gk` (the clustering, overriding --clustering).
+    /// followed by `@fcm`, `@gk` or `@pfcm` (the clustering, overriding --clustering).
     /// Default: joint on all outputs. Variables must be inputs or outputs.
     #[arg(long)]
     pub antecedent: Option<String>,
-    /// Clustering of the antecedent: `fcm` (Fuzzy C-Means, the paper) or `gk`
-    /// (Gustafson–Kessel: one ellipsoidal norm per fuzzy set).
+    /// Clustering of the antecedent: `fcm` (Fuzzy C-Means, the paper), `gk`
+    /// (Gustafson–Kessel: one ellipsoidal norm per fuzzy set) or `pfcm` (possibilistic FCM:
+    /// centres less pulled by points far from every cluster).
     #[arg(long, default_value = "fcm")]
     pub clustering: String,
     /// Cluster raw antecedent values instead of z-scores.
@@ -241,12 +242,13 @@ pub fn load_dataset(path: &Path, sample_time: Option<f64>) -> anyhow::Result<Dat
     load_dataset_for(path, sample_time, &[], &[])
 }
 
-/// Parse a clustering name (`fcm` or `gk`).
+/// Parse a clustering name (`fcm`, `gk` or `pfcm`).
 pub fn parse_clustering(text: &str) -> anyhow::Result<Clustering> {
     match text.trim() {
         "fcm" => Ok(Clustering::Fcm),
         "gk" => Ok(Clustering::Gk),
-        other => bail!("unknown clustering `{other}`: use fcm or gk"),
+        "pfcm" => Ok(Clustering::Pfcm),
+        other => bail!("unknown clustering `{other}`: use fcm, gk or pfcm"),
     }
 }
 

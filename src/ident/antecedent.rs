@@ -17,6 +17,7 @@ use serde::{Deserialize, Serialize};
 use super::error::{IdentError, Result};
 use super::fcm::{fuzzy_c_means, memberships_from_d2, point_memberships, FcmSettings};
 use super::gk::{gk_distance2, gustafson_kessel};
+use super::pfcm::possibilistic_fcm;
 use super::serde_rowmajor;
 
 /// How the rule activations are built from the antecedent variables.
@@ -41,14 +42,19 @@ pub enum Clustering {
     /// Gustafson–Kessel ([`super::gk`]): every fuzzy set has its own norm (an ellipsoid of unit
     /// volume fitted to its fuzzy covariance).
     Gk,
+    /// Possibilistic FCM ([`super::pfcm`], the paper's §4 suggestion): centres weighted by
+    /// membership and typicality, so points far from every cluster pull them less; the fuzzy
+    /// sets are round as with FCM.
+    Pfcm,
 }
 
 impl Clustering {
-    /// "fcm" or "gk".
+    /// "fcm", "gk" or "pfcm".
     pub fn as_str(self) -> &'static str {
         match self {
             Clustering::Fcm => "fcm",
             Clustering::Gk => "gk",
+            Clustering::Pfcm => "pfcm",
         }
     }
 }
@@ -351,6 +357,10 @@ fn fit_group(
         Clustering::Gk => {
             let r = gustafson_kessel(&pts, fcm)?;
             (r.centres, r.norms, r.iterations, r.converged)
+        }
+        Clustering::Pfcm => {
+            let r = possibilistic_fcm(&pts, fcm)?;
+            (r.centres, Vec::new(), r.iterations, r.converged)
         }
     };
     // Order the fuzzy sets by the first coordinate of their centres (deterministic pairing).

@@ -28,6 +28,7 @@ pub mod markov;
 pub mod metrics;
 pub mod model;
 pub mod okid;
+pub mod pfcm;
 pub mod refine;
 pub mod serde_rowmajor;
 pub mod stability;

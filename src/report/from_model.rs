@@ -117,6 +117,7 @@ fn antecedent_text(model: &FuzzyModel) -> String {
     let clustering = match a.clustering {
         crate::ident::Clustering::Fcm => "FCM",
         crate::ident::Clustering::Gk => "Gustafson-Kessel clustering",
+        crate::ident::Clustering::Pfcm => "possibilistic FCM",
     };
     match a.structure {
         AntecedentStructure::PerVariable => format!(

@@ -106,7 +106,8 @@ pub struct DaisyRow {
     pub trials: usize,
     /// Best hold-out error per family of models ([`auto::best_by_family`]): name, percent, structure.
     pub families: Vec<(String, f64, String)>,
-    /// FCM against Gustafson–Kessel (`fcm`, `gk`) on the unrefined fuzzy grid (2–3 rules): best
+    /// FCM against Gustafson–Kessel and possibilistic FCM (`fcm`, `gk`, `pfcm`) on the unrefined
+    /// fuzzy grid (2–3 rules): best
     /// hold-out error and best validation error (oracle), percent.
     pub clustering: Vec<ClusteringRow>,
     /// Wall time of the automatic selection (grid, refinements, final model), seconds.
@@ -118,7 +119,7 @@ pub struct DaisyRow {
 /// Fuzzy models of one clustering on a DaISy set.
 #[derive(Debug, Clone, Serialize)]
 pub struct ClusteringRow {
-    /// `fcm` or `gk`.
+    /// `fcm`, `gk` or `pfcm`.
     pub clustering: String,
     /// Best hold-out error of an unrefined fuzzy grid point, percent.
     pub fuzzy_holdout_error_pct: Option<f64>,
@@ -224,10 +225,10 @@ pub fn daisy_row(dir: &std::path::Path, set: &DaisySet) -> anyhow::Result<DaisyR
         .cloned()
         .context("no grid point could be validated")?;
     let published = [set.cva, set.n4sid, set.moesp];
-    // FCM (the paper's clustering) against Gustafson–Kessel: the unrefined fuzzy grid (2 and 3
-    // rules, joint antecedent on the outputs, global and local LS) with each, best hold-out and
-    // best validation (oracle) error. The refined fuzzy stage is left out: with GK it doubles the
-    // time of --auto and never won on these sets.
+    // FCM (the paper's clustering) against Gustafson–Kessel and possibilistic FCM: the unrefined
+    // fuzzy grid (2 and 3 rules, joint antecedent on the outputs, global and local LS) with each,
+    // best hold-out and best validation (oracle) error. The refined fuzzy stage is left out: with
+    // GK it doubles the time of --auto and never won on these sets.
     let grid = auto::AutoSettings {
         rules: vec![2, 3],
         refine: None,
@@ -247,20 +248,22 @@ pub fn daisy_row(dir: &std::path::Path, set: &DaisySet) -> anyhow::Result<DaisyR
             .reduce(f64::min),
         seconds: None,
     }];
-    let mut g = grid;
-    g.base.antecedent.clustering = ident::Clustering::Gk;
-    let t_gk = std::time::Instant::now();
-    let (_, tr) = auto::auto_identify(&ident_part, &iu, &iy, &g)?;
-    let oracle_err = oracle_errors(&ident_part, &iu, &iy, &full_io, &g, &tr)
-        .into_iter()
-        .map(|(e, _)| e)
-        .reduce(f64::min);
-    clustering.push(ClusteringRow {
-        clustering: "gk".into(),
-        fuzzy_holdout_error_pct: tr.iter().find_map(|t| t.holdout_error_pct),
-        fuzzy_oracle_error_pct: oracle_err,
-        seconds: Some(t_gk.elapsed().as_secs_f64()),
-    });
+    for alternative in [ident::Clustering::Gk, ident::Clustering::Pfcm] {
+        let mut g = grid.clone();
+        g.base.antecedent.clustering = alternative;
+        let t_alt = std::time::Instant::now();
+        let (_, tr) = auto::auto_identify(&ident_part, &iu, &iy, &g)?;
+        let oracle_err = oracle_errors(&ident_part, &iu, &iy, &full_io, &g, &tr)
+            .into_iter()
+            .map(|(e, _)| e)
+            .reduce(f64::min);
+        clustering.push(ClusteringRow {
+            clustering: alternative.as_str().into(),
+            fuzzy_holdout_error_pct: tr.iter().find_map(|t| t.holdout_error_pct),
+            fuzzy_oracle_error_pct: oracle_err,
+            seconds: Some(t_alt.elapsed().as_secs_f64()),
+        });
+    }
     Ok(DaisyRow {
         clustering,
         set: set.file.trim_end_matches(".csv").to_string(),
@@ -305,7 +308,7 @@ pub fn narendra_rows() -> anyhow::Result<serde_json::Value> {
         normalise: false,
         clustering,
     };
-    use ident::Clustering::{Fcm, Gk};
+    use ident::Clustering::{Fcm, Gk, Pfcm};
     let a = auto::AutoSettings {
         // The linear model is tried as the starting point of the fuzzy refinement; the model
         // chosen has 2 or 3 rules (the target).
@@ -318,6 +321,7 @@ pub fn narendra_rows() -> anyhow::Result<serde_json::Value> {
             joint(&["y1", "y2"], Fcm),
             joint(&["y2"], Fcm),
             joint(&["y1", "y2"], Gk),
+            joint(&["y1", "y2"], Pfcm),
         ],
         base,
         refine_fuzzy_top: 4,
