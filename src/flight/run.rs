@@ -306,6 +306,9 @@ struct Flight<'a> {
     height: Option<(f64, f64, f64)>,
     progress: Option<watch::Sender<Progress>>,
     shutdown: watch::Receiver<bool>,
+    /// False once the operator's stop has been acted on (or no stop can come any more): the
+    /// abort hold that follows must not be cut short by the same Ctrl-C.
+    shutdown_armed: bool,
     notes: Vec<String>,
     schedule_start: Option<f64>,
     stats_at_start: LinkStats,
@@ -357,6 +360,7 @@ pub async fn fly(
         height: None,
         progress,
         shutdown,
+        shutdown_armed: true,
         notes: Vec::new(),
         schedule_start: None,
         stats_at_start,
@@ -488,8 +492,15 @@ impl Flight<'_> {
                         self.report_progress();
                     }
                 }
-                r = self.shutdown.changed() => {
-                    if r.is_err() || *self.shutdown.borrow() { return Err(AbortReason::Operator); }
+                r = self.shutdown.changed(), if self.shutdown_armed => {
+                    if *self.shutdown.borrow() {
+                        self.shutdown_armed = false;
+                        return Err(AbortReason::Operator);
+                    }
+                    if r.is_err() {
+                        // The Ctrl-C listener is gone without a stop: none can come.
+                        self.shutdown_armed = false;
+                    }
                 }
             }
         }
