@@ -90,8 +90,9 @@ fn ctrl_c_mid_excitation_ends_level_and_keeps_the_data() {
         );
         std::thread::sleep(Duration::from_millis(50));
     }
-    let sigint = Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
+    // The shell's builtin `kill` (a bare machine may have no /bin/kill).
+    let sigint = Command::new("sh")
+        .args(["-c", &format!("kill -INT {}", child.id())])
         .status()
         .unwrap();
     assert!(sigint.success());
