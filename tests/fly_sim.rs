@@ -2,7 +2,7 @@
 //! on 127.0.0.1), sped up: the fault cases (the end-to-end identification is `fly_e2e.rs`).
 
 use mavid::flight::{AbortReason, Outcome};
-use mavid_sim::endpoint::{FaultSchedule, LinkFaults};
+use mavid_sim::endpoint::{FaultSchedule, LinkFaults, Personality, SimConfig};
 
 mod common;
 use common::{fly_sim, plan};
@@ -114,4 +114,41 @@ async fn simulated_pilot_mode_change_stops_the_setpoints() {
         (15.0..16.3).contains(&abort_at),
         "takeover seen at {abort_at} s"
     );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn px4_offboard_is_entered_after_a_setpoint_stream_and_the_flight_completes() {
+    // A PX4 vehicle (the simulator's PX4 personality) accepts OFFBOARD only once setpoints have
+    // streamed for over a second, and a take-off switches it to AUTO.TAKEOFF: mavid must arm,
+    // take off, stream the level setpoint, and only then ask for OFFBOARD.
+    let mut raw = plan("attitude-multisine", None, Some(10.0)).raw.clone();
+    raw.autopilot.mode = "OFFBOARD".into();
+    raw.autopilot.hover_thrust = 0.4886;
+    let px4_plan = mavid_excitation::Plan::from_raw(raw).unwrap();
+    let config = SimConfig {
+        out: None,
+        speed: common::SPEED,
+        seed: 6,
+        personality: Personality::Px4,
+        ..SimConfig::default()
+    };
+    let dir = std::env::temp_dir().join(format!("mavid-fly-sim-{}-px4", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let (r, sim) = mavid::cli::fly::fly_bundled_sim(px4_plan, config, dir)
+        .await
+        .unwrap();
+    assert_eq!(r.outcome, Outcome::Completed, "{:?}", r.abort_reason);
+    let phases: Vec<&str> = r.run_json["phases"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|p| p["phase"].as_str())
+        .collect();
+    let takeoff = phases.iter().position(|p| *p == "takeoff").unwrap();
+    let last_configure = phases.iter().rposition(|p| *p == "configure").unwrap();
+    assert!(takeoff < last_configure, "{phases:?}");
+    // The vehicle used the setpoints (only in OFFBOARD) and never fell back to its hold.
+    assert!(sim.stack.setpoints_accepted > 500, "{:?}", sim.stack);
+    assert_eq!(sim.stack.setpoint_timeouts, 0);
+    assert!(r.dataset.unwrap().len() > 700);
 }

@@ -21,7 +21,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use mavid_excitation::Plan;
-use mavlink::dialects::ardupilotmega::MavCmd;
+use mavlink::dialects::ardupilotmega::{MavAutopilot, MavCmd};
 use serde::Serialize;
 use serde_json::json;
 use tokio::sync::{mpsc, watch};
@@ -248,6 +248,10 @@ struct StreamShared {
     target: (u8, u8),
 }
 
+/// Vehicle seconds of level setpoints streamed before PX4 is asked for OFFBOARD (it needs more
+/// than 2 Hz for over 1 s, docs/fly.md).
+const PRE_STREAM_S: f64 = 1.5;
+
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|p| p.into_inner())
 }
@@ -309,6 +313,9 @@ struct Flight<'a> {
     /// False once the operator's stop has been acted on (or no stop can come any more): the
     /// abort hold that follows must not be cut short by the same Ctrl-C.
     shutdown_armed: bool,
+    /// The level setpoint streamed before the schedule, for a mode that needs a stream before
+    /// it can be entered (PX4 OFFBOARD); the schedule takes this streamer over.
+    pre_stream: Option<Streamer>,
     notes: Vec<String>,
     schedule_start: Option<f64>,
     stats_at_start: LinkStats,
@@ -361,6 +368,7 @@ pub async fn fly(
         progress,
         shutdown,
         shutdown_armed: true,
+        pre_stream: None,
         notes: Vec::new(),
         schedule_start: None,
         stats_at_start,
@@ -568,7 +576,15 @@ impl Flight<'_> {
         // The schedule: settle-before, excite, settle-after, hand-back — all vehicle time.
         let start = self.vehicle_now();
         self.schedule_start = Some(start);
-        let streamer = self.start_streamer(StreamMode::Schedule { start });
+        let streamer = match self.pre_stream.take() {
+            // The same thread goes on from the level hold into the schedule: no gap the
+            // vehicle's offboard-loss failsafe could see.
+            Some(s) => {
+                lock(&self.shared).mode = StreamMode::Schedule { start };
+                s
+            }
+            None => self.start_streamer(StreamMode::Schedule { start }),
+        };
         let r = self.opts.plan.raw.clone();
         let marks = [
             (Phase::Excite, r.settle_before_s),
@@ -702,44 +718,44 @@ impl Flight<'_> {
                 self.notes.push(note);
             }
         }
-        if self.opts.set_mode || self.opts.arm {
+        let ap = self.opts.plan.raw.autopilot.clone();
+        let autopilot = self.vehicle.as_ref().map(|v| v.autopilot);
+        // PX4's OFFBOARD is entered (and armed in) only with a setpoint stream running, and a
+        // take-off switches PX4 to AUTO.TAKEOFF: so arm, take off, start the level stream, and
+        // switch to OFFBOARD last. ArduCopter: mode, arm, take-off (it takes off in GUIDED).
+        let needs_stream =
+            autopilot == Some(MavAutopilot::MAV_AUTOPILOT_PX4) && ap.mode == "OFFBOARD";
+        let set_mode = self.opts.set_mode && ap.mode != "ANY";
+        if set_mode || self.opts.arm {
             self.enter(Phase::Configure);
-            let ap = self.opts.plan.raw.autopilot.clone();
-            if self.opts.set_mode && ap.mode != "ANY" {
-                let autopilot = self.vehicle.as_ref().map(|v| v.autopilot);
-                let Some(number) = autopilot.and_then(|a| mode_number(a, &ap.mode)) else {
-                    return Err(AbortReason::VehicleNotReady {
-                        message: format!("this autopilot has no mode {}", ap.mode),
-                    });
-                };
-                let p2 = if (number >> 16) > 0 {
-                    (number >> 16) as f32
-                } else {
-                    number as f32
-                };
-                self.command(
-                    MavCmd::MAV_CMD_DO_SET_MODE,
-                    [1.0, p2, 0.0, 0.0, 0.0, 0.0, 0.0],
-                )
-                .await?
-                .map_err(|e| AbortReason::VehicleNotReady {
-                    message: format!("--set-mode {}: {e}", ap.mode),
-                })?;
-            }
-            if self.opts.arm {
-                self.command(
-                    MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-                    [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-                )
-                .await?
-                .map_err(|e| AbortReason::VehicleNotReady {
-                    message: format!("--arm: {e}"),
-                })?;
-            }
         }
-
+        if set_mode && !needs_stream {
+            self.set_plan_mode(&ap.mode).await?;
+        }
+        if self.opts.arm {
+            if needs_stream && self.vehicle.as_ref().is_some_and(|v| v.mode == ap.mode) {
+                self.start_pre_stream().await?;
+            }
+            self.command(
+                MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            )
+            .await?
+            .map_err(|e| AbortReason::VehicleNotReady {
+                message: format!("--arm: {e}"),
+            })?;
+        }
         if let Some(alt) = self.opts.takeoff_alt_m {
             self.takeoff(alt).await?;
+        }
+        if set_mode && needs_stream {
+            self.enter(Phase::Configure);
+            // After a take-off the heading may have changed: restart the hold at the new one.
+            if let Some(s) = self.pre_stream.take() {
+                s.stop();
+            }
+            self.start_pre_stream().await?;
+            self.set_plan_mode(&ap.mode).await?;
         }
 
         self.enter(Phase::CheckState);
@@ -812,6 +828,29 @@ impl Flight<'_> {
         lock(&self.shared).trim = trim;
 
         Ok(())
+    }
+
+    /// MAV_CMD_DO_SET_MODE to the plan's mode `name` (custom mode; PX4 takes the main mode).
+    async fn set_plan_mode(&mut self, name: &str) -> Result<(), AbortReason> {
+        let autopilot = self.vehicle.as_ref().map(|v| v.autopilot);
+        let Some(number) = autopilot.and_then(|a| mode_number(a, name)) else {
+            return Err(AbortReason::VehicleNotReady {
+                message: format!("this autopilot has no mode {name}"),
+            });
+        };
+        let p2 = if (number >> 16) > 0 {
+            (number >> 16) as f32
+        } else {
+            number as f32
+        };
+        self.command(
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [1.0, p2, 0.0, 0.0, 0.0, 0.0, 0.0],
+        )
+        .await?
+        .map_err(|e| AbortReason::VehicleNotReady {
+            message: format!("--set-mode {name}: {e}"),
+        })
     }
 
     /// NAV_TAKEOFF to `alt` m, then wait (vehicle time) until the height is within 0.2 m of it
@@ -905,6 +944,51 @@ impl Flight<'_> {
     async fn abort_hold(&mut self, reason: &AbortReason) {
         tracing::warn!("abort before excitation: {reason}");
         self.enter(Phase::AbortHold);
+        // Nothing was streamed unless a pre-stream runs (PX4 OFFBOARD): then it holds the level
+        // setpoint for the hand-back time and stops, as after an abort in the schedule.
+        let Some(streamer) = self.pre_stream.take() else {
+            return;
+        };
+        if !matches!(reason, AbortReason::PilotTakeover { .. }) {
+            let hold_until = self.vehicle_now() + self.opts.hand_back_s;
+            let wall =
+                Duration::from_secs_f64(self.opts.hand_back_s / self.opts.time_scale.max(1e-3));
+            let _ = self
+                .pump_until(
+                    Some(wall + Duration::from_millis(200)),
+                    |f| f.vehicle_now() >= hold_until,
+                    false,
+                )
+                .await;
+        }
+        streamer.stop();
+    }
+
+    /// Start streaming the level setpoint (roll = pitch = 0, the current heading, hover thrust)
+    /// and keep it up for [`PRE_STREAM_S`] of vehicle time: PX4 accepts OFFBOARD, or arming in
+    /// it, only after a setpoint stream of more than 2 Hz has run for over a second.
+    async fn start_pre_stream(&mut self) -> Result<(), AbortReason> {
+        if self.pre_stream.is_some() {
+            return Ok(());
+        }
+        let yaw = self
+            .recording
+            .attitude
+            .last()
+            .map(|(_, a)| a.yaw)
+            .unwrap_or(0.0);
+        let hold = Trim {
+            roll: 0.0,
+            pitch: 0.0,
+            yaw,
+            thrust: self.opts.plan.raw.autopilot.hover_thrust,
+        };
+        lock(&self.shared).trim = hold;
+        self.pre_stream = Some(self.start_streamer(StreamMode::Hold(hold, 0)));
+        let until = self.vehicle_now() + PRE_STREAM_S;
+        let wall = Duration::from_secs_f64(PRE_STREAM_S / self.opts.time_scale.max(1e-3) + 2.0);
+        self.pump_until(Some(wall), |f| f.vehicle_now() >= until, true)
+            .await
     }
 
     fn alignment(&self) -> ClockAlignment {
