@@ -248,6 +248,8 @@ fn auto_tries_the_given_antecedents_and_refinement_and_reports_them() {
             .args([
                 "--auto-antecedent",
                 "joint:y1",
+                "--auto-eta",
+                "1.25,2",
                 "--json",
                 "-q",
                 "--no-report",
@@ -260,6 +262,16 @@ fn auto_tries_the_given_antecedents_and_refinement_and_reports_them() {
             .any(|t| t["rules"] == 2 && t["antecedent"] == a && t["holdout_error_pct"].is_number())
     };
     assert!(fuzzy_with(0) && fuzzy_with(1), "both antecedents tried");
+    // Both fuzziness values, for fuzzy trials only.
+    for eta in [1.25, 2.0] {
+        assert!(trials
+            .iter()
+            .any(|t| t["rules"] == 2 && t["fuzziness"].as_f64() == Some(eta)));
+    }
+    assert!(trials
+        .iter()
+        .filter(|t| t["rules"] == 1)
+        .all(|t| t.get("fuzziness").is_none()));
     assert!(trials.iter().any(|t| t["refined"] == "linear"));
     assert!(trials.iter().any(|t| t["local_ridge"].is_number()));
     // The system is linear and second order: the winner simulates the training data closely.
@@ -270,6 +282,17 @@ fn auto_tries_the_given_antecedents_and_refinement_and_reports_them() {
         .map(|m| m["vaf_pct"].as_f64().unwrap())
         .collect();
     assert!(free.iter().all(|v| *v > 99.0), "{free:?}");
+    // An impossible fuzziness is a clear error, not a table of failed trials.
+    let e = mavid()
+        .args(["identify"])
+        .arg(&data)
+        .args(["--inputs", "u1,u2", "--outputs", "y1,y2", "--auto"])
+        .args(["--auto-eta", "1.0", "-q", "--no-report"])
+        .output()
+        .unwrap();
+    assert!(!e.status.success());
+    let msg = String::from_utf8_lossy(&e.stderr);
+    assert!(msg.contains("fuzziness eta must be"), "{msg}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -125,6 +125,9 @@ pub struct Args {
     /// Orders tried by --auto.
     #[arg(long, value_delimiter = ',', default_values_t = vec![1usize, 2, 3, 4, 5, 6, 7, 8, 9, 10])]
     pub auto_orders: Vec<usize>,
+    /// FCM fuzziness values eta tried by --auto for 2 or more rules (replaces --eta there).
+    #[arg(long, value_delimiter = ',', default_values_t = ident::auto::DEFAULT_FUZZINESS.to_vec())]
+    pub auto_eta: Vec<f64>,
     /// More antecedents tried by --auto for rule counts >= 2, beside --antecedent (repeat the
     /// flag; same syntax as --antecedent, e.g. `--auto-antecedent joint:y2`). The table's
     /// `antecedent` index counts --antecedent as 0.
@@ -433,6 +436,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
             s: args.auto_s.clone(),
             hankel: args.auto_hankel.clone(),
             orders: args.auto_orders.clone(),
+            fuzziness: args.auto_eta.clone(),
             antecedents: if args.auto_antecedent.is_empty() {
                 Vec::new()
             } else {

@@ -124,6 +124,8 @@ pub fn identify_and_validate(
         orders: (2..=8).collect(),
         simulation: vec![ident::SimulationMode::SharedState],
         antecedents: vec![scheduling],
+        // The base η only: each further value would add a third to the identify stage's time.
+        fuzziness: Vec::new(),
         holdout: 0.25,
         base: settings.clone(),
         // The fuzzy models start from the best refined linear one, with a small ridge toward it

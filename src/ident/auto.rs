@@ -35,6 +35,11 @@ pub struct AutoSettings {
     /// settings' antecedent only).
     #[serde(default)]
     pub antecedents: Vec<AntecedentSpec>,
+    /// FCM fuzziness values η tried for rule counts ≥ 2 (empty: the base settings' η only).
+    /// The fuzzy refinement stage uses, per rule count and antecedent, the η of the best
+    /// unrefined fuzzy trial.
+    #[serde(default)]
+    pub fuzziness: Vec<f64>,
     /// Fraction of the training samples (at its end) held out for scoring.
     pub holdout: f64,
     /// Everything else (fuzziness, antecedent, seed, ...).
@@ -58,6 +63,10 @@ pub struct AutoSettings {
     pub refine_budget: f64,
 }
 
+/// The fuzziness values η `--auto` tries by default: the paper's 1.25 (crisp sets), 1.5 and 2
+/// (the usual FCM choice, smooth blending).
+pub const DEFAULT_FUZZINESS: [f64; 3] = [1.25, 1.5, 2.0];
+
 impl Default for AutoSettings {
     fn default() -> Self {
         Self {
@@ -67,6 +76,7 @@ impl Default for AutoSettings {
             orders: (1..=10).collect(),
             simulation: vec![SimulationMode::SharedState, SimulationMode::ParallelStates],
             antecedents: Vec::new(),
+            fuzziness: DEFAULT_FUZZINESS.to_vec(),
             holdout: 0.25,
             base: IdentifySettings::default(),
             refine: Some(RefineSettings::default()),
@@ -103,6 +113,9 @@ pub struct Trial {
     /// Locally weighted least squares with this ridge (None: the paper's global one).
     #[serde(default)]
     pub local_ridge: Option<f64>,
+    /// FCM fuzziness η of the antecedent (None: the base settings' η; unused with one rule).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fuzziness: Option<f64>,
     /// Mean DaISy relative error of the free run on the hold-out, percent (None: failed).
     pub holdout_error_pct: Option<f64>,
     /// Why it failed or was skipped, if it was.
@@ -113,7 +126,7 @@ impl Trial {
     /// One line: "2 rule(s), s 5, alpha=beta 15, n 4, shared-state, antecedent 1, refined from linear".
     pub fn describe(&self) -> String {
         format!(
-            "{} rule(s), s {}, alpha=beta {}, n {}, {}{}{}{}{}",
+            "{} rule(s), s {}, alpha=beta {}, n {}, {}{}{}{}{}{}",
             self.rules,
             self.s,
             self.hankel,
@@ -126,6 +139,10 @@ impl Trial {
                 format!(", antecedent {}", self.antecedent)
             } else {
                 String::new()
+            },
+            match self.fuzziness {
+                Some(eta) if self.rules > 1 => format!(", eta {eta}"),
+                _ => String::new(),
             },
             match self.refined {
                 None => "",
@@ -159,6 +176,9 @@ pub fn candidate_settings(auto: &AutoSettings, t: &Trial) -> IdentifySettings {
             s.antecedent.structure = AntecedentStructure::Joint;
         }
         s.rules = t.rules;
+        if let Some(eta) = t.fuzziness {
+            s.fuzziness = eta;
+        }
     }
     s.s = t.s;
     s.alpha = t.hankel;
@@ -279,7 +299,14 @@ pub fn periodic_input_period(u: &nalgebra::DMatrix<f64>, holdout: f64) -> Option
 /// count and the antecedent candidate (and the data), so trials that differ in s, α, β, n, the
 /// blending or the least squares share it.
 pub struct AntecedentCache {
-    fitted: Vec<((usize, usize), Option<super::Antecedent>)>,
+    fitted: Vec<(CacheKey, Option<super::Antecedent>)>,
+}
+
+/// (rules, antecedent index, η bits or none): what the clustering depends on.
+type CacheKey = (usize, usize, Option<u64>);
+
+fn cache_key(t: &Trial) -> CacheKey {
+    (t.rules, t.antecedent, t.fuzziness.map(f64::to_bits))
 }
 
 impl AntecedentCache {
@@ -293,22 +320,20 @@ impl AntecedentCache {
         auto: &AutoSettings,
         trials: &[Trial],
     ) -> Self {
-        let mut keys: Vec<(usize, usize)> = trials
+        let mut keys: Vec<CacheKey> = trials
             .iter()
             .filter(|t| t.rules > 1)
-            .map(|t| (t.rules, t.antecedent))
+            .map(cache_key)
             .collect();
         keys.sort_unstable();
         keys.dedup();
         let fitted = keys
             .into_par_iter()
-            .filter_map(|(rules, antecedent)| {
-                let probe = trials
-                    .iter()
-                    .find(|t| t.rules == rules && t.antecedent == antecedent)?;
+            .filter_map(|key| {
+                let probe = trials.iter().find(|t| cache_key(t) == key)?;
                 let s = candidate_settings(auto, probe);
                 let a = super::fit_antecedent(data, inputs, outputs, &s).ok();
-                Some(((rules, antecedent), a))
+                Some((key, a))
             })
             .collect();
         Self { fitted }
@@ -319,9 +344,10 @@ impl AntecedentCache {
         if t.rules < 2 {
             return None;
         }
+        let key = cache_key(t);
         self.fitted
             .iter()
-            .find(|(k, _)| *k == (t.rules, t.antecedent))
+            .find(|(k, _)| *k == key)
             .and_then(|(_, a)| a.as_ref())
     }
 }
@@ -369,30 +395,45 @@ fn search(
     auto: &AutoSettings,
     scoring: &Scoring,
 ) -> Result<Vec<Trial>> {
+    if let Some(&eta) = auto
+        .fuzziness
+        .iter()
+        .find(|e| !(e.is_finite() && **e > 1.0))
+    {
+        return Err(IdentError::InvalidFuzziness(eta));
+    }
     let antecedents = auto.antecedents.len().max(1);
     let mut grid = Vec::new();
     for &rules in &auto.rules {
+        let etas: Vec<Option<f64>> = if rules == 1 || auto.fuzziness.is_empty() {
+            vec![None]
+        } else {
+            auto.fuzziness.iter().copied().map(Some).collect()
+        };
         for antecedent in 0..if rules == 1 { 1 } else { antecedents } {
-            for &s in &auto.s {
-                for &hankel in &auto.hankel {
-                    for &order in &auto.orders {
-                        for &simulation in &auto.simulation {
-                            if rules == 1 && simulation == SimulationMode::ParallelStates {
-                                continue; // identical to shared state with one rule
+            for &fuzziness in &etas {
+                for &s in &auto.s {
+                    for &hankel in &auto.hankel {
+                        for &order in &auto.orders {
+                            for &simulation in &auto.simulation {
+                                if rules == 1 && simulation == SimulationMode::ParallelStates {
+                                    continue; // identical to shared state with one rule
+                                }
+                                grid.push(Trial {
+                                    rules,
+                                    s,
+                                    hankel,
+                                    order,
+                                    simulation,
+                                    antecedent,
+                                    refined: None,
+                                    ridge: 0.0,
+                                    local_ridge: None,
+                                    fuzziness,
+                                    holdout_error_pct: None,
+                                    error: None,
+                                });
                             }
-                            grid.push(Trial {
-                                rules,
-                                s,
-                                hankel,
-                                order,
-                                simulation,
-                                antecedent,
-                                refined: None,
-                                ridge: 0.0,
-                                local_ridge: None,
-                                holdout_error_pct: None,
-                                error: None,
-                            });
                         }
                     }
                 }
@@ -453,6 +494,16 @@ fn search(
         let mut fuzzy = Vec::new();
         for &rules in auto.rules.iter().filter(|&&c| c > 1) {
             for antecedent in 0..antecedents {
+                // η of the best unrefined fuzzy trial with these rules and antecedent.
+                let fuzziness = trials
+                    .iter()
+                    .find(|t| {
+                        t.rules == rules
+                            && t.antecedent == antecedent
+                            && t.holdout_error_pct.is_some()
+                    })
+                    .and_then(|t| t.fuzziness)
+                    .or_else(|| auto.fuzziness.first().copied());
                 for base in linear
                     .iter()
                     .filter(|t| t.holdout_error_pct.is_some())
@@ -469,6 +520,7 @@ fn search(
                         let mut t = Trial {
                             rules,
                             antecedent,
+                            fuzziness,
                             simulation: SimulationMode::SharedState,
                             ridge,
                             holdout_error_pct: None,
