@@ -110,10 +110,74 @@ pub struct DaisyRow {
     /// fuzzy grid (2–3 rules): best
     /// hold-out error and best validation error (oracle), percent.
     pub clustering: Vec<ClusteringRow>,
+    /// Per-rule ERA bases against one common state basis ([`ident::era::era_common_basis`]) on
+    /// the best unrefined fuzzy trials (by hold-out).
+    pub basis: Vec<BasisRow>,
     /// Wall time of the automatic selection (grid, refinements, final model), seconds.
     pub auto_seconds: f64,
     /// Wall time of the oracle (every trial re-identified on the identification part), seconds.
     pub oracle_seconds: f64,
+}
+
+/// One fuzzy structure realized with per-rule ERA bases (the paper) and with one common state
+/// basis: hold-out error (identified on the first 75 % of the identification part) and
+/// validation error (identified on all of it), percent; `None` where it failed or diverged.
+#[derive(Debug, Clone, Serialize)]
+pub struct BasisRow {
+    /// The structure ([`auto::Trial::describe`]).
+    pub structure: String,
+    /// Per-rule bases: hold-out error, percent.
+    pub per_rule_holdout_error_pct: Option<f64>,
+    /// Common basis: hold-out error, percent.
+    pub common_holdout_error_pct: Option<f64>,
+    /// Per-rule bases: validation error, percent.
+    pub per_rule_validation_error_pct: Option<f64>,
+    /// Common basis: validation error, percent.
+    pub common_validation_error_pct: Option<f64>,
+}
+
+/// The best `top` unrefined fuzzy trials, each realized in per-rule bases and in one common
+/// basis, scored on the hold-out and on the validation part.
+fn basis_rows(
+    ident_part: &Dataset,
+    iu: &[&str],
+    iy: &[&str],
+    full_io: &IoData,
+    settings: &auto::AutoSettings,
+    trials: &[auto::Trial],
+    top: usize,
+) -> Vec<BasisRow> {
+    let Ok((fit_part, _)) = ident::split_dataset(ident_part, 1.0 - settings.holdout) else {
+        return Vec::new();
+    };
+    let ident_io = IoData {
+        u: full_io.u.rows(0, ident_part.len()).into_owned(),
+        y: full_io.y.rows(0, ident_part.len()).into_owned(),
+    };
+    let picks: Vec<&auto::Trial> = trials
+        .iter()
+        .filter(|t| t.rules > 1 && t.refined.is_none() && t.holdout_error_pct.is_some())
+        .take(top)
+        .collect();
+    picks
+        .par_iter()
+        .map(|t| {
+            let score = |common: bool, data: &Dataset, io: &IoData, from: usize| {
+                let mut s = auto::candidate_settings(settings, t);
+                s.common_basis = common;
+                let m = ident::identify(data, iu, iy, &s).ok()?;
+                let e = auto::free_run_error_from(&m, io, from).ok()?;
+                e.is_finite().then_some(e)
+            };
+            BasisRow {
+                structure: t.describe(),
+                per_rule_holdout_error_pct: score(false, &fit_part, &ident_io, fit_part.len()),
+                common_holdout_error_pct: score(true, &fit_part, &ident_io, fit_part.len()),
+                per_rule_validation_error_pct: score(false, ident_part, full_io, ident_part.len()),
+                common_validation_error_pct: score(true, ident_part, full_io, ident_part.len()),
+            }
+        })
+        .collect()
 }
 
 /// Fuzzy models of one clustering on a DaISy set.
@@ -264,8 +328,10 @@ pub fn daisy_row(dir: &std::path::Path, set: &DaisySet) -> anyhow::Result<DaisyR
             seconds: Some(t_alt.elapsed().as_secs_f64()),
         });
     }
+    let basis = basis_rows(&ident_part, &iu, &iy, &full_io, &settings, &trials, 5);
     Ok(DaisyRow {
         clustering,
+        basis,
         set: set.file.trim_end_matches(".csv").to_string(),
         auto_error_pct: auto_err,
         auto_structure: best_auto.as_ref().map(describe).unwrap_or_default(),
@@ -592,6 +658,21 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
                     })
                     .collect();
                 println!("    {:<14} {}", r.set, f.join(" | "));
+            }
+            println!("  per-rule ERA bases vs one common state basis, the 5 best unrefined fuzzy structures: hold-out error % per-rule / common, validation error % per-rule / common:");
+            let pct = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
+            for r in rows {
+                for b in &r.basis {
+                    println!(
+                        "    {:<14} {} / {}   {} / {}   {}",
+                        r.set,
+                        pct(b.per_rule_holdout_error_pct),
+                        pct(b.common_holdout_error_pct),
+                        pct(b.per_rule_validation_error_pct),
+                        pct(b.common_validation_error_pct),
+                        b.structure
+                    );
+                }
             }
         }
     }
