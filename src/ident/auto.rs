@@ -309,6 +309,19 @@ fn cache_key(t: &Trial) -> CacheKey {
     (t.rules, t.antecedent, t.fuzziness.map(f64::to_bits))
 }
 
+/// What the OKID solve of an unrefined trial depends on: the antecedent (rules, candidate, η),
+/// s and the least squares (global, or local with its ridge).
+type OkidKey = (CacheKey, usize, Option<u64>);
+
+fn okid_key(t: &Trial) -> OkidKey {
+    let local = if t.rules > 1 {
+        t.local_ridge.map(f64::to_bits)
+    } else {
+        None
+    };
+    (cache_key(t), t.s, local)
+}
+
 impl AntecedentCache {
     /// Fit (in parallel) the antecedent of every (rules ≥ 2, antecedent) pair in `trials` on
     /// `data`. A pair whose fit fails is left out ([`Self::get`] gives `None` and the trial then
@@ -368,6 +381,73 @@ impl Scoring {
             Scoring::Separate { io } => daisy_error(model, &io.y, &model.simulate(&io.u)?, 0),
         }
     }
+}
+
+/// Identify every trial of `trials` on `data` and score it with `score`; the results are in the
+/// order of `trials`. Unrefined trials that differ only in order, α = β and blending have the
+/// same observer Markov parameters, so each such group shares one antecedent, activation and
+/// OKID solve ([`super::prepare`], [`super::realize`]; the training metrics are skipped);
+/// refined trials are identified one by one. `cache` holds the antecedents of `trials` on `data`.
+pub fn identify_each(
+    data: &Dataset,
+    inputs: &[&str],
+    outputs: &[&str],
+    auto: &AutoSettings,
+    trials: &[Trial],
+    cache: &AntecedentCache,
+    score: impl Fn(&FuzzyModel) -> Result<f64> + Sync,
+) -> Vec<Result<f64>> {
+    let mut groups: Vec<(Option<OkidKey>, Vec<usize>)> = Vec::new();
+    for (i, t) in trials.iter().enumerate() {
+        let key = t.refined.is_none().then(|| okid_key(t));
+        match groups.iter_mut().find(|(k, _)| key.is_some() && *k == key) {
+            Some((_, g)) => g.push(i),
+            None => groups.push((key, vec![i])),
+        }
+    }
+    let mut indexed: Vec<(usize, Result<f64>)> = groups
+        .into_par_iter()
+        .flat_map_iter(|(key, group)| {
+            let head = &trials[group[0]];
+            let prepared = key.map(|_| {
+                super::prepare(
+                    data,
+                    inputs,
+                    outputs,
+                    &candidate_settings(auto, head),
+                    cache.get(head),
+                )
+            });
+            let done: Vec<(usize, Result<f64>)> = group
+                .into_par_iter()
+                .map(|i| {
+                    let t = &trials[i];
+                    let s = candidate_settings(auto, t);
+                    let model = match &prepared {
+                        Some(Ok(p)) => super::realize(p, data, inputs, outputs, &s, false),
+                        Some(Err(e)) => Err(e.clone()),
+                        None => {
+                            super::identify_with_antecedent(data, inputs, outputs, &s, cache.get(t))
+                        }
+                    };
+                    (i, model.and_then(|m| score(&m)))
+                })
+                .collect();
+            done
+        })
+        .collect();
+    indexed.sort_by_key(|(i, _)| *i);
+    indexed.into_iter().map(|(_, r)| r).collect()
+}
+
+/// `t` with its score or why it has none.
+fn record(mut t: Trial, r: Result<f64>) -> Trial {
+    match r {
+        Ok(e) if e.is_finite() => t.holdout_error_pct = Some(e),
+        Ok(e) => t.error = Some(format!("non-finite error {e}")),
+        Err(e) => t.error = Some(e.to_string()),
+    }
+    t
 }
 
 fn first_finished(trials: &[Trial]) -> Result<Trial> {
@@ -457,18 +537,20 @@ fn search(
         ));
     }
     let cache = AntecedentCache::new(fit_part, inputs, outputs, auto, &grid);
-    let score = |mut t: Trial| {
+    let score = |t: Trial| {
         let s = candidate_settings(auto, &t);
-        match super::identify_with_antecedent(fit_part, inputs, outputs, &s, cache.get(&t))
-            .and_then(|m| scoring.error(&m))
-        {
-            Ok(e) if e.is_finite() => t.holdout_error_pct = Some(e),
-            Ok(e) => t.error = Some(format!("non-finite error {e}")),
-            Err(e) => t.error = Some(e.to_string()),
-        }
-        t
+        let r = super::identify_with_antecedent(fit_part, inputs, outputs, &s, cache.get(&t))
+            .and_then(|m| scoring.error(&m));
+        record(t, r)
     };
-    let mut trials: Vec<Trial> = grid.into_par_iter().map(score).collect();
+    let scores = identify_each(fit_part, inputs, outputs, auto, &grid, &cache, |m| {
+        scoring.error(m)
+    });
+    let mut trials: Vec<Trial> = grid
+        .into_iter()
+        .zip(scores)
+        .map(|(t, r)| record(t, r))
+        .collect();
     sort_trials(&mut trials);
     if auto.refine.is_some() {
         // Stage 2: the best linear (s, α=β) per order, refined.

@@ -362,6 +362,29 @@ pub fn identify_with_antecedent(
     settings: &IdentifySettings,
     antecedent: Option<&Antecedent>,
 ) -> Result<FuzzyModel> {
+    let prepared = prepare(data, inputs, outputs, settings, antecedent)?;
+    realize(&prepared, data, inputs, outputs, settings, true)
+}
+
+/// An identification up to the OKID least squares (antecedent, activations, observer Markov
+/// parameters): what every order, Hankel size and blending with the same data, rules,
+/// antecedent, s and least squares share. [`realize`] finishes it; `--auto` prepares once per
+/// such group instead of once per candidate.
+pub struct Prepared {
+    io: IoData,
+    skeleton: FuzzyModel,
+    okid: okid::OkidResult,
+}
+
+/// The shared part of [`identify_with_antecedent`]: checks, antecedent (`None`: fitted here),
+/// activations and the OKID solve with `settings` (its order, α, β and blending are not used).
+pub fn prepare(
+    data: &Dataset,
+    inputs: &[&str],
+    outputs: &[&str],
+    settings: &IdentifySettings,
+    antecedent: Option<&Antecedent>,
+) -> Result<Prepared> {
     settings.validate()?;
     if inputs.is_empty() || outputs.is_empty() {
         return Err(IdentError::InvalidSetting(
@@ -378,18 +401,7 @@ pub fn identify_with_antecedent(
     let y = select_columns(data, outputs, "outputs")?;
     let (n, r, m) = (data.len(), inputs.len(), outputs.len());
     let rules = settings.rule_count();
-    let needed = okid::min_samples(r, m, settings.s, rules).max(settings.alpha + settings.beta);
-    if n < needed {
-        return Err(IdentError::TooFewSamples {
-            what: format!(
-                "identification with s = {}, {rules} rule(s), {r} input(s), {m} output(s) ({} unknowns per output)",
-                settings.s,
-                rules * okid::regressor_len(r, m, settings.s)
-            ),
-            needed,
-            got: n,
-        });
-    }
+    check_sample_count(n, r, m, rules, settings)?;
     check_varies(&u, inputs, "input")?;
     check_varies(&y, outputs, "output")?;
 
@@ -454,8 +466,64 @@ pub fn identify_with_antecedent(
             settings.least_squares,
         )?,
     };
-    // R × N activations: not needed any more; free them before the evaluation's buffers.
-    drop(gamma);
+    Ok(Prepared {
+        io,
+        skeleton: model,
+        okid: ok,
+    })
+}
+
+/// Enough samples for the OKID regression and for α + β Markov parameters.
+fn check_sample_count(
+    n: usize,
+    r: usize,
+    m: usize,
+    rules: usize,
+    settings: &IdentifySettings,
+) -> Result<()> {
+    let needed = okid::min_samples(r, m, settings.s, rules).max(settings.alpha + settings.beta);
+    if n < needed {
+        return Err(IdentError::TooFewSamples {
+            what: format!(
+                "identification with s = {}, {rules} rule(s), {r} input(s), {m} output(s) ({} unknowns per output)",
+                settings.s,
+                rules * okid::regressor_len(r, m, settings.s)
+            ),
+            needed,
+            got: n,
+        });
+    }
+    Ok(())
+}
+
+/// Finish a [`prepare`]d identification with `settings` (which must agree with the prepared
+/// ones in everything but order, α, β, blending, common basis and refinement): system Markov
+/// parameters, Hankel singular values, order, ERA, the optional refinement, and — with
+/// `summarise` — the training metrics (`--auto` skips them for candidates it only scores).
+pub fn realize(
+    prepared: &Prepared,
+    data: &Dataset,
+    inputs: &[&str],
+    outputs: &[&str],
+    settings: &IdentifySettings,
+    summarise: bool,
+) -> Result<FuzzyModel> {
+    settings.validate()?;
+    let io = &prepared.io;
+    let ok = &prepared.okid;
+    let (n, r, m) = (io.u.nrows(), io.u.ncols(), io.y.ncols());
+    let rules = settings.rule_count();
+    if rules != prepared.skeleton.antecedent.rules {
+        return Err(IdentError::InvalidSetting(format!(
+            "the prepared identification has {} rule(s); the settings ask for {rules}",
+            prepared.skeleton.antecedent.rules
+        )));
+    }
+    check_sample_count(n, r, m, rules, settings)?;
+    let mut model = prepared.skeleton.clone();
+    model.order_auto = settings.order.is_none();
+    model.simulation = settings.simulation;
+    model.settings = settings.clone();
 
     // Markov parameters, Hankel singular values, order, ERA.
     let count = settings.alpha + settings.beta;
@@ -516,11 +584,13 @@ pub fn identify_with_antecedent(
             }
             model.initial_state = linear.initial_state.clone();
         }
-        let (refined, summary) = refine::refine(&model, &io, rs)?;
+        let (refined, summary) = refine::refine(&model, io, rs)?;
         model = refined;
         model.training.refinement = Some(summary);
     }
-    summarise_training(&mut model, &io)?;
+    if summarise {
+        summarise_training(&mut model, io)?;
+    }
     Ok(model)
 }
 

@@ -234,15 +234,21 @@ fn oracle_errors(
     settings: &auto::AutoSettings,
     trials: &[auto::Trial],
 ) -> Vec<(f64, auto::Trial)> {
-    let cache = auto::AntecedentCache::new(ident_part, iu, iy, settings, trials);
-    trials
-        .par_iter()
+    let chosen: Vec<auto::Trial> = trials
+        .iter()
         .filter(|t| t.rules == 1 || t.refined.is_none())
-        .filter_map(|t| {
-            let s = auto::candidate_settings(settings, t);
-            let m = ident::identify_with_antecedent(ident_part, iu, iy, &s, cache.get(t)).ok()?;
-            let e = auto::free_run_error_from(&m, full_io, ident_part.len()).ok()?;
-            e.is_finite().then(|| (e, t.clone()))
+        .cloned()
+        .collect();
+    let cache = auto::AntecedentCache::new(ident_part, iu, iy, settings, &chosen);
+    let errors = auto::identify_each(ident_part, iu, iy, settings, &chosen, &cache, |m| {
+        auto::free_run_error_from(m, full_io, ident_part.len())
+    });
+    chosen
+        .into_iter()
+        .zip(errors)
+        .filter_map(|(t, e)| match e {
+            Ok(e) if e.is_finite() => Some((e, t)),
+            _ => None,
         })
         .collect()
 }
