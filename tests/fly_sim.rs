@@ -121,10 +121,9 @@ async fn px4_offboard_is_entered_after_a_setpoint_stream_and_the_flight_complete
     // A PX4 vehicle (the simulator's PX4 personality) accepts OFFBOARD only once setpoints have
     // streamed for over a second, and a take-off switches it to AUTO.TAKEOFF: mavid must arm,
     // take off, stream the level setpoint, and only then ask for OFFBOARD.
-    let mut raw = plan("attitude-multisine", None, Some(10.0)).raw.clone();
-    raw.autopilot.mode = "OFFBOARD".into();
-    raw.autopilot.hover_thrust = 0.4886;
-    let px4_plan = mavid_excitation::Plan::from_raw(raw).unwrap();
+    // The shipped PX4 plan (OFFBOARD, the simulator's collective hover thrust), 10 s excitation.
+    let px4_plan = plan("attitude-multisine-px4", None, Some(10.0));
+    assert_eq!(px4_plan.raw.autopilot.mode, "OFFBOARD");
     let config = SimConfig {
         out: None,
         speed: common::SPEED,

@@ -26,6 +26,7 @@ fn shipped_plans_parse_and_respect_their_tilt_limit() {
     for name in [
         "paper-sinusoids",
         "attitude-multisine",
+        "attitude-multisine-px4",
         "roll-chirp",
         "attitude-prbs",
     ] {
@@ -48,7 +49,11 @@ fn shipped_plans_parse_and_respect_their_tilt_limit() {
 
 #[test]
 fn three_axis_plans_have_uncorrelated_inputs() {
-    for name in ["attitude-multisine", "attitude-prbs"] {
+    for name in [
+        "attitude-multisine",
+        "attitude-multisine-px4",
+        "attitude-prbs",
+    ] {
         let p = load(name);
         assert_eq!(p.excited_axes(), vec![Axis::Roll, Axis::Pitch, Axis::Yaw]);
         let n = (p.raw.excite_s * p.raw.setpoint_rate_hz) as usize;
