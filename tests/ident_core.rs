@@ -381,3 +381,55 @@ fn common_basis_realization_reproduces_every_rule() {
     // One C for all rules: a common state basis.
     assert_eq!(reals[0].state_space.c, reals[1].state_space.c);
 }
+
+#[test]
+fn a_prepared_identification_realizes_exactly_what_identify_gives() {
+    // `--auto` prepares the antecedent and OKID solve once and realizes many orders, Hankel
+    // sizes and blendings from it: each must be the model `identify` builds on its own.
+    let data = small_dataset(1500);
+    let (io, oo) = (["u1", "u2"], ["y1", "y2"]);
+    let first = IdentifySettings {
+        rules: 2,
+        local_ridge: Some(0.01),
+        ..settings()
+    };
+    let prepared = ident::prepare(&data, &io, &oo, &first, None).unwrap();
+    for (order, hankel, simulation, common) in [
+        (3, 6, ident::SimulationMode::SharedState, false),
+        (2, 8, ident::SimulationMode::ParallelStates, false),
+        (4, 10, ident::SimulationMode::SharedState, true),
+    ] {
+        let s = IdentifySettings {
+            order: Some(order),
+            alpha: hankel,
+            beta: hankel,
+            simulation,
+            common_basis: common,
+            ..first.clone()
+        };
+        let realized = ident::realize(&prepared, &data, &io, &oo, &s, true).unwrap();
+        let direct = ident::identify(&data, &io, &oo, &s).unwrap();
+        assert_eq!(realized, direct, "order {order}, alpha=beta {hankel}");
+        // Without the training metrics: the same matrices, no metrics.
+        let bare = ident::realize(&prepared, &data, &io, &oo, &s, false).unwrap();
+        assert_eq!(bare.rules, direct.rules);
+        assert!(bare.training.free_run.is_empty());
+    }
+    // Settings that need another OKID solve are refused, not silently realized.
+    for other in [
+        IdentifySettings {
+            rules: 3,
+            ..first.clone()
+        },
+        IdentifySettings {
+            s: 5,
+            ..first.clone()
+        },
+        IdentifySettings {
+            local_ridge: None,
+            ..first.clone()
+        },
+    ] {
+        assert!(ident::realize(&prepared, &data, &io, &oo, &other, true).is_err());
+    }
+}

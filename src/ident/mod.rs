@@ -513,10 +513,20 @@ pub fn realize(
     let ok = &prepared.okid;
     let (n, r, m) = (io.u.nrows(), io.u.ncols(), io.y.ncols());
     let rules = settings.rule_count();
-    if rules != prepared.skeleton.antecedent.rules {
+    let was = &prepared.skeleton.settings;
+    if rules != prepared.skeleton.antecedent.rules
+        || settings.s != was.s
+        || settings.local_ridge != was.local_ridge
+        || settings.least_squares != was.least_squares
+    {
         return Err(IdentError::InvalidSetting(format!(
-            "the prepared identification has {} rule(s); the settings ask for {rules}",
-            prepared.skeleton.antecedent.rules
+            "the prepared identification has {} rule(s), s = {}, local ridge {:?}; the settings \
+             ask for {rules} rule(s), s = {}, local ridge {:?} (prepare again)",
+            prepared.skeleton.antecedent.rules,
+            was.s,
+            was.local_ridge,
+            settings.s,
+            settings.local_ridge
         )));
     }
     check_sample_count(n, r, m, rules, settings)?;
