@@ -317,24 +317,27 @@ fn gustafson_kessel_derived_antecedent_and_a_separate_selection_set() {
     write_linear_csv(&data, 1200);
     write_linear_csv(&other, 600);
     write_periodic_csv(&periodic, 800);
+    // A 2-rule, order-2 model of `data` with `extra` flags, written to `path` and read back.
+    let identify_model = |extra: &[&str], path: &Path| -> serde_json::Value {
+        let out = mavid()
+            .args(["identify"])
+            .arg(&data)
+            .args(["--inputs", "u1,u2", "--outputs", "y1,y2", "--rules", "2"])
+            .args(extra)
+            .args(["--order", "2", "-q", "--no-report", "-o"])
+            .arg(path)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+    };
     let model = dir.join("m.json");
     // GK clustering on a derived variable (input minus output) and an output.
-    let out = mavid()
-        .args(["identify"])
-        .arg(&data)
-        .args(["--inputs", "u1,u2", "--outputs", "y1,y2", "--rules", "2"])
-        .args(["--antecedent", "joint:u1-y1,y2@gk", "--order", "2", "-q"])
-        .args(["--no-report", "--json", "-o"])
-        .arg(&model)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let m: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&model).unwrap()).unwrap();
+    let m = identify_model(&["--antecedent", "joint:u1-y1,y2@gk"], &model);
     assert_eq!(m["antecedent"]["clustering"], "gk");
     let g = &m["antecedent"]["groups"][0];
     assert_eq!(g["variables"], serde_json::json!(["u1-y1", "y2"]));
@@ -353,29 +356,7 @@ fn gustafson_kessel_derived_antecedent_and_a_separate_selection_set() {
     );
     // Possibilistic FCM by flag: round fuzzy sets (no norms), recorded in the model.
     let pmodel = dir.join("p.json");
-    let out = mavid()
-        .args(["identify"])
-        .arg(&data)
-        .args(["--inputs", "u1,u2", "--outputs", "y1,y2", "--rules", "2"])
-        .args([
-            "--clustering",
-            "pfcm",
-            "--order",
-            "2",
-            "-q",
-            "--no-report",
-            "-o",
-        ])
-        .arg(&pmodel)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let pm: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&pmodel).unwrap()).unwrap();
+    let pm = identify_model(&["--clustering", "pfcm"], &pmodel);
     assert_eq!(pm["antecedent"]["clustering"], "pfcm");
     assert!(pm["antecedent"]["groups"][0].get("norms").is_none());
     let pv = json_of(

@@ -619,30 +619,8 @@ impl Flight<'_> {
         let stream_stats = match &abort {
             None => streamer.stop(),
             Some(reason) => {
-                let silent = matches!(reason, AbortReason::PilotTakeover { .. });
-                {
-                    let mut s = lock(&self.shared);
-                    s.mode = if silent {
-                        StreamMode::Silent
-                    } else {
-                        StreamMode::Hold(level(&s.trim), 3)
-                    };
-                }
                 tracing::warn!("abort: {reason}");
-                self.enter(Phase::AbortHold);
-                if !silent {
-                    let hold_until = self.vehicle_now() + self.opts.hand_back_s;
-                    let wall = Duration::from_secs_f64(
-                        self.opts.hand_back_s / self.opts.time_scale.max(1e-3),
-                    );
-                    let _ = self
-                        .pump_until(
-                            Some(wall + Duration::from_millis(200)),
-                            |f| f.vehicle_now() >= hold_until,
-                            false,
-                        )
-                        .await;
-                }
+                self.hold_level_after_abort(reason).await;
                 streamer.stop()
             }
         };
@@ -943,13 +921,32 @@ impl Flight<'_> {
 
     async fn abort_hold(&mut self, reason: &AbortReason) {
         tracing::warn!("abort before excitation: {reason}");
-        self.enter(Phase::AbortHold);
         // Nothing was streamed unless a pre-stream runs (PX4 OFFBOARD): then it holds the level
         // setpoint for the hand-back time and stops, as after an abort in the schedule.
-        let Some(streamer) = self.pre_stream.take() else {
-            return;
-        };
-        if !matches!(reason, AbortReason::PilotTakeover { .. }) {
+        match self.pre_stream.take() {
+            None => self.enter(Phase::AbortHold),
+            Some(streamer) => {
+                self.hold_level_after_abort(reason).await;
+                streamer.stop();
+            }
+        }
+    }
+
+    /// On a running streamer after an abort: the level, holding setpoint (roll = pitch = 0, the
+    /// trim's heading, hover thrust) for the hand-back time — or silence at once after a pilot
+    /// takeover (the pilot has the vehicle).
+    async fn hold_level_after_abort(&mut self, reason: &AbortReason) {
+        let silent = matches!(reason, AbortReason::PilotTakeover { .. });
+        {
+            let mut s = lock(&self.shared);
+            s.mode = if silent {
+                StreamMode::Silent
+            } else {
+                StreamMode::Hold(level(&s.trim), 3)
+            };
+        }
+        self.enter(Phase::AbortHold);
+        if !silent {
             let hold_until = self.vehicle_now() + self.opts.hand_back_s;
             let wall =
                 Duration::from_secs_f64(self.opts.hand_back_s / self.opts.time_scale.max(1e-3));
@@ -961,7 +958,6 @@ impl Flight<'_> {
                 )
                 .await;
         }
-        streamer.stop();
     }
 
     /// Start streaming the level setpoint (roll = pitch = 0, the current heading, hover thrust)
