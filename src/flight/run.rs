@@ -727,7 +727,9 @@ impl Flight<'_> {
             self.takeoff(alt).await?;
         }
         if set_mode && needs_stream {
-            self.enter(Phase::Configure);
+            if self.phase != Phase::Configure {
+                self.enter(Phase::Configure); // back from the take-off
+            }
             // After a take-off the heading may have changed: restart the hold at the new one.
             if let Some(s) = self.pre_stream.take() {
                 s.stop();

@@ -296,8 +296,8 @@ pub fn periodic_input_period(u: &nalgebra::DMatrix<f64>, holdout: f64) -> Option
 }
 
 /// The antecedents of a set of trials fitted once each: the antecedent depends only on the rule
-/// count and the antecedent candidate (and the data), so trials that differ in s, α, β, n, the
-/// blending or the least squares share it.
+/// count, the antecedent candidate and η (and the data), so trials that differ in s, α, β, n,
+/// the blending or the least squares share it.
 pub struct AntecedentCache {
     fitted: Vec<(CacheKey, Option<super::Antecedent>)>,
 }
