@@ -560,8 +560,14 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         );
     }
     println!(
-        "  FCM iterations {:?}, normal-matrix rcond {:.2e}",
-        model.training.fcm_iterations, model.training.rcond
+        "  {} iterations {:?}, normal-matrix rcond {:.2e}",
+        match model.antecedent.clustering {
+            Clustering::Fcm => "FCM",
+            Clustering::Gk => "Gustafson-Kessel (after FCM)",
+            Clustering::Pfcm => "PFCM (after FCM)",
+        },
+        model.training.fcm_iterations,
+        model.training.rcond
     );
     if let Some(r) = &model.training.refinement {
         println!(

@@ -75,7 +75,7 @@ pub struct AntecedentGroup {
     /// fuzzy set in the order of `centres`; empty for FCM (Euclidean distances).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub norms: Vec<Vec<f64>>,
-    /// FCM iterations used and whether a stopping rule fired.
+    /// Clustering iterations used (GK and PFCM: after their FCM start).
     pub iterations: usize,
     /// True when FCM converged before its iteration cap.
     pub converged: bool,

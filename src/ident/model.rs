@@ -189,7 +189,7 @@ pub struct TrainingSummary {
     pub refined: bool,
     /// RMS one-step residual of the OKID fit (output units, all outputs pooled).
     pub residual_rms: f64,
-    /// FCM iterations per antecedent group.
+    /// Clustering iterations per antecedent group (for GK and PFCM: those after the FCM start).
     pub fcm_iterations: Vec<usize>,
     /// Training metrics, one-step prediction.
     pub one_step: Vec<super::metrics::OutputMetrics>,
