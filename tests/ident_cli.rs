@@ -342,34 +342,27 @@ fn gustafson_kessel_derived_antecedent_and_a_separate_selection_set() {
     let g = &m["antecedent"]["groups"][0];
     assert_eq!(g["variables"], serde_json::json!(["u1-y1", "y2"]));
     assert_eq!(g["norms"].as_array().unwrap().len(), 2);
+    // The free-run VAF of the first output of a saved model on the other data.
+    let validate_vaf = |path: &Path| -> (f64, serde_json::Value) {
+        let v = json_of(
+            mavid()
+                .args(["validate"])
+                .arg(path)
+                .arg(&other)
+                .args(["--json"]),
+        );
+        (v["free_run"][0]["vaf_pct"].as_f64().unwrap(), v)
+    };
     // The saved model validates on other data (the derived variable is computed there too).
-    let vj = json_of(
-        mavid()
-            .args(["validate"])
-            .arg(&model)
-            .arg(&other)
-            .args(["--json"]),
-    );
-    assert!(
-        vj["free_run"][0]["vaf_pct"].as_f64().unwrap() > 95.0,
-        "{vj}"
-    );
+    let (vaf, vj) = validate_vaf(&model);
+    assert!(vaf > 95.0, "{vj}");
     // Possibilistic FCM by flag: round fuzzy sets (no norms), recorded in the model.
     let pmodel = dir.join("p.json");
     let pm = identify_model(&["--clustering", "pfcm"], &pmodel);
     assert_eq!(pm["antecedent"]["clustering"], "pfcm");
     assert!(pm["antecedent"]["groups"][0].get("norms").is_none());
-    let pv = json_of(
-        mavid()
-            .args(["validate"])
-            .arg(&pmodel)
-            .arg(&other)
-            .args(["--json"]),
-    );
-    assert!(
-        pv["free_run"][0]["vaf_pct"].as_f64().unwrap() > 95.0,
-        "{pv}"
-    );
+    let (vaf, pv) = validate_vaf(&pmodel);
+    assert!(vaf > 95.0, "{pv}");
     // An unknown clustering and an unresolvable derived variable are clear errors.
     for (ante, needle) in [
         ("joint:y1@kmeans", "unknown clustering"),
