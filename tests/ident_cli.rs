@@ -363,6 +363,28 @@ fn gustafson_kessel_derived_antecedent_and_a_separate_selection_set() {
     assert!(pm["antecedent"]["groups"][0].get("norms").is_none());
     let (vaf, pv) = validate_vaf(&pmodel);
     assert!(vaf > 95.0, "{pv}");
+    // --affine: the pseudo-input `1` joins the inputs (every B and D gets its column), the
+    // minimum-norm least squares is used, and the model validates on data without a `1` channel.
+    let amodel = dir.join("a.json");
+    let am = identify_model(&["--affine"], &amodel);
+    let names: Vec<&str> = am["inputs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["u1", "u2", "1"]);
+    assert_eq!(am["settings"]["least_squares"], "minimum-norm");
+    let b = &am["rules"][0]["state_space"]["b"];
+    assert_eq!(
+        b["cols"]
+            .as_u64()
+            .or(b[0].as_array().map(|r| r.len() as u64)),
+        Some(3),
+        "{b}"
+    );
+    let (vaf, av) = validate_vaf(&amodel);
+    assert!(vaf > 95.0, "{av}");
     // An unknown clustering and an unresolvable derived variable are clear errors.
     for (ante, needle) in [
         ("joint:y1@kmeans", "unknown clustering"),

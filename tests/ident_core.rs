@@ -433,3 +433,64 @@ fn a_prepared_identification_realizes_exactly_what_identify_gives() {
         assert!(ident::realize(&prepared, &data, &io, &oo, &other, true).is_err());
     }
 }
+
+/// x+ = 0.8 x + 0.5 u + 0.3, y = x: a steady offset of 1.5 that a local model through the
+/// origin cannot give. Channels `u` and `y` only (no `1` channel).
+fn offset_dataset(n: usize, seed: u64) -> Dataset {
+    let mut rng = Lcg(seed);
+    let mut v = DMatrix::zeros(n, 2);
+    let mut x = 0.0;
+    for k in 0..n {
+        let u = rng.normal();
+        v[(k, 0)] = u;
+        v[(k, 1)] = x;
+        x = 0.8 * x + 0.5 * u + 0.3;
+    }
+    let ch = |s: &str| Channel {
+        name: s.into(),
+        unit: String::new(),
+    };
+    Dataset {
+        sample_time: 0.1,
+        start_time: 0.0,
+        channels: vec![ch("u"), ch("y")],
+        values: v,
+        provenance: "offset test".into(),
+    }
+}
+
+#[test]
+fn affine_pseudo_input_gives_the_model_its_offset() {
+    let train = offset_dataset(600, 5);
+    let check = offset_dataset(400, 6);
+    let settings = IdentifySettings {
+        s: 2,
+        alpha: 4,
+        beta: 4,
+        order: Some(1),
+        antecedent: AntecedentSpec {
+            structure: AntecedentStructure::Linear,
+            ..Default::default()
+        },
+        least_squares: okid::LeastSquares::MinimumNorm,
+        ..Default::default()
+    };
+    let with = ident::identify(&train, &["u", ident::AFFINE_INPUT], &["y"], &settings).unwrap();
+    let without = ident::identify(&train, &["u"], &["y"], &settings).unwrap();
+    let names: Vec<&str> = with.inputs.iter().map(|c| c.name.as_str()).collect();
+    assert_eq!(names, ["u", "1"]);
+    // Validation data without a `1` channel: the pseudo-input is supplied.
+    let fit = |m: &FuzzyModel| ident::validate(m, &check).unwrap().free_run[0].fit_pct;
+    let (a, b) = (fit(&with), fit(&without));
+    println!("free-run fit %: affine {a:.2}, through the origin {b:.2}");
+    assert!(a > 90.0, "{a}");
+    assert!(b < 50.0, "{b}");
+    // Survives the model file.
+    let back = FuzzyModel::from_json(&with.to_json().unwrap()).unwrap();
+    assert!((fit(&back) - a).abs() < 1e-9);
+    // A real channel named `1` is only an input: as an output it is unknown.
+    assert!(matches!(
+        ident::identify(&train, &["u"], &[ident::AFFINE_INPUT], &settings),
+        Err(IdentError::UnknownChannel { .. })
+    ));
+}

@@ -36,3 +36,23 @@ fn dryer2_simulation_error_is_below_the_best_published_subspace_result() {
     println!("{row:?}");
     assert!(row.auto_error_pct < 49.23, "{}", row.auto_error_pct);
 }
+
+#[test]
+fn narendra_trained_on_richer_data_reaches_the_papers_table_on_inputs_it_never_saw() {
+    // One seed of `bench quality`'s richer-training rows: 1000 samples of rotating sine/cosine
+    // segments, affine consequents, the structure chosen on a second experiment; validated
+    // in free run on the paper's eq. 42 input and on period 17, neither fitted nor selected on.
+    let r = quality::narendra_rich_row(1, true).unwrap();
+    println!("{r}");
+    for key in ["paper_input_free_run_vaf_pct", "period_17_free_run_vaf_pct"] {
+        let v: Vec<f64> = r[key]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        assert!(v[0] >= 91.02 && v[1] >= 71.28, "{key}: {v:?}");
+    }
+    let rules = r["structure"].as_str().unwrap();
+    assert!(rules.starts_with(['2', '3']), "{rules}");
+}

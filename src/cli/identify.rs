@@ -69,6 +69,11 @@ pub struct Args {
     /// Cluster raw antecedent values instead of z-scores.
     #[arg(long)]
     pub no_normalise: bool,
+    /// Give every rule an affine term: adds the pseudo-input `1` (a constant one) to the
+    /// inputs, so each local model is x+ = A x + B u + b, y = C x + D u + d (the usual
+    /// Takagi-Sugeno form; the paper's eq. 43 has none).
+    #[arg(long)]
+    pub affine: bool,
     /// Accept a rank-deficient regressor and take the minimum-norm solution (the paper's Φ†).
     #[arg(long)]
     pub min_norm: bool,
@@ -217,7 +222,7 @@ fn load_for_identify(args: &Args) -> anyhow::Result<(Dataset, Vec<String>, Vec<S
 /// Load a dataset for identification or validation: the one place that reads data files.
 /// `.csv` goes through the streaming CSV reader (uniform grid required); any other file (tlog,
 /// ULog, DataFlash) through [`crate::data::open`] with the named channels, resampled at its
-/// default 50 Hz.
+/// default 50 Hz. The pseudo-input [`ident::AFFINE_INPUT`] is not looked for in logs.
 pub fn load_dataset_for(
     path: &Path,
     sample_time: Option<f64>,
@@ -232,7 +237,12 @@ pub fn load_dataset_for(
         return Ok(crate::data::csv::read_csv(path, sample_time)?);
     }
     let opts = crate::data::open::OpenOptions {
-        inputs: inputs.to_vec(),
+        // The pseudo-input `1` is no channel of the log: the identification supplies it.
+        inputs: inputs
+            .iter()
+            .filter(|n| n.as_str() != ident::AFFINE_INPUT)
+            .cloned()
+            .collect(),
         outputs: outputs.to_vec(),
         csv_sample_time: sample_time,
         ..Default::default()
@@ -342,7 +352,9 @@ pub fn settings_from(a: &Args) -> anyhow::Result<IdentifySettings> {
         order: a.order,
         antecedent: ante,
         simulation,
-        least_squares: if a.min_norm {
+        // With --affine the constant input repeats at every lag of the OKID regressor, so the
+        // regressor is rank-deficient by construction (for one rule): take the minimum norm.
+        least_squares: if a.min_norm || a.affine {
             LeastSquares::MinimumNorm
         } else {
             LeastSquares::Strict
@@ -427,7 +439,10 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         ),
         (None, None) => (data, None),
     };
-    let inputs: Vec<&str> = input_names.iter().map(|s| s.as_str()).collect();
+    let mut inputs: Vec<&str> = input_names.iter().map(|s| s.as_str()).collect();
+    if args.affine && !inputs.contains(&ident::AFFINE_INPUT) {
+        inputs.push(ident::AFFINE_INPUT);
+    }
     let outputs: Vec<&str> = output_names.iter().map(|s| s.as_str()).collect();
     let mut periodic: Option<usize> = None;
     let (model, trials) = if args.auto {

@@ -267,13 +267,23 @@ fn fit_antecedent_of(
     })
 }
 
+/// The pseudo-input channel `1`: a column of ones, for any dataset that has no channel of that
+/// name. Listed among a model's inputs it gives every rule's consequent an affine term
+/// (x_{k+1} = A x_k + B u_k + b, y_k = C x_k + D u_k + d, with b and d the columns of B and D
+/// for this input): the usual Takagi–Sugeno form, which the paper's eq. 43 leaves out. Without
+/// it every local model passes through the origin, and a nonlinearity away from it is only
+/// reached by blending. `mavid identify --affine` adds it.
+pub const AFFINE_INPUT: &str = "1";
+
 /// Columns of `data` named `names`, as an N × names.len() matrix; errors on unknown names
-/// (listing the channels that exist) and on non-finite values.
+/// (listing the channels that exist) and on non-finite values. Among inputs (`role` starting
+/// with `input`), [`AFFINE_INPUT`] is a column of ones when `data` has no channel of that name.
 pub fn select_columns(data: &Dataset, names: &[&str], role: &str) -> Result<DMatrix<f64>> {
     let mut idx = Vec::with_capacity(names.len());
     for name in names {
         match data.index_of(name) {
-            Some(i) => idx.push(i),
+            Some(i) => idx.push(Some(i)),
+            None if *name == AFFINE_INPUT && role.starts_with("input") => idx.push(None),
             None => {
                 return Err(IdentError::UnknownChannel {
                     name: (*name).to_string(),
@@ -285,7 +295,11 @@ pub fn select_columns(data: &Dataset, names: &[&str], role: &str) -> Result<DMat
     }
     let n = data.len();
     let mut out = DMatrix::zeros(n, idx.len());
-    for (j, &c) in idx.iter().enumerate() {
+    for (j, c) in idx.iter().enumerate() {
+        let Some(c) = *c else {
+            out.column_mut(j).fill(1.0);
+            continue;
+        };
         let src = data.values.column(c);
         for (k, v) in src.iter().enumerate() {
             if !v.is_finite() {
@@ -303,6 +317,9 @@ pub fn select_columns(data: &Dataset, names: &[&str], role: &str) -> Result<DMat
 
 fn check_varies(m: &DMatrix<f64>, names: &[&str], role: &str) -> Result<()> {
     for (j, name) in names.iter().enumerate() {
+        if role == "input" && *name == AFFINE_INPUT {
+            continue;
+        }
         let col = m.column(j);
         let first = col[0];
         if col.iter().all(|v| *v == first) {

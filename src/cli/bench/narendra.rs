@@ -61,6 +61,37 @@ pub fn dataset_with(n: usize, input: impl Fn(usize) -> (f64, f64), provenance: &
     }
 }
 
+/// A richer training input for the same plant than eq. 42's single orbit: segments of 30
+/// samples, each a sine/cosine pair (the paper's input family) with its own period (uniform in
+/// 8–48 samples), amplitude (uniform in 0.3–1.2) and phase, drawn from `seed`.
+pub fn rotating_input(n: usize, seed: u64) -> Vec<(f64, f64)> {
+    let mut rng = crate::ident::fcm::SplitMix64::new(seed);
+    let mut u = Vec::with_capacity(n);
+    while u.len() < n {
+        let period = 8.0 + 40.0 * rng.next_f64();
+        let amplitude = 0.3 + 0.9 * rng.next_f64();
+        let phase = 2.0 * std::f64::consts::PI * rng.next_f64();
+        for j in u.len()..(u.len() + 30).min(n) {
+            let a = 2.0 * std::f64::consts::PI * j as f64 / period + phase;
+            u.push((amplitude * a.sin(), amplitude * a.cos()));
+        }
+    }
+    u
+}
+
+/// Random steps: each input holds a level uniform in [−1, 1] for 1–4 samples (drawn from
+/// `seed`); a different family of inputs from eq. 42's.
+pub fn random_steps(n: usize, seed: u64) -> Vec<(f64, f64)> {
+    let mut rng = crate::ident::fcm::SplitMix64::new(seed);
+    let mut u = Vec::with_capacity(n);
+    while u.len() < n {
+        let hold = 1 + (4.0 * rng.next_f64()) as usize;
+        let level = (2.0 * rng.next_f64() - 1.0, 2.0 * rng.next_f64() - 1.0);
+        u.extend(std::iter::repeat_n(level, hold.min(n - u.len())));
+    }
+    u
+}
+
 /// The paper's §3.1 settings (with `structure` linear for the R = 1 baseline).
 pub fn paper_settings(structure: AntecedentStructure, seed: u64) -> IdentifySettings {
     IdentifySettings {

@@ -32,6 +32,10 @@ pub struct Args {
     /// Pairs of simulator flights (training multisine, held-out PRBS) to fly; 0 skips them.
     #[arg(long, default_value_t = 2)]
     pub sim_pairs: usize,
+    /// Seeds (1..=N) of the Narendra richer-training experiments, each identified with and
+    /// without affine consequents (about 17 s per seed and variant); 0 skips them.
+    #[arg(long, default_value_t = 5)]
+    pub narendra_seeds: u64,
     /// Speed of the simulator flights (times real time).
     #[arg(long, default_value_t = 10.0)]
     pub sim_speed: f64,
@@ -352,6 +356,137 @@ pub fn daisy_row(dir: &std::path::Path, set: &DaisySet) -> anyhow::Result<DaisyR
     })
 }
 
+/// The `--auto` grid of the Narendra rows: 1–3 rules (the linear model is tried as the
+/// starting point of the fuzzy refinement; the model reported has 2 or 3 rules, the issue's
+/// target), s 1–3, α = β = 5, n 1–4, and five antecedent candidates (the paper's per-variable
+/// one; joint y1,y2 with FCM, GK and PFCM; joint y2).
+fn narendra_auto() -> auto::AutoSettings {
+    use super::narendra;
+    let mut base = narendra::paper_settings(AntecedentStructure::PerVariable, 0);
+    base.order = None;
+    let joint = |vars: &[&str], clustering| AntecedentSpec {
+        structure: AntecedentStructure::Joint,
+        groups: vec![vars.iter().map(|v| v.to_string()).collect()],
+        normalise: false,
+        clustering,
+    };
+    use ident::Clustering::{Fcm, Gk, Pfcm};
+    auto::AutoSettings {
+        rules: vec![1, 2, 3],
+        s: vec![1, 2, 3],
+        hankel: vec![5],
+        orders: (1..=4).collect(),
+        antecedents: vec![
+            base.antecedent.clone(),
+            joint(&["y1", "y2"], Fcm),
+            joint(&["y2"], Fcm),
+            joint(&["y1", "y2"], Gk),
+            joint(&["y1", "y2"], Pfcm),
+        ],
+        base,
+        refine_fuzzy_top: 4,
+        refine_ridges: vec![0.0, 1e-3, 1e-2, 1e-1],
+        ..Default::default()
+    }
+}
+
+/// Narendra trained on richer data than the paper's single orbit: 1000 samples of
+/// [`super::narendra::rotating_input`] (`seed`), the structure chosen (2–3 rules, the
+/// [`narendra_auto`] grid) by its free run on a second experiment of 300 samples (seed + 500,
+/// `--auto-select`), with or without affine consequents ([`ident::AFFINE_INPUT`]), then
+/// validated in free run on the paper's input (eq. 42, 100 samples), on a sine/cosine of period
+/// 17 (200 samples) and on random steps (200 samples, [`super::narendra::random_steps`]) — none
+/// of which it was fitted or selected on.
+pub fn narendra_rich_row(seed: u64, affine: bool) -> anyhow::Result<serde_json::Value> {
+    use super::narendra;
+    let of = |u: Vec<(f64, f64)>, name: &str| {
+        let n = u.len();
+        narendra::dataset_with(n, move |k| u[k], name)
+    };
+    let train = of(
+        narendra::rotating_input(1000, seed),
+        "rotating sine/cosine segments",
+    );
+    let select = of(
+        narendra::rotating_input(300, seed + 500),
+        "selection experiment",
+    );
+    let periodic = |p: f64, n: usize| {
+        narendra::dataset_with(
+            n,
+            move |k| {
+                let a = 2.0 * std::f64::consts::PI * k as f64 / p;
+                (a.sin(), a.cos())
+            },
+            "sine/cosine",
+        )
+    };
+    let checks = [
+        ("paper_input", periodic(25.0, 100)),
+        ("period_17", periodic(17.0, 200)),
+        (
+            "random_steps",
+            of(narendra::random_steps(200, seed + 1000), "random steps"),
+        ),
+    ];
+    let io: &[&str] = if affine {
+        &["u1", "u2", ident::AFFINE_INPUT]
+    } else {
+        &["u1", "u2"]
+    };
+    let oo = ["y1", "y2"];
+    let a = narendra_auto();
+    let (_, trials) = auto::auto_identify_selected(&train, &select, io, &oo, &a)?;
+    let best = trials
+        .iter()
+        .find(|t| t.rules > 1 && t.holdout_error_pct.is_some())
+        .cloned()
+        .context("no fuzzy structure could be identified on the Narendra data")?;
+    let model = ident::identify(&train, io, &oo, &auto::candidate_settings(&a, &best))?;
+    let mut row = json!({
+        "seed": seed, "affine": affine, "structure": best.describe(),
+        "antecedent": a.antecedents[best.antecedent].groups,
+        "selection_error_pct": best.holdout_error_pct,
+    });
+    for (key, d) in &checks {
+        let v: Vec<f64> = match ident::validate(&model, d) {
+            Ok(v) => v.free_run.iter().map(|x| x.vaf_pct).collect(),
+            Err(_) => vec![f64::NAN; 2],
+        };
+        row[format!("{key}_free_run_vaf_pct")] = json!(v);
+    }
+    Ok(row)
+}
+
+/// [`narendra_rich_row`] for seeds 1..=`seeds`, with and without affine consequents, and how
+/// many seeds reach the target on both the paper's input and period 17.
+pub fn narendra_rich_rows(seeds: u64) -> anyhow::Result<serde_json::Value> {
+    let mut out = serde_json::Map::new();
+    for (key, affine) in [("affine", true), ("plain", false)] {
+        let rows = (1..=seeds)
+            .map(|s| narendra_rich_row(s, affine))
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        let meets = |r: &serde_json::Value, k: &str| {
+            r[k].as_array().is_some_and(|v| {
+                v.len() == 2
+                    && v[0].as_f64().is_some_and(|x| x >= 91.02)
+                    && v[1].as_f64().is_some_and(|x| x >= 71.28)
+            })
+        };
+        let met = rows
+            .iter()
+            .filter(|r| {
+                meets(r, "paper_input_free_run_vaf_pct") && meets(r, "period_17_free_run_vaf_pct")
+            })
+            .count();
+        out.insert(
+            key.into(),
+            json!({"rows": rows, "seeds": seeds, "seeds_meeting_target": met}),
+        );
+    }
+    Ok(serde_json::Value::Object(out))
+}
+
 /// Narendra in free run: the paper's settings, and automatic structure selection (2–3 rules),
 /// checked on a fresh input sequence (sine/cosine of period 17 instead of 25, 200 samples).
 /// Narendra in free run: paper settings and the automatic fuzzy structure, on the training and a fresh input.
@@ -372,34 +507,7 @@ pub fn narendra_rows() -> anyhow::Result<serde_json::Value> {
         &train,
         &narendra::paper_settings(AntecedentStructure::PerVariable, 0),
     )?;
-    let mut base = narendra::paper_settings(AntecedentStructure::PerVariable, 0);
-    base.order = None;
-    let joint = |vars: &[&str], clustering| AntecedentSpec {
-        structure: AntecedentStructure::Joint,
-        groups: vec![vars.iter().map(|v| v.to_string()).collect()],
-        normalise: false,
-        clustering,
-    };
-    use ident::Clustering::{Fcm, Gk, Pfcm};
-    let a = auto::AutoSettings {
-        // The linear model is tried as the starting point of the fuzzy refinement; the model
-        // chosen has 2 or 3 rules (the issue's target).
-        rules: vec![1, 2, 3],
-        s: vec![1, 2, 3],
-        hankel: vec![5],
-        orders: (1..=4).collect(),
-        antecedents: vec![
-            base.antecedent.clone(),
-            joint(&["y1", "y2"], Fcm),
-            joint(&["y2"], Fcm),
-            joint(&["y1", "y2"], Gk),
-            joint(&["y1", "y2"], Pfcm),
-        ],
-        base,
-        refine_fuzzy_top: 4,
-        refine_ridges: vec![0.0, 1e-3, 1e-2, 1e-1],
-        ..Default::default()
-    };
+    let a = narendra_auto();
     let (_, trials) = auto::auto_identify(&train, &io, &oo, &a)?;
     // The best fuzzy structure on the hold-out (the linear ones are only starting points).
     let best = trials
@@ -529,6 +637,7 @@ fn simulator_rows(pairs: usize, speed: f64) -> anyhow::Result<Vec<SimRow>> {
 /// Run `mavid bench quality`.
 pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
     let narendra = narendra_rows()?;
+    let narendra_rich = narendra_rich_rows(args.narendra_seeds)?;
     let simulator = if args.sim_pairs > 0 {
         Some(simulator_rows(args.sim_pairs, args.sim_speed)?)
     } else {
@@ -547,6 +656,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
             "{}",
             serde_json::to_string_pretty(&json!({
                 "narendra": narendra,
+                "narendra_rich_training": narendra_rich,
                 "daisy": daisy,
                 "daisy_skipped": daisy.is_none(),
                 "simulator": simulator,
@@ -609,6 +719,31 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
                 f(&r["fresh_free_run_vaf_pct"])
             );
         }
+    }
+    println!(
+        "Narendra trained on 1000 samples of rotating sine/cosine segments (not the paper's input), \
+         structure chosen on a second experiment; free-run VAF % [y1, y2] on inputs it never saw:"
+    );
+    for key in ["affine", "plain"] {
+        let block = &narendra_rich[key];
+        if args.narendra_seeds == 0 {
+            println!("  skipped (--narendra-seeds 0)");
+            break;
+        }
+        for r in block["rows"].as_array().into_iter().flatten() {
+            println!(
+                "  {key:<6} seed {} | paper input [{}] | period 17 [{}] | random steps [{}] | {}",
+                r["seed"],
+                f(&r["paper_input_free_run_vaf_pct"]),
+                f(&r["period_17_free_run_vaf_pct"]),
+                f(&r["random_steps_free_run_vaf_pct"]),
+                r["structure"].as_str().unwrap_or("")
+            );
+        }
+        println!(
+            "  {key}: {} of {} seeds reach the target on both the paper input and period 17",
+            block["seeds_meeting_target"], block["seeds"]
+        );
     }
     match &daisy {
         None => {
