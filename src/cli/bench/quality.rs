@@ -117,6 +117,12 @@ pub struct DaisyRow {
     /// Per-rule ERA bases against one common state basis ([`ident::era::era_common_basis`]) on
     /// the best unrefined fuzzy trials (by hold-out).
     pub basis: Vec<BasisRow>,
+    /// The same automatic selection with affine consequents (every candidate gets the
+    /// pseudo-input [`ident::AFFINE_INPUT`] and the minimum-norm least squares, as
+    /// `identify --auto --affine`): validation error, percent (`None`: it failed).
+    pub auto_affine_error_pct: Option<f64>,
+    /// The structure it chose, and its hold-out error (percent).
+    pub auto_affine_structure: String,
     /// Wall time of the automatic selection (grid, refinements, final model), seconds.
     pub auto_seconds: f64,
     /// Wall time of the oracle (every trial re-identified on the identification part), seconds.
@@ -298,6 +304,32 @@ pub fn daisy_row(dir: &std::path::Path, set: &DaisySet) -> anyhow::Result<DaisyR
         .min_by(|a, b| a.0.total_cmp(&b.0))
         .cloned()
         .context("no grid point could be validated")?;
+    // The same search with affine consequents (`identify --auto --affine`).
+    let mut iu_affine = iu.clone();
+    iu_affine.push(ident::AFFINE_INPUT);
+    let mut affine_settings = settings.clone();
+    affine_settings.base.least_squares = ident::okid::LeastSquares::MinimumNorm;
+    let affine_io = IoData {
+        u: ident::select_columns(&data, &iu_affine, "inputs")?,
+        y: full_io.y.clone(),
+    };
+    let (auto_affine_error_pct, auto_affine_structure) =
+        match auto::auto_identify(&ident_part, &iu_affine, &iy, &affine_settings) {
+            Ok((m, t)) => (
+                auto::free_run_error_from(&m, &affine_io, set.ident).ok(),
+                t.iter()
+                    .find(|t| t.holdout_error_pct.is_some())
+                    .map(|t| {
+                        format!(
+                            "{} (hold-out {:.2})",
+                            t.describe(),
+                            t.holdout_error_pct.unwrap_or(f64::NAN)
+                        )
+                    })
+                    .unwrap_or_default(),
+            ),
+            Err(e) => (None, format!("failed: {e}")),
+        };
     let published = [set.cva, set.n4sid, set.moesp];
     // FCM (the paper's clustering) against Gustafson–Kessel and possibilistic FCM: the unrefined
     // fuzzy grid (2 and 3 rules, joint antecedent on the outputs, global and local LS) with each,
@@ -345,6 +377,8 @@ pub fn daisy_row(dir: &std::path::Path, set: &DaisySet) -> anyhow::Result<DaisyR
         set: set.file.trim_end_matches(".csv").to_string(),
         auto_error_pct: auto_err,
         auto_structure: best_auto.as_ref().map(describe).unwrap_or_default(),
+        auto_affine_error_pct,
+        auto_affine_structure,
         oracle_error_pct: oe,
         oracle_structure: describe(&ot),
         published,
@@ -770,6 +804,17 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
                 );
             }
             println!("  auto: structure chosen on the last 25 % of the identification part; oracle: best grid point on the validation part (as the published table).");
+            println!(
+                "  auto with affine consequents (identify --auto --affine), validation error %:"
+            );
+            for r in rows {
+                println!(
+                    "    {:<14} {:>8.2}  {}",
+                    r.set,
+                    r.auto_affine_error_pct.unwrap_or(f64::NAN),
+                    r.auto_affine_structure
+                );
+            }
             println!(
                 "  best hold-out error % per family of models (global LS = the paper's eq. 21-22):"
             );
