@@ -432,3 +432,57 @@ fn gustafson_kessel_derived_antecedent_and_a_separate_selection_set() {
     assert!(best < 5.0, "the linear system is found: {best}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn auto_affine_tries_both_consequents_and_keeps_the_offset_model() {
+    let dir = tmpdir("auto-affine");
+    let data = dir.join("offset.csv");
+    // The test system with a constant offset of 2 on y1 (through the "noise" slot).
+    let mut seed = 777u64;
+    let mut rnd = move || {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+    };
+    write_system_csv(&data, 1200, |_| {
+        let (u1, u2) = (rnd(), rnd());
+        [u1, u2, 2.0 + 0.001 * rnd(), 0.001 * rnd()]
+    });
+    let j = json_of(
+        mavid()
+            .args(["identify"])
+            .arg(&data)
+            .args(["--inputs", "u1,u2", "--outputs", "y1,y2", "--auto"])
+            .args(["--auto-affine", "--auto-rules", "1", "--auto-s", "2"])
+            .args(["--auto-orders", "2,3", "--json", "-q", "--no-report"]),
+    );
+    let trials = j["auto_trials"].as_array().unwrap();
+    for affine in [true, false] {
+        assert!(
+            trials
+                .iter()
+                .any(|t| t["affine"] == affine && t["holdout_error_pct"].is_number()),
+            "no finished trial with affine = {affine}"
+        );
+    }
+    // Only the affine model can give y1 its offset: it scores best and is the one kept.
+    assert_eq!(trials[0]["affine"], true, "{}", trials[0]);
+    let fit: Vec<f64> = j["training"]["free_run"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| m["fit_pct"].as_f64().unwrap())
+        .collect();
+    assert!(fit.iter().all(|v| *v > 90.0), "{fit:?}");
+    // --affine and --auto-affine together are refused.
+    let e = mavid()
+        .args(["identify"])
+        .arg(&data)
+        .args(["--inputs", "u1,u2", "--outputs", "y1,y2", "--auto"])
+        .args(["--auto-affine", "--affine", "-q", "--no-report"])
+        .output()
+        .unwrap();
+    assert!(!e.status.success());
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -144,6 +144,10 @@ pub struct Args {
     /// hold-out then repeats input the model was fitted on and cannot show overfitting.
     #[arg(long, requires = "auto")]
     pub auto_select: Option<PathBuf>,
+    /// With --auto: run the search with linear and with affine consequents (as --affine) and
+    /// keep the better on the hold-out (or the --auto-select data); twice the time.
+    #[arg(long, requires = "auto", conflicts_with = "affine")]
+    pub auto_affine: bool,
     /// Print JSON (stable keys, docs/identification.md) instead of text.
     #[arg(long)]
     pub json: bool,
@@ -472,7 +476,14 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
             Some(p) => {
                 let sel = load_dataset_for(p, args.sample_time, &input_names, &output_names)
                     .with_context(|| format!("loading the --auto-select data {}", p.display()))?;
-                ident::auto::auto_identify_selected(&train, &sel, &inputs, &outputs, &a)?
+                let run = |i: &[&str], a: &ident::auto::AutoSettings| {
+                    ident::auto::auto_identify_selected(&train, &sel, i, &outputs, a)
+                };
+                if args.auto_affine {
+                    ident::auto::with_and_without_affine(&inputs, &a, run)?
+                } else {
+                    run(&inputs, &a)?
+                }
             }
             None => {
                 let u = ident::select_columns(&train, &inputs, "inputs")?;
@@ -485,7 +496,14 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
                          (--validate-on) or score the candidates on it (--auto-select)"
                     );
                 }
-                ident::auto::auto_identify(&train, &inputs, &outputs, &a)?
+                let run = |i: &[&str], a: &ident::auto::AutoSettings| {
+                    ident::auto::auto_identify(&train, i, &outputs, a)
+                };
+                if args.auto_affine {
+                    ident::auto::with_and_without_affine(&inputs, &a, run)?
+                } else {
+                    run(&inputs, &a)?
+                }
             }
         };
         (m, Some(t))

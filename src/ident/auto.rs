@@ -116,6 +116,9 @@ pub struct Trial {
     /// FCM fuzziness η of the antecedent (None: the base settings' η; unused with one rule).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fuzziness: Option<f64>,
+    /// Affine consequents: the inputs include [`super::AFFINE_INPUT`].
+    #[serde(default)]
+    pub affine: bool,
     /// Mean DaISy relative error of the free run on the hold-out, percent (None: failed).
     pub holdout_error_pct: Option<f64>,
     /// Why it failed or was skipped, if it was.
@@ -126,7 +129,7 @@ impl Trial {
     /// One line: "2 rule(s), s 5, alpha=beta 15, n 4, shared-state, antecedent 1, refined from linear".
     pub fn describe(&self) -> String {
         format!(
-            "{} rule(s), s {}, alpha=beta {}, n {}, {}{}{}{}{}{}",
+            "{} rule(s), s {}, alpha=beta {}, n {}, {}{}{}{}{}{}{}",
             self.rules,
             self.s,
             self.hankel,
@@ -158,7 +161,8 @@ impl Trial {
             match self.local_ridge {
                 Some(r) if self.rules > 1 => format!(", local LS ridge {r}"),
                 _ => String::new(),
-            }
+            },
+            if self.affine { ", affine" } else { "" }
         )
     }
 }
@@ -274,6 +278,45 @@ pub fn auto_identify_selected(
     let best = first_finished(&trials)?;
     let model = super::identify(data, inputs, outputs, &candidate_settings(auto, &best))?;
     Ok((model, trials))
+}
+
+/// Run a structure search (`run`: [`auto_identify`] or [`auto_identify_selected`] on the
+/// caller's data) twice, with linear and with affine consequents (`inputs` plus
+/// [`super::AFFINE_INPUT`], minimum-norm least squares: the constant repeats at every lag of the
+/// OKID regressor), and keep the model whose best trial scored lower; the trials of both, best
+/// first, marked by [`Trial::affine`]. When one search fails the other's result is returned; when
+/// both fail, the error of the search without the affine term.
+pub fn with_and_without_affine(
+    inputs: &[&str],
+    auto: &AutoSettings,
+    run: impl Fn(&[&str], &AutoSettings) -> Result<(FuzzyModel, Vec<Trial>)>,
+) -> Result<(FuzzyModel, Vec<Trial>)> {
+    let plain: Vec<&str> = inputs
+        .iter()
+        .copied()
+        .filter(|n| *n != super::AFFINE_INPUT)
+        .collect();
+    let mut with: Vec<&str> = plain.clone();
+    with.push(super::AFFINE_INPUT);
+    let mut affine_auto = auto.clone();
+    affine_auto.base.least_squares = super::okid::LeastSquares::MinimumNorm;
+    let a = run(&plain, auto);
+    let b = run(&with, &affine_auto);
+    let best = |t: &[Trial]| {
+        t.iter()
+            .find_map(|t| t.holdout_error_pct)
+            .unwrap_or(f64::INFINITY)
+    };
+    match (a, b) {
+        (Ok((ma, mut ta)), Ok((mb, tb))) => {
+            let model = if best(&tb) < best(&ta) { mb } else { ma };
+            ta.extend(tb);
+            sort_trials(&mut ta);
+            Ok((model, ta))
+        }
+        (Ok(r), Err(_)) | (Err(_), Ok(r)) => Ok(r),
+        (Err(e), Err(_)) => Err(e),
+    }
 }
 
 /// The smallest lag L (samples) with u_k = u_{k−L} for every sample k of the hold-out (the last
@@ -483,6 +526,7 @@ fn search(
         return Err(IdentError::InvalidFuzziness(eta));
     }
     let antecedents = auto.antecedents.len().max(1);
+    let affine = inputs.contains(&super::AFFINE_INPUT);
     let mut grid = Vec::new();
     for &rules in &auto.rules {
         let etas: Vec<Option<f64>> = if rules == 1 || auto.fuzziness.is_empty() {
@@ -510,6 +554,7 @@ fn search(
                                     ridge: 0.0,
                                     local_ridge: None,
                                     fuzziness,
+                                    affine,
                                     holdout_error_pct: None,
                                     error: None,
                                 });

@@ -123,6 +123,9 @@ pub struct DaisyRow {
     pub auto_affine_error_pct: Option<f64>,
     /// The structure it chose, and its hold-out error (percent).
     pub auto_affine_structure: String,
+    /// `identify --auto --auto-affine`: the validation error of whichever of the two searches
+    /// (plain or affine) scored lower on the hold-out, percent.
+    pub auto_either_error_pct: Option<f64>,
     /// Wall time of the automatic selection (grid, refinements, final model), seconds.
     pub auto_seconds: f64,
     /// Wall time of the oracle (every trial re-identified on the identification part), seconds.
@@ -313,13 +316,13 @@ pub fn daisy_row(dir: &std::path::Path, set: &DaisySet) -> anyhow::Result<DaisyR
         u: ident::select_columns(&data, &iu_affine, "inputs")?,
         y: full_io.y.clone(),
     };
-    let (auto_affine_error_pct, auto_affine_structure) =
+    let (auto_affine_error_pct, auto_affine_structure, affine_holdout) =
         match auto::auto_identify(&ident_part, &iu_affine, &iy, &affine_settings) {
-            Ok((m, t)) => (
-                auto::free_run_error_from(&m, &affine_io, set.ident).ok(),
-                t.iter()
-                    .find(|t| t.holdout_error_pct.is_some())
-                    .map(|t| {
+            Ok((m, t)) => {
+                let best = t.iter().find(|t| t.holdout_error_pct.is_some());
+                (
+                    auto::free_run_error_from(&m, &affine_io, set.ident).ok(),
+                    best.map(|t| {
                         format!(
                             "{} (hold-out {:.2})",
                             t.describe(),
@@ -327,9 +330,17 @@ pub fn daisy_row(dir: &std::path::Path, set: &DaisySet) -> anyhow::Result<DaisyR
                         )
                     })
                     .unwrap_or_default(),
-            ),
-            Err(e) => (None, format!("failed: {e}")),
+                    best.and_then(|t| t.holdout_error_pct),
+                )
+            }
+            Err(e) => (None, format!("failed: {e}"), None),
         };
+    // `identify --auto --auto-affine`: the better of the two searches on the hold-out.
+    let plain_holdout = best_auto.as_ref().and_then(|t| t.holdout_error_pct);
+    let auto_either_error_pct = match (affine_holdout, plain_holdout) {
+        (Some(a), Some(p)) if a < p => auto_affine_error_pct,
+        _ => Some(auto_err),
+    };
     let published = [set.cva, set.n4sid, set.moesp];
     // FCM (the paper's clustering) against Gustafson–Kessel and possibilistic FCM: the unrefined
     // fuzzy grid (2 and 3 rules, joint antecedent on the outputs, global and local LS) with each,
@@ -379,6 +390,7 @@ pub fn daisy_row(dir: &std::path::Path, set: &DaisySet) -> anyhow::Result<DaisyR
         auto_structure: best_auto.as_ref().map(describe).unwrap_or_default(),
         auto_affine_error_pct,
         auto_affine_structure,
+        auto_either_error_pct,
         oracle_error_pct: oe,
         oracle_structure: describe(&ot),
         published,
@@ -804,14 +816,13 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
                 );
             }
             println!("  auto: structure chosen on the last 25 % of the identification part; oracle: best grid point on the validation part (as the published table).");
-            println!(
-                "  auto with affine consequents (identify --auto --affine), validation error %:"
-            );
+            println!("  auto with affine consequents (identify --auto --affine), validation error %, and the better of plain and affine on the hold-out (--auto-affine):");
             for r in rows {
                 println!(
-                    "    {:<14} {:>8.2}  {}",
+                    "    {:<14} {:>8.2} | either {:>8.2}  {}",
                     r.set,
                     r.auto_affine_error_pct.unwrap_or(f64::NAN),
+                    r.auto_either_error_pct.unwrap_or(f64::NAN),
                     r.auto_affine_structure
                 );
             }
