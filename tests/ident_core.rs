@@ -494,3 +494,44 @@ fn affine_pseudo_input_gives_the_model_its_offset() {
         Err(IdentError::UnknownChannel { .. })
     ));
 }
+
+#[test]
+fn the_final_linear_model_is_no_worse_on_the_training_data_than_a_fresh_identification() {
+    use mavid::ident::auto;
+    let data = small_dataset(800);
+    let a = auto::AutoSettings {
+        rules: vec![1],
+        s: vec![4],
+        hankel: vec![6],
+        orders: vec![2, 3],
+        ..Default::default()
+    };
+    let (_, trials) = auto::auto_identify(&data, &["u1", "u2"], &["y1", "y2"], &a).unwrap();
+    let best = trials
+        .iter()
+        .find(|t| t.refined.is_some() && t.holdout_error_pct.is_some())
+        .unwrap();
+    let model = auto::finalise(&data, &["u1", "u2"], &["y1", "y2"], &a, best).unwrap();
+    // finalise keeps the lower training free-run cost of its warm start and of this.
+    let fresh = ident::identify(
+        &data,
+        &["u1", "u2"],
+        &["y1", "y2"],
+        &auto::candidate_settings(&a, best),
+    )
+    .unwrap();
+    let cost = |m: &FuzzyModel| -> f64 {
+        m.training
+            .free_run
+            .iter()
+            .map(|o| 1.0 - o.vaf_pct / 100.0)
+            .sum()
+    };
+    assert!(
+        cost(&model) <= cost(&fresh) + 1e-12,
+        "{} > {}",
+        cost(&model),
+        cost(&fresh)
+    );
+    assert!(cost(&model) < 0.01, "{}", cost(&model));
+}

@@ -679,7 +679,9 @@ fn search(
 /// refined trial is warm-started: the model that won on the hold-out (its antecedent, OKID/ERA
 /// and refined matrices from the first 1 − holdout of `data`) is refined further on all of the
 /// data, so the result stays in the basin that was validated instead of a new local minimum.
-/// Both parts start at the same sample, so its initial state carries over.
+/// Both parts start at the same sample, so its initial state carries over. A refined linear
+/// trial is also identified from scratch on all of `data`, and the one of the two with the
+/// lower training free-run cost Σ_j (1 − VAF_j) is returned.
 pub fn finalise(
     data: &Dataset,
     inputs: &[&str],
@@ -704,6 +706,25 @@ pub fn finalise(
         ..summary
     });
     super::summarise_training(&mut refined, &full_io)?;
+    if trial.rules == 1 {
+        // A linear structure is also identified from scratch on all of the data (OKID/ERA, then
+        // refined): two starts of the same objective, and the lower training free-run cost
+        // Σ_j (1 − VAF_j) wins. Fuzzy structures keep the warm start only: re-clustered and
+        // refined from scratch they reached lower training costs with worse validation errors
+        // on DaISy cd_player (docs/identification.md).
+        let cost = |m: &FuzzyModel| -> f64 {
+            m.training
+                .free_run
+                .iter()
+                .map(|o| 1.0 - o.vaf_pct / 100.0)
+                .sum()
+        };
+        if let Ok(cold) = super::identify(data, inputs, outputs, &settings) {
+            if cost(&cold) < cost(&refined) {
+                return Ok(cold);
+            }
+        }
+    }
     Ok(refined)
 }
 
