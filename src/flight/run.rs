@@ -319,6 +319,8 @@ struct Flight<'a> {
     notes: Vec<String>,
     schedule_start: Option<f64>,
     stats_at_start: LinkStats,
+    /// The highest [`Received::index`] handled so far.
+    last_frame: u64,
 }
 
 /// Fly `opts.plan` on an open `link` (with its message channel, which can be reused for a
@@ -371,6 +373,7 @@ pub async fn fly(
         pre_stream: None,
         notes: Vec::new(),
         schedule_start: None,
+        last_frame: stats_at_start.frames_received,
         stats_at_start,
     };
     let result = f.execute(&run_dir, started_us).await;
@@ -422,6 +425,7 @@ impl Flight<'_> {
     /// Handle one message: clock, safety, recording. Returns an abort reason if the envelope
     /// was left or the pilot took over (the latter only once the schedule runs).
     fn handle(&mut self, r: Received) -> Option<AbortReason> {
+        self.last_frame = self.last_frame.max(r.index);
         let t_gcs = self.link.gcs_time(r.at);
         match r.telemetry? {
             Telemetry::Attitude(a) => {
@@ -1060,13 +1064,27 @@ impl Flight<'_> {
         abort: Option<AbortReason>,
     ) -> Result<FlightResult, FlightError> {
         self.enter(Phase::Done);
-        // Drain what already arrived so it is in the recording.
-        while let Ok(r) = self.rx.try_recv() {
-            let _ = self.handle(r);
-        }
         let commands = std::mem::take(&mut lock(&self.shared).commands);
         self.recording.commands = commands;
         let (_tlog, stats_at_end) = self.link.detach_tlog();
+        // The recording holds exactly the frames in the tlog: those counted up to the detach.
+        // The reader forwards a frame right after logging it, so the last one is at most a
+        // moment behind; frames after the detach are left out.
+        let last = stats_at_end.frames_received;
+        let deadline = Instant::now() + Duration::from_millis(200);
+        while self.last_frame < last && Instant::now() < deadline {
+            match self.rx.try_recv() {
+                Ok(r) => {
+                    if r.index <= last {
+                        let _ = self.handle(r);
+                    }
+                }
+                Err(mpsc::error::TryRecvError::Empty) => {
+                    std::thread::sleep(Duration::from_millis(1))
+                }
+                Err(mpsc::error::TryRecvError::Disconnected) => break,
+            }
+        }
         let link_stats = stats_at_end.since(&self.stats_at_start);
         let stream = stream.unwrap_or_default();
         let align = self.alignment();

@@ -269,6 +269,9 @@ pub struct Received {
     pub msg: MavMessage,
     /// Its decoded telemetry, when it is one mavid uses.
     pub telemetry: Option<Telemetry>,
+    /// [`LinkStats::frames_received`] counting this frame: frames logged to a tlog that was
+    /// detached when `frames_received` was N are exactly those with `index <= N`.
+    pub index: u64,
 }
 
 struct Shared {
@@ -681,6 +684,7 @@ impl Link {
                 }
             }
         }
+        let mut index = 0;
         {
             let mut seqs = lock(&self.shared.last_seq);
             let gap = seqs
@@ -692,6 +696,7 @@ impl Link {
             self.log_frame(&bytes, |st| {
                 st.frames_received += 1;
                 st.packets_lost += u64::from(gap);
+                index = st.frames_received;
             });
         }
         let telemetry = decode(sys, comp, &msg);
@@ -703,6 +708,7 @@ impl Link {
             header,
             msg,
             telemetry,
+            index,
         })
     }
 }
