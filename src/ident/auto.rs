@@ -675,6 +675,17 @@ fn search(
     Ok(trials)
 }
 
+/// A model's training free-run cost Σ_j (1 − VAF_j/100) over its outputs (the objective of the
+/// output-error refinement, without its ridge), from `training.free_run`.
+pub fn training_cost(model: &FuzzyModel) -> f64 {
+    model
+        .training
+        .free_run
+        .iter()
+        .map(|o| 1.0 - o.vaf_pct / 100.0)
+        .sum()
+}
+
 /// Identify `trial`'s structure on all of `data` — the final step of [`auto_identify`]. A
 /// refined trial is warm-started: the model that won on the hold-out (its antecedent, OKID/ERA
 /// and refined matrices from the first 1 − holdout of `data`) is refined further on all of the
@@ -712,15 +723,8 @@ pub fn finalise(
         // Σ_j (1 − VAF_j) wins. Fuzzy structures keep the warm start only: re-clustered and
         // refined from scratch they reached lower training costs with worse validation errors
         // on DaISy cd_player (docs/identification.md).
-        let cost = |m: &FuzzyModel| -> f64 {
-            m.training
-                .free_run
-                .iter()
-                .map(|o| 1.0 - o.vaf_pct / 100.0)
-                .sum()
-        };
         if let Ok(cold) = super::identify(data, inputs, outputs, &settings) {
-            if cost(&cold) < cost(&refined) {
+            if training_cost(&cold) < training_cost(&refined) {
                 return Ok(cold);
             }
         }
