@@ -520,13 +520,7 @@ fn the_final_linear_model_is_no_worse_on_the_training_data_than_a_fresh_identifi
         &auto::candidate_settings(&a, best),
     )
     .unwrap();
-    let cost = |m: &FuzzyModel| -> f64 {
-        m.training
-            .free_run
-            .iter()
-            .map(|o| 1.0 - o.vaf_pct / 100.0)
-            .sum()
-    };
+    let cost = auto::training_cost;
     assert!(
         cost(&model) <= cost(&fresh) + 1e-12,
         "{} > {}",
