@@ -535,7 +535,6 @@ pub fn narendra_rich_rows(seeds: u64) -> anyhow::Result<serde_json::Value> {
 
 /// Narendra in free run: the paper's settings, and automatic structure selection (2–3 rules),
 /// checked on a fresh input sequence (sine/cosine of period 17 instead of 25, 200 samples).
-/// Narendra in free run: paper settings and the automatic fuzzy structure, on the training and a fresh input.
 pub fn narendra_rows() -> anyhow::Result<serde_json::Value> {
     use super::narendra;
     let train = narendra::dataset(100);
