@@ -1,7 +1,7 @@
-//! Automatic structure selection by held-out validation in time (issue 7): rules c, s, α = β,
-//! order n and the free-run blending are chosen by the free-run error on the last part of the
-//! training data (a time-ordered split — never shuffled samples). Candidates run in parallel
-//! (rayon).
+//! Automatic structure selection by held-out validation in time (beyond the paper): rules c,
+//! s, α = β, order n and the free-run blending are chosen by the free-run error on the last
+//! part of the training data (a time-ordered split — never shuffled samples). Candidates run in
+//! parallel (rayon).
 //!
 //! The score of a candidate is the mean over outputs of the DaISy relative error (percent) of
 //! the free-run simulation on the hold-out part; the simulation runs from the inputs alone over

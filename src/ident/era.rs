@@ -169,7 +169,7 @@ pub fn choose_order(singular_values: &[Vec<f64>], ranks: &[usize], max_order: us
     best
 }
 
-/// ERA with one state basis shared by all rules (issue 7): the extended observability matrix is
+/// ERA with one state basis shared by all rules (beyond the paper): the extended observability matrix is
 /// taken from the SVD of the rules' Hankel matrices side by side, [H_0^1 … H_0^R] ≈ U_n Σ_n V_nᵀ,
 /// as O = U_n Σ_n^{1/2}; then for every rule Q^i = O⁺ H_0^i, A^i = O⁺ H_1^i Q^{i+},
 /// B^i = first r columns of Q^i, C^i = first m rows of O (common), D^i = M_0^i. Blending the

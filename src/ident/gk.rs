@@ -1,4 +1,4 @@
-//! Gustafson–Kessel fuzzy clustering (issue 7's clustering alternative to the paper's FCM).
+//! Gustafson–Kessel fuzzy clustering (an alternative to the paper's FCM clustering).
 //!
 //! FCM measures every cluster with the same Euclidean norm, so its fuzzy sets are round. GK
 //! (Gustafson & Kessel 1979) gives cluster i its own norm-inducing matrix

@@ -615,7 +615,7 @@ fn check_inputs(
     Ok((n, r, m, rules))
 }
 
-/// Locally weighted least squares per rule (issue 7; the alternative to the paper's global
+/// Locally weighted least squares per rule (beyond the paper; the alternative to its global
 /// eq. 21–22): for each rule i, θ^i = argmin Σ_k γ^i_k ‖y_k − θ^i φ_k‖² + λ_i ‖θ^i‖², with
 /// λ_i = `ridge` · tr(G_i)/L (G_i = Σ_k γ^i_k φ_k φ_kᵀ), so `ridge` is dimensionless. Each rule
 /// is then a local linear model of the data where its activation is high, instead of one

@@ -1,4 +1,4 @@
-//! Output-error refinement (issue 7, beyond the paper): starting from the OKID/ERA model, every
+//! Output-error refinement (beyond the paper): starting from the OKID/ERA model, every
 //! consequent matrix (A^i, B^i, C^i, D^i of every rule) and the initial state x̃_0 are adjusted by
 //! Levenberg–Marquardt to minimise the **free-run** simulation error (eq. 5, shared state) on the
 //! training data, each output weighted by 1/std(y_j) so that all outputs count alike (the sum of

@@ -1,4 +1,4 @@
-//! Stability of the blended Takagi–Sugeno model (issue 7), beyond the per-rule eigenvalues.
+//! Stability of the blended Takagi–Sugeno model, beyond the per-rule eigenvalues.
 //!
 //! In shared-state simulation (eq. 5 as a TS model) the state evolves by
 //! A(γ_k) = Σ_i γ^i_k A^i, so every rule being stable does not make the blend stable. Two checks:
