@@ -482,10 +482,43 @@ fn amplitude(r: &RawAxis, c: &AxisContext) -> Result<f64, PlanError> {
     }
 }
 
+/// Check one `[axes.*]` table and build its excitation; `None` for `signal = "none"`.
 fn build_axis(r: &RawAxis, c: &AxisContext) -> Result<Option<AxisExcitation>, PlanError> {
-    let p = c.axis.name();
-    let f = |k: &str| format!("axes.{p}.{k}");
-    let nyquist = c.rate / 2.0;
+    let (start_s, length_s, ramp_s) = axis_window(r, c)?;
+    let seed = r.seed.unwrap_or(c.seed.wrapping_add(c.index));
+    let signal = match r.signal.as_str() {
+        "none" => return Ok(None),
+        "sine" | "cosine" => sine_signal(r, c)?,
+        "multisine" => multisine_signal(r, c, length_s)?,
+        "prbs" => prbs_signal(r, c, length_s, seed)?,
+        "chirp" => chirp_signal(r, c, length_s)?,
+        "doublet" => doublet_signal(r, c, length_s)?,
+        "3211" => three_two_one_one_signal(r, c, length_s)?,
+        "steps" => steps_signal(r, c, length_s)?,
+        other => {
+            return Err(PlanError::Invalid {
+                field: axis_field(c, "signal"),
+                message: format!("{other:?}: allowed sine, cosine, multisine, prbs, chirp, doublet, 3211, steps, none"),
+            });
+        }
+    };
+    Ok(Some(AxisExcitation {
+        axis: c.axis,
+        signal,
+        ramp_s,
+        start_s,
+        length_s,
+    }))
+}
+
+/// TOML path of key `k` of this axis, e.g. `axes.roll.start_s`.
+fn axis_field(c: &AxisContext, k: &str) -> String {
+    format!("axes.{}.{k}", c.axis.name())
+}
+
+/// The axis window inside the excitation phase: (start_s, length_s, ramp_s).
+fn axis_window(r: &RawAxis, c: &AxisContext) -> Result<(f64, f64, f64), PlanError> {
+    let f = |k: &str| axis_field(c, k);
     let start_s = in_range(&f("start_s"), r.start_s.unwrap_or(0.0), 0.0, c.excite, "s")?;
     let length_s = positive(
         &f("length_s"),
@@ -500,209 +533,234 @@ fn build_axis(r: &RawAxis, c: &AxisContext) -> Result<Option<AxisExcitation>, Pl
         length_s / 2.0,
         "s (half the axis window)",
     )?;
-    let seed = r.seed.unwrap_or(c.seed.wrapping_add(c.index));
-    let signal = match r.signal.as_str() {
-        "none" => return Ok(None),
-        "sine" | "cosine" => {
-            let amplitude = amplitude(r, c)?;
-            let fr = need(f("frequency_hz"), r.frequency_hz, "the sine frequency")?;
-            let frequency_hz = positive(
-                &f("frequency_hz"),
-                fr,
-                nyquist,
-                "Hz (half the setpoint rate)",
-            )?;
-            let base = if r.signal == "cosine" { 90.0 } else { 0.0 };
-            let phase_deg = in_range(
-                &f("phase_deg"),
-                r.phase_deg.unwrap_or(0.0),
-                -360.0,
-                360.0,
-                "deg",
-            )?;
-            Signal::Sine {
-                amplitude,
-                frequency_hz,
-                phase: (base + phase_deg).to_radians(),
-            }
-        }
-        "multisine" => {
-            let amplitude = amplitude(r, c)?;
-            let period_s = positive(
-                &f("period_s"),
-                r.period_s.unwrap_or(length_s),
-                length_s,
-                "s (the axis window)",
-            )?;
-            let f_min = need(f("f_min_hz"), r.f_min_hz, "the lowest excited frequency")?;
-            let f_min = positive(&f("f_min_hz"), f_min, nyquist, "Hz")?;
-            let f_max = need(f("f_max_hz"), r.f_max_hz, "the highest excited frequency")?;
-            let f_max = in_range(
-                &f("f_max_hz"),
-                f_max,
-                f_min,
-                nyquist,
-                "Hz (from f_min_hz to half the setpoint rate)",
-            )?;
-            let (gi, gc) = c.grid.unwrap_or((0, 1));
-            let m = Multisine::new(amplitude, period_s, f_min, f_max, gi, gc).ok_or_else(|| PlanError::Invalid {
-                field: f("period_s"),
-                message: format!(
-                    "no harmonic of 1/period_s = {:.4} Hz falls in {f_min}..{f_max} Hz on grid {gi} of {gc}: lengthen period_s or widen the band",
-                    1.0 / period_s
-                ),
-            })?;
-            Signal::Multisine(m)
-        }
-        "prbs" => {
-            let amplitude = amplitude(r, c)?;
-            let cp = need(f("clock_period_s"), r.clock_period_s, "the PRBS bit time")?;
-            let cp = in_range(
-                &f("clock_period_s"),
-                cp,
-                1.0 / c.rate,
-                length_s,
-                "s (one setpoint period to the axis window)",
-            )?;
-            let bits = r.register_bits.unwrap_or(9);
-            let p = Prbs::new(amplitude, cp, bits, seed).ok_or_else(|| PlanError::OutOfRange {
-                field: f("register_bits"),
-                value: f64::from(bits),
-                allowed: "5 to 16 bits".into(),
-            })?;
-            Signal::Prbs(p)
-        }
-        "chirp" => {
-            let amplitude = amplitude(r, c)?;
-            let f0 = need(f("f_start_hz"), r.f_start_hz, "the chirp start frequency")?;
-            let f0 = positive(&f("f_start_hz"), f0, nyquist, "Hz")?;
-            let f1 = need(f("f_stop_hz"), r.f_stop_hz, "the chirp stop frequency")?;
-            if f1.is_nan() || f1 <= f0 {
-                return Err(PlanError::OutOfRange {
-                    field: f("f_stop_hz"),
-                    value: f1,
-                    allowed: format!("above f_start_hz = {f0} and at most {nyquist} Hz"),
-                });
-            }
-            let f1 = in_range(
-                &f("f_stop_hz"),
-                f1,
-                f0,
-                nyquist,
-                "Hz (half the setpoint rate)",
-            )?;
-            let fade_in_s = in_range(
-                &f("fade_in_s"),
-                r.fade_in_s.unwrap_or(0.0),
-                0.0,
-                length_s / 2.0,
-                "s",
-            )?;
-            let fade_out_s = in_range(
-                &f("fade_out_s"),
-                r.fade_out_s.unwrap_or(0.0),
-                0.0,
-                length_s / 2.0,
-                "s",
-            )?;
-            let const_freq_s = in_range(
-                &f("const_freq_s"),
-                r.const_freq_s.unwrap_or(2.0 / f0),
-                0.0,
-                length_s / 2.0,
-                "s (half the axis window)",
-            )?;
-            Signal::Chirp(Chirp {
-                amplitude,
-                f_start_hz: f0,
-                f_stop_hz: f1,
-                record_s: length_s,
-                fade_in_s,
-                fade_out_s,
-                const_freq_s,
-            })
-        }
-        "doublet" => {
-            let amplitude = amplitude(r, c)?;
-            let w = need(f("pulse_s"), r.pulse_s, "the doublet pulse width")?;
-            let pulse_s = positive(
-                &f("pulse_s"),
-                w,
-                length_s / 2.0,
-                "s (two pulses must fit the axis window)",
-            )?;
-            Signal::Doublet { amplitude, pulse_s }
-        }
-        "3211" => {
-            let amplitude = amplitude(r, c)?;
-            let u = need(f("unit_s"), r.unit_s, "the 3-2-1-1 unit length")?;
-            let unit_s = positive(
-                &f("unit_s"),
-                u,
-                length_s / 7.0,
-                "s (seven units must fit the axis window)",
-            )?;
-            Signal::ThreeTwoOneOne { amplitude, unit_s }
-        }
-        "steps" => {
-            let hold = need(f("hold_s"), r.hold_s, "how long each level is held")?;
-            let hold_s = positive(&f("hold_s"), hold, length_s, "s")?;
-            let levels = match c.axis {
-                Axis::Thrust => {
-                    let l = r.levels.clone().ok_or(PlanError::Missing {
-                        field: f("levels"),
-                        why: "the step levels (thrust fraction)".into(),
-                    })?;
-                    let hi = c.hover.min(1.0 - c.hover);
-                    for (i, v) in l.iter().enumerate() {
-                        in_range(
-                            &format!("axes.{p}.levels[{i}]"),
-                            *v,
-                            -hi,
-                            hi,
-                            "(thrust fraction; hover + level must stay in 0..1)",
-                        )?;
-                    }
-                    l
-                }
-                _ => {
-                    let l = r.levels_deg.clone().ok_or(PlanError::Missing {
-                        field: f("levels_deg"),
-                        why: "the step levels in degrees".into(),
-                    })?;
-                    let hi = if c.axis == Axis::Yaw {
-                        90.0
-                    } else {
-                        c.max_tilt
-                    };
-                    for (i, v) in l.iter().enumerate() {
-                        in_range(&format!("axes.{p}.levels_deg[{i}]"), *v, -hi, hi, "deg")?;
-                    }
-                    l.iter().map(|d| d.to_radians()).collect()
-                }
-            };
-            if levels.is_empty() {
-                return Err(PlanError::Missing {
-                    field: f("levels"),
-                    why: "at least one level".into(),
-                });
-            }
-            Signal::Steps { levels, hold_s }
-        }
-        other => {
-            return Err(PlanError::Invalid {
-                field: f("signal"),
-                message: format!("{other:?}: allowed sine, cosine, multisine, prbs, chirp, doublet, 3211, steps, none"),
-            });
-        }
-    };
-    Ok(Some(AxisExcitation {
-        axis: c.axis,
-        signal,
-        ramp_s,
-        start_s,
+    Ok((start_s, length_s, ramp_s))
+}
+
+/// `sine` or `cosine` (a sine with 90° more phase).
+fn sine_signal(r: &RawAxis, c: &AxisContext) -> Result<Signal, PlanError> {
+    let f = |k: &str| axis_field(c, k);
+    let nyquist = c.rate / 2.0;
+    let amplitude = amplitude(r, c)?;
+    let fr = need(f("frequency_hz"), r.frequency_hz, "the sine frequency")?;
+    let frequency_hz = positive(
+        &f("frequency_hz"),
+        fr,
+        nyquist,
+        "Hz (half the setpoint rate)",
+    )?;
+    let base = if r.signal == "cosine" { 90.0 } else { 0.0 };
+    let phase_deg = in_range(
+        &f("phase_deg"),
+        r.phase_deg.unwrap_or(0.0),
+        -360.0,
+        360.0,
+        "deg",
+    )?;
+    Ok(Signal::Sine {
+        amplitude,
+        frequency_hz,
+        phase: (base + phase_deg).to_radians(),
+    })
+}
+
+/// `multisine` on this axis's share of the harmonic grid.
+fn multisine_signal(r: &RawAxis, c: &AxisContext, length_s: f64) -> Result<Signal, PlanError> {
+    let f = |k: &str| axis_field(c, k);
+    let nyquist = c.rate / 2.0;
+    let amplitude = amplitude(r, c)?;
+    let period_s = positive(
+        &f("period_s"),
+        r.period_s.unwrap_or(length_s),
         length_s,
+        "s (the axis window)",
+    )?;
+    let f_min = need(f("f_min_hz"), r.f_min_hz, "the lowest excited frequency")?;
+    let f_min = positive(&f("f_min_hz"), f_min, nyquist, "Hz")?;
+    let f_max = need(f("f_max_hz"), r.f_max_hz, "the highest excited frequency")?;
+    let f_max = in_range(
+        &f("f_max_hz"),
+        f_max,
+        f_min,
+        nyquist,
+        "Hz (from f_min_hz to half the setpoint rate)",
+    )?;
+    let (gi, gc) = c.grid.unwrap_or((0, 1));
+    let m = Multisine::new(amplitude, period_s, f_min, f_max, gi, gc).ok_or_else(|| PlanError::Invalid {
+        field: f("period_s"),
+        message: format!(
+            "no harmonic of 1/period_s = {:.4} Hz falls in {f_min}..{f_max} Hz on grid {gi} of {gc}: lengthen period_s or widen the band",
+            1.0 / period_s
+        ),
+    })?;
+    Ok(Signal::Multisine(m))
+}
+
+/// `prbs` with bit time `clock_period_s` from a shift register seeded by `seed`.
+fn prbs_signal(
+    r: &RawAxis,
+    c: &AxisContext,
+    length_s: f64,
+    seed: u64,
+) -> Result<Signal, PlanError> {
+    let f = |k: &str| axis_field(c, k);
+    let amplitude = amplitude(r, c)?;
+    let cp = need(f("clock_period_s"), r.clock_period_s, "the PRBS bit time")?;
+    let cp = in_range(
+        &f("clock_period_s"),
+        cp,
+        1.0 / c.rate,
+        length_s,
+        "s (one setpoint period to the axis window)",
+    )?;
+    let bits = r.register_bits.unwrap_or(9);
+    let p = Prbs::new(amplitude, cp, bits, seed).ok_or_else(|| PlanError::OutOfRange {
+        field: f("register_bits"),
+        value: f64::from(bits),
+        allowed: "5 to 16 bits".into(),
+    })?;
+    Ok(Signal::Prbs(p))
+}
+
+/// `chirp` from `f_start_hz` to `f_stop_hz` over the axis window.
+fn chirp_signal(r: &RawAxis, c: &AxisContext, length_s: f64) -> Result<Signal, PlanError> {
+    let f = |k: &str| axis_field(c, k);
+    let nyquist = c.rate / 2.0;
+    let amplitude = amplitude(r, c)?;
+    let f0 = need(f("f_start_hz"), r.f_start_hz, "the chirp start frequency")?;
+    let f0 = positive(&f("f_start_hz"), f0, nyquist, "Hz")?;
+    let f1 = need(f("f_stop_hz"), r.f_stop_hz, "the chirp stop frequency")?;
+    if f1.is_nan() || f1 <= f0 {
+        return Err(PlanError::OutOfRange {
+            field: f("f_stop_hz"),
+            value: f1,
+            allowed: format!("above f_start_hz = {f0} and at most {nyquist} Hz"),
+        });
+    }
+    let f1 = in_range(
+        &f("f_stop_hz"),
+        f1,
+        f0,
+        nyquist,
+        "Hz (half the setpoint rate)",
+    )?;
+    let fade_in_s = in_range(
+        &f("fade_in_s"),
+        r.fade_in_s.unwrap_or(0.0),
+        0.0,
+        length_s / 2.0,
+        "s",
+    )?;
+    let fade_out_s = in_range(
+        &f("fade_out_s"),
+        r.fade_out_s.unwrap_or(0.0),
+        0.0,
+        length_s / 2.0,
+        "s",
+    )?;
+    let const_freq_s = in_range(
+        &f("const_freq_s"),
+        r.const_freq_s.unwrap_or(2.0 / f0),
+        0.0,
+        length_s / 2.0,
+        "s (half the axis window)",
+    )?;
+    Ok(Signal::Chirp(Chirp {
+        amplitude,
+        f_start_hz: f0,
+        f_stop_hz: f1,
+        record_s: length_s,
+        fade_in_s,
+        fade_out_s,
+        const_freq_s,
     }))
+}
+
+/// `doublet`: two opposite pulses of `pulse_s`.
+fn doublet_signal(r: &RawAxis, c: &AxisContext, length_s: f64) -> Result<Signal, PlanError> {
+    let f = |k: &str| axis_field(c, k);
+    let amplitude = amplitude(r, c)?;
+    let w = need(f("pulse_s"), r.pulse_s, "the doublet pulse width")?;
+    let pulse_s = positive(
+        &f("pulse_s"),
+        w,
+        length_s / 2.0,
+        "s (two pulses must fit the axis window)",
+    )?;
+    Ok(Signal::Doublet { amplitude, pulse_s })
+}
+
+/// `3211`: pulses of 3, 2, 1 and 1 units of `unit_s`.
+fn three_two_one_one_signal(
+    r: &RawAxis,
+    c: &AxisContext,
+    length_s: f64,
+) -> Result<Signal, PlanError> {
+    let f = |k: &str| axis_field(c, k);
+    let amplitude = amplitude(r, c)?;
+    let u = need(f("unit_s"), r.unit_s, "the 3-2-1-1 unit length")?;
+    let unit_s = positive(
+        &f("unit_s"),
+        u,
+        length_s / 7.0,
+        "s (seven units must fit the axis window)",
+    )?;
+    Ok(Signal::ThreeTwoOneOne { amplitude, unit_s })
+}
+
+/// `steps`: each level held for `hold_s`.
+fn steps_signal(r: &RawAxis, c: &AxisContext, length_s: f64) -> Result<Signal, PlanError> {
+    let f = |k: &str| axis_field(c, k);
+    let hold = need(f("hold_s"), r.hold_s, "how long each level is held")?;
+    let hold_s = positive(&f("hold_s"), hold, length_s, "s")?;
+    let levels = step_levels(r, c)?;
+    if levels.is_empty() {
+        return Err(PlanError::Missing {
+            field: f("levels"),
+            why: "at least one level".into(),
+        });
+    }
+    Ok(Signal::Steps { levels, hold_s })
+}
+
+/// The step levels, checked: thrust fractions in `levels`, angles in `levels_deg` (turned into
+/// rad).
+fn step_levels(r: &RawAxis, c: &AxisContext) -> Result<Vec<f64>, PlanError> {
+    let p = c.axis.name();
+    let f = |k: &str| axis_field(c, k);
+    match c.axis {
+        Axis::Thrust => {
+            let l = r.levels.clone().ok_or(PlanError::Missing {
+                field: f("levels"),
+                why: "the step levels (thrust fraction)".into(),
+            })?;
+            let hi = c.hover.min(1.0 - c.hover);
+            for (i, v) in l.iter().enumerate() {
+                in_range(
+                    &format!("axes.{p}.levels[{i}]"),
+                    *v,
+                    -hi,
+                    hi,
+                    "(thrust fraction; hover + level must stay in 0..1)",
+                )?;
+            }
+            Ok(l)
+        }
+        _ => {
+            let l = r.levels_deg.clone().ok_or(PlanError::Missing {
+                field: f("levels_deg"),
+                why: "the step levels in degrees".into(),
+            })?;
+            let hi = if c.axis == Axis::Yaw {
+                90.0
+            } else {
+                c.max_tilt
+            };
+            for (i, v) in l.iter().enumerate() {
+                in_range(&format!("axes.{p}.levels_deg[{i}]"), *v, -hi, hi, "deg")?;
+            }
+            Ok(l.iter().map(|d| d.to_radians()).collect())
+        }
+    }
 }
 
 #[cfg(test)]
