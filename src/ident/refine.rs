@@ -356,6 +356,53 @@ pub fn refine(
     io: &IoData,
     settings: &RefineSettings,
 ) -> Result<(FuzzyModel, RefineSummary)> {
+    check_settings(model, settings)?;
+    let started = std::time::Instant::now();
+    let prob = Problem::new(model, io, settings.estimate_initial_state)?;
+    check_jacobian_size(&prob)?;
+    let x0_start: Vec<f64> = if model.initial_state.len() == prob.n {
+        model.initial_state.clone()
+    } else {
+        vec![0.0; prob.n]
+    };
+    let start = starting_iterate(&prob, &x0_start)?;
+    let ridge = Ridge::new(&prob, &start.theta, settings.ridge);
+    let initial_cost = start.fit;
+    let (last, iterations, stopped) = minimise(&prob, start, &ridge, &x0_start, settings);
+    let p = prob.len();
+    let per_sample = |c: f64| c / prob.samples as f64;
+    tracing::debug!(
+        parameters = p,
+        samples = prob.samples,
+        rules = prob.rules,
+        order = prob.n,
+        iterations,
+        initial = per_sample(initial_cost),
+        final_cost = per_sample(last.fit),
+        seconds = started.elapsed().as_secs_f64(),
+        "output-error refinement: {stopped}"
+    );
+    let (mut refined, x0) = prob.unpack(&last.theta);
+    refined.initial_state = if settings.estimate_initial_state {
+        x0
+    } else {
+        x0_start
+    };
+    Ok((
+        refined,
+        RefineSummary {
+            parameters: p,
+            iterations,
+            initial_cost: per_sample(initial_cost),
+            final_cost: per_sample(last.fit),
+            stopped,
+        },
+    ))
+}
+
+/// Refuse a blended (non-shared-state) fuzzy model and a negative or non-finite ridge or
+/// tolerance.
+fn check_settings(model: &FuzzyModel, settings: &RefineSettings) -> Result<()> {
     if model.simulation != SimulationMode::SharedState && model.rules.len() > 1 {
         return Err(IdentError::InvalidSetting(
             "output-error refinement works on the shared-state simulation (eq. 5); use --simulation shared-state".into(),
@@ -373,8 +420,11 @@ pub fn refine(
             settings.tolerance
         )));
     }
-    let started = std::time::Instant::now();
-    let prob = Problem::new(model, io, settings.estimate_initial_state)?;
+    Ok(())
+}
+
+/// Refuse a problem whose Jacobian would exceed [`MAX_JACOBIAN_BYTES`].
+fn check_jacobian_size(prob: &Problem) -> Result<()> {
     let p = prob.len();
     let rows = prob.samples * prob.m;
     let bytes = rows.saturating_mul(p).saturating_mul(8);
@@ -386,34 +436,107 @@ pub fn refine(
             prob.m
         )));
     }
-    let x0_start: Vec<f64> = if model.initial_state.len() == prob.n {
-        model.initial_state.clone()
-    } else {
-        vec![0.0; prob.n]
-    };
-    let mut theta = prob.pack(&x0_start);
-    let mut r0 = vec![0.0; rows];
-    let per_sample = |c: f64| c / prob.samples as f64;
-    if !prob.residuals(&theta, &x0_start, &mut r0) {
+    Ok(())
+}
+
+/// A point of the iteration: parameters θ, their weighted residuals, the data term Σ r² and
+/// the cost (data term plus ridge penalty).
+struct Iterate {
+    theta: Vec<f64>,
+    residuals: Vec<f64>,
+    fit: f64,
+    cost: f64,
+}
+
+/// The model's own parameters as the first iterate (cost = data term: the penalty is zero
+/// there); an error if its free run does not stay finite.
+fn starting_iterate(prob: &Problem, x0_start: &[f64]) -> Result<Iterate> {
+    let theta = prob.pack(x0_start);
+    let mut r0 = vec![0.0; prob.samples * prob.m];
+    if !prob.residuals(&theta, x0_start, &mut r0) {
         return Err(IdentError::InvalidSetting(
             "output-error refinement needs a model whose free run stays finite on the training data; lower the order or change s".into(),
         ));
     }
-    let theta0 = theta.clone();
-    let rho = settings.ridge * prob.samples as f64;
-    let ridged = prob.rules * prob.per_rule();
-    let penalty = |t: &[f64]| -> f64 {
-        rho * t[..ridged]
-            .iter()
-            .zip(&theta0)
-            .map(|(a, b)| (a - b) * (a - b))
-            .sum::<f64>()
-    };
-    let mut fit = sum_sq(&r0);
-    let initial_cost = fit;
-    let mut cost = fit;
+    let fit = sum_sq(&r0);
+    Ok(Iterate {
+        theta,
+        residuals: r0,
+        fit,
+        cost: fit,
+    })
+}
+
+/// The ridge ρ‖θ − θ_0‖² over the rule matrices (the first `ridged` parameters; x̃_0 is not
+/// ridged), ρ = ridge · N.
+struct Ridge {
+    theta0: Vec<f64>,
+    rho: f64,
+    ridged: usize,
+}
+
+impl Ridge {
+    fn new(prob: &Problem, theta0: &[f64], ridge: f64) -> Self {
+        Self {
+            theta0: theta0.to_vec(),
+            rho: ridge * prob.samples as f64,
+            ridged: prob.rules * prob.per_rule(),
+        }
+    }
+
+    /// The penalty at `t`.
+    fn penalty(&self, t: &[f64]) -> f64 {
+        self.rho
+            * t[..self.ridged]
+                .iter()
+                .zip(&self.theta0)
+                .map(|(a, b)| (a - b) * (a - b))
+                .sum::<f64>()
+    }
+
+    /// Add the penalty's Gauss–Newton terms at θ, in the reduced coordinates of `basis`, to
+    /// JᵀJ and Jᵀr (nothing when ρ = 0).
+    fn add_to(
+        &self,
+        basis: &DMatrix<f64>,
+        theta: &[f64],
+        jtj: &mut DMatrix<f64>,
+        jtr: &mut DVector<f64>,
+    ) {
+        let (rho, ridged, p) = (self.rho, self.ridged, theta.len());
+        if rho > 0.0 {
+            // ρ‖θ − θ_0‖² over the rule matrices, in the reduced coordinates.
+            let mut sq = basis.clone();
+            sq.rows_mut(ridged, p - ridged).fill(0.0);
+            let delta = DVector::from_iterator(
+                p,
+                (0..p).map(|i| {
+                    if i < ridged {
+                        theta[i] - self.theta0[i]
+                    } else {
+                        0.0
+                    }
+                }),
+            );
+            *jtj += sq.tr_mul(&sq) * rho;
+            *jtr += sq.tr_mul(&delta) * rho;
+        }
+    }
+}
+
+/// Levenberg–Marquardt from `start` until convergence (two small gains in a row), no step
+/// lowers the cost, or the iteration limit; returns the last accepted iterate, the Jacobian
+/// evaluations made and why it stopped.
+fn minimise(
+    prob: &Problem,
+    start: Iterate,
+    ridge: &Ridge,
+    x0_start: &[f64],
+    settings: &RefineSettings,
+) -> (Iterate, usize, String) {
+    let mut it = start;
     let limits: Vec<f64> = prob
-        .radii(&theta)
+        .radii(&it.theta)
         .into_iter()
         .map(|rho| if rho < 1.0 { 1.0 } else { rho })
         .collect();
@@ -425,150 +548,162 @@ pub fn refine(
         iterations += 1;
         // Directions that change the outputs: the complement of the similarity-transform
         // tangent (x̃ ↦ T x̃ moves θ without changing ŷ), q = p − n² of them.
-        let basis = prob.output_directions(&theta);
-        let q = basis.ncols();
-        // Forward-difference Jacobian along each direction, one simulation each, on all cores.
-        let scale = 1e-7 * (1.0 + (sum_sq(&theta) / p as f64).sqrt());
-        let cols: Vec<Vec<f64>> = (0..q)
-            .into_par_iter()
-            .map(|j| {
-                let t: Vec<f64> = theta
-                    .iter()
-                    .zip(basis.column(j).iter())
-                    .map(|(a, d)| a + scale * d)
-                    .collect();
-                let mut rj = vec![0.0; rows];
-                if prob.residuals(&t, &x0_start, &mut rj) {
-                    for (a, b) in rj.iter_mut().zip(&r0) {
-                        *a = (*a - *b) / scale;
-                    }
-                } else {
-                    rj.fill(0.0);
-                }
-                rj
-            })
-            .collect();
-        let mut jac = DMatrix::zeros(rows, q);
-        for (j, c) in cols.into_iter().enumerate() {
-            jac.column_mut(j).copy_from_slice(&c);
-        }
-        // JᵀJ on both cores (two halves of the rows).
-        let half = rows / 2;
-        let (top, bottom) = rayon::join(
-            || {
-                let v = jac.rows(0, half);
-                v.tr_mul(&v)
-            },
-            || {
-                let v = jac.rows(half, rows - half);
-                v.tr_mul(&v)
-            },
-        );
-        let mut jtj = top + bottom;
-        let mut jtr = jac.tr_mul(&DVector::from_column_slice(&r0));
+        let basis = prob.output_directions(&it.theta);
+        let jac = jacobian(prob, &basis, &it, x0_start);
+        let (mut jtj, mut jtr) = normal_equations(&jac, &it.residuals);
         drop(jac);
-        if rho > 0.0 {
-            // ρ‖θ − θ_0‖² over the rule matrices, in the reduced coordinates.
-            let mut sq = basis.clone();
-            sq.rows_mut(ridged, p - ridged).fill(0.0);
-            let delta = DVector::from_iterator(
-                p,
-                (0..p).map(|i| {
-                    if i < ridged {
-                        theta[i] - theta0[i]
-                    } else {
-                        0.0
-                    }
-                }),
-            );
-            jtj += sq.tr_mul(&sq) * rho;
-            jtr += sq.tr_mul(&delta) * rho;
-        }
+        ridge.add_to(&basis, &it.theta, &mut jtj, &mut jtr);
         let dmax = jtj.diagonal().iter().copied().fold(0.0, f64::max);
         if dmax <= 0.0 || !dmax.is_finite() {
             stopped = "no further decrease".into();
             break;
         }
-        let mut accepted = false;
-        while lambda < 1e12 {
-            let mut h = jtj.clone();
-            for i in 0..q {
-                h[(i, i)] += lambda * h[(i, i)].max(1e-12 * dmax);
-            }
-            let step = match h.cholesky() {
-                Some(ch) => &basis * ch.solve(&(-&jtr)),
-                None => {
-                    lambda *= 4.0;
-                    continue;
-                }
-            };
-            let cand: Vec<f64> = theta.iter().zip(step.iter()).map(|(a, b)| a + b).collect();
-            let mut rc = vec![0.0; rows];
-            let ok = prob.residuals(&cand, &x0_start, &mut rc)
-                && prob
-                    .radii(&cand)
-                    .iter()
-                    .zip(&limits)
-                    .all(|(rho, lim)| rho < lim);
-            let f = if ok { sum_sq(&rc) } else { f64::INFINITY };
-            let c = f + penalty(&cand);
-            if c < cost {
-                fit = f;
-                let gain = (cost - c) / cost;
-                theta = cand;
-                r0 = rc;
-                cost = c;
-                lambda = (lambda / 3.0).max(1e-9);
-                accepted = true;
-                // Converged after two small gains in a row (one small step can be followed by
-                // larger ones, e.g. when rules that start equal begin to separate).
-                small = if gain < settings.tolerance {
-                    small + 1
-                } else {
-                    0
-                };
-                if small >= 2 {
-                    stopped = "converged".into();
-                }
-                break;
-            }
-            lambda *= 4.0;
-        }
-        if !accepted {
+        let step = StepSystem {
+            jtj: &jtj,
+            jtr: &jtr,
+            basis: &basis,
+            dmax,
+        };
+        let Some((next, gain)) =
+            damped_step(prob, &step, &mut lambda, &it, &limits, ridge, x0_start)
+        else {
             stopped = "no further decrease".into();
             break;
-        }
-        if stopped == "converged" {
+        };
+        it = next;
+        // Converged after two small gains in a row (one small step can be followed by
+        // larger ones, e.g. when rules that start equal begin to separate).
+        small = if gain < settings.tolerance {
+            small + 1
+        } else {
+            0
+        };
+        if small >= 2 {
+            stopped = "converged".into();
             break;
         }
     }
-    tracing::debug!(
-        parameters = p,
-        samples = prob.samples,
-        rules = prob.rules,
-        order = prob.n,
-        iterations,
-        initial = per_sample(initial_cost),
-        final_cost = per_sample(fit),
-        seconds = started.elapsed().as_secs_f64(),
-        "output-error refinement: {stopped}"
-    );
-    let (mut refined, x0) = prob.unpack(&theta);
-    refined.initial_state = if settings.estimate_initial_state {
-        x0
-    } else {
-        x0_start
-    };
-    Ok((
-        refined,
-        RefineSummary {
-            parameters: p,
-            iterations,
-            initial_cost: per_sample(initial_cost),
-            final_cost: per_sample(fit),
-            stopped,
+    (it, iterations, stopped)
+}
+
+/// Forward-difference Jacobian (N·m × q) of the residuals along each column of `basis`, one
+/// simulation each, on all cores; a direction whose simulation leaves the finite numbers gets
+/// a zero column.
+fn jacobian(prob: &Problem, basis: &DMatrix<f64>, it: &Iterate, x0_start: &[f64]) -> DMatrix<f64> {
+    let (theta, r0) = (&it.theta, &it.residuals);
+    let p = prob.len();
+    let rows = prob.samples * prob.m;
+    let q = basis.ncols();
+    let scale = 1e-7 * (1.0 + (sum_sq(theta) / p as f64).sqrt());
+    let cols: Vec<Vec<f64>> = (0..q)
+        .into_par_iter()
+        .map(|j| {
+            let t: Vec<f64> = theta
+                .iter()
+                .zip(basis.column(j).iter())
+                .map(|(a, d)| a + scale * d)
+                .collect();
+            let mut rj = vec![0.0; rows];
+            if prob.residuals(&t, x0_start, &mut rj) {
+                for (a, b) in rj.iter_mut().zip(r0) {
+                    *a = (*a - *b) / scale;
+                }
+            } else {
+                rj.fill(0.0);
+            }
+            rj
+        })
+        .collect();
+    let mut jac = DMatrix::zeros(rows, q);
+    for (j, c) in cols.into_iter().enumerate() {
+        jac.column_mut(j).copy_from_slice(&c);
+    }
+    jac
+}
+
+/// JᵀJ (on both cores, two halves of the rows) and Jᵀr.
+fn normal_equations(jac: &DMatrix<f64>, r0: &[f64]) -> (DMatrix<f64>, DVector<f64>) {
+    let rows = jac.nrows();
+    let half = rows / 2;
+    let (top, bottom) = rayon::join(
+        || {
+            let v = jac.rows(0, half);
+            v.tr_mul(&v)
         },
-    ))
+        || {
+            let v = jac.rows(half, rows - half);
+            v.tr_mul(&v)
+        },
+    );
+    let jtj = top + bottom;
+    let jtr = jac.tr_mul(&DVector::from_column_slice(r0));
+    (jtj, jtr)
+}
+
+/// The Gauss–Newton system of one iteration, in the reduced coordinates of `basis`; `dmax`
+/// is the largest diagonal entry of JᵀJ.
+struct StepSystem<'a> {
+    jtj: &'a DMatrix<f64>,
+    jtr: &'a DVector<f64>,
+    basis: &'a DMatrix<f64>,
+    dmax: f64,
+}
+
+/// Raise the damping λ from its current value until a step lowers the cost and keeps every
+/// rule's spectral radius below its limit; the accepted iterate and its relative gain, or
+/// `None` once λ reaches 10¹². λ is left where the search ended (lowered after a success).
+fn damped_step(
+    prob: &Problem,
+    sys: &StepSystem,
+    lambda: &mut f64,
+    it: &Iterate,
+    limits: &[f64],
+    ridge: &Ridge,
+    x0_start: &[f64],
+) -> Option<(Iterate, f64)> {
+    let rows = prob.samples * prob.m;
+    let q = sys.basis.ncols();
+    while *lambda < 1e12 {
+        let mut h = sys.jtj.clone();
+        for i in 0..q {
+            h[(i, i)] += *lambda * h[(i, i)].max(1e-12 * sys.dmax);
+        }
+        let step = match h.cholesky() {
+            Some(ch) => sys.basis * ch.solve(&(-sys.jtr)),
+            None => {
+                *lambda *= 4.0;
+                continue;
+            }
+        };
+        let cand: Vec<f64> = it
+            .theta
+            .iter()
+            .zip(step.iter())
+            .map(|(a, b)| a + b)
+            .collect();
+        let mut rc = vec![0.0; rows];
+        let ok = prob.residuals(&cand, x0_start, &mut rc)
+            && prob
+                .radii(&cand)
+                .iter()
+                .zip(limits)
+                .all(|(rho, lim)| rho < lim);
+        let f = if ok { sum_sq(&rc) } else { f64::INFINITY };
+        let c = f + ridge.penalty(&cand);
+        if c < it.cost {
+            let gain = (it.cost - c) / it.cost;
+            *lambda = (*lambda / 3.0).max(1e-9);
+            let next = Iterate {
+                theta: cand,
+                residuals: rc,
+                fit: f,
+                cost: c,
+            };
+            return Some((next, gain));
+        }
+        *lambda *= 4.0;
+    }
+    None
 }
 
 #[cfg(test)]
