@@ -17,11 +17,18 @@
 //!   stream, telemetry decoding. f32→f64 and unit conversion happen only here.
 //! - [`flight`]: the experiment: phase state machine, safety envelope, recorder.
 //! - [`report`]: SVG plots and the self-contained HTML report.
-//! - [`cli`]: one module per subcommand; the only place besides `main.rs` that uses anyhow.
+//! - [`job`]: the identification job (data source → model, structure, trials, figures), the
+//!   one place identification is wired for `identify`, `fly` and `bench`.
+//! - [`experiments`]: the benchmark plants, protocols and simulator flights of `mavid bench`
+//!   and the tests, with typed rows.
+//!
+//! The command line (`src/cli`) belongs to the `mavid` binary alone: nothing in the library
+//! or the tests imports it.
 
-pub mod cli;
 pub mod data;
+pub mod experiments;
 pub mod flight;
 pub mod ident;
+pub mod job;
 pub mod link;
 pub mod report;

@@ -5,6 +5,7 @@
 
 use mavid::flight::identify::{fly_settings, identify_and_validate};
 use mavid::flight::Outcome;
+use mavid::ident::initial::InitialState;
 use mavid_sim::endpoint::{FaultSchedule, LinkFaults};
 
 mod common;
@@ -59,25 +60,33 @@ async fn train_and_validate(training: &str) -> Vec<f64> {
         (vr - 50.0).abs() < 2.5,
         "setpoints at {vr} Hz of vehicle time"
     );
-    let (model, vaf) = identify_and_validate(
+    let fm = identify_and_validate(
         train.dataset.as_ref().unwrap(),
         val.dataset.as_ref().unwrap(),
         &fly_settings(1),
+        InitialState::Estimate,
     )
     .unwrap();
+    let held = fm.identified.held_out.as_ref().unwrap();
     println!(
         "held-out free-run VAF (roll, pitch, yaw) = {:?} %, one-step {:?} %",
-        vaf.free_run_vaf_pct, vaf.one_step_vaf_pct
+        held.free_run_vaf_pct(),
+        held.one_step_vaf_pct()
     );
-    assert!(model.contains("schema_version"));
-    assert_eq!(vaf.free_run_vaf_pct.len(), 3, "free run diverged");
-    vaf.free_run_vaf_pct
+    assert!(fm
+        .identified
+        .model
+        .to_json()
+        .unwrap()
+        .contains("schema_version"));
+    assert_eq!(held.free_run_vaf_pct().len(), 3, "free run diverged");
+    held.free_run_vaf_pct()
 }
 
-// Issue 4's figure: held-out free-run VAF ≥ 90 % roll/pitch, ≥ 95 % yaw. With a fixed structure
-// (s = 10, α = β = 20, n = 6) about one pair of flights in four missed it and one diverged
-// (79.3 / −14.0 / −971.8 %); with the structure chosen by free-run error on the end of the
-// training flight (flight::identify) four pairs in a row gave 94.6–95.3 % roll/pitch and
+// The end-to-end figure: held-out free-run VAF ≥ 90 % roll/pitch, ≥ 95 % yaw. With a fixed
+// structure (s = 10, α = β = 20, n = 6) about one pair of flights in four missed it and one
+// diverged (79.3 / −14.0 / −971.8 %); with the structure chosen by free-run error on the end of
+// the training flight (flight::identify) four pairs in a row gave 94.6–95.3 % roll/pitch and
 // 97.6–98.5 % yaw. The flights are scheduled on the wall clock at --speed 10, so jitter still
 // changes each pair: the test flies up to three pairs and passes on the first that meets the
 // figure, printing every attempt.
@@ -108,13 +117,13 @@ async fn identified_on_a_multisine_flight_validated_on_a_prbs_flight() {
     panic!("no pair of flights reached 90 % roll/pitch and 95 % yaw: {attempts:?}");
 }
 
-// Issue 7's simulator figure: trained on a PRBS flight and validated on another (other plan and
-// simulator seeds), the held-out free-run VAF is >= 95 % roll/pitch and >= 99 % yaw. Six pairs
-// measured by `mavid bench quality` gave 98.6-99.3 / 98.6-99.3 / 99.44-99.72 with the 3-rule
-// model on the yaw tracking error (a linear model stops near 95 / 95 / 99.6). Up to three pairs,
-// as above, because the flights are timed on the wall clock.
+// The model-quality figure in the simulator: trained on a PRBS flight and validated on another
+// (other plan and simulator seeds), the held-out free-run VAF is >= 95 % roll/pitch and >= 99 %
+// yaw. Six pairs measured by `mavid bench quality` gave 98.6-99.3 / 98.6-99.3 / 99.44-99.72 with
+// the 3-rule model on the yaw tracking error (a linear model stops near 95 / 95 / 99.6). Up to
+// three pairs, as above, because the flights are timed on the wall clock.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn identified_on_a_prbs_flight_meets_the_issue_7_figure_on_another_prbs_flight() {
+async fn identified_on_a_prbs_flight_meets_the_model_quality_figure_on_another_prbs_flight() {
     let _one_at_a_time = SERIAL.lock().await;
     let mut attempts = Vec::new();
     for attempt in 1..=3 {

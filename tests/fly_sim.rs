@@ -133,7 +133,7 @@ async fn px4_offboard_is_entered_after_a_setpoint_stream_and_the_flight_complete
     };
     let dir = std::env::temp_dir().join(format!("mavid-fly-sim-{}-px4", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let (r, sim) = mavid::cli::fly::fly_bundled_sim(px4_plan, config, dir)
+    let (r, sim) = mavid::experiments::simulator::fly_bundled_sim(px4_plan, config, dir)
         .await
         .unwrap();
     assert_eq!(r.outcome, Outcome::Completed, "{:?}", r.abort_reason);

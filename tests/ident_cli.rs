@@ -5,6 +5,9 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+#[path = "common/skip.rs"]
+mod skip;
+
 fn mavid() -> Command {
     Command::new(env!("CARGO_BIN_EXE_mavid"))
 }
@@ -192,7 +195,10 @@ fn shared_data() -> Option<PathBuf> {
 #[test]
 fn daisy_cd_player_identifies() {
     let Some(root) = shared_data() else {
-        println!("SKIP: ../shared/data/daisy not found (set MAVID_SHARED_DATA)");
+        skip::skip(
+            "ident_cli::daisy_cd_player_identifies",
+            "no daisy/cd_player_arm.csv in ../shared/data (set MAVID_SHARED_DATA)",
+        );
         return;
     };
     let j = json_of(
@@ -485,4 +491,83 @@ fn auto_affine_tries_both_consequents_and_keeps_the_offset_model() {
         .unwrap();
     assert!(!e.status.success());
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Free-run VAF per output from a `--json` metrics list (`[{name, vaf_pct, ..}]`).
+fn free_run_vafs(list: &serde_json::Value) -> Vec<f64> {
+    list.as_array()
+        .unwrap()
+        .iter()
+        .map(|m| m["vaf_pct"].as_f64().unwrap())
+        .collect()
+}
+
+#[test]
+fn identify_validate_and_report_print_the_same_vaf_for_the_same_model_and_data() {
+    // A refined two-rule model: it carries an estimated training initial state, so a figure
+    // computed from another initial state than the one printed would show here.
+    let dir = tmpdir("same-vaf");
+    let (train, held) = (dir.join("train.csv"), dir.join("held.csv"));
+    write_linear_csv(&train, 1200);
+    write_system_csv(&held, 600, |k| {
+        let a = k as f64 * 0.05;
+        [a.sin(), (1.7 * a).cos(), 0.0, 0.0]
+    });
+    let model = dir.join("model.json");
+    let id = json_of(
+        mavid()
+            .args(["identify"])
+            .arg(&train)
+            .args([
+                "--inputs",
+                "u1,u2",
+                "--outputs",
+                "y1,y2",
+                "--rules",
+                "2",
+                "--order",
+                "2",
+                "--refine",
+                "--no-report",
+                "--json",
+                "-o",
+            ])
+            .arg(&model)
+            .arg("--validate-on")
+            .arg(&held),
+    );
+    assert_eq!(id["x0"], "estimate");
+    let validate =
+        |data: &Path| json_of(mavid().arg("validate").arg(&model).arg(data).arg("--json"));
+    let (vt, vh) = (validate(&train), validate(&held));
+    let report = json_of(
+        mavid()
+            .arg("report")
+            .arg(&model)
+            .arg(&train)
+            .arg("--validate-on")
+            .arg(&held)
+            .arg("-o")
+            .arg(dir.join("report.html"))
+            .arg("--json"),
+    );
+    let report_vafs = |dataset: &str| -> Vec<f64> {
+        report["metrics"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|m| m["dataset"] == dataset && m["prediction"] == "free-run")
+            .map(|m| m["vaf_pct"].as_f64().unwrap())
+            .collect()
+    };
+    let saved: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&model).unwrap()).unwrap();
+    let printed_train = free_run_vafs(&id["training"]["free_run"]);
+    let printed_held = free_run_vafs(&id["held_out"]["free_run"]);
+    assert_eq!(printed_train.len(), 2);
+    assert_eq!(printed_train, free_run_vafs(&saved["training"]["free_run"]));
+    assert_eq!(printed_train, free_run_vafs(&vt["free_run"]));
+    assert_eq!(printed_train, report_vafs("training"));
+    assert_eq!(printed_held, free_run_vafs(&vh["free_run"]));
+    assert_eq!(printed_held, report_vafs("held-out"));
 }

@@ -2,8 +2,8 @@
 //! known clusters, the Narendra figures (golden numbers), bad input gives typed errors, and
 //! property tests (memberships sum to one, similarity invariance, JSON round trip).
 
-use mavid::cli::bench::narendra;
 use mavid::data::{Channel, Dataset};
+use mavid::experiments::narendra;
 use mavid::ident::{
     self, era, fcm, markov, okid, AntecedentSpec, AntecedentStructure, FcmSettings, FuzzyModel,
     IdentError, IdentifySettings, StateSpace,

@@ -1,38 +1,33 @@
-//! Issue 7's model-quality figures as checks: the Narendra free run with 2–3 rules and the
-//! DaISy dryer2 set (skipped with a message when ../shared/data/daisy is absent).
+//! The model-quality figures as checks: the Narendra free run with 2–3 rules and the DaISy
+//! dryer2 set (skipped when ../shared/data/daisy is absent: `common/skip.rs`).
 
-use mavid::cli::bench::quality;
+use mavid::experiments::{daisy, narendra};
+
+#[path = "common/skip.rs"]
+mod skip;
 
 #[test]
 fn narendra_free_run_with_fuzzy_refinement_reaches_the_papers_table() {
-    let r = quality::narendra_rows().unwrap();
-    let train: Vec<f64> = r["auto"]["train_free_run_vaf_pct"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_f64().unwrap())
-        .collect();
-    println!("Narendra auto: {}", r["auto"]);
+    let r = narendra::free_run_rows().unwrap();
+    let train = &r.auto.vaf.train_free_run_vaf_pct;
+    println!("Narendra auto: {:?}", r.auto);
     // The paper's Table 2 (91.02 / 71.28), here in free run; the paper's own structure
     // diverges in free run (bench narendra).
     assert!(train[0] >= 91.02 && train[1] >= 71.28, "{train:?}");
-    assert!(r["auto"]["structure"]
-        .as_str()
-        .unwrap()
-        .starts_with(['2', '3']));
+    assert!(r.auto.structure.starts_with(['2', '3']));
 }
 
 #[test]
 fn dryer2_simulation_error_is_below_the_best_published_subspace_result() {
-    let Some(dir) = quality::daisy_dir(None) else {
-        eprintln!("skipped: no ../shared/data/daisy (set MAVID_SHARED_DATA)");
+    let Some(dir) = daisy::daisy_dir(None) else {
+        skip::skip(
+            "ident_quality::dryer2_simulation_error_is_below_the_best_published_subspace_result",
+            "no ../shared/data/daisy (set MAVID_SHARED_DATA)",
+        );
         return;
     };
-    let set = quality::SETS
-        .iter()
-        .find(|s| s.file == "dryer2.csv")
-        .unwrap();
-    let row = quality::daisy_row(&dir, set).unwrap();
+    let set = daisy::SETS.iter().find(|s| s.file == "dryer2.csv").unwrap();
+    let row = daisy::daisy_row(&dir, set).unwrap();
     println!("{row:?}");
     assert!(row.auto_error_pct < 49.23, "{}", row.auto_error_pct);
 }
@@ -42,17 +37,14 @@ fn narendra_trained_on_richer_data_reaches_the_papers_table_on_inputs_it_never_s
     // One seed of `bench quality`'s richer-training rows: 1000 samples of rotating sine/cosine
     // segments, affine consequents, the structure chosen on a second experiment; validated
     // in free run on the paper's eq. 42 input and on period 17, neither fitted nor selected on.
-    let r = quality::narendra_rich_row(1, true).unwrap();
-    println!("{r}");
-    for key in ["paper_input_free_run_vaf_pct", "period_17_free_run_vaf_pct"] {
-        let v: Vec<f64> = r[key]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|v| v.as_f64().unwrap())
-            .collect();
+    let r = narendra::rich_training_row(1, true).unwrap();
+    println!("{r:?}");
+    for (key, v) in [
+        ("paper input", &r.paper_input_free_run_vaf_pct),
+        ("period 17", &r.period_17_free_run_vaf_pct),
+    ] {
         assert!(v[0] >= 91.02 && v[1] >= 71.28, "{key}: {v:?}");
     }
-    let rules = r["structure"].as_str().unwrap();
+    let rules = &r.structure;
     assert!(rules.starts_with(['2', '3']), "{rules}");
 }

@@ -4,7 +4,10 @@
 
 use std::process::Command;
 
-use mavid::cli::bench::narendra;
+#[path = "common/skip.rs"]
+mod skip;
+
+use mavid::experiments::narendra;
 use mavid::ident::{self, AntecedentStructure};
 use mavid::report::from_model::{from_model, ReportContext, ReportDataset};
 use mavid::report::*;
@@ -236,7 +239,10 @@ fn progress_shows_on_a_terminal_and_not_with_quiet() {
         .map(|o| o.status.success())
         .unwrap_or(false);
     if !have_script {
-        println!("SKIP: util-linux `script` not found, cannot make a terminal");
+        skip::skip(
+            "report_from_model::progress_shows_on_a_terminal_and_not_with_quiet",
+            "util-linux `script` not found, cannot make a terminal",
+        );
         return;
     }
     let (model, train, _) = model_and_data();

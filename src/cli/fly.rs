@@ -1,6 +1,7 @@
 //! `mavid fly`: fly an excitation plan against a vehicle (default: the bundled simulator on
 //! loopback UDP), record the run, and identify a model from it.
 
+use crate::cli::out::say;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -12,16 +13,8 @@ use tokio::sync::watch;
 use super::Global;
 
 mod glue;
-use crate::flight::{fly, FlightOptions, FlightResult, Outcome, Progress};
-use crate::link::{Address, Link, LinkConfig, SigningKey};
-
-/// Print a line to stdout, ignoring a closed pipe (`mavid ... | head` must not panic).
-macro_rules! say {
-    ($($arg:tt)*) => {{
-        use std::io::Write as _;
-        let _ = writeln!(std::io::stdout(), $($arg)*);
-    }};
-}
+use mavid::flight::{fly, FlightOptions, FlightResult, Outcome, Progress};
+use mavid::link::{Address, Link, LinkConfig, SigningKey};
 
 /// Flags of `mavid fly`.
 #[derive(Debug, clap::Args)]
@@ -130,38 +123,6 @@ pub fn parse_plan(
         raw.seed = s;
     }
     Plan::from_raw(raw).map_err(|e| anyhow::anyhow!("plan {origin}: {e}"))
-}
-
-/// Fly `plan` against a fresh in-process bundled simulator (real UDP on 127.0.0.1) configured
-/// by `sim`, at its speed, switching mode, arming and taking off as `mavid fly` does with the
-/// bundled simulator; the run folder goes under `log_dir`. Returns the flight (whatever its
-/// outcome) and the simulator's own link statistics. Used by `bench quality` and the tests.
-pub async fn fly_bundled_sim(
-    plan: Plan,
-    sim: mavid_sim::endpoint::SimConfig,
-    log_dir: PathBuf,
-) -> anyhow::Result<(FlightResult, mavid_sim::endpoint::LinkStats)> {
-    let speed = sim.speed;
-    let sim = mavid_sim::endpoint::spawn(sim)
-        .await
-        .context("starting the bundled simulator")?;
-    let (link, mut rx) = Link::open(LinkConfig::new(Address::UdpOut(sim.local_addr()))).await?;
-    let mut o = FlightOptions::new(plan);
-    o.log_dir = log_dir;
-    o.time_scale = speed;
-    o.set_mode = true;
-    o.arm = true;
-    o.takeoff_alt_m = Some(mavid_sim::Airframe::default().takeoff_altitude);
-    o.vehicle_timeout = Duration::from_secs(5);
-    o.connection = "bundled simulator".into();
-    let (_tx, stop) = watch::channel(false);
-    let flown = fly(o, link.clone(), &mut rx, None, stop).await;
-    link.close();
-    let stats = sim
-        .shutdown()
-        .await
-        .context("stopping the bundled simulator")?;
-    Ok((flown?, stats))
 }
 
 fn describe_signal(s: &Signal) -> serde_json::Value {
@@ -451,7 +412,7 @@ async fn run_async(
 async fn fly_with_progress(
     opts: FlightOptions,
     link: Link,
-    rx: &mut tokio::sync::mpsc::UnboundedReceiver<crate::link::Received>,
+    rx: &mut tokio::sync::mpsc::UnboundedReceiver<mavid::link::Received>,
     shutdown: watch::Receiver<bool>,
     show: bool,
 ) -> anyhow::Result<FlightResult> {

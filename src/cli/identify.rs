@@ -2,33 +2,32 @@
 //! fuzzy TS model by FCM + batch fuzzy OKID/ERA, print the chosen order, the Hankel singular
 //! values and the training (and, with `--split`/`--validate-on`, held-out) metrics.
 
+use crate::cli::out::say;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context};
 use serde_json::json;
 
+use super::data_args::DataArgs;
 use super::Global;
-use crate::data::Dataset;
-use crate::ident::{
+use mavid::data::Dataset;
+use mavid::ident::initial::InitialState;
+use mavid::ident::{
     self, okid::LeastSquares, AntecedentSpec, AntecedentStructure, Clustering, IdentifySettings,
     OutputMetrics, SimulationMode,
 };
+use mavid::job::{AutoSearch, Identified, Job, Loaded, Search, Source};
 
 /// Flags of `mavid identify`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Data file (CSV with a header row; a `t`/`time` column in seconds gives the sample time).
     pub data: PathBuf,
-    /// Input channels u, comma-separated.
-    #[arg(long, value_delimiter = ',', required_unless_present = "preset")]
-    pub inputs: Vec<String>,
-    /// Output channels y, comma-separated.
-    #[arg(long, value_delimiter = ',', required_unless_present = "preset")]
-    pub outputs: Vec<String>,
-    /// Logs (tlog, ULog, DataFlash) read through `data::open`; see docs/data.md.
+    /// Channels, and for logs (tlog, ULog, DataFlash) the preset, window, gaps and grid
+    /// ([`crate::cli::data_args::DataArgs`]; docs/data.md).
     #[command(flatten)]
-    pub log: Box<LogArgs>,
+    pub data_args: Box<DataArgs>,
     /// Number of rules R (FCM clusters c, ≥ 2).
     #[arg(long, default_value_t = 2)]
     pub rules: usize,
@@ -95,9 +94,6 @@ pub struct Args {
     /// Free-run blending: `shared-state` (eq. 5, default) or `parallel-states`.
     #[arg(long, default_value = "shared-state")]
     pub simulation: String,
-    /// Sample time in seconds when the CSV has no `t`/`time` column.
-    #[arg(long)]
-    pub sample_time: Option<f64>,
     /// Identify on the first FRACTION of the samples and report metrics on the rest.
     #[arg(long, conflicts_with = "validate_on")]
     pub split: Option<f64>,
@@ -148,115 +144,14 @@ pub struct Args {
     /// keep the better on the hold-out (or the --auto-select data); twice the time.
     #[arg(long, requires = "auto", conflicts_with = "affine")]
     pub auto_affine: bool,
+    /// Initial state of every free run reported on the training and held-out data:
+    /// `estimate` (least squares on the first samples, as MATLAB's `compare`), `zero`, or
+    /// `model` (the state estimated on the training data, for data that starts where it did).
+    #[arg(long, default_value = "estimate")]
+    pub x0: InitialState,
     /// Print JSON (stable keys, docs/identification.md) instead of text.
     #[arg(long)]
     pub json: bool,
-}
-
-// ---- `mavid identify LOG` (data helper, issue 5): logs go through crate::data::open ----
-
-/// How a log (tlog, ULog, DataFlash) given as DATA is turned into a dataset.
-#[derive(Debug, Clone, clap::Args)]
-pub struct LogArgs {
-    /// Log only: channel preset `attitude` (reference → attitude; replaces --inputs/--outputs,
-    /// which are then added after the preset's channels).
-    #[arg(long)]
-    pub preset: Option<String>,
-    /// Log only: rate of the uniform grid, Hz.
-    #[arg(long, default_value_t = 50.0)]
-    pub rate: f64,
-    /// Log only: window start, seconds after the log's first message.
-    #[arg(long)]
-    pub from: Option<f64>,
-    /// Log only: window end, seconds after the log's first message.
-    #[arg(long)]
-    pub to: Option<f64>,
-    /// Log only: keep the longest stretch flown in this flight mode.
-    #[arg(long)]
-    pub mode: Option<String>,
-    /// Log only: on gaps longer than 1 s keep the longest clean stretch instead of failing.
-    #[arg(long)]
-    pub longest_clean_stretch: bool,
-}
-
-/// The dataset and its input/output channel names: CSV through [`load_dataset`], logs through
-/// [`crate::data::open`] (channels from `--preset` and/or `--inputs/--outputs`).
-fn load_for_identify(args: &Args) -> anyhow::Result<(Dataset, Vec<String>, Vec<String>)> {
-    use crate::data::log::Format;
-    use crate::data::open::{sniff, GapPolicy, OpenOptions};
-    let head = {
-        use std::io::Read;
-        let mut buf = vec![0u8; 64];
-        let n = std::fs::File::open(&args.data)
-            .and_then(|mut f| f.read(&mut buf))
-            .with_context(|| format!("reading {}", args.data.display()))?;
-        buf.truncate(n);
-        buf
-    };
-    let format = sniff(&args.data, &head);
-    if matches!(format, None | Some(Format::Csv)) && args.log.preset.is_none() {
-        let data = load_dataset(&args.data, args.sample_time)?;
-        return Ok((data, args.inputs.clone(), args.outputs.clone()));
-    }
-    let opts = OpenOptions {
-        preset: args.log.preset.clone(),
-        inputs: args.inputs.clone(),
-        outputs: args.outputs.clone(),
-        rate: args.log.rate,
-        from: args.log.from,
-        to: args.log.to,
-        mode: args.log.mode.clone(),
-        gaps: if args.log.longest_clean_stretch {
-            GapPolicy::Longest
-        } else {
-            GapPolicy::Refuse
-        },
-        csv_sample_time: args.sample_time,
-        ..OpenOptions::default()
-    };
-    let opened = crate::data::open(&args.data, &opts)?;
-    for note in &opened.notes {
-        tracing::info!("{note}");
-    }
-    Ok((opened.dataset, opened.inputs, opened.outputs))
-}
-
-// ---- end of `mavid identify LOG` ----
-
-/// Load a dataset for identification or validation: the one place that reads data files.
-/// `.csv` goes through the streaming CSV reader (uniform grid required); any other file (tlog,
-/// ULog, DataFlash) through [`crate::data::open`] with the named channels, resampled at its
-/// default 50 Hz. The pseudo-input [`ident::AFFINE_INPUT`] is not looked for in logs.
-pub fn load_dataset_for(
-    path: &Path,
-    sample_time: Option<f64>,
-    inputs: &[String],
-    outputs: &[String],
-) -> anyhow::Result<Dataset> {
-    let is_csv = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .is_some_and(|e| e.eq_ignore_ascii_case("csv"));
-    if is_csv || (inputs.is_empty() && outputs.is_empty()) {
-        return Ok(crate::data::csv::read_csv(path, sample_time)?);
-    }
-    let opts = crate::data::open::OpenOptions {
-        // The pseudo-input `1` is no channel of the log: the identification supplies it.
-        inputs: inputs
-            .iter()
-            .filter(|n| n.as_str() != ident::AFFINE_INPUT)
-            .cloned()
-            .collect(),
-        outputs: outputs.to_vec(),
-        csv_sample_time: sample_time,
-        ..Default::default()
-    };
-    Ok(crate::data::open::open(path, &opts)?.dataset)
-}
-
-/// [`load_dataset_for`] of a CSV (no channel selection).
-pub fn load_dataset(path: &Path, sample_time: Option<f64>) -> anyhow::Result<Dataset> {
-    load_dataset_for(path, sample_time, &[], &[])
 }
 
 /// Parse a clustering name (`fcm`, `gk` or `pfcm`).
@@ -334,7 +229,12 @@ pub fn settings_from(a: &Args) -> anyhow::Result<IdentifySettings> {
         parse_clustering(&a.clustering)?,
     )?;
     if ante.structure == AntecedentStructure::PerVariable && ante.groups.is_empty() {
-        ante.groups = a.outputs.iter().map(|o| vec![o.clone()]).collect();
+        ante.groups = a
+            .data_args
+            .outputs
+            .iter()
+            .map(|o| vec![o.clone()])
+            .collect();
     }
     let simulation = match a.simulation.as_str() {
         "shared-state" => SimulationMode::SharedState,
@@ -389,29 +289,42 @@ pub fn print_metrics(
     free: &[OutputMetrics],
     free_err: Option<&str>,
 ) {
-    println!("{title}");
-    println!(
+    say!("{title}");
+    say!(
         "  {:<16} {:>10} {:>10} {:>10} {:>10} {:>12}",
-        "output", "VAF1 %", "fit1 %", "VAFsim %", "fitsim %", "RMSEsim"
+        "output",
+        "VAF1 %",
+        "fit1 %",
+        "VAFsim %",
+        "fitsim %",
+        "RMSEsim"
     );
     for (i, o) in one.iter().enumerate() {
         match free.get(i) {
-            Some(f) => println!(
+            Some(f) => say!(
                 "  {:<16} {:>10.2} {:>10.2} {:>10.2} {:>10.2} {:>12.4e}",
-                o.name, o.vaf_pct, o.fit_pct, f.vaf_pct, f.fit_pct, f.rmse
+                o.name,
+                o.vaf_pct,
+                o.fit_pct,
+                f.vaf_pct,
+                f.fit_pct,
+                f.rmse
             ),
-            None => println!(
+            None => say!(
                 "  {:<16} {:>10.2} {:>10.2} {:>10} {:>10} {:>12}",
-                o.name, o.vaf_pct, o.fit_pct, "-", "-", "-"
+                o.name,
+                o.vaf_pct,
+                o.fit_pct,
+                "-",
+                "-",
+                "-"
             ),
         }
     }
     if let Some(e) = free_err {
-        println!("  free-run: {e}");
+        say!("  free-run: {e}");
     }
-    println!(
-        "  (1 = one-step prediction, eq. 19; sim = free-run simulation from the inputs, eq. 5)"
-    );
+    say!("  (1 = one-step prediction, eq. 19; sim = free-run simulation from the inputs, eq. 5)");
 }
 
 /// Peak resident set size of this process (VmHWM from /proc/self/status), Linux only.
@@ -422,152 +335,188 @@ pub fn peak_rss_bytes() -> Option<u64> {
     Some(kb * 1024)
 }
 
-/// Run `mavid identify`.
-pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
-    let t0 = Instant::now();
-    let settings = settings_from(&args)?;
-    let (data, input_names, output_names) =
-        load_for_identify(&args).with_context(|| format!("loading {}", args.data.display()))?;
-    let t_load = t0.elapsed().as_secs_f64();
-    let (train, held) = match (args.split, &args.validate_on) {
-        (Some(f), _) => {
-            let (a, b) = ident::split_dataset(&data, f)?;
-            (a, Some(b))
+/// The `--auto` search the flags describe around the base `settings`.
+fn auto_search(
+    args: &Args,
+    settings: &IdentifySettings,
+    source: &Source,
+    inputs: &[String],
+    outputs: &[String],
+) -> anyhow::Result<AutoSearch> {
+    let mut antecedents = Vec::new();
+    if !args.auto_antecedent.is_empty() {
+        antecedents.push(settings.antecedent.clone());
+        for a in &args.auto_antecedent {
+            antecedents.push(parse_antecedent(
+                Some(a),
+                !args.no_normalise,
+                parse_clustering(&args.clustering)?,
+            )?);
         }
-        (None, Some(p)) => (
-            data,
-            Some(
-                load_dataset_for(p, args.sample_time, &input_names, &output_names)
-                    .with_context(|| format!("loading {}", p.display()))?,
-            ),
-        ),
-        (None, None) => (data, None),
-    };
-    let mut inputs: Vec<&str> = input_names.iter().map(|s| s.as_str()).collect();
-    if args.affine && !inputs.contains(&ident::AFFINE_INPUT) {
-        inputs.push(ident::AFFINE_INPUT);
     }
-    let outputs: Vec<&str> = output_names.iter().map(|s| s.as_str()).collect();
-    let mut periodic: Option<usize> = None;
-    let (model, trials) = if args.auto {
-        let a = ident::auto::AutoSettings {
+    let select = match &args.auto_select {
+        Some(p) => Some(
+            Source {
+                path: p.clone(),
+                ..source.clone()
+            }
+            .load_channels(inputs, outputs)
+            .with_context(|| format!("loading the --auto-select data {}", p.display()))?,
+        ),
+        None => None,
+    };
+    Ok(AutoSearch {
+        settings: ident::auto::AutoSettings {
             rules: args.auto_rules.clone(),
             s: args.auto_s.clone(),
             hankel: args.auto_hankel.clone(),
             orders: args.auto_orders.clone(),
             fuzziness: args.auto_eta.clone(),
-            antecedents: if args.auto_antecedent.is_empty() {
-                Vec::new()
-            } else {
-                let mut v = vec![settings.antecedent.clone()];
-                for a in &args.auto_antecedent {
-                    v.push(parse_antecedent(
-                        Some(a),
-                        !args.no_normalise,
-                        parse_clustering(&args.clustering)?,
-                    )?);
-                }
-                v
-            },
+            antecedents,
             base: settings.clone(),
             ..Default::default()
-        };
-        let (m, t) = match &args.auto_select {
-            Some(p) => {
-                let sel = load_dataset_for(p, args.sample_time, &input_names, &output_names)
-                    .with_context(|| format!("loading the --auto-select data {}", p.display()))?;
-                let run = |i: &[&str], a: &ident::auto::AutoSettings| {
-                    ident::auto::auto_identify_selected(&train, &sel, i, &outputs, a)
-                };
-                if args.auto_affine {
-                    ident::auto::with_and_without_affine(&inputs, &a, run)?
-                } else {
-                    run(&inputs, &a)?
-                }
+        },
+        select,
+        affine: args.auto_affine,
+    })
+}
+
+/// Training data and held-out data (`--split` or `--validate-on`).
+fn split_or_load_held_out(
+    args: &Args,
+    source: &Source,
+    loaded: Loaded,
+) -> anyhow::Result<(Dataset, Option<Dataset>)> {
+    Ok(match (args.split, &args.validate_on) {
+        (Some(f), _) => {
+            let (a, b) = ident::split_dataset(&loaded.dataset, f)?;
+            (a, Some(b))
+        }
+        (None, Some(p)) => {
+            let held = Source {
+                path: p.clone(),
+                ..source.clone()
             }
-            None => {
-                let u = ident::select_columns(&train, &inputs, "inputs")?;
-                periodic = ident::auto::periodic_input_period(&u, a.holdout);
-                if let (Some(p), false) = (periodic, args.json) {
-                    eprintln!(
-                        "warning: the input repeats with a period of {p} samples over the --auto \
-                         hold-out, so the hold-out only replays input the candidates were fitted \
-                         on and cannot show overfitting; check the model on other data \
-                         (--validate-on) or score the candidates on it (--auto-select)"
-                    );
-                }
-                let run = |i: &[&str], a: &ident::auto::AutoSettings| {
-                    ident::auto::auto_identify(&train, i, &outputs, a)
-                };
-                if args.auto_affine {
-                    ident::auto::with_and_without_affine(&inputs, &a, run)?
-                } else {
-                    run(&inputs, &a)?
-                }
-            }
-        };
-        (m, Some(t))
+            .load_channels(&loaded.inputs, &loaded.outputs)
+            .with_context(|| format!("loading {}", p.display()))?;
+            (loaded.dataset, Some(held))
+        }
+        (None, None) => (loaded.dataset, None),
+    })
+}
+
+/// Run `mavid identify`.
+pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
+    let t0 = Instant::now();
+    let settings = settings_from(&args)?;
+    let source = Source::new(&args.data, args.data_args.options());
+    let loaded = source
+        .load()
+        .with_context(|| format!("loading {}", args.data.display()))?;
+    for note in &loaded.notes {
+        tracing::info!("{note}");
+    }
+    let mut inputs = loaded.inputs.clone();
+    if args.affine && !inputs.iter().any(|i| i == ident::AFFINE_INPUT) {
+        inputs.push(ident::AFFINE_INPUT.to_string());
+    }
+    let outputs = loaded.outputs.clone();
+    let (train, held) = split_or_load_held_out(&args, &source, loaded)?;
+    let t_load = t0.elapsed().as_secs_f64();
+    let search = if args.auto {
+        Search::Auto(Box::new(auto_search(
+            &args, &settings, &source, &inputs, &outputs,
+        )?))
     } else {
-        (ident::identify(&train, &inputs, &outputs, &settings)?, None)
+        Search::Fixed(settings)
     };
-    let mut model = model;
-    ident::annotate_stability(&mut model, &train)?;
-    let settings = model.settings.clone();
+    let job = Job {
+        inputs,
+        outputs,
+        search,
+        x0: args.x0,
+    };
+    let result = job.run(&train, held.as_ref())?;
     let t_ident = t0.elapsed().as_secs_f64() - t_load;
-    let held_val = match &held {
-        Some(h) => Some(ident::validate(&model, h)?),
-        None => None,
-    };
+    if let (Some(p), false) = (result.holdout_input_period, args.json) {
+        eprintln!(
+            "warning: the input repeats with a period of {p} samples over the --auto \
+             hold-out, so the hold-out only replays input the candidates were fitted \
+             on and cannot show overfitting; check the model on other data \
+             (--validate-on) or score the candidates on it (--auto-select)"
+        );
+    }
     if let Some(path) = &args.output {
-        std::fs::write(path, model.to_json()?)
+        std::fs::write(path, result.model.to_json()?)
             .with_context(|| format!("writing {}", path.display()))?;
     }
     let report_file = report_path(&args);
     if let Some(html) = &report_file {
-        write_identify_report(&model, &train, held.as_ref(), &args, html)?;
+        write_identify_report(&result.model, &train, held.as_ref(), &args, html)?;
     }
     if args.json {
-        let out = json!({
-            "model_file": args.output.as_ref().map(|p| p.display().to_string()),
-            "report_file": report_file.as_ref().map(|p| p.display().to_string()),
-            "samples": model.training.samples,
-            "rules": model.rules.len(),
-            "order": model.order,
-            "order_auto": model.order_auto,
-            "hankel_singular_values": model.rules.iter().map(|r| r.hankel_singular_values.clone()).collect::<Vec<_>>(),
-            "hankel_ranks": model.rules.iter().map(|r| r.hankel_rank).collect::<Vec<_>>(),
-            "fcm_iterations": model.training.fcm_iterations,
-            "refinement": model.training.refinement,
-            "rcond": model.training.rcond,
-            "training": {
-                "one_step": metrics_json(&model.training.one_step),
-                "free_run": metrics_json(&model.training.free_run),
-            },
-            "held_out": held_val.as_ref().map(|v| json!({
-                "samples": v.measured.nrows(),
-                "one_step": metrics_json(&v.one_step),
-                "free_run": metrics_json(&v.free_run),
-                "free_run_error": v.free_run_error,
-            })),
-            "seconds": { "load": t_load, "identify": t_ident },
-            "peak_rss_bytes": peak_rss_bytes(),
-            "spectral_radius": model.rules.iter().map(|r| r.state_space.spectral_radius()).collect::<Vec<_>>(),
-            "blended_stability": model.training.blended,
-            "auto_trials": trials,
-            "auto_selected_on": if trials.is_none() { None } else { Some(match &args.auto_select {
-                Some(p) => p.display().to_string(),
-                None => "holdout".to_string(),
-            }) },
-            "auto_holdout_input_period": periodic,
-        });
-        println!("{}", serde_json::to_string_pretty(&out)?);
+        let out = identify_json(&args, &result, report_file.as_deref(), (t_load, t_ident));
+        say!("{}", serde_json::to_string_pretty(&out)?);
         return Ok(());
     }
-    println!(
+    print_identified(&args, &result, report_file.as_deref());
+    Ok(())
+}
+
+/// The `--json` document of `mavid identify` (keys in docs/identification.md).
+fn identify_json(
+    args: &Args,
+    result: &Identified,
+    report_file: Option<&Path>,
+    (t_load, t_ident): (f64, f64),
+) -> serde_json::Value {
+    let model = &result.model;
+    let trials = result.trials.as_ref();
+    json!({
+        "model_file": args.output.as_ref().map(|p| p.display().to_string()),
+        "report_file": report_file.map(|p| p.display().to_string()),
+        "samples": model.training.samples,
+        "rules": model.rules.len(),
+        "order": model.order,
+        "order_auto": model.order_auto,
+        "hankel_singular_values": model.rules.iter().map(|r| r.hankel_singular_values.clone()).collect::<Vec<_>>(),
+        "hankel_ranks": model.rules.iter().map(|r| r.hankel_rank).collect::<Vec<_>>(),
+        "fcm_iterations": model.training.fcm_iterations,
+        "refinement": model.training.refinement,
+        "rcond": model.training.rcond,
+        "x0": result.training.x0.as_str(),
+        "training": {
+            "one_step": metrics_json(&result.training.validation.one_step),
+            "free_run": metrics_json(&result.training.validation.free_run),
+        },
+        "held_out": result.held_out.as_ref().map(|h| json!({
+            "samples": h.samples,
+            "one_step": metrics_json(&h.validation.one_step),
+            "free_run": metrics_json(&h.validation.free_run),
+            "free_run_error": h.validation.free_run_error,
+        })),
+        "seconds": { "load": t_load, "identify": t_ident },
+        "peak_rss_bytes": peak_rss_bytes(),
+        "spectral_radius": model.rules.iter().map(|r| r.state_space.spectral_radius()).collect::<Vec<_>>(),
+        "blended_stability": model.training.blended,
+        "auto_trials": trials,
+        "auto_selected_on": trials.map(|_| match &args.auto_select {
+            Some(p) => p.display().to_string(),
+            None => "holdout".to_string(),
+        }),
+        "auto_holdout_input_period": result.holdout_input_period,
+    })
+}
+
+/// The text summary of `mavid identify`.
+fn print_identified(args: &Args, result: &Identified, report_file: Option<&Path>) {
+    let model = &result.model;
+    let settings = &model.settings;
+    say!(
         "identified {} rule(s), order n = {} ({}), from {} samples of {} (s = {}, alpha = {}, beta = {}, seed {})",
         model.rules.len(),
         model.order,
-        if trials.is_some() { "chosen by --auto" } else if model.order_auto { "largest Hankel singular-value gap" } else { "given" },
+        if result.trials.is_some() { "chosen by --auto" } else if model.order_auto { "largest Hankel singular-value gap" } else { "given" },
         model.training.samples,
         args.data.display(),
         settings.s,
@@ -575,6 +524,35 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         settings.beta,
         settings.seed
     );
+    print_structure(model);
+    if let Some(t) = &result.trials {
+        print_trials(t);
+    }
+    let x0 = format!("free runs from x0 = {}", result.training.x0.as_str());
+    print_metrics(
+        &format!("training data ({x0}):"),
+        &result.training.validation.one_step,
+        &result.training.validation.free_run,
+        None,
+    );
+    if let Some(h) = &result.held_out {
+        print_metrics(
+            &format!("held-out data ({} samples, {x0}):", h.samples),
+            &h.validation.one_step,
+            &h.validation.free_run,
+            h.validation.free_run_error.as_deref(),
+        );
+    }
+    if let Some(p) = &args.output {
+        say!("model written to {}", p.display());
+    }
+    if let Some(p) = report_file {
+        say!("report written to {}", p.display());
+    }
+}
+
+/// Hankel singular values, clustering, refinement and stability of `model`.
+fn print_structure(model: &ident::FuzzyModel) {
     for (i, r) in model.rules.iter().enumerate() {
         let sv: Vec<String> = r
             .hankel_singular_values
@@ -582,17 +560,14 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
             .take(12)
             .map(|v| format!("{v:.4e}"))
             .collect();
-        println!(
-            "  rule {i}: Hankel singular values {}{}",
-            sv.join(" "),
-            if r.hankel_singular_values.len() > 12 {
-                " ..."
-            } else {
-                ""
-            }
-        );
+        let more = if r.hankel_singular_values.len() > 12 {
+            " ..."
+        } else {
+            ""
+        };
+        say!("  rule {i}: Hankel singular values {}{more}", sv.join(" "));
     }
-    println!(
+    say!(
         "  {} iterations {:?}, normal-matrix rcond {:.2e}",
         match model.antecedent.clustering {
             Clustering::Fcm => "FCM",
@@ -603,7 +578,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         model.training.rcond
     );
     if let Some(r) = &model.training.refinement {
-        println!(
+        say!(
             "  output-error refinement: {} parameters, {} iterations, training sum(1 - VAF) {:.4} -> {:.4} ({})",
             r.parameters, r.iterations, r.initial_cost, r.final_cost, r.stopped
         );
@@ -613,12 +588,12 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         .iter()
         .map(|r| format!("{:.4}", r.state_space.spectral_radius()))
         .collect();
-    println!(
+    say!(
         "  spectral radius of A per rule: {} (>= 1: that local model is unstable)",
         radii.join(" ")
     );
     if let Some(b) = &model.training.blended {
-        println!(
+        say!(
             "  blended model: largest spectral radius of sum(gamma_i A_i) on the training data {:.4} (sample {}); {}",
             b.max_spectral_radius_on_data,
             b.at_sample,
@@ -628,44 +603,25 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
             }
         );
     }
-    if let Some(t) = &trials {
-        println!("  --auto tried {} structures (free-run error % on the last 25 % of the training data), best first:", t.len());
-        for tr in t.iter().take(10) {
-            println!(
-                "    {:<72} {}",
-                tr.describe(),
-                tr.holdout_error_pct.map_or_else(
-                    || format!("failed: {}", tr.error.clone().unwrap_or_default()),
-                    |e| format!("{e:.2}")
-                )
-            );
-        }
-        let failed = t.iter().filter(|x| x.holdout_error_pct.is_none()).count();
-        if failed > 0 {
-            println!("    ({failed} structures failed, e.g. order above the Hankel rank or a diverging simulation)");
-        }
-    }
-    print_metrics(
-        "training data:",
-        &model.training.one_step,
-        &model.training.free_run,
-        None,
-    );
-    if let Some(v) = &held_val {
-        print_metrics(
-            &format!("held-out data ({} samples):", v.measured.nrows()),
-            &v.one_step,
-            &v.free_run,
-            v.free_run_error.as_deref(),
+}
+
+/// The best ten structures `--auto` tried.
+fn print_trials(t: &[ident::auto::Trial]) {
+    say!("  --auto tried {} structures (free-run error % on the last 25 % of the training data), best first:", t.len());
+    for tr in t.iter().take(10) {
+        say!(
+            "    {:<72} {}",
+            tr.describe(),
+            tr.holdout_error_pct.map_or_else(
+                || format!("failed: {}", tr.error.clone().unwrap_or_default()),
+                |e| format!("{e:.2}")
+            )
         );
     }
-    if let Some(p) = &args.output {
-        println!("model written to {}", p.display());
+    let failed = t.iter().filter(|x| x.holdout_error_pct.is_none()).count();
+    if failed > 0 {
+        say!("    ({failed} structures failed, e.g. order above the Hankel rank or a diverging simulation)");
     }
-    if let Some(p) = &report_file {
-        println!("report written to {}", p.display());
-    }
-    Ok(())
 }
 
 /// The report file of this run: `--report`, else `<model stem>.report.html` beside `-o`, else none.
@@ -690,7 +646,7 @@ fn write_identify_report(
     args: &Args,
     html: &Path,
 ) -> anyhow::Result<()> {
-    use crate::report::{
+    use mavid::report::{
         utc_timestamp_now, write_model_report, DatasetRole, ReportContext, ReportDataset,
         ReportOptions,
     };
@@ -709,6 +665,7 @@ fn write_identify_report(
     let ctx = ReportContext {
         model_path: args.output.as_ref().map(|p| p.display().to_string()),
         generated_at: Some(utc_timestamp_now()),
+        x0: args.x0,
         ..Default::default()
     };
     let options = ReportOptions {

@@ -1,87 +1,13 @@
 //! `mavid import LOG -o dataset.csv`: turn a log into a uniform dataset CSV (see
-//! [`crate::data::open`]).
+//! [`mavid::data::open`]).
 
+use super::data_args::DataArgs;
 use super::Global;
-use crate::data::log::Format;
-use crate::data::open::{open, GapPolicy, OpenOptions, Opened};
 use anyhow::Context;
+use mavid::data::open::{open, Opened};
 use serde_json::json;
 use std::io::Write;
 use std::path::{Path, PathBuf};
-
-/// Channel selection, windowing and resampling flags, shared with `mavid identify LOG`.
-#[derive(Debug, Clone, clap::Args)]
-pub struct SelectArgs {
-    /// Channel preset: `attitude` (reference → attitude for roll, pitch, yaw).
-    #[arg(long)]
-    pub preset: Option<String>,
-    /// Input (setpoint) channels, comma-separated `TOPIC.FIELD` (zero-order hold).
-    #[arg(long, value_delimiter = ',')]
-    pub inputs: Vec<String>,
-    /// Output (measured) channels, comma-separated `TOPIC.FIELD` (linear interpolation).
-    #[arg(long, value_delimiter = ',')]
-    pub outputs: Vec<String>,
-    /// Rate of the uniform grid, Hz.
-    #[arg(long, default_value_t = 50.0)]
-    pub rate: f64,
-    /// Window start, seconds after the first message of the log.
-    #[arg(long)]
-    pub from: Option<f64>,
-    /// Window end, seconds after the first message of the log.
-    #[arg(long)]
-    pub to: Option<f64>,
-    /// Keep only the longest stretch flown in this flight mode (e.g. STABILIZE, OFFBOARD).
-    #[arg(long)]
-    pub mode: Option<String>,
-    /// Longest allowed stretch without a sample in a selected channel, seconds.
-    #[arg(long, default_value_t = 1.0)]
-    pub max_gap: f64,
-    /// What to do with longer gaps: `refuse` (error) or `longest` (keep the longest clean stretch).
-    #[arg(long, default_value = "refuse", value_parser = parse_gaps)]
-    pub gaps: GapPolicy,
-    /// Do not unwrap yaw-like angles.
-    #[arg(long)]
-    pub no_unwrap: bool,
-    /// Force the log format: tlog, ulog, dataflash, csv.
-    #[arg(long, value_parser = super::inspect::parse_format)]
-    pub format: Option<Format>,
-    /// CSV input: name of the time column (seconds).
-    #[arg(long)]
-    pub time_column: Option<String>,
-    /// CSV input without a time column: the fixed sample time, seconds.
-    #[arg(long)]
-    pub sample_time: Option<f64>,
-}
-
-fn parse_gaps(s: &str) -> Result<GapPolicy, String> {
-    match s {
-        "refuse" => Ok(GapPolicy::Refuse),
-        "longest" | "split" => Ok(GapPolicy::Longest),
-        other => Err(format!("unknown gap policy `{other}` (refuse, longest)")),
-    }
-}
-
-impl SelectArgs {
-    /// The validated [`OpenOptions`].
-    pub fn options(&self) -> OpenOptions {
-        OpenOptions {
-            format: self.format,
-            preset: self.preset.clone(),
-            inputs: self.inputs.clone(),
-            outputs: self.outputs.clone(),
-            rate: self.rate,
-            from: self.from,
-            to: self.to,
-            mode: self.mode.clone(),
-            max_gap: self.max_gap,
-            gaps: self.gaps,
-            unwrap_yaw: !self.no_unwrap,
-            csv_time_column: self.time_column.clone(),
-            csv_sample_time: self.sample_time,
-            ..OpenOptions::default()
-        }
-    }
-}
 
 /// Flags of `mavid import`.
 #[derive(Debug, clap::Args)]
@@ -89,7 +15,7 @@ pub struct Args {
     /// The log: .tlog, .ulg, .bin (DataFlash) or .csv.
     pub log: PathBuf,
     #[command(flatten)]
-    pub select: Box<SelectArgs>,
+    pub select: Box<DataArgs>,
     /// Output dataset CSV (refuses to overwrite an existing file unless --force).
     #[arg(short, long)]
     pub output: PathBuf,
@@ -108,7 +34,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
     write_dataset_csv(&args.output, &opened, args.force)?;
     let summary = summary_json(&args.output, &opened);
     if args.json {
-        return super::inspect::print_out(&format!(
+        return crate::cli::out::print_out(&format!(
             "{}\n",
             serde_json::to_string_pretty(&summary)?
         ));
@@ -128,7 +54,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
     for n in &opened.notes {
         o.push_str(&format!("  note: {n}\n"));
     }
-    super::inspect::print_out(&o)
+    crate::cli::out::print_out(&o)
 }
 
 /// The `--json` summary of an import.

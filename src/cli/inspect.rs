@@ -3,10 +3,10 @@
 //! lines (used by the interoperability checks against pymavlink and pyulog).
 
 use super::Global;
-use crate::data::log::{Format, Log};
-use crate::data::open::read_log;
-use crate::data::tlog::{message_fields_json, BadFrameKind, TlogItem, TlogReader};
 use anyhow::Context;
+use mavid::data::log::{Format, Log};
+use mavid::data::open::read_log;
+use mavid::data::tlog::{message_fields_json, BadFrameKind, TlogItem, TlogReader};
 use mavlink::Message;
 use serde_json::json;
 use std::io::Write;
@@ -223,14 +223,7 @@ fn dump(args: &Args, log: &Log) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Write `text` to stdout; a closed pipe (`| head`) is not an error.
-pub(crate) fn print_out(text: &str) -> anyhow::Result<()> {
-    let mut out = std::io::stdout().lock();
-    match out.write_all(text.as_bytes()).and_then(|_| out.flush()) {
-        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
-        other => Ok(other?),
-    }
-}
+use crate::cli::out::print_out;
 
 fn is_broken_pipe(e: &anyhow::Error) -> bool {
     e.downcast_ref::<std::io::Error>()

@@ -1,13 +1,17 @@
-//! Command-line front end: one module per subcommand. Each module owns its clap `Args`
-//! struct and a `run(args, &Global)` function; this file only dispatches.
+//! Command-line front end of the `mavid` binary: one module per subcommand. Each module owns
+//! its clap `Args` struct and a `run(args, &Global)` function that parses the flags into the
+//! library's typed settings, calls the library, and renders its typed results as text or
+//! `--json`; this file only dispatches. Nothing outside the binary imports this module.
 
 use clap::{Parser, Subcommand};
 
 pub mod bench;
+pub mod data_args;
 pub mod fly;
 pub mod identify;
 pub mod import;
 pub mod inspect;
+pub mod out;
 pub mod report;
 pub mod sim;
 pub mod validate;
@@ -30,7 +34,6 @@ pub struct Cli {
 #[derive(Debug, Clone, Copy)]
 pub struct Global {
     pub quiet: bool,
-    pub verbose: u8,
 }
 
 #[derive(Debug, Subcommand)]
@@ -72,10 +75,7 @@ pub fn init_tracing(verbose: u8, quiet: bool) {
 
 /// Run the parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
-    let global = Global {
-        quiet: cli.quiet,
-        verbose: cli.verbose,
-    };
+    let global = Global { quiet: cli.quiet };
     match cli.command {
         Command::Fly(a) => fly::run(a, global),
         Command::Identify(a) => identify::run(*a, global),

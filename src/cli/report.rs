@@ -8,11 +8,11 @@ use anyhow::{bail, Context};
 use serde::Serialize;
 
 use super::Global;
-use crate::data::Dataset;
-use crate::ident::FuzzyModel;
-use crate::report::from_model::{from_model, ReportContext, ReportDataset};
-use crate::report::progress::Progress;
-use crate::report::{
+use mavid::data::Dataset;
+use mavid::ident::FuzzyModel;
+use mavid::report::from_model::{from_model, ReportContext, ReportDataset};
+use mavid::report::progress::Progress;
+use mavid::report::{
     utc_timestamp_now, write_report, DatasetRole, MetricRow, ReportOptions, WrittenFigure,
 };
 
@@ -57,6 +57,10 @@ pub struct Args {
     /// Page title.
     #[arg(long)]
     pub title: Option<String>,
+    /// Initial state of the free runs: `estimate` (least squares on the first samples of each
+    /// dataset), `zero`, or `model` (the training data's estimated state).
+    #[arg(long, default_value = "estimate")]
+    pub x0: mavid::ident::initial::InitialState,
     /// Print what was written as JSON (keys documented in docs/report.md).
     #[arg(long)]
     pub json: bool,
@@ -81,19 +85,8 @@ struct JsonDataset {
     source: String,
 }
 
-/// Print on stdout; a closed pipe (`mavid report ... | head`) is not an error: the report is
-/// already written.
-fn print_stdout(text: &str) -> anyhow::Result<()> {
-    use std::io::Write;
-    let mut out = std::io::stdout().lock();
-    match out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
-        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
-        other => Ok(other?),
-    }
-}
-
 fn load_dataset(path: &Path, sample_time: Option<f64>) -> anyhow::Result<Dataset> {
-    crate::data::csv::read_csv(path, sample_time)
+    mavid::data::csv::read_csv(path, sample_time)
         .with_context(|| format!("cannot read the dataset {}", path.display()))
 }
 
@@ -107,7 +100,7 @@ pub fn run(args: Args, global: Global) -> anyhow::Result<()> {
     let mut owned: Vec<(String, DatasetRole, Dataset)> = Vec::new();
     match args.split {
         Some(f) => {
-            let (a, b) = crate::ident::split_dataset(&main, f)
+            let (a, b) = mavid::ident::split_dataset(&main, f)
                 .with_context(|| format!("cannot split {} at {f}", args.dataset.display()))?;
             owned.push(("training".into(), DatasetRole::Training, a));
             owned.push(("held-out".into(), DatasetRole::HeldOut, b));
@@ -169,6 +162,7 @@ pub fn run(args: Args, global: Global) -> anyhow::Result<()> {
         run_summary,
         extra_provenance: Vec::new(),
         notes: Vec::new(),
+        x0: args.x0,
     };
     let input = from_model(&model, &datasets, &ctx)?;
     progress.set_message("drawing the report");
@@ -233,5 +227,5 @@ pub fn run(args: Args, global: Global) -> anyhow::Result<()> {
             let _ = writeln!(text, "  note: {n}");
         }
     }
-    print_stdout(&text)
+    crate::cli::out::print_out(&text)
 }

@@ -1,5 +1,6 @@
 //! `mavid sim`: run the bundled quadrotor as a MAVLink vehicle over UDP (see docs/sim.md).
 
+use crate::cli::out::say;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -208,7 +209,7 @@ pub fn run(args: Args, global: Global) -> anyhow::Result<()> {
             let (pers, af, out, speed, seed) = &describe;
             let out_s = out.map(|o| o.to_string()).unwrap_or_else(|| "none".into());
             if json {
-                println!(
+                say!(
                     "{}",
                     serde_json::json!({
                         "event": "listening",
@@ -221,7 +222,7 @@ pub fn run(args: Args, global: Global) -> anyhow::Result<()> {
                     })
                 );
             } else if !quiet {
-                println!(
+                say!(
                     "mavid sim: {pers} {af} listening on {addr}, sending to {out_s}, speed {speed}x, seed {seed}"
                 );
             }
@@ -229,12 +230,12 @@ pub fn run(args: Args, global: Global) -> anyhow::Result<()> {
         .await
     })?;
     if json {
-        println!(
+        say!(
             "{}",
             serde_json::json!({ "event": "stopped", "stats": stats })
         );
     } else if !quiet {
-        println!(
+        say!(
             "mavid sim: stopped after {:.1} s simulated ({:.1} s wall); sent {} received {} datagrams; malformed {}, unknown {}, bad signature {}; setpoints accepted {} rejected {}",
             stats.sim_time,
             stats.wall_time,

@@ -1,6 +1,7 @@
 //! `mavid validate model.json DATA.csv [--predictions pred.csv]`: metrics per output, one-step
 //! and free-run, and optionally the predictions themselves.
 
+use crate::cli::out::say;
 use std::io::Write;
 use std::path::PathBuf;
 
@@ -8,7 +9,10 @@ use anyhow::Context;
 use serde_json::json;
 
 use super::Global;
-use crate::ident::{self, FuzzyModel};
+use mavid::data::open::OpenOptions;
+use mavid::ident::initial::InitialState;
+use mavid::ident::{self, FuzzyModel};
+use mavid::job::Source;
 
 /// Flags of `mavid validate`.
 #[derive(Debug, clap::Args)]
@@ -23,6 +27,11 @@ pub struct Args {
     /// Write, per sample, each measured output beside its one-step and free-run prediction.
     #[arg(long)]
     pub predictions: Option<PathBuf>,
+    /// Initial state of the free run: `estimate` (least squares on the first samples of this
+    /// data, as MATLAB's `compare`), `zero`, or `model` (the state estimated on the training
+    /// data: for the training data itself).
+    #[arg(long, default_value = "estimate")]
+    pub x0: InitialState,
     /// Print JSON (stable keys, docs/identification.md).
     #[arg(long)]
     pub json: bool,
@@ -34,14 +43,17 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         .with_context(|| format!("reading {}", args.model.display()))?;
     let model = FuzzyModel::from_json(&text)
         .with_context(|| format!("loading {}", args.model.display()))?;
-    let names = |c: &[crate::data::Channel]| c.iter().map(|x| x.name.clone()).collect::<Vec<_>>();
-    let data = super::identify::load_dataset_for(
+    let names = |c: &[mavid::data::Channel]| c.iter().map(|x| x.name.clone()).collect::<Vec<_>>();
+    let source = Source::new(
         &args.data,
-        args.sample_time,
-        &names(&model.inputs),
-        &names(&model.outputs),
-    )
-    .with_context(|| format!("loading {}", args.data.display()))?;
+        OpenOptions {
+            csv_sample_time: args.sample_time,
+            ..OpenOptions::default()
+        },
+    );
+    let data = source
+        .load_channels(&names(&model.inputs), &names(&model.outputs))
+        .with_context(|| format!("loading {}", args.data.display()))?;
     if (data.sample_time - model.sample_time).abs() > 1e-6 * model.sample_time {
         tracing::warn!(
             "the data's sample time {} s differs from the model's {} s",
@@ -49,7 +61,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
             model.sample_time
         );
     }
-    let v = ident::validate(&model, &data)?;
+    let v = mavid::job::evaluate(&model, &data, args.x0)?.validation;
     if let Some(p) = &args.predictions {
         write_predictions(p, &model, &data, &v)
             .with_context(|| format!("writing {}", p.display()))?;
@@ -60,28 +72,30 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
             "data_file": args.data.display().to_string(),
             "samples": v.measured.nrows(),
             "first_sample": v.first_sample,
+            "x0": args.x0.as_str(),
             "one_step": v.one_step,
             "free_run": v.free_run,
             "free_run_error": v.free_run_error,
             "predictions_file": args.predictions.as_ref().map(|p| p.display().to_string()),
         });
-        println!("{}", serde_json::to_string_pretty(&out)?);
+        say!("{}", serde_json::to_string_pretty(&out)?);
         return Ok(());
     }
     super::identify::print_metrics(
         &format!(
-            "{} on {} ({} samples, metrics from sample {}):",
+            "{} on {} ({} samples, metrics from sample {}, free run from x0 = {}):",
             args.model.display(),
             args.data.display(),
             v.measured.nrows(),
-            v.first_sample
+            v.first_sample,
+            args.x0.as_str()
         ),
         &v.one_step,
         &v.free_run,
         v.free_run_error.as_deref(),
     );
     if let Some(p) = &args.predictions {
-        println!("predictions written to {}", p.display());
+        say!("predictions written to {}", p.display());
     }
     Ok(())
 }
@@ -89,7 +103,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
 fn write_predictions(
     path: &std::path::Path,
     model: &FuzzyModel,
-    data: &crate::data::Dataset,
+    data: &mavid::data::Dataset,
     v: &ident::Validation,
 ) -> anyhow::Result<()> {
     let f = std::fs::File::create(path)?;

@@ -2,10 +2,10 @@
 //! flight's dataset columns are mapped to the core's inputs and outputs, and where the settings
 //! `mavid fly --identify` uses are chosen.
 
-use serde::Serialize;
-
 use crate::data::Dataset;
+use crate::ident::initial::InitialState;
 use crate::ident::{self, AntecedentStructure, IdentifySettings};
+use crate::job::{AutoSearch, Identified, Job, Search};
 
 /// Inputs of the identified model: the commanded attitude setpoints (rad).
 pub const INPUTS: [&str; 3] = ["roll_cmd", "pitch_cmd", "yaw_cmd"];
@@ -15,30 +15,16 @@ pub const OUTPUTS: [&str; 3] = ["roll", "pitch", "yaw"];
 /// input minus output, so the free run computes it from the model's own yaw).
 pub const SCHEDULING: [&str; 1] = ["yaw_cmd-yaw"];
 
-/// Free-run and one-step VAF (paper eq. 44) per output on the validation data, percent.
-#[derive(Debug, Clone, Serialize, PartialEq)]
-pub struct VafReport {
-    /// Output channel names.
-    pub outputs: Vec<String>,
-    /// Free-run VAF per output, % (empty when the simulation diverged).
-    pub free_run_vaf_pct: Vec<f64>,
-    /// One-step VAF per output, %.
-    pub one_step_vaf_pct: Vec<f64>,
-    /// Samples of the validation data.
-    pub validation_samples: usize,
-    /// The settings used (as JSON).
-    pub settings: serde_json::Value,
-}
-
-/// Why identification after a flight failed.
-#[derive(Debug, thiserror::Error)]
-pub enum AdapterError {
-    /// The core refused the data or the settings.
-    #[error("identification failed: {0}")]
-    Ident(#[from] ident::IdentError),
-    /// The model could not be written as JSON.
-    #[error("model serialisation failed: {0}")]
-    Json(String),
+/// A flight's identification: the job's result and the data it saw, both referred to their
+/// trim ([`deviations_from_trim`]), as the model sees them.
+#[derive(Debug, Clone)]
+pub struct FlightModel {
+    /// The model, its structure, trials and figures; `held_out` is the validation data's.
+    pub identified: Identified,
+    /// The training flight as the model saw it.
+    pub train: Dataset,
+    /// The validation data as the model saw it.
+    pub validation: Dataset,
 }
 
 /// The base settings `mavid fly --identify` uses for attitude data at the setpoint rate (50 Hz):
@@ -91,33 +77,55 @@ pub fn deviations_from_trim(data: &Dataset) -> Dataset {
 }
 
 /// Identify a model from `train` (inputs [`INPUTS`], outputs [`OUTPUTS`], both as
-/// [`deviations_from_trim`]) with `settings` and validate it on `validation` (likewise);
-/// returns the model as JSON text and the validation metrics. The model's inputs and outputs
-/// are deviations from the trim of the flight it is applied to.
+/// [`deviations_from_trim`]) with the structure search of `mavid fly` started from `settings`,
+/// and validate it on `validation` (likewise), every free run from the initial state `x0`.
+/// The model's inputs and outputs are deviations from the trim of the flight it is applied to.
 pub fn identify_and_validate(
     train: &Dataset,
     validation: &Dataset,
     settings: &IdentifySettings,
-) -> Result<(String, VafReport), AdapterError> {
-    // The structure (s, α = β, n, and linear or fuzzy) is chosen by free-run error on the last
-    // 25 % of the training flight (ident::auto, time-ordered): a fixed structure sometimes gave
-    // a model whose free run diverged on a separate flight (the 50 Hz attitude regressor is
-    // close to collinear).
-    //
-    // The fuzzy candidates have three rules scheduled on the yaw tracking error yaw_cmd − yaw
-    // ([`SCHEDULING`]). Under yaw steps the attitude loop is not linear: the controller works on
-    // the body-frame error of the target attitude, so while yaw lags its target the roll and
-    // pitch errors are rotated into each other by the yaw error (a product of yaw error and
-    // roll/pitch error), and large yaw errors saturate the yaw torque. A linear model stops at
-    // about 95 % roll/pitch on a PRBS flight; rules on the yaw error (negative, near zero,
-    // positive) capture most of it (docs/fly.md has the figures).
+    x0: InitialState,
+) -> Result<FlightModel, ident::IdentError> {
+    let job = Job {
+        inputs: INPUTS.iter().map(|s| s.to_string()).collect(),
+        outputs: OUTPUTS.iter().map(|s| s.to_string()).collect(),
+        search: Search::Auto(Box::new(AutoSearch {
+            settings: fly_auto_settings(settings),
+            select: None,
+            affine: false,
+        })),
+        x0,
+    };
+    let train = deviations_from_trim(train);
+    let validation = deviations_from_trim(validation);
+    let identified = job.run(&train, Some(&validation))?;
+    Ok(FlightModel {
+        identified,
+        train,
+        validation,
+    })
+}
+
+/// The structure search of `mavid fly` around the base `settings`.
+///
+/// The structure (s, α = β, n, and linear or fuzzy) is chosen by free-run error on the last
+/// 25 % of the training flight (time-ordered): a fixed structure sometimes gave a model whose
+/// free run diverged on a separate flight (the 50 Hz attitude regressor is close to collinear).
+///
+/// The fuzzy candidates have three rules scheduled on the yaw tracking error yaw_cmd − yaw
+/// ([`SCHEDULING`]). Under yaw steps the attitude loop is not linear: the controller works on
+/// the body-frame error of the target attitude, so while yaw lags its target the roll and
+/// pitch errors are rotated into each other by the yaw error (a product of yaw error and
+/// roll/pitch error), and large yaw errors saturate the yaw torque. Rules on the yaw error
+/// (negative, near zero, positive) capture most of it (docs/fly.md).
+pub fn fly_auto_settings(settings: &IdentifySettings) -> ident::auto::AutoSettings {
     let scheduling = ident::AntecedentSpec {
         structure: ident::AntecedentStructure::Joint,
         groups: vec![SCHEDULING.iter().map(|s| s.to_string()).collect()],
         normalise: true,
         clustering: ident::Clustering::Fcm,
     };
-    let auto = ident::auto::AutoSettings {
+    ident::auto::AutoSettings {
         rules: vec![1, 3],
         s: vec![2, 4, 6, 10],
         hankel: vec![10, 20],
@@ -128,8 +136,8 @@ pub fn identify_and_validate(
         fuzziness: Vec::new(),
         holdout: 0.25,
         base: settings.clone(),
-        // The fuzzy models start from the best refined linear one, with a small ridge toward it
-        // (without it a 3-rule model sometimes scored best on the hold-out and then diverged on
+        // The fuzzy models start from the best refined linear one, with a small ridge toward
+        // it (without it a 3-rule model could score best on the hold-out and then diverge on
         // another flight); the local least squares is not needed with that start.
         refine_fuzzy_top: 1,
         refine_ridges: vec![0.01],
@@ -137,21 +145,5 @@ pub fn identify_and_validate(
         // 3 rules × n = 8 over a 60 s flight: about 10⁹ multiply-adds per iteration, ~10 s.
         refine_budget: 3e9,
         ..Default::default()
-    };
-    let train = deviations_from_trim(train);
-    let (mut model, _trials) = ident::auto::auto_identify(&train, &INPUTS, &OUTPUTS, &auto)?;
-    ident::annotate_stability(&mut model, &train)?;
-    let v = ident::validate(&model, &deviations_from_trim(validation))?;
-    let json = model.to_json()?;
-    Ok((
-        json,
-        VafReport {
-            outputs: OUTPUTS.iter().map(|s| s.to_string()).collect(),
-            free_run_vaf_pct: v.free_run.iter().map(|m| m.vaf_pct).collect(),
-            one_step_vaf_pct: v.one_step.iter().map(|m| m.vaf_pct).collect(),
-            validation_samples: validation.len(),
-            settings: serde_json::to_value(settings)
-                .map_err(|e| AdapterError::Json(e.to_string()))?,
-        },
-    ))
+    }
 }

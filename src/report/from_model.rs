@@ -44,6 +44,9 @@ pub struct ReportContext {
     pub extra_provenance: Vec<KeyValue>,
     /// More notes for the top of the page.
     pub notes: Vec<String>,
+    /// Initial state of every free run the report shows (the same rule as the figures the
+    /// command printed, so the numbers agree).
+    pub x0: crate::ident::initial::InitialState,
 }
 
 /// `n` in Unicode superscript digits (F¹, F²).
@@ -374,7 +377,7 @@ pub fn from_model(
         let time_s: Vec<f64> = (0..n)
             .map(|k| ds.data.start_time + k as f64 * ds.data.sample_time)
             .collect();
-        let v = crate::ident::evaluate(model, &io)?;
+        let v = crate::ident::evaluate_with(model, &io, ctx.x0)?;
         if let Some(e) = &v.free_run_error {
             notes.push(format!(
                 "Free-run simulation on the {} data gave no metrics: {e}",

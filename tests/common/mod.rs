@@ -55,7 +55,7 @@ pub async fn fly_sim(
         schedule,
         ..SimConfig::default()
     };
-    mavid::cli::fly::fly_bundled_sim(plan, config, log_dir(name))
+    mavid::experiments::simulator::fly_bundled_sim(plan, config, log_dir(name))
         .await
         .unwrap()
 }

@@ -7,6 +7,7 @@
 //! the baseline prints (CSV loading excluded). Peak memory is the child's VmHWM, which
 //! `mavid identify --json` reports from /proc/self/status just before it exits.
 
+use crate::cli::out::say;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
@@ -189,7 +190,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         .map(|b| b / (1024.0 * 1024.0));
     let ratio = baseline.as_ref().map(|b| b.total / best);
     if args.json {
-        println!(
+        say!(
             "{}",
             serde_json::to_string_pretty(&json!({
                 "data": data.display().to_string(),
@@ -204,14 +205,14 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         );
         return Ok(());
     }
-    println!("identification speed, {} (settings of issue 2: 4 rules, eta 1.25, s 10, alpha = beta = 20, n = 6)", data.display());
+    say!("identification speed, {} (settings of issue 2: 4 rules, eta 1.25, s 10, alpha = beta = 20, n = 6)", data.display());
     if let Some(b) = &baseline {
-        println!(
+        say!(
             "  numpy baseline (algorithm only): {:.3} s  (fcm {:.3} s / {} iterations, okid {:.3} s, era {:.3} s)",
             b.total, b.fcm, b.iterations, b.okid, b.era
         );
     }
-    println!(
+    say!(
         "  mavid identify (whole process):  {:.3} s best of {} {:?}  (load {:.3} s, FCM iterations {})",
         best,
         walls.len(),
@@ -220,11 +221,11 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         last.get("fcm_iterations").map(|v| v.to_string()).unwrap_or_default()
     );
     match rss {
-        Some(r) => println!("  mavid peak memory (VmHWM):       {r:.1} MiB (limit 64 MiB)"),
-        None => println!("  mavid peak memory:               not available on this system"),
+        Some(r) => say!("  mavid peak memory (VmHWM):       {r:.1} MiB (limit 64 MiB)"),
+        None => say!("  mavid peak memory:               not available on this system"),
     }
     if let Some(r) = ratio {
-        println!("  speed-up: {r:.1}x (target 30x)");
+        say!("  speed-up: {r:.1}x (target 30x)");
     }
     Ok(())
 }

@@ -4,10 +4,10 @@
 //! the Python side is timed inside the interpreter (start-up and imports excluded).
 
 use crate::cli::Global;
-use crate::data::dataflash::read_dataflash;
-use crate::data::tlog::{TlogItem, TlogReader};
-use crate::data::ulog::read_ulog;
 use anyhow::{bail, Context};
+use mavid::data::dataflash::read_dataflash;
+use mavid::data::tlog::{TlogItem, TlogReader};
+use mavid::data::ulog::read_ulog;
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -190,10 +190,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
     }
     if args.json {
         let out = json!({ "python": python_exe(), "repeat": args.repeat, "results": results });
-        return crate::cli::inspect::print_out(&format!(
-            "{}\n",
-            serde_json::to_string_pretty(&out)?
-        ));
+        return crate::cli::out::print_out(&format!("{}\n", serde_json::to_string_pretty(&out)?));
     }
     let mut o = format!(
         "{:<34} {:>10} {:>10} {:>11} {:>11} {:>9}\n",
@@ -213,5 +210,5 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
     o.push_str(
         "peers: pymavlink (tlog, DataFlash), pyulog (ULog); Python timed in-process, fastest run\n",
     );
-    crate::cli::inspect::print_out(&o)
+    crate::cli::out::print_out(&o)
 }

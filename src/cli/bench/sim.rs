@@ -9,6 +9,7 @@
 //!
 //! The figure is simulated seconds per wall second (×real time); the target is ≥ 1000.
 
+use crate::cli::out::say;
 use std::time::Instant;
 
 use mavid_sim::endpoint::stack::{FlightStack, Personality};
@@ -182,15 +183,21 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
             "target_x_real_time": TARGET,
             "runs": runs,
         });
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        say!("{}", serde_json::to_string_pretty(&v)?);
     } else {
-        println!(
+        say!(
             "mavid bench sim: {:.0} s simulated per run, seed {}, target ≥ {TARGET:.0}× real time",
-            args.seconds, args.seed
+            args.seconds,
+            args.seed
         );
-        println!(
+        say!(
             "{:<14} {:>10} {:>14} {:>10} {:>14} {:>8}",
-            "run", "wall s", "× real time", "cpu s", "× (cpu time)", "target"
+            "run",
+            "wall s",
+            "× real time",
+            "cpu s",
+            "× (cpu time)",
+            "target"
         );
         for &(name, w, s, c, _) in &rows {
             let ok = if x(s, w) >= TARGET { "met" } else { "MISSED" };
@@ -198,7 +205,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
                 Some(c) => (format!("{c:.3}"), format!("{:.0}", x(s, c))),
                 None => ("-".into(), "-".into()),
             };
-            println!(
+            say!(
                 "{name:<14} {w:>10.3} {:>14.0} {cs:>10} {cx:>14} {ok:>8}",
                 x(s, w)
             );

@@ -4,13 +4,14 @@
 //! to an in-process vehicle built on the `mavlink` crate's own async UDP connection (a
 //! different code path from mavid's link), which streams ATTITUDE back at the same rate and
 //! timestamps every setpoint it receives. Two streamers are measured in the same command:
-//! - `mavid`: the drift-free streamer thread of `crate::link::stream` (absolute schedule);
+//! - `mavid`: the drift-free streamer thread of `mavid::link::stream` (absolute schedule);
 //! - `baseline`: the common naive loop, a tokio task that sends and then sleeps one period.
 //!
 //! Reported per streamer and rate: achieved rate, p50/p99 period error at the sender and at the
 //! vehicle (ms), drift (how far the last send is from where the schedule says, ms), and for the
 //! ATTITUDE stream back: messages received and lost by sequence gaps.
 
+use crate::cli::out::say;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
@@ -22,16 +23,8 @@ use serde::Serialize;
 use serde_json::json;
 
 use crate::cli::Global;
-use crate::link::stream::{attitude_setpoint, percentile};
-use crate::link::{Address, Link, LinkConfig, Streamer, Tick};
-
-/// Print a line to stdout, ignoring a closed pipe (`mavid ... | head` must not panic).
-macro_rules! say {
-    ($($arg:tt)*) => {{
-        use std::io::Write as _;
-        let _ = writeln!(std::io::stdout(), $($arg)*);
-    }};
-}
+use mavid::link::stream::{attitude_setpoint, percentile};
+use mavid::link::{Address, Link, LinkConfig, Streamer, Tick};
 
 /// Flags of `mavid bench stream`.
 #[derive(Debug, clap::Args)]

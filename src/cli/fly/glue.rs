@@ -4,9 +4,12 @@
 use serde_json::json;
 
 use super::Args;
-use crate::flight::identify::{fly_settings, identify_and_validate, OUTPUTS};
-use crate::flight::FlightResult;
-use crate::link::{Address, SigningKey};
+use mavid::flight::identify::{
+    deviations_from_trim, fly_settings, identify_and_validate, FlightModel, OUTPUTS,
+};
+use mavid::flight::FlightResult;
+use mavid::ident::initial::InitialState;
+use mavid::link::{Address, SigningKey};
 
 /// A running bundled simulator.
 pub struct SimHandle {
@@ -82,7 +85,7 @@ pub async fn start(args: &Args, signing: Option<SigningKey>) -> anyhow::Result<S
 }
 
 /// Identify from the first run; validate on the second run when there is one, else on the
-/// last 30 % of the first. Writes `model.json` into the first run's folder.
+/// last 30 % of the first. Writes `model.json` and `report.html` into the first run's folder.
 pub fn identify_runs(runs: &[FlightResult]) -> Result<serde_json::Value, String> {
     let first = runs.first().ok_or("no flight")?;
     let data = first
@@ -97,28 +100,32 @@ pub fn identify_runs(runs: &[FlightResult]) -> Result<serde_json::Value, String>
         ),
         None => {
             // Refer the whole run to its trim first: the held-out tail has no settle rows.
-            let whole = crate::flight::identify::deviations_from_trim(data);
+            let whole = deviations_from_trim(data);
             let k = (data.len() as f64 * 0.7).round() as usize;
             let (a, b) = split_rows(&whole, k);
             (a, b, "the last 30 % of the run".to_string())
         }
     };
     let seed = first.run_json["plan"]["seed"].as_u64().unwrap_or(0);
-    let (model_json, vaf) = identify_and_validate(&train, &validation, &fly_settings(seed))
-        .map_err(|e| e.to_string())?;
+    let x0 = InitialState::Estimate;
+    let fm = identify_and_validate(&train, &validation, &fly_settings(seed), x0)
+        .map_err(|e| format!("identification failed: {e}"))?;
+    let model = &fm.identified.model;
     let path = first.run_dir.join("model.json");
-    std::fs::write(&path, &model_json)
-        .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
-    let report = write_flight_report(first, &model_json, &train, &validation)?;
+    let text = model.to_json().map_err(|e| e.to_string())?;
+    std::fs::write(&path, text).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    let report = write_flight_report(first, &fm, x0)?;
+    let held = fm.identified.held_out.as_ref();
     Ok(json!({
         "model_file": path.display().to_string(),
         "report_file": report.display().to_string(),
         "validated_on": on,
         "outputs": OUTPUTS,
-        "free_run_vaf_pct": vaf.free_run_vaf_pct,
-        "one_step_vaf_pct": vaf.one_step_vaf_pct,
-        "validation_samples": vaf.validation_samples,
-        "settings": vaf.settings,
+        "free_run_vaf_pct": held.map(|h| h.free_run_vaf_pct()),
+        "one_step_vaf_pct": held.map(|h| h.one_step_vaf_pct()),
+        "validation_samples": fm.validation.len(),
+        "x0": x0.as_str(),
+        "settings": model.settings,
     }))
 }
 
@@ -126,30 +133,23 @@ pub fn identify_runs(runs: &[FlightResult]) -> Result<serde_json::Value, String>
 /// validation data (both referred to their trim, as the model sees them) and the run summary.
 fn write_flight_report(
     first: &FlightResult,
-    model_json: &str,
-    train: &crate::data::Dataset,
-    validation: &crate::data::Dataset,
+    fm: &FlightModel,
+    x0: InitialState,
 ) -> Result<std::path::PathBuf, String> {
-    use crate::flight::identify::deviations_from_trim;
-    use crate::report::{
+    use mavid::report::{
         utc_timestamp_now, write_model_report, DatasetRole, ReportContext, ReportDataset,
         ReportOptions,
     };
-    let model = crate::ident::FuzzyModel::from_json(model_json).map_err(|e| e.to_string())?;
-    let (train, validation) = (
-        deviations_from_trim(train),
-        deviations_from_trim(validation),
-    );
     let datasets = [
         ReportDataset {
             name: "training flight",
             role: DatasetRole::Training,
-            data: &train,
+            data: &fm.train,
         },
         ReportDataset {
             name: "validation",
             role: DatasetRole::HeldOut,
-            data: &validation,
+            data: &fm.validation,
         },
     ];
     let html = first.run_dir.join("report.html");
@@ -157,18 +157,19 @@ fn write_flight_report(
         model_path: Some(first.run_dir.join("model.json").display().to_string()),
         generated_at: Some(utc_timestamp_now()),
         run_summary: Some(first.run_json.clone()),
+        x0,
         ..Default::default()
     };
     let options = ReportOptions {
         html_path: html.clone(),
         svg_dir: None,
     };
-    write_model_report(&model, &datasets, &ctx, &options)
+    write_model_report(&fm.identified.model, &datasets, &ctx, &options)
         .map_err(|e| format!("cannot write {}: {e}", html.display()))?;
     Ok(html)
 }
 
-fn split_rows(d: &crate::data::Dataset, k: usize) -> (crate::data::Dataset, crate::data::Dataset) {
+fn split_rows(d: &mavid::data::Dataset, k: usize) -> (mavid::data::Dataset, mavid::data::Dataset) {
     let k = k.clamp(1, d.len().saturating_sub(1).max(1));
     let mut a = d.clone();
     let mut b = d.clone();

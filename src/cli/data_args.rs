@@ -1,0 +1,89 @@
+//! The data flags every command that reads a dataset or a log shares.
+
+use mavid::data::log::Format;
+use mavid::data::open::{GapPolicy, OpenOptions};
+
+/// Channel selection, windowing and resampling flags: the one set of data flags of
+/// `mavid import`, `identify`, `validate` and `report`, mapped to [`OpenOptions`] in one place.
+#[derive(Debug, Clone, clap::Args)]
+pub struct DataArgs {
+    /// Log channel preset: `attitude` (reference → attitude for roll, pitch, yaw; --inputs and
+    /// --outputs are added after the preset's channels).
+    #[arg(long)]
+    pub preset: Option<String>,
+    /// Input channels u, comma-separated: columns of a dataset CSV, or `TOPIC.FIELD` of a log
+    /// (setpoints; carried by zero-order hold).
+    #[arg(long, value_delimiter = ',')]
+    pub inputs: Vec<String>,
+    /// Output channels y, comma-separated: columns of a dataset CSV, or `TOPIC.FIELD` of a log
+    /// (measurements; linearly interpolated).
+    #[arg(long, value_delimiter = ',')]
+    pub outputs: Vec<String>,
+    /// Rate of the uniform grid, Hz.
+    #[arg(long, default_value_t = 50.0)]
+    pub rate: f64,
+    /// Window start, seconds after the first message of the log.
+    #[arg(long)]
+    pub from: Option<f64>,
+    /// Window end, seconds after the first message of the log.
+    #[arg(long)]
+    pub to: Option<f64>,
+    /// Keep only the longest stretch flown in this flight mode (e.g. STABILIZE, OFFBOARD).
+    #[arg(long)]
+    pub mode: Option<String>,
+    /// Longest allowed stretch without a sample in a selected channel, seconds.
+    #[arg(long, default_value_t = 1.0)]
+    pub max_gap: f64,
+    /// What to do with longer gaps: `refuse` (error) or `longest` (keep the longest clean stretch).
+    #[arg(long, default_value = "refuse", value_parser = parse_gaps)]
+    pub gaps: GapPolicy,
+    /// Do not unwrap yaw-like angles.
+    #[arg(long)]
+    pub no_unwrap: bool,
+    /// Force the log format: tlog, ulog, dataflash, csv.
+    #[arg(long, value_parser = crate::cli::inspect::parse_format)]
+    pub format: Option<Format>,
+    /// CSV input: name of the time column (seconds).
+    #[arg(long)]
+    pub time_column: Option<String>,
+    /// CSV without a time column (`t`/`time`): the fixed sample time, seconds.
+    #[arg(long)]
+    pub sample_time: Option<f64>,
+    /// The same as `--gaps longest` (kept for scripts that use it).
+    #[arg(long, hide = true)]
+    pub longest_clean_stretch: bool,
+}
+
+fn parse_gaps(s: &str) -> Result<GapPolicy, String> {
+    match s {
+        "refuse" => Ok(GapPolicy::Refuse),
+        "longest" | "split" => Ok(GapPolicy::Longest),
+        other => Err(format!("unknown gap policy `{other}` (refuse, longest)")),
+    }
+}
+
+impl DataArgs {
+    /// The validated [`OpenOptions`].
+    pub fn options(&self) -> OpenOptions {
+        OpenOptions {
+            format: self.format,
+            preset: self.preset.clone(),
+            inputs: self.inputs.clone(),
+            outputs: self.outputs.clone(),
+            rate: self.rate,
+            from: self.from,
+            to: self.to,
+            mode: self.mode.clone(),
+            max_gap: self.max_gap,
+            gaps: if self.longest_clean_stretch {
+                GapPolicy::Longest
+            } else {
+                self.gaps
+            },
+            unwrap_yaw: !self.no_unwrap,
+            csv_time_column: self.time_column.clone(),
+            csv_sample_time: self.sample_time,
+            ..OpenOptions::default()
+        }
+    }
+}

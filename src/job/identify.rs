@@ -1,0 +1,163 @@
+//! The identification job: from training data (and optionally held-out and selection data)
+//! to a model with its structure, the search's trials, its stability and its figures on the
+//! training and held-out data — computed once, so `identify`, `fly`, `bench quality`, the
+//! model file and the report show the same numbers.
+
+use crate::data::Dataset;
+use crate::ident::auto::{self, AutoSettings, Trial};
+use crate::ident::initial::InitialState;
+use crate::ident::{self, FuzzyModel, IdentifySettings, Validation};
+
+/// How the model's structure is found.
+#[derive(Debug, Clone)]
+pub enum Search {
+    /// Identify once with these settings.
+    Fixed(IdentifySettings),
+    /// Search structures ([`crate::ident::auto`]).
+    Auto(Box<AutoSearch>),
+}
+
+/// A structure search.
+#[derive(Debug, Clone)]
+pub struct AutoSearch {
+    /// The grid and its base settings.
+    pub settings: AutoSettings,
+    /// Score the candidates on this separate experiment instead of the training data's last
+    /// part (every candidate is then identified on all the training data).
+    pub select: Option<Dataset>,
+    /// Run the search with and without affine consequents and keep the better.
+    pub affine: bool,
+}
+
+/// An identification job: channels, search and the initial-state rule of every free run it
+/// reports.
+#[derive(Debug, Clone)]
+pub struct Job {
+    /// Input channels (may include [`ident::AFFINE_INPUT`]).
+    pub inputs: Vec<String>,
+    /// Output channels.
+    pub outputs: Vec<String>,
+    /// How the structure is found.
+    pub search: Search,
+    /// Initial state of the free runs on the training and held-out data.
+    pub x0: InitialState,
+}
+
+/// A model evaluated on one dataset.
+#[derive(Debug, Clone)]
+pub struct Evaluation {
+    /// Samples of the dataset.
+    pub samples: usize,
+    /// The initial state rule of the free run.
+    pub x0: InitialState,
+    /// Metrics and predictions ([`ident::Validation`]).
+    pub validation: Validation,
+}
+
+/// What the job produced.
+#[derive(Debug, Clone)]
+pub struct Identified {
+    /// The model; its `settings` are the structure actually chosen, its training summary holds
+    /// [`Identified::training`]'s metrics and its blended stability.
+    pub model: FuzzyModel,
+    /// Every structure the search tried, best first (None without a search).
+    pub trials: Option<Vec<Trial>>,
+    /// When the search scored on the training data's last part and the input repeats over
+    /// it with this period (samples), that hold-out cannot show overfitting.
+    pub holdout_input_period: Option<usize>,
+    /// The model on its training data.
+    pub training: Evaluation,
+    /// The model on the held-out data, when some was given.
+    pub held_out: Option<Evaluation>,
+}
+
+/// Evaluate `model` on `data`: one-step prediction and the free run from the initial state
+/// `x0` chooses. The one function behind every figure `identify`, `validate`, `fly`, `bench`
+/// and the report print.
+pub fn evaluate(model: &FuzzyModel, data: &Dataset, x0: InitialState) -> ident::Result<Evaluation> {
+    let io = model.io_data(data)?;
+    Ok(Evaluation {
+        samples: data.len(),
+        x0,
+        validation: ident::evaluate_with(model, &io, x0)?,
+    })
+}
+
+impl Job {
+    /// Identify on `train`; evaluate on `train` and on `held_out`.
+    pub fn run(&self, train: &Dataset, held_out: Option<&Dataset>) -> ident::Result<Identified> {
+        let inputs: Vec<&str> = self.inputs.iter().map(String::as_str).collect();
+        let outputs: Vec<&str> = self.outputs.iter().map(String::as_str).collect();
+        let (mut model, trials, holdout_input_period) = match &self.search {
+            Search::Fixed(s) => (ident::identify(train, &inputs, &outputs, s)?, None, None),
+            Search::Auto(a) => {
+                let (m, t, p) = search(train, &inputs, &outputs, a)?;
+                (m, Some(t), p)
+            }
+        };
+        ident::annotate_stability(&mut model, train)?;
+        let training = evaluate(&model, train, self.x0)?;
+        model.training.one_step = training.validation.one_step.clone();
+        model.training.free_run = training.validation.free_run.clone();
+        let held_out = match held_out {
+            Some(h) => Some(evaluate(&model, h, self.x0)?),
+            None => None,
+        };
+        Ok(Identified {
+            model,
+            trials,
+            holdout_input_period,
+            training,
+            held_out,
+        })
+    }
+}
+
+/// The structure search of [`Search::Auto`]; also the period of a repeating hold-out input.
+fn search(
+    train: &Dataset,
+    inputs: &[&str],
+    outputs: &[&str],
+    a: &AutoSearch,
+) -> ident::Result<(FuzzyModel, Vec<Trial>, Option<usize>)> {
+    let (result, period) = match &a.select {
+        Some(sel) => {
+            let run = |i: &[&str], s: &AutoSettings| {
+                auto::auto_identify_selected(train, sel, i, outputs, s)
+            };
+            (either(inputs, a, run)?, None)
+        }
+        None => {
+            let u = ident::select_columns(train, inputs, "inputs")?;
+            let period = auto::periodic_input_period(&u, a.settings.holdout);
+            let run = |i: &[&str], s: &AutoSettings| auto::auto_identify(train, i, outputs, s);
+            (either(inputs, a, run)?, period)
+        }
+    };
+    Ok((result.0, result.1, period))
+}
+
+/// `run` once, or with and without affine consequents when the search asks for both.
+fn either(
+    inputs: &[&str],
+    a: &AutoSearch,
+    run: impl Fn(&[&str], &AutoSettings) -> ident::Result<(FuzzyModel, Vec<Trial>)>,
+) -> ident::Result<(FuzzyModel, Vec<Trial>)> {
+    if a.affine {
+        auto::with_and_without_affine(inputs, &a.settings, run)
+    } else {
+        run(inputs, &a.settings)
+    }
+}
+
+impl Evaluation {
+    /// Free-run VAF per output, percent (empty when the free run diverged).
+    pub fn free_run_vaf_pct(&self) -> Vec<f64> {
+        self.validation.free_run.iter().map(|m| m.vaf_pct).collect()
+    }
+
+    /// One-step VAF per output, percent.
+    pub fn one_step_vaf_pct(&self) -> Vec<f64> {
+        self.validation.one_step.iter().map(|m| m.vaf_pct).collect()
+    }
+}

@@ -1,0 +1,172 @@
+//! Where the data of an identification job come from: one description of a data file (a
+//! dataset CSV or a log) and the channels to take from it, read the same way for training,
+//! held-out and selection data.
+
+use std::path::{Path, PathBuf};
+
+use crate::data::log::Format;
+use crate::data::open::{sniff, OpenOptions};
+use crate::data::{DataError, Dataset};
+use crate::ident;
+
+/// A data file and how to turn it into a dataset: a dataset CSV (uniform grid, header row) is
+/// read as it is; a log (tlog, ULog, DataFlash, or a CSV given with a preset) goes through
+/// [`crate::data::open`] with [`Source::options`].
+#[derive(Debug, Clone)]
+pub struct Source {
+    /// The file.
+    pub path: PathBuf,
+    /// Channels, preset, window, gaps and grid rate (the log flags).
+    pub options: OpenOptions,
+}
+
+/// A dataset read from a [`Source`], with the model's channel names.
+#[derive(Debug, Clone)]
+pub struct Loaded {
+    /// The dataset.
+    pub dataset: Dataset,
+    /// Input channel names (the preset's first, then the named ones).
+    pub inputs: Vec<String>,
+    /// Output channel names.
+    pub outputs: Vec<String>,
+    /// What the reader did (window, gaps, resampling), one line each.
+    pub notes: Vec<String>,
+}
+
+/// Why a data file could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum SourceError {
+    /// The file could not be opened.
+    #[error("cannot read {path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// No channels were named for a dataset CSV.
+    #[error("{path}: name the model's channels with --inputs and --outputs (or use --preset attitude on a log)")]
+    NoChannels {
+        /// The file.
+        path: String,
+    },
+    /// A dataset CSV is malformed.
+    #[error(transparent)]
+    Csv(#[from] crate::data::csv::CsvError),
+    /// The reader refused the file.
+    #[error("{path}: {source}")]
+    Data {
+        /// The file.
+        path: String,
+        /// What was wrong.
+        source: DataError,
+    },
+}
+
+impl Source {
+    /// A source with the given log options.
+    pub fn new(path: impl Into<PathBuf>, options: OpenOptions) -> Source {
+        Source {
+            path: path.into(),
+            options,
+        }
+    }
+
+    /// Read the training data: a dataset CSV needs `--inputs`/`--outputs`; a log may take them
+    /// from a preset.
+    pub fn load(&self) -> Result<Loaded, SourceError> {
+        let name = self.path.display().to_string();
+        let format = self.format()?;
+        let o = &self.options;
+        if matches!(format, None | Some(Format::Csv)) && o.preset.is_none() {
+            if o.inputs.is_empty() || o.outputs.is_empty() {
+                return Err(SourceError::NoChannels { path: name });
+            }
+            let dataset = self.read_dataset_csv()?;
+            return Ok(Loaded {
+                dataset,
+                inputs: o.inputs.clone(),
+                outputs: o.outputs.clone(),
+                notes: Vec::new(),
+            });
+        }
+        let opened = crate::data::open(&self.path, &self.log_options(&o.inputs))
+            .map_err(|source| SourceError::Data { path: name, source })?;
+        Ok(Loaded {
+            dataset: opened.dataset,
+            inputs: opened.inputs,
+            outputs: opened.outputs,
+            notes: opened.notes,
+        })
+    }
+
+    /// Read another data file (held-out or selection data) for a model with these channels:
+    /// a `.csv` as a dataset CSV, a log through [`crate::data::open`] with exactly these
+    /// channels and this source's window, rate and gap settings. The pseudo-input
+    /// [`ident::AFFINE_INPUT`] is not looked for in logs.
+    pub fn load_channels(
+        &self,
+        inputs: &[String],
+        outputs: &[String],
+    ) -> Result<Dataset, SourceError> {
+        let is_csv = self
+            .path
+            .extension()
+            .and_then(|e| e.to_str())
+            .is_some_and(|e| e.eq_ignore_ascii_case("csv"));
+        if is_csv || (inputs.is_empty() && outputs.is_empty()) {
+            return self.read_dataset_csv();
+        }
+        let mut o = self.log_options(inputs);
+        o.preset = None;
+        o.outputs = outputs.to_vec();
+        crate::data::open(&self.path, &o)
+            .map(|opened| opened.dataset)
+            .map_err(|source| SourceError::Data {
+                path: self.path.display().to_string(),
+                source,
+            })
+    }
+
+    /// The options for [`crate::data::open`] with these inputs (without the pseudo-input `1`,
+    /// which is no channel of a log: the identification supplies it).
+    fn log_options(&self, inputs: &[String]) -> OpenOptions {
+        OpenOptions {
+            inputs: inputs
+                .iter()
+                .filter(|n| n.as_str() != ident::AFFINE_INPUT)
+                .cloned()
+                .collect(),
+            ..self.options.clone()
+        }
+    }
+
+    fn read_dataset_csv(&self) -> Result<Dataset, SourceError> {
+        Ok(crate::data::csv::read_csv(
+            &self.path,
+            self.options.csv_sample_time,
+        )?)
+    }
+
+    /// The format forced by the options, else sniffed from the first bytes.
+    fn format(&self) -> Result<Option<Format>, SourceError> {
+        if self.options.format.is_some() {
+            return Ok(self.options.format);
+        }
+        Ok(sniff(&self.path, &head(&self.path)?))
+    }
+}
+
+/// The first 64 bytes of a file.
+fn head(path: &Path) -> Result<Vec<u8>, SourceError> {
+    use std::io::Read;
+    let mut buf = vec![0u8; 64];
+    let n = std::fs::File::open(path)
+        .and_then(|mut f| f.read(&mut buf))
+        .map_err(|source| SourceError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+    buf.truncate(n);
+    Ok(buf)
+}
