@@ -265,12 +265,7 @@ fn similar(log: &Log, name: &str) -> String {
 /// and the longest stretch of `mode`); check gaps; sample on the grid `t0 + k/rate` — inputs by
 /// zero-order hold, outputs by linear interpolation.
 pub fn open(path: &Path, opts: &OpenOptions) -> Result<Opened, DataError> {
-    if !(opts.rate.is_finite() && opts.rate > 0.0) {
-        return Err(DataError::BadRate(opts.rate));
-    }
-    if !(opts.max_gap.is_finite() && opts.max_gap > 0.0) {
-        return Err(DataError::BadMaxGap(opts.max_gap));
-    }
+    check_grid_options(opts)?;
     let data = std::fs::read(path).map_err(|source| DataError::Io {
         path: path.to_path_buf(),
         source,
@@ -319,123 +314,208 @@ pub fn dataset_from_log(
     opts: &OpenOptions,
     provenance: &str,
 ) -> Result<Opened, DataError> {
+    check_grid_options(opts)?;
+    let mut notes = Vec::new();
+    let (inputs, outputs) = choose_channels(log, opts)?;
+    let sels = gather_selected(log, &inputs, &outputs, opts, &mut notes)?;
+    let log_start = log.start_time();
+    let (lo, hi) = common_window(log, &sels, opts, &mut notes)?;
+    let (lo, hi) = handle_gaps(&sels, lo, hi, opts, log_start, &mut notes)?;
+    let dt = 1.0 / opts.rate;
+    let values = sample_on_grid(&sels, lo, hi, dt, opts.min_samples)?;
+    let keep = values.nrows();
+    let channels = sels
+        .iter()
+        .map(|s| Channel {
+            name: s.name.clone(),
+            unit: s.unit.clone(),
+        })
+        .collect();
+    notes.extend(reader_note(&log.stats));
+    let window = (lo - log_start, lo - log_start + (keep as f64 - 1.0) * dt);
+    Ok(Opened {
+        dataset: Dataset {
+            sample_time: dt,
+            start_time: lo,
+            channels,
+            values,
+            provenance: format!(
+                "{provenance} ({}), window [{:.3} s, {:.3} s] after the log start, {} Hz",
+                log.format.name(),
+                window.0,
+                window.1,
+                opts.rate
+            ),
+        },
+        inputs,
+        outputs,
+        format: log.format,
+        stats: log.stats.clone(),
+        window,
+        notes,
+    })
+}
+
+/// Refuse a grid rate or a maximum gap that is not a positive finite number.
+fn check_grid_options(opts: &OpenOptions) -> Result<(), DataError> {
     if !(opts.rate.is_finite() && opts.rate > 0.0) {
         return Err(DataError::BadRate(opts.rate));
     }
     if !(opts.max_gap.is_finite() && opts.max_gap > 0.0) {
         return Err(DataError::BadMaxGap(opts.max_gap));
     }
-    let mut notes = Vec::new();
-    let mut inputs: Vec<String> = Vec::new();
-    let mut outputs: Vec<String> = Vec::new();
-    if let Some(p) = &opts.preset {
-        if p != "attitude" {
-            return Err(DataError::UnknownPreset(p.clone()));
-        }
-        let cands = attitude_preset(log.format);
-        let chosen = cands
-            .iter()
-            .find(|(i, o)| i.iter().chain(o.iter()).all(|c| log.series(c).is_some()));
-        match chosen {
-            Some((i, o)) => {
-                inputs.extend(i.iter().map(|s| s.to_string()));
-                outputs.extend(o.iter().map(|s| s.to_string()));
-            }
-            None => {
-                let missing: Vec<&str> = cands
-                    .first()
-                    .map(|(i, o)| {
-                        i.iter()
-                            .chain(o.iter())
-                            .copied()
-                            .filter(|c| log.series(c).is_none())
-                            .collect()
-                    })
-                    .unwrap_or_default();
-                return Err(DataError::PresetUnavailable {
-                    preset: p.clone(),
-                    format: log.format.name(),
-                    missing: if missing.is_empty() {
-                        "named reference/attitude channels".into()
-                    } else {
-                        missing.join(", ")
-                    },
-                });
-            }
-        }
-    }
+    Ok(())
+}
+
+/// The (inputs, outputs) channel names: the preset's, then `opts.inputs` and `opts.outputs`.
+fn choose_channels(log: &Log, opts: &OpenOptions) -> Result<(Vec<String>, Vec<String>), DataError> {
+    let (mut inputs, mut outputs) = match &opts.preset {
+        Some(p) => preset_channels(log, p)?,
+        None => (Vec::new(), Vec::new()),
+    };
     inputs.extend(opts.inputs.iter().cloned());
     outputs.extend(opts.outputs.iter().cloned());
     if inputs.is_empty() && outputs.is_empty() {
         return Err(DataError::NoChannels);
     }
-    // gather series
-    struct Sel {
-        name: String,
-        unit: String,
-        times: Vec<f64>,
-        values: Vec<f64>,
-        interp: Interp,
+    Ok((inputs, outputs))
+}
+
+/// The first candidate of preset `p` whose channels are all in the log; the error names the
+/// channels of the first candidate that are missing.
+fn preset_channels(log: &Log, p: &str) -> Result<(Vec<String>, Vec<String>), DataError> {
+    if p != "attitude" {
+        return Err(DataError::UnknownPreset(p.to_string()));
     }
+    let cands = attitude_preset(log.format);
+    let chosen = cands
+        .iter()
+        .find(|(i, o)| i.iter().chain(o.iter()).all(|c| log.series(c).is_some()));
+    if let Some((i, o)) = chosen {
+        return Ok((
+            i.iter().map(|s| s.to_string()).collect(),
+            o.iter().map(|s| s.to_string()).collect(),
+        ));
+    }
+    let missing: Vec<&str> = cands
+        .first()
+        .map(|(i, o)| {
+            i.iter()
+                .chain(o.iter())
+                .copied()
+                .filter(|c| log.series(c).is_none())
+                .collect()
+        })
+        .unwrap_or_default();
+    Err(DataError::PresetUnavailable {
+        preset: p.to_string(),
+        format: log.format.name(),
+        missing: if missing.is_empty() {
+            "named reference/attitude channels".into()
+        } else {
+            missing.join(", ")
+        },
+    })
+}
+
+/// One selected channel, cleaned: finite samples in strictly increasing time.
+struct Sel {
+    name: String,
+    unit: String,
+    times: Vec<f64>,
+    values: Vec<f64>,
+    interp: Interp,
+}
+
+/// Every selected channel in order, inputs (zero-order hold) then outputs (linear).
+fn gather_selected(
+    log: &Log,
+    inputs: &[String],
+    outputs: &[String],
+    opts: &OpenOptions,
+    notes: &mut Vec<String>,
+) -> Result<Vec<Sel>, DataError> {
     let mut sels: Vec<Sel> = Vec::new();
     for (name, interp) in inputs
         .iter()
         .map(|n| (n, Interp::Hold))
         .chain(outputs.iter().map(|n| (n, Interp::Linear)))
     {
-        let (t, v, u) = log.series(name).ok_or_else(|| DataError::ChannelNotFound {
-            name: name.clone(),
-            similar: similar(log, name),
-        })?;
-        let mut pairs: Vec<(f64, f64)> = t
-            .iter()
-            .zip(v)
-            .filter(|(t, v)| t.is_finite() && v.is_finite())
-            .map(|(t, v)| (*t, *v))
-            .collect();
-        let dropped = v.len() - pairs.len();
-        if dropped > 0 {
-            notes.push(format!(
-                "{name}: {dropped} samples without a finite time or value dropped"
-            ));
+        sels.push(gather_channel(log, name, interp, opts, notes)?);
+    }
+    Ok(sels)
+}
+
+/// Channel `name` of the log: non-finite samples dropped, sorted in time, repeated times
+/// merged (the last value kept), yaw-like angles unwrapped; each change noted.
+fn gather_channel(
+    log: &Log,
+    name: &str,
+    interp: Interp,
+    opts: &OpenOptions,
+    notes: &mut Vec<String>,
+) -> Result<Sel, DataError> {
+    let (t, v, u) = log.series(name).ok_or_else(|| DataError::ChannelNotFound {
+        name: name.to_string(),
+        similar: similar(log, name),
+    })?;
+    let mut pairs: Vec<(f64, f64)> = t
+        .iter()
+        .zip(v)
+        .filter(|(t, v)| t.is_finite() && v.is_finite())
+        .map(|(t, v)| (*t, *v))
+        .collect();
+    let dropped = v.len() - pairs.len();
+    if dropped > 0 {
+        notes.push(format!(
+            "{name}: {dropped} samples without a finite time or value dropped"
+        ));
+    }
+    // keep time order; drop repeated times (keep the last value)
+    pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let before = pairs.len();
+    let mut dedup: Vec<(f64, f64)> = Vec::with_capacity(pairs.len());
+    for p in pairs {
+        match dedup.last_mut() {
+            Some(last) if last.0 == p.0 => *last = p,
+            _ => dedup.push(p),
         }
-        // keep time order; drop repeated times (keep the last value)
-        pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let before = pairs.len();
-        let mut dedup: Vec<(f64, f64)> = Vec::with_capacity(pairs.len());
-        for p in pairs {
-            match dedup.last_mut() {
-                Some(last) if last.0 == p.0 => *last = p,
-                _ => dedup.push(p),
-            }
-        }
-        if dedup.len() < before {
-            notes.push(format!(
-                "{name}: {} samples with a repeated time merged",
-                before - dedup.len()
-            ));
-        }
-        let times: Vec<f64> = dedup.iter().map(|p| p.0).collect();
-        let mut values: Vec<f64> = dedup.iter().map(|p| p.1).collect();
-        if opts.unwrap_yaw && u == "rad" && is_yaw_like(name) {
-            unwrap_angle(&mut values);
-            notes.push(format!("{name}: unwrapped (continuous across ±π)"));
-        }
-        if times.is_empty() {
-            return Err(DataError::TooFewSamples {
-                got: 0,
-                need: opts.min_samples,
-            });
-        }
-        sels.push(Sel {
-            name: name.clone(),
-            unit: u.to_string(),
-            times,
-            values,
-            interp,
+    }
+    if dedup.len() < before {
+        notes.push(format!(
+            "{name}: {} samples with a repeated time merged",
+            before - dedup.len()
+        ));
+    }
+    let times: Vec<f64> = dedup.iter().map(|p| p.0).collect();
+    let mut values: Vec<f64> = dedup.iter().map(|p| p.1).collect();
+    if opts.unwrap_yaw && u == "rad" && is_yaw_like(name) {
+        unwrap_angle(&mut values);
+        notes.push(format!("{name}: unwrapped (continuous across ±π)"));
+    }
+    if times.is_empty() {
+        return Err(DataError::TooFewSamples {
+            got: 0,
+            need: opts.min_samples,
         });
     }
-    // span common to all channels
+    Ok(Sel {
+        name: name.to_string(),
+        unit: u.to_string(),
+        times,
+        values,
+        interp,
+    })
+}
+
+/// The span common to all channels, narrowed to `from`/`to` and to the longest stretch of
+/// `mode`, as (lo, hi) on the log clock; an empty window is an error.
+fn common_window(
+    log: &Log,
+    sels: &[Sel],
+    opts: &OpenOptions,
+    notes: &mut Vec<String>,
+) -> Result<(f64, f64), DataError> {
     let log_start = log.start_time();
     let mut lo = sels
         .iter()
@@ -470,62 +550,90 @@ pub fn dataset_from_log(
             end: span_hi - log_start,
         });
     }
-    // gaps
+    Ok((lo, hi))
+}
+
+/// Gaps longer than `max_gap` in [lo, hi]: refused (the earliest is the error) or, with
+/// [`GapPolicy::Longest`], the window shrunk to the longest stretch without one.
+fn handle_gaps(
+    sels: &[Sel],
+    lo: f64,
+    hi: f64,
+    opts: &OpenOptions,
+    log_start: f64,
+    notes: &mut Vec<String>,
+) -> Result<(f64, f64), DataError> {
     let mut all_gaps: Vec<(f64, f64, String)> = Vec::new();
-    for s in &sels {
+    for s in sels {
         for (a, len) in find_gaps(&s.times, &s.values, lo, hi, opts.max_gap) {
             all_gaps.push((a, len, s.name.clone()));
         }
     }
-    if !all_gaps.is_empty() {
-        match opts.gaps {
-            GapPolicy::Refuse => {
-                all_gaps.sort_by(|a, b| a.0.total_cmp(&b.0));
-                let (a, len, ch) = all_gaps.swap_remove(0);
-                return Err(DataError::Gap {
-                    channel: ch,
-                    at: a - log_start,
-                    length: len,
-                    max_gap: opts.max_gap,
-                });
-            }
-            GapPolicy::Longest => {
-                let mut cuts: Vec<(f64, f64)> =
-                    all_gaps.iter().map(|(a, l, _)| (*a, a + l)).collect();
-                cuts.sort_by(|a, b| a.0.total_cmp(&b.0));
-                let mut best = (lo, lo);
-                let mut cur = lo;
-                for (a, b) in &cuts {
-                    if *a - cur > best.1 - best.0 {
-                        best = (cur, *a);
-                    }
-                    cur = cur.max(*b);
-                }
-                if hi - cur > best.1 - best.0 {
-                    best = (cur, hi);
-                }
-                notes.push(format!(
-                    "{} gaps longer than {:.3} s; kept the longest stretch without one, [{:.3} s, {:.3} s]",
-                    cuts.len(),
-                    opts.max_gap,
-                    best.0 - log_start,
-                    best.1 - log_start
-                ));
-                lo = best.0;
-                hi = best.1;
-            }
+    if all_gaps.is_empty() {
+        return Ok((lo, hi));
+    }
+    match opts.gaps {
+        GapPolicy::Refuse => {
+            all_gaps.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let (a, len, ch) = all_gaps.swap_remove(0);
+            Err(DataError::Gap {
+                channel: ch,
+                at: a - log_start,
+                length: len,
+                max_gap: opts.max_gap,
+            })
+        }
+        GapPolicy::Longest => {
+            let mut cuts: Vec<(f64, f64)> = all_gaps.iter().map(|(a, l, _)| (*a, a + l)).collect();
+            cuts.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let best = longest_clear_stretch(&cuts, lo, hi);
+            notes.push(format!(
+                "{} gaps longer than {:.3} s; kept the longest stretch without one, [{:.3} s, {:.3} s]",
+                cuts.len(),
+                opts.max_gap,
+                best.0 - log_start,
+                best.1 - log_start
+            ));
+            Ok(best)
         }
     }
-    let dt = 1.0 / opts.rate;
+}
+
+/// The longest part of [lo, hi] that no cut (start, end), sorted by start, overlaps.
+fn longest_clear_stretch(cuts: &[(f64, f64)], lo: f64, hi: f64) -> (f64, f64) {
+    let mut best = (lo, lo);
+    let mut cur = lo;
+    for (a, b) in cuts {
+        if *a - cur > best.1 - best.0 {
+            best = (cur, *a);
+        }
+        cur = cur.max(*b);
+    }
+    if hi - cur > best.1 - best.0 {
+        best = (cur, hi);
+    }
+    best
+}
+
+/// The channels sampled on the grid `lo + k·dt` within [lo, hi], one column each, without the
+/// tail rows that fall a rounding error past a stream's end; too few rows, or a non-finite
+/// value inside, is an error.
+fn sample_on_grid(
+    sels: &[Sel],
+    lo: f64,
+    hi: f64,
+    dt: f64,
+    min_samples: usize,
+) -> Result<DMatrix<f64>, DataError> {
     let n = if hi > lo {
         ((hi - lo) / dt + 1e-9).floor() as usize + 1
     } else {
         0
     };
-    if n < opts.min_samples.max(1) {
+    if n < min_samples.max(1) {
         return Err(DataError::TooFewSamples {
             got: n,
-            need: opts.min_samples.max(1),
+            need: min_samples.max(1),
         });
     }
     let mut values = DMatrix::<f64>::zeros(n, sels.len());
@@ -541,24 +649,20 @@ pub fn dataset_from_log(
         keep -= 1;
     }
     if (0..keep).any(|k| (0..sels.len()).any(|j| !values[(k, j)].is_finite()))
-        || keep < opts.min_samples.max(1)
+        || keep < min_samples.max(1)
     {
         return Err(DataError::TooFewSamples {
             got: keep,
-            need: opts.min_samples.max(1),
+            need: min_samples.max(1),
         });
     }
-    let values = values.rows(0, keep).into_owned();
-    let channels = sels
-        .iter()
-        .map(|s| Channel {
-            name: s.name.clone(),
-            unit: s.unit.clone(),
-        })
-        .collect();
-    let s = &log.stats;
-    if s.skipped_bytes > 0 || s.crc_failures > 0 || s.undecodable > 0 {
-        notes.push(format!(
+    Ok(values.rows(0, keep).into_owned())
+}
+
+/// A note on what the reader skipped, if it skipped anything.
+fn reader_note(s: &ReadStats) -> Option<String> {
+    (s.skipped_bytes > 0 || s.crc_failures > 0 || s.undecodable > 0).then(|| {
+        format!(
             "reader skipped {} bytes, {} frames with a bad checksum, {} undecodable messages{}",
             s.skipped_bytes,
             s.crc_failures,
@@ -568,29 +672,7 @@ pub fn dataset_from_log(
             } else {
                 ""
             }
-        ));
-    }
-    let window = (lo - log_start, lo - log_start + (keep as f64 - 1.0) * dt);
-    Ok(Opened {
-        dataset: Dataset {
-            sample_time: dt,
-            start_time: lo,
-            channels,
-            values,
-            provenance: format!(
-                "{provenance} ({}), window [{:.3} s, {:.3} s] after the log start, {} Hz",
-                log.format.name(),
-                window.0,
-                window.1,
-                opts.rate
-            ),
-        },
-        inputs,
-        outputs,
-        format: log.format,
-        stats: log.stats.clone(),
-        window,
-        notes,
+        )
     })
 }
 
