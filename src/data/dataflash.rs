@@ -191,95 +191,126 @@ fn table_unit(msg: &str, field: &str) -> Option<(f64, &'static str)> {
 /// only for types where `want(name)` is true (FMT, FMTU, UNIT and MODE are always read).
 /// Flight modes come from `MODE` (ArduCopter names by `ModeNum`, or `Mode`).
 pub fn read_dataflash(data: &[u8], want: &dyn Fn(&str) -> bool) -> Result<Log, DataError> {
-    let mut stats = ReadStats {
-        bytes: data.len() as u64,
-        ..ReadStats::default()
-    };
-    let mut formats: HashMap<u8, MsgFormat> = HashMap::new();
-    let mut topics: Vec<Topic> = Vec::new();
-    // FMTU: type -> unit chars; UNIT: char -> label
-    let mut fmtu: HashMap<u8, Vec<u8>> = HashMap::new();
-    let mut units: HashMap<u8, String> = HashMap::new();
-    let mut modes: Vec<(f64, String)> = Vec::new();
+    let mut scan = Scan::new(data.len());
     let mut pos = 0;
-    let mut last_time = f64::NAN;
     while pos + 3 <= data.len() {
         let ty = data[pos + 2];
         let known = data[pos] == HEAD1
             && data[pos + 1] == HEAD2
-            && (ty == FMT_TYPE || formats.contains_key(&ty));
+            && (ty == FMT_TYPE || scan.formats.contains_key(&ty));
         if !known {
             pos += 1;
-            stats.skipped_bytes += 1;
+            scan.stats.skipped_bytes += 1;
             continue;
         }
         let len = if ty == FMT_TYPE {
             89
         } else {
-            formats.get(&ty).map(|f| f.len).unwrap_or(3)
+            scan.formats.get(&ty).map(|f| f.len).unwrap_or(3)
         };
         if pos + len > data.len() {
-            stats.skipped_bytes += (data.len() - pos) as u64;
-            stats.truncated = true;
+            scan.stats.skipped_bytes += (data.len() - pos) as u64;
+            scan.stats.truncated = true;
             pos = data.len();
             break;
         }
         let body = &data[pos + 3..pos + len];
         pos += len;
-        stats.messages += 1;
+        scan.stats.messages += 1;
         if ty == FMT_TYPE {
-            match make_format(body) {
-                Some((t, mut f)) => {
-                    if let Some(old) = formats.get(&t) {
-                        if old.name == f.name && old.fields.len() == f.fields.len() {
-                            f.topic = old.topic;
-                            f.load = old.load;
-                        }
-                    }
-                    formats.insert(t, f);
-                }
-                None => stats.undecodable += 1,
-            }
-            continue;
+            scan.define(body);
+        } else {
+            scan.message(ty, body, want);
         }
-        let Some(f) = formats.get_mut(&ty) else {
-            continue;
+    }
+    if pos < data.len() {
+        // fewer than 3 bytes left
+        scan.stats.skipped_bytes += (data.len() - pos) as u64;
+    }
+    if scan.stats.messages == 0 {
+        return Err(DataError::NoMessages {
+            format: "dataflash",
+            skipped_bytes: scan.stats.skipped_bytes,
+        });
+    }
+    apply_units(&scan.formats, &scan.fmtu, &mut scan.topics);
+    Ok(Log {
+        format: Format::Dataflash,
+        topics: scan.topics,
+        modes: scan.modes,
+        stats: scan.stats,
+        clock: "ArduPilot time since boot (TimeUS/TimeMS)",
+        origin: f64::NAN,
+    })
+}
+
+/// What [`read_dataflash`] has learnt so far while walking the messages.
+struct Scan {
+    stats: ReadStats,
+    formats: HashMap<u8, MsgFormat>,
+    topics: Vec<Topic>,
+    /// FMTU: type -> unit chars.
+    fmtu: HashMap<u8, Vec<u8>>,
+    /// UNIT: char -> label.
+    units: HashMap<u8, String>,
+    modes: Vec<(f64, String)>,
+    /// Time of the latest message that had one.
+    last_time: f64,
+}
+
+impl Scan {
+    fn new(bytes: usize) -> Self {
+        Self {
+            stats: ReadStats {
+                bytes: bytes as u64,
+                ..ReadStats::default()
+            },
+            formats: HashMap::new(),
+            topics: Vec::new(),
+            fmtu: HashMap::new(),
+            units: HashMap::new(),
+            modes: Vec::new(),
+            last_time: f64::NAN,
+        }
+    }
+
+    /// An FMT message: (re)define a type. A redefinition with the same name and number of
+    /// fields keeps the topic it already feeds.
+    fn define(&mut self, body: &[u8]) {
+        match make_format(body) {
+            Some((t, mut f)) => {
+                if let Some(old) = self.formats.get(&t) {
+                    if old.name == f.name && old.fields.len() == f.fields.len() {
+                        f.topic = old.topic;
+                        f.load = old.load;
+                    }
+                }
+                self.formats.insert(t, f);
+            }
+            None => self.stats.undecodable += 1,
+        }
+    }
+
+    /// A message of a defined type: counted in its topic and, when loaded, its fields stored
+    /// (and FMTU, UNIT and MODE interpreted).
+    fn message(&mut self, ty: u8, body: &[u8], want: &dyn Fn(&str) -> bool) {
+        let Some(f) = self.formats.get_mut(&ty) else {
+            return;
         };
         if f.topic.is_none() {
-            topics.push(Topic {
-                name: f.name.clone(),
-                first_time: f64::NAN,
-                last_time: f64::NAN,
-                ..Topic::default()
-            });
-            f.topic = Some(topics.len() - 1);
-            f.load = want(&f.name) || matches!(f.name.as_str(), "MODE" | "FMTU" | "UNIT");
-            if f.load {
-                let ti = topics.len() - 1;
-                topics[ti].columns = f
-                    .fields
-                    .iter()
-                    .filter(|(_, k, _)| *k != Kind::Skip)
-                    .map(|(l, _, _)| Column {
-                        name: l.clone(),
-                        unit: String::new(),
-                        values: Vec::new(),
-                        to_si: 1.0,
-                    })
-                    .collect();
-            }
+            register_topic(f, &mut self.topics, want);
         }
-        let Some(ti) = f.topic else { continue };
+        let Some(ti) = f.topic else { return };
         // messages without a time of their own take the latest time seen (as pymavlink does)
         let t = match f.time {
             Some((o, k, s)) => {
                 let t = read_kind(k, &body[o..]) * s;
-                last_time = t;
+                self.last_time = t;
                 t
             }
-            None => last_time,
+            None => self.last_time,
         };
-        let topic = &mut topics[ti];
+        let topic = &mut self.topics[ti];
         topic.count += 1;
         if t.is_finite() {
             if !topic.first_time.is_finite() {
@@ -288,77 +319,115 @@ pub fn read_dataflash(data: &[u8], want: &dyn Fn(&str) -> bool) -> Result<Log, D
             topic.last_time = t;
         }
         if f.load {
-            topic.times.push(t);
-            let mut ci = 0;
-            for (_, k, o) in &f.fields {
-                if *k == Kind::Skip {
-                    continue;
-                }
-                if let Some(c) = topic.columns.get_mut(ci) {
-                    c.values.push(read_kind(*k, &body[*o..]));
-                }
-                ci += 1;
-            }
+            store_fields(topic, f, body, t);
             match f.name.as_str() {
-                "FMTU" => {
-                    // TimeUS, FmtType, UnitIds[16], MultIds[16]
-                    if let Some((_, _, o)) = f.fields.iter().find(|(l, _, _)| l == "UnitIds") {
-                        if let Some((_, k, fo)) = f.fields.iter().find(|(l, _, _)| l == "FmtType") {
-                            let ft = read_kind(*k, &body[*fo..]) as u8;
-                            let ids = body[*o..(*o + 16).min(body.len())].to_vec();
-                            fmtu.insert(ft, ids);
-                        }
-                    }
-                }
-                "UNIT" => {
-                    let id = f
-                        .fields
-                        .iter()
-                        .find(|(l, _, _)| l == "Id")
-                        .map(|(_, k, o)| read_kind(*k, &body[*o..]) as u8);
-                    let label = f
-                        .fields
-                        .iter()
-                        .find(|(l, _, _)| l == "Label")
-                        .map(|(_, _, o)| text(&body[*o..(*o + 64).min(body.len())]));
-                    if let (Some(id), Some(label)) = (id, label) {
-                        units.insert(id, label);
-                    }
-                }
-                "MODE" => {
-                    let num = f
-                        .fields
-                        .iter()
-                        .find(|(l, _, _)| l == "ModeNum" || l == "Mode")
-                        .map(|(_, k, o)| read_kind(*k, &body[*o..]));
-                    if let Some(n) = num {
-                        if n >= 0.0 {
-                            let name = arducopter_mode_name(n as u32);
-                            if modes.last().map(|(_, m)| m != &name).unwrap_or(true) {
-                                modes.push((t, name));
-                            }
-                        }
-                    }
-                }
+                "FMTU" => read_fmtu(f, body, &mut self.fmtu),
+                "UNIT" => read_unit(f, body, &mut self.units),
+                "MODE" => read_mode(f, body, t, &mut self.modes),
                 _ => {}
             }
         }
     }
-    if pos < data.len() {
-        // fewer than 3 bytes left
-        stats.skipped_bytes += (data.len() - pos) as u64;
+}
+
+/// The first message of a type: a new topic, with a column per numeric field when the type
+/// is loaded.
+fn register_topic(f: &mut MsgFormat, topics: &mut Vec<Topic>, want: &dyn Fn(&str) -> bool) {
+    topics.push(Topic {
+        name: f.name.clone(),
+        first_time: f64::NAN,
+        last_time: f64::NAN,
+        ..Topic::default()
+    });
+    f.topic = Some(topics.len() - 1);
+    f.load = want(&f.name) || matches!(f.name.as_str(), "MODE" | "FMTU" | "UNIT");
+    if f.load {
+        let ti = topics.len() - 1;
+        topics[ti].columns = f
+            .fields
+            .iter()
+            .filter(|(_, k, _)| *k != Kind::Skip)
+            .map(|(l, _, _)| Column {
+                name: l.clone(),
+                unit: String::new(),
+                values: Vec::new(),
+                to_si: 1.0,
+            })
+            .collect();
     }
-    if stats.messages == 0 {
-        return Err(DataError::NoMessages {
-            format: "dataflash",
-            skipped_bytes: stats.skipped_bytes,
-        });
+}
+
+/// Append time `t` and the message's numeric fields to the topic's columns.
+fn store_fields(topic: &mut Topic, f: &MsgFormat, body: &[u8], t: f64) {
+    topic.times.push(t);
+    let mut ci = 0;
+    for (_, k, o) in &f.fields {
+        if *k == Kind::Skip {
+            continue;
+        }
+        if let Some(c) = topic.columns.get_mut(ci) {
+            c.values.push(read_kind(*k, &body[*o..]));
+        }
+        ci += 1;
     }
-    // units: FMTU when present, else the table
+}
+
+/// FMTU (TimeUS, FmtType, UnitIds[16], MultIds[16]): the unit characters of a type.
+fn read_fmtu(f: &MsgFormat, body: &[u8], fmtu: &mut HashMap<u8, Vec<u8>>) {
+    if let Some((_, _, o)) = f.fields.iter().find(|(l, _, _)| l == "UnitIds") {
+        if let Some((_, k, fo)) = f.fields.iter().find(|(l, _, _)| l == "FmtType") {
+            let ft = read_kind(*k, &body[*fo..]) as u8;
+            let ids = body[*o..(*o + 16).min(body.len())].to_vec();
+            fmtu.insert(ft, ids);
+        }
+    }
+}
+
+/// UNIT: the label of a unit character.
+fn read_unit(f: &MsgFormat, body: &[u8], units: &mut HashMap<u8, String>) {
+    let id = f
+        .fields
+        .iter()
+        .find(|(l, _, _)| l == "Id")
+        .map(|(_, k, o)| read_kind(*k, &body[*o..]) as u8);
+    let label = f
+        .fields
+        .iter()
+        .find(|(l, _, _)| l == "Label")
+        .map(|(_, _, o)| text(&body[*o..(*o + 64).min(body.len())]));
+    if let (Some(id), Some(label)) = (id, label) {
+        units.insert(id, label);
+    }
+}
+
+/// MODE: a flight mode change at `t` (repeats of the current mode are not recorded).
+fn read_mode(f: &MsgFormat, body: &[u8], t: f64, modes: &mut Vec<(f64, String)>) {
+    let num = f
+        .fields
+        .iter()
+        .find(|(l, _, _)| l == "ModeNum" || l == "Mode")
+        .map(|(_, k, o)| read_kind(*k, &body[*o..]));
+    if let Some(n) = num {
+        if n >= 0.0 {
+            let name = arducopter_mode_name(n as u32);
+            if modes.last().map(|(_, m)| m != &name).unwrap_or(true) {
+                modes.push((t, name));
+            }
+        }
+    }
+}
+
+/// Convert the loaded columns to SI: by the FMTU unit characters when present, else by
+/// [`table_unit`].
+fn apply_units(
+    formats: &HashMap<u8, MsgFormat>,
+    fmtu: &HashMap<u8, Vec<u8>>,
+    topics: &mut [Topic],
+) {
     for f in formats.values() {
         let Some(ti) = f.topic else { continue };
         let topic = &mut topics[ti];
-        let unit_ids = fmtu.get(&formats_type_of(&formats, &f.name).unwrap_or(0));
+        let unit_ids = fmtu.get(&formats_type_of(formats, &f.name).unwrap_or(0));
         let numeric: Vec<usize> = f
             .fields
             .iter()
@@ -390,15 +459,6 @@ pub fn read_dataflash(data: &[u8], want: &dyn Fn(&str) -> bool) -> Result<Log, D
             }
         }
     }
-    let _ = units;
-    Ok(Log {
-        format: Format::Dataflash,
-        topics,
-        modes,
-        stats,
-        clock: "ArduPilot time since boot (TimeUS/TimeMS)",
-        origin: f64::NAN,
-    })
 }
 
 fn formats_type_of(formats: &HashMap<u8, MsgFormat>, name: &str) -> Option<u8> {
