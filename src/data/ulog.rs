@@ -263,23 +263,14 @@ pub fn read_ulog(data: &[u8], want: &dyn Fn(&str) -> bool) -> Result<Log, DataEr
             reason: "the file does not start with the ULog magic bytes".into(),
         });
     }
-    let mut stats = ReadStats {
-        bytes: data.len() as u64,
-        ..ReadStats::default()
-    };
-    let mut formats: HashMap<String, Vec<FieldDef>> = HashMap::new();
-    let mut subs: Vec<Option<Subscription>> = Vec::new();
-    let mut topics: Vec<Topic> = Vec::new();
-    // raw rows of the loaded topics (row size, fields, bytes), decoded column-wise at the end
-    let mut raw: Vec<Option<RawRows>> = Vec::new();
-    let mut topic_index: HashMap<String, usize> = HashMap::new();
+    let mut scan = Scan::new(data.len());
     let origin = Basic::U64.read(&data[8..16]) * 1e-6;
     let mut pos = 16;
     let mut aligned = true;
     while pos < data.len() {
         if pos + 3 > data.len() {
-            stats.skipped_bytes += (data.len() - pos) as u64;
-            stats.truncated = true;
+            scan.stats.skipped_bytes += (data.len() - pos) as u64;
+            scan.stats.truncated = true;
             break;
         }
         let size = u16::from_le_bytes([data[pos], data[pos + 1]]) as usize;
@@ -288,163 +279,217 @@ pub fn read_ulog(data: &[u8], want: &dyn Fn(&str) -> bool) -> Result<Log, DataEr
         if !KNOWN_TYPES.contains(&ty) || (!aligned && ty != b'S') {
             // resynchronise: next sync message, or next plausible header after a skipped byte
             let next = find_resync(data, pos + 1);
-            stats.skipped_bytes += (next - pos) as u64;
+            scan.stats.skipped_bytes += (next - pos) as u64;
             aligned = next < data.len() && data[next + 2] == b'S';
             if next >= data.len() {
-                stats.truncated = true;
+                scan.stats.truncated = true;
             }
             pos = next;
             continue;
         }
         if end > data.len() {
-            stats.skipped_bytes += (data.len() - pos) as u64;
-            stats.truncated = true;
+            scan.stats.skipped_bytes += (data.len() - pos) as u64;
+            scan.stats.truncated = true;
             break;
         }
         let body = &data[pos + 3..end];
         pos = end;
-        stats.messages += 1;
+        scan.stats.messages += 1;
         match ty {
-            b'F' => {
-                let parsed = std::str::from_utf8(body).ok().and_then(parse_format);
-                match parsed {
-                    Some((name, fields)) => {
-                        formats.insert(name, fields);
-                    }
-                    None => stats.undecodable += 1,
-                }
-            }
-            b'A' => {
-                if body.len() < 3 {
-                    stats.undecodable += 1;
-                    continue;
-                }
-                let multi = body[0];
-                let id = u16::from_le_bytes([body[1], body[2]]);
-                let Ok(name) = std::str::from_utf8(&body[3..]) else {
-                    stats.undecodable += 1;
-                    continue;
-                };
-                let mut fields = Vec::new();
-                if flatten(&formats, name, "", 0, 0, &mut fields).is_none() {
-                    stats.undecodable += 1;
-                    continue;
-                }
-                // PX4 does not write trailing padding: a message needs only its last field
-                let size = fields
-                    .iter()
-                    .map(|f| f.offset + f.ty.size())
-                    .max()
-                    .unwrap_or(0);
-                let topic_name = if multi == 0 {
-                    name.to_string()
-                } else {
-                    format!("{name}@{multi}")
-                };
-                let load = want(&topic_name);
-                let ti = *topic_index.entry(topic_name.clone()).or_insert_with(|| {
-                    topics.push(Topic {
-                        name: topic_name.clone(),
-                        first_time: f64::NAN,
-                        last_time: f64::NAN,
-                        ..Topic::default()
-                    });
-                    topics.len() - 1
-                });
-                if raw.len() <= ti {
-                    raw.resize_with(ti + 1, || None);
-                }
-                if load && raw[ti].is_none() {
-                    raw[ti] = Some(RawRows {
-                        size,
-                        fields: fields.clone(),
-                        starts: Vec::new(),
-                    });
-                }
-                let ts = fields
-                    .iter()
-                    .find(|f| f.name == "timestamp" && f.ty == Basic::U64)
-                    .map(|f| f.offset);
-                let id = id as usize;
-                if subs.len() <= id {
-                    subs.resize_with(id + 1, || None);
-                }
-                subs[id] = Some(Subscription {
-                    topic: ti,
-                    size,
-                    ts,
-                    load,
-                });
-            }
-            b'R' if body.len() >= 2 => {
-                let id = u16::from_le_bytes([body[0], body[1]]) as usize;
-                if let Some(slot) = subs.get_mut(id) {
-                    *slot = None;
-                }
-            }
-            b'D' => {
-                if body.len() < 2 {
-                    stats.undecodable += 1;
-                    continue;
-                }
-                let id = u16::from_le_bytes([body[0], body[1]]);
-                let payload = &body[2..];
-                let Some(Some(sub)) = subs.get(id as usize) else {
-                    stats.undecodable += 1;
-                    continue;
-                };
-                if payload.len() < sub.size {
-                    stats.undecodable += 1;
-                    continue;
-                }
-                let t = match sub.ts {
-                    Some(o) => Basic::U64.read(&payload[o..]) * 1e-6,
-                    None => f64::NAN,
-                };
-                let topic = &mut topics[sub.topic];
-                topic.count += 1;
-                if t.is_finite() && t > 0.0 {
-                    if !topic.first_time.is_finite() {
-                        topic.first_time = t;
-                    }
-                    topic.last_time = t;
-                }
-                if sub.load {
-                    if let Some(Some(r)) = raw.get_mut(sub.topic) {
-                        if payload.len() >= r.size {
-                            // payload = body[2..], body = data[pos_before + 3..]
-                            r.starts.push(end - body.len() + 2);
-                        }
-                    }
-                }
-            }
+            b'F' => scan.format(body),
+            b'A' => scan.subscribe(body, want),
+            b'R' if body.len() >= 2 => scan.unsubscribe(body),
+            b'D' => scan.data(body, end - body.len()),
             _ => {}
         }
         aligned = true;
     }
-    if topics.is_empty() && stats.messages == 0 {
-        return Err(DataError::NoMessages {
-            format: "ulog",
-            skipped_bytes: stats.skipped_bytes,
-        });
-    }
-    for (ti, r) in raw.into_iter().enumerate() {
-        if let (Some(r), Some(t)) = (r, topics.get_mut(ti)) {
-            r.decode_into(data, t);
+    scan.finish(data, origin)
+}
+
+/// What [`read_ulog`] has learnt so far while walking the messages.
+struct Scan {
+    stats: ReadStats,
+    formats: HashMap<String, Vec<FieldDef>>,
+    /// By message id; `None` once unsubscribed.
+    subs: Vec<Option<Subscription>>,
+    topics: Vec<Topic>,
+    /// Raw rows of the loaded topics (row size, fields, bytes), decoded column-wise at the end.
+    raw: Vec<Option<RawRows>>,
+    topic_index: HashMap<String, usize>,
+}
+
+impl Scan {
+    fn new(bytes: usize) -> Self {
+        Self {
+            stats: ReadStats {
+                bytes: bytes as u64,
+                ..ReadStats::default()
+            },
+            formats: HashMap::new(),
+            subs: Vec::new(),
+            topics: Vec::new(),
+            raw: Vec::new(),
+            topic_index: HashMap::new(),
         }
     }
-    for t in &mut topics {
-        finish_topic(t);
+
+    /// `F`: a message format definition.
+    fn format(&mut self, body: &[u8]) {
+        let parsed = std::str::from_utf8(body).ok().and_then(parse_format);
+        match parsed {
+            Some((name, fields)) => {
+                self.formats.insert(name, fields);
+            }
+            None => self.stats.undecodable += 1,
+        }
     }
-    let modes = modes_from_status(&topics);
-    Ok(Log {
-        format: Format::Ulog,
-        topics,
-        modes,
-        stats,
-        clock: "PX4 time since boot (ULog timestamp)",
-        origin,
-    })
+
+    /// `A`: a subscription (message id → topic, flattened fields), loaded when `want(topic)`.
+    fn subscribe(&mut self, body: &[u8], want: &dyn Fn(&str) -> bool) {
+        if body.len() < 3 {
+            self.stats.undecodable += 1;
+            return;
+        }
+        let multi = body[0];
+        let id = u16::from_le_bytes([body[1], body[2]]);
+        let Ok(name) = std::str::from_utf8(&body[3..]) else {
+            self.stats.undecodable += 1;
+            return;
+        };
+        let mut fields = Vec::new();
+        if flatten(&self.formats, name, "", 0, 0, &mut fields).is_none() {
+            self.stats.undecodable += 1;
+            return;
+        }
+        // PX4 does not write trailing padding: a message needs only its last field
+        let size = fields
+            .iter()
+            .map(|f| f.offset + f.ty.size())
+            .max()
+            .unwrap_or(0);
+        let topic_name = if multi == 0 {
+            name.to_string()
+        } else {
+            format!("{name}@{multi}")
+        };
+        let load = want(&topic_name);
+        let ti = *self
+            .topic_index
+            .entry(topic_name.clone())
+            .or_insert_with(|| {
+                self.topics.push(Topic {
+                    name: topic_name.clone(),
+                    first_time: f64::NAN,
+                    last_time: f64::NAN,
+                    ..Topic::default()
+                });
+                self.topics.len() - 1
+            });
+        if self.raw.len() <= ti {
+            self.raw.resize_with(ti + 1, || None);
+        }
+        if load && self.raw[ti].is_none() {
+            self.raw[ti] = Some(RawRows {
+                size,
+                fields: fields.clone(),
+                starts: Vec::new(),
+            });
+        }
+        let ts = fields
+            .iter()
+            .find(|f| f.name == "timestamp" && f.ty == Basic::U64)
+            .map(|f| f.offset);
+        let id = id as usize;
+        if self.subs.len() <= id {
+            self.subs.resize_with(id + 1, || None);
+        }
+        self.subs[id] = Some(Subscription {
+            topic: ti,
+            size,
+            ts,
+            load,
+        });
+    }
+
+    /// `R`: the end of a subscription.
+    fn unsubscribe(&mut self, body: &[u8]) {
+        let id = u16::from_le_bytes([body[0], body[1]]) as usize;
+        if let Some(slot) = self.subs.get_mut(id) {
+            *slot = None;
+        }
+    }
+
+    /// `D`: one data message, whose body starts at byte `body_start` of the file: counted in
+    /// its topic and, when loaded, its row recorded for decoding.
+    fn data(&mut self, body: &[u8], body_start: usize) {
+        if body.len() < 2 {
+            self.stats.undecodable += 1;
+            return;
+        }
+        let id = u16::from_le_bytes([body[0], body[1]]);
+        let payload = &body[2..];
+        let Some(Some(sub)) = self.subs.get(id as usize) else {
+            self.stats.undecodable += 1;
+            return;
+        };
+        if payload.len() < sub.size {
+            self.stats.undecodable += 1;
+            return;
+        }
+        let t = match sub.ts {
+            Some(o) => Basic::U64.read(&payload[o..]) * 1e-6,
+            None => f64::NAN,
+        };
+        let topic = &mut self.topics[sub.topic];
+        topic.count += 1;
+        if t.is_finite() && t > 0.0 {
+            if !topic.first_time.is_finite() {
+                topic.first_time = t;
+            }
+            topic.last_time = t;
+        }
+        if sub.load {
+            if let Some(Some(r)) = self.raw.get_mut(sub.topic) {
+                if payload.len() >= r.size {
+                    r.starts.push(body_start + 2);
+                }
+            }
+        }
+    }
+
+    /// Decode the recorded rows, add the derived columns and the flight modes.
+    fn finish(self, data: &[u8], origin: f64) -> Result<Log, DataError> {
+        let Scan {
+            stats,
+            mut topics,
+            raw,
+            ..
+        } = self;
+        if topics.is_empty() && stats.messages == 0 {
+            return Err(DataError::NoMessages {
+                format: "ulog",
+                skipped_bytes: stats.skipped_bytes,
+            });
+        }
+        for (ti, r) in raw.into_iter().enumerate() {
+            if let (Some(r), Some(t)) = (r, topics.get_mut(ti)) {
+                r.decode_into(data, t);
+            }
+        }
+        for t in &mut topics {
+            finish_topic(t);
+        }
+        let modes = modes_from_status(&topics);
+        Ok(Log {
+            format: Format::Ulog,
+            topics,
+            modes,
+            stats,
+            clock: "PX4 time since boot (ULog timestamp)",
+            origin,
+        })
+    }
 }
 
 /// Offset of the next sync message or, failing that, the next offset where a known message
