@@ -5,9 +5,27 @@
 
 use std::io::Write;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Mutex;
 
 /// Set once stdout has been found closed.
 static CLOSED: AtomicBool = AtomicBool::new(false);
+
+/// While `Some`, a copy of everything written to stdout (`bench --results`).
+static CAPTURE: Mutex<Option<String>> = Mutex::new(None);
+
+/// Start keeping a copy of the results written to stdout.
+pub fn start_capture() {
+    *CAPTURE.lock().unwrap_or_else(|p| p.into_inner()) = Some(String::new());
+}
+
+/// Stop keeping a copy; returns what was written since [`start_capture`].
+pub fn take_capture() -> String {
+    CAPTURE
+        .lock()
+        .unwrap_or_else(|p| p.into_inner())
+        .take()
+        .unwrap_or_default()
+}
 
 /// Write `text` to stdout and flush; nothing once stdout is closed. Errors other than a
 /// closed pipe are returned.
@@ -16,6 +34,9 @@ pub fn print_out(text: &str) -> anyhow::Result<()> {
 }
 
 fn write_out(text: &str) -> std::io::Result<()> {
+    if let Some(c) = CAPTURE.lock().unwrap_or_else(|p| p.into_inner()).as_mut() {
+        c.push_str(text);
+    }
     if CLOSED.load(Ordering::Relaxed) {
         return Ok(());
     }
