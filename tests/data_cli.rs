@@ -4,6 +4,9 @@
 use std::path::PathBuf;
 use std::process::Command;
 
+#[path = "common/skip.rs"]
+mod skip;
+
 fn mavid() -> Command {
     Command::new(env!("CARGO_BIN_EXE_mavid"))
 }
@@ -117,7 +120,13 @@ fn identify_reads_a_dataflash_log_directly() {
         .unwrap_or_else(|_| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
     let log = base.join("flight-logs/arducopter-3.3-30-3-2015_73.BIN");
     if !log.exists() {
-        println!("SKIP: {} not found (shared data absent)", log.display());
+        skip::skip(
+            "data_cli::identify_reads_a_dataflash_log_directly",
+            &format!(
+                "{} not found (no shared data; set MAVID_SHARED_DATA)",
+                log.display()
+            ),
+        );
         return;
     }
     let o = mavid()

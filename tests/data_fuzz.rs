@@ -8,6 +8,10 @@ use mavlink::dialects::ardupilotmega::{MavMessage, ATTITUDE_DATA};
 use mavlink::{MavHeader, MavlinkVersion};
 use proptest::prelude::*;
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+#[path = "common/skip.rs"]
+mod skip;
 
 /// `n` ATTITUDE records, MAVLink 1 and 2 alternating (44 and 48 bytes).
 fn synthetic_tlog(n: usize) -> Vec<u8> {
@@ -38,12 +42,28 @@ fn synthetic_tlog(n: usize) -> Vec<u8> {
     out
 }
 
-/// The first `max` bytes of a shared log, if present.
+/// The first `max` bytes of a shared log, if present. When it is absent the case fuzzes a
+/// synthetic tlog instead, and the first such case records the shared logs' part as skipped.
 fn shared_prefix(name: &str, max: usize) -> Option<Vec<u8>> {
+    static RECORDED: AtomicBool = AtomicBool::new(false);
     let base = std::env::var("MAVID_SHARED_DATA")
         .map(PathBuf::from)
         .unwrap_or_else(|_| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
-    let data = std::fs::read(base.join("flight-logs").join(name)).ok()?;
+    let path = base.join("flight-logs").join(name);
+    let Ok(data) = std::fs::read(&path) else {
+        if !RECORDED.load(Ordering::Relaxed) {
+            skip::skip(
+                "data_fuzz::damaged_shared_logs_never_panic",
+                &format!(
+                    "{} not found (no shared data; set MAVID_SHARED_DATA): fuzzed a synthetic \
+                     tlog in its place",
+                    path.display()
+                ),
+            );
+            RECORDED.store(true, Ordering::Relaxed);
+        }
+        return None;
+    };
     Some(data[..data.len().min(max)].to_vec())
 }
 

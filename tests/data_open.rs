@@ -5,6 +5,9 @@ use mavid::data::open::{open, GapPolicy, OpenOptions};
 use mavid::data::DataError;
 use std::path::PathBuf;
 
+#[path = "common/skip.rs"]
+mod skip;
+
 fn temp_csv(name: &str, text: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("mavid-open-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
@@ -13,7 +16,8 @@ fn temp_csv(name: &str, text: &str) -> PathBuf {
     p
 }
 
-fn shared(name: &str) -> Option<PathBuf> {
+/// The shared log `name`, or None after recording that `test` is skipped without it.
+fn shared(test: &str, name: &str) -> Option<PathBuf> {
     let base = std::env::var("MAVID_SHARED_DATA")
         .map(PathBuf::from)
         .unwrap_or_else(|_| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
@@ -21,7 +25,13 @@ fn shared(name: &str) -> Option<PathBuf> {
     if p.exists() {
         Some(p)
     } else {
-        println!("SKIP: {} not found (shared data absent)", p.display());
+        skip::skip(
+            test,
+            &format!(
+                "{} not found (no shared data; set MAVID_SHARED_DATA)",
+                p.display()
+            ),
+        );
         None
     }
 }
@@ -147,7 +157,10 @@ fn bad_settings_and_names_give_typed_errors() {
 
 #[test]
 fn attitude_preset_on_the_dataflash_log() {
-    let Some(p) = shared("arducopter-3.3-30-3-2015_73.BIN") else {
+    let Some(p) = shared(
+        "data_open::attitude_preset_on_the_dataflash_log",
+        "arducopter-3.3-30-3-2015_73.BIN",
+    ) else {
         return;
     };
     let o = OpenOptions {
@@ -190,7 +203,9 @@ fn attitude_preset_on_the_dataflash_log() {
 #[test]
 fn attitude_preset_on_the_ulogs() {
     for name in ["sample.ulg", "sample_log_small.ulg"] {
-        let Some(p) = shared(name) else { return };
+        let Some(p) = shared("data_open::attitude_preset_on_the_ulogs", name) else {
+            return;
+        };
         let o = OpenOptions {
             preset: Some("attitude".into()),
             ..OpenOptions::default()
@@ -204,7 +219,10 @@ fn attitude_preset_on_the_ulogs() {
 
 #[test]
 fn attitude_preset_on_the_tlog_falls_back_to_nav_controller_output() {
-    let Some(p) = shared("arducopter-dronekit-flight.tlog") else {
+    let Some(p) = shared(
+        "data_open::attitude_preset_on_the_tlog_falls_back_to_nav_controller_output",
+        "arducopter-dronekit-flight.tlog",
+    ) else {
         return;
     };
     let o = OpenOptions {
@@ -220,7 +238,10 @@ fn attitude_preset_on_the_tlog_falls_back_to_nav_controller_output() {
 
 #[test]
 fn flight_mode_window_on_the_dataflash_log() {
-    let Some(p) = shared("arducopter-3.3-30-3-2015_73.BIN") else {
+    let Some(p) = shared(
+        "data_open::flight_mode_window_on_the_dataflash_log",
+        "arducopter-3.3-30-3-2015_73.BIN",
+    ) else {
         return;
     };
     let mut o = OpenOptions {

@@ -6,7 +6,11 @@ use mavlink::dialects::ardupilotmega::{MavMessage, ATTITUDE_DATA};
 use mavlink::{MavHeader, MavlinkVersion};
 use std::path::PathBuf;
 
-fn shared(name: &str) -> Option<PathBuf> {
+#[path = "common/skip.rs"]
+mod skip;
+
+/// The shared log `name`, or None after recording that `test` is skipped without it.
+fn shared(test: &str, name: &str) -> Option<PathBuf> {
     let base = std::env::var("MAVID_SHARED_DATA")
         .map(PathBuf::from)
         .unwrap_or_else(|_| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
@@ -14,7 +18,13 @@ fn shared(name: &str) -> Option<PathBuf> {
     if p.exists() {
         Some(p)
     } else {
-        println!("SKIP: {} not found (shared data absent)", p.display());
+        skip::skip(
+            test,
+            &format!(
+                "{} not found (no shared data; set MAVID_SHARED_DATA)",
+                p.display()
+            ),
+        );
         None
     }
 }
@@ -163,7 +173,10 @@ fn file_cut_inside_a_record_keeps_every_complete_record() {
 
 #[test]
 fn dronekit_tlog_has_the_records_pymavlink_reads() {
-    let Some(path) = shared("arducopter-dronekit-flight.tlog") else {
+    let Some(path) = shared(
+        "data_tlog::dronekit_tlog_has_the_records_pymavlink_reads",
+        "arducopter-dronekit-flight.tlog",
+    ) else {
         return;
     };
     let data = std::fs::read(path).unwrap();

@@ -2,7 +2,8 @@
 //! (`scripts/checks/fly_pymavlink_vehicle.py`), over real UDP sockets on 127.0.0.1.
 //!
 //! Needs a Python with pymavlink: `MAVID_PYTHON`, else `.venv/bin/python`, else
-//! `/tmp/pv/bin/python`. Each test SKIPS with a printed message when none is found.
+//! `/tmp/pv/bin/python`. Each test skips when none is found (`common/skip.rs`: logged to
+//! `MAVID_SKIP_LOG`, a failure under `MAVID_REQUIRE_ALL=1`).
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -12,6 +13,9 @@ use mavid::flight::{fly, AbortReason, FlightOptions, Outcome};
 use mavid::link::{Address, Link, LinkConfig, SigningKey};
 use mavid_excitation::Plan;
 use tokio::sync::watch;
+
+#[path = "common/skip.rs"]
+mod skip;
 
 const SPEED: f64 = 5.0;
 
@@ -104,13 +108,15 @@ fn options(plan: Plan, name: &str) -> FlightOptions {
     o
 }
 
+/// The Python with pymavlink, or return from the test `$test` after recording its skip.
 macro_rules! need_python {
-    () => {
+    ($test:literal) => {
         match python() {
             Some(p) => p,
             None => {
-                println!(
-                    "SKIP: no Python with pymavlink (set MAVID_PYTHON or run scripts/setup-python)"
+                skip::skip(
+                    concat!("fly_pymavlink::", $test),
+                    "no Python with pymavlink (set MAVID_PYTHON or run scripts/setup-python)",
                 );
                 return;
             }
@@ -120,7 +126,7 @@ macro_rules! need_python {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn completes_records_and_tracks_the_commands() {
-    let py = need_python!();
+    let py = need_python!("completes_records_and_tracks_the_commands");
     let mut s = open(None).await;
     let child = vehicle(&py, s.port, &[], 20.0);
     let (_tx, stop) = watch::channel(false);
@@ -190,7 +196,7 @@ async fn completes_records_and_tracks_the_commands() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn link_cut_aborts_within_the_timeout_and_keeps_the_data() {
-    let py = need_python!();
+    let py = need_python!("link_cut_aborts_within_the_timeout_and_keeps_the_data");
     let mut s = open(None).await;
     // Trim capture and checks take about 1 s of vehicle time; cut 5 s into the excitation.
     let child = vehicle(&py, s.port, &["--silence-at", "9"], 15.0);
@@ -224,7 +230,7 @@ async fn link_cut_aborts_within_the_timeout_and_keeps_the_data() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn pilot_mode_change_stops_the_setpoints() {
-    let py = need_python!();
+    let py = need_python!("pilot_mode_change_stops_the_setpoints");
     let mut s = open(None).await;
     let child = vehicle(&py, s.port, &["--mode-change-at", "8"], 15.0);
     let (_tx, stop) = watch::channel(false);
@@ -258,7 +264,7 @@ async fn pilot_mode_change_stops_the_setpoints() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn refuses_to_start_outside_guided_and_sends_no_setpoint() {
-    let py = need_python!();
+    let py = need_python!("refuses_to_start_outside_guided_and_sends_no_setpoint");
     let mut s = open(None).await;
     let child = vehicle(&py, s.port, &["--mode", "0"], 10.0);
     let (_tx, stop) = watch::channel(false);
@@ -287,7 +293,7 @@ async fn refuses_to_start_outside_guided_and_sends_no_setpoint() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn set_mode_and_arm_only_when_asked() {
-    let py = need_python!();
+    let py = need_python!("set_mode_and_arm_only_when_asked");
     let mut s = open(None).await;
     let child = vehicle(&py, s.port, &["--mode", "0", "--disarmed"], 15.0);
     let (_tx, stop) = watch::channel(false);
@@ -304,7 +310,7 @@ async fn set_mode_and_arm_only_when_asked() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn signing_interoperates_and_rejects_a_wrong_key() {
-    let py = need_python!();
+    let py = need_python!("signing_interoperates_and_rejects_a_wrong_key");
     let key = [0x5Au8; 32];
     let hex: String = key.iter().map(|b| format!("{b:02x}")).collect();
     let mut s = open(Some(SigningKey { key, link_id: 0 })).await;

@@ -197,7 +197,7 @@ fn daisy_cd_player_identifies() {
     let Some(root) = shared_data() else {
         skip::skip(
             "ident_cli::daisy_cd_player_identifies",
-            "no daisy/cd_player_arm.csv in ../shared/data (set MAVID_SHARED_DATA)",
+            "no daisy/cd_player_arm.csv in $MAVID_SHARED_DATA or ../shared/data",
         );
         return;
     };

@@ -1,11 +1,14 @@
 //! Opens the report in headless Chromium and checks the screenshot is a real page: mostly white
 //! background, but with plenty of drawn pixels in many colours spread down the page.
 //!
-//! Skips (passes with a message) when no Chromium is installed. `MAVID_CHROMIUM` names the
-//! binary; `MAVID_KEEP_SCREENSHOT=path.png` keeps the screenshot and
-//! `MAVID_KEEP_REPORT=path.html` the page, for a human to look at.
+//! Skips when no Chromium is installed (`common/skip.rs`: logged to `MAVID_SKIP_LOG`, a failure
+//! under `MAVID_REQUIRE_ALL=1`). `MAVID_CHROMIUM` names the binary;
+//! `MAVID_KEEP_SCREENSHOT=path.png` keeps the screenshot and `MAVID_KEEP_REPORT=path.html` the
+//! page, for a human to look at.
 
 mod report_common;
+#[path = "common/skip.rs"]
+mod skip;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -142,7 +145,10 @@ fn analyse(png_path: &Path) -> Stats {
 #[test]
 fn report_renders_in_headless_chromium() {
     let Some(chromium) = find_chromium() else {
-        println!("SKIP: no chromium found (install Debian's `chromium` or set MAVID_CHROMIUM)");
+        skip::skip(
+            "report_screenshot::report_renders_in_headless_chromium",
+            "no chromium found (install Debian's `chromium` or set MAVID_CHROMIUM)",
+        );
         return;
     };
     let dir = std::env::temp_dir().join(format!("mavid-report-shot-{}", std::process::id()));

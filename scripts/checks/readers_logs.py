@@ -5,8 +5,8 @@ DataFlash reader with pymavlink's DFReader, on the logs in ../shared/data/flight
 For every topic the independent reader decodes: same number of samples, same times, and the
 same value of every numeric field (floats compared as float32 after undoing mavid's documented
 SI factor `to_si`, integers exactly). mavid's derived columns (Euler angles from quaternions)
-are not in the peers and are skipped. Exits 0 on agreement (or when the shared data is absent),
-1 otherwise.
+are not in the peers and are skipped. Exits 0 on agreement, 1 otherwise; without the shared
+data it skips (_skip.py: exit 0 and a line in $MAVID_SKIP_LOG, exit 1 under MAVID_REQUIRE_ALL=1).
 """
 import json
 import math
@@ -15,6 +15,8 @@ import subprocess
 import sys
 
 import numpy as np
+
+from _skip import skip
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 DATA = os.environ.get("MAVID_SHARED_DATA", os.path.join(ROOT, "..", "shared", "data"))
@@ -130,8 +132,7 @@ def check_dataflash(name, problems):
 
 def main():
     if not os.path.isdir(LOGS):
-        print(f"SKIP: {LOGS} not found (shared data absent)")
-        return 0
+        skip("readers_logs.py", f"{LOGS} not found (no shared data; set MAVID_SHARED_DATA)")
     problems = []
     for f in ("sample.ulg", "sample_log_small.ulg"):
         check_ulog(f, problems)

@@ -2,13 +2,14 @@
 """Sample-by-sample agreement of mavid's tlog reader with pymavlink (an independent MAVLink
 implementation): (1) on a tlog that pymavlink writes here with MAVLink 1, MAVLink 2 and signed
 MAVLink 2 frames, every record must come back with its time, header, signed flag and values;
-(2) on ../shared/data/flight-logs/arducopter-dronekit-flight.tlog (skipped when absent).
+(2) on ../shared/data/flight-logs/arducopter-dronekit-flight.tlog (skipped when absent: _skip.py).
 
 Checks, record by record in file order: the same sequence of messages and BAD_DATA (bad
 checksum) records; identical record times, sender system/component, sequence number; and
 identical values of every field pymavlink decodes (floats compared as float32, enums by entry
-name, bitmasks by the set of flags, strings after stripping NULs). Exits 0 on agreement (or
-when the shared data is absent), 1 otherwise.
+name, bitmasks by the set of flags, strings after stripping NULs). Exits 0 on agreement, 1
+otherwise; without the shared tlog, (1) runs and (2) skips (_skip.py: exit 0 and a line in
+$MAVID_SKIP_LOG, exit 1 under MAVID_REQUIRE_ALL=1).
 """
 import json
 import os
@@ -17,6 +18,8 @@ import sys
 
 import numpy as np
 from pymavlink import mavutil
+
+from _skip import skip
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 DATA = os.environ.get("MAVID_SHARED_DATA", os.path.join(ROOT, "..", "shared", "data"))
@@ -133,8 +136,8 @@ def main():
             print("  " + p)
         return 1
     if not os.path.exists(TLOG):
-        print(f"SKIP: {TLOG} not found (shared data absent)")
-        return 0
+        skip("readers_tlog.py::dronekit_tlog",
+             f"{TLOG} not found (no shared data; set MAVID_SHARED_DATA); the pymavlink-written tlog part passed")
     ours, stats = ours_records(TLOG)
     m = mavutil.mavlink_connection(TLOG, dialect="ardupilotmega")
     theirs = []

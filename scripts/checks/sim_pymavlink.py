@@ -16,7 +16,8 @@ target/release/mavid) and, over real UDP on loopback:
    take-off and a > 2 Hz stream OFFBOARD is accepted and ATTITUDE follows a pitch setpoint; when
    the stream stops the vehicle falls back to hold (AUTO.LOITER) and levels.
 
-Exit 0 when every check passes, 1 otherwise; prints each check.
+Exit 0 when every check passes, 1 otherwise; prints each check. Without pymavlink it skips
+(_skip.py: exit 0 and a line in $MAVID_SKIP_LOG, exit 1 under MAVID_REQUIRE_ALL=1).
 """
 
 import math
@@ -26,12 +27,13 @@ import subprocess
 import sys
 import time
 
+from _skip import skip
+
 try:
     from pymavlink import mavutil
     from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 except ImportError as e:  # pragma: no cover
-    print(f"SKIP: pymavlink not installed ({e}); run scripts/setup-python")
-    sys.exit(0)
+    skip("sim_pymavlink.py", f"pymavlink not installed ({e}); run scripts/setup-python")
 
 SPEED = 5.0
 MAVID_BIN = os.environ.get("MAVID_BIN", "target/release/mavid")
