@@ -35,6 +35,24 @@ pub fn read_csv_log(
         });
     }
     let names: Vec<String> = headers.iter().map(|h| h.to_string()).collect();
+    let time_idx = time_column_index(&names, time_column, sample_time)?;
+    let clock = RowClock {
+        time_idx,
+        index_is_k: time_idx.map(|i| names[i] == "k").unwrap_or(false),
+        sample_time,
+    };
+    let (times, cols) = read_rows(&mut rdr, &names, &clock)?;
+    Ok(assemble_log(data.len(), &names, cols, times, time_idx))
+}
+
+/// Index of the time column: `time_column` when given (an error if absent), else the first of
+/// [`TIME_COLUMNS`] present (`k` only with `sample_time`). Without a time column a valid
+/// `sample_time` is needed.
+fn time_column_index(
+    names: &[String],
+    time_column: Option<&str>,
+    sample_time: Option<f64>,
+) -> Result<Option<usize>, DataError> {
     let time_idx = match time_column {
         Some(tc) => Some(
             names
@@ -53,7 +71,6 @@ pub fn read_csv_log(
             .filter(|c| **c != "k" || sample_time.is_some())
             .find_map(|c| names.iter().position(|n| n == c)),
     };
-    let index_is_k = time_idx.map(|i| names[i] == "k").unwrap_or(false);
     if time_idx.is_none() && sample_time.is_none() {
         return Err(DataError::Csv {
             line: 1,
@@ -71,6 +88,24 @@ pub fn read_csv_log(
             });
         }
     }
+    Ok(time_idx)
+}
+
+/// How a row's time is found: its time column (a sample index `k` scaled by `sample_time`)
+/// or, without one, the row number times `sample_time`.
+struct RowClock {
+    time_idx: Option<usize>,
+    index_is_k: bool,
+    sample_time: Option<f64>,
+}
+
+/// Every data row: the row times (finite and increasing) and one column of values per header
+/// name (empty cells are NaN).
+fn read_rows(
+    rdr: &mut csv::Reader<&[u8]>,
+    names: &[String],
+    clock: &RowClock,
+) -> Result<(Vec<f64>, Vec<Vec<f64>>), DataError> {
     let mut times = Vec::new();
     let mut cols: Vec<Vec<f64>> = vec![Vec::new(); names.len()];
     let mut record = csv::StringRecord::new();
@@ -104,8 +139,8 @@ pub fn read_csv_log(
             };
             cols[j].push(v);
         }
-        let t = match (time_idx, sample_time) {
-            (Some(i), Some(ts)) if index_is_k => cols[i][k] * ts,
+        let t = match (clock.time_idx, clock.sample_time) {
+            (Some(i), Some(ts)) if clock.index_is_k => cols[i][k] * ts,
             (Some(i), _) => cols[i][k],
             (None, Some(ts)) => k as f64 * ts,
             (None, None) => f64::NAN,
@@ -127,6 +162,17 @@ pub fn read_csv_log(
         times.push(t);
         k += 1;
     }
+    Ok((times, cols))
+}
+
+/// The [`Log`] of one unnamed topic holding every column but the time column.
+fn assemble_log(
+    bytes: usize,
+    names: &[String],
+    cols: Vec<Vec<f64>>,
+    times: Vec<f64>,
+    time_idx: Option<usize>,
+) -> Log {
     let columns: Vec<Column> = names
         .iter()
         .zip(cols)
@@ -147,10 +193,10 @@ pub fn read_csv_log(
         times,
         columns,
     };
-    Ok(Log {
+    Log {
         format: Format::Csv,
         stats: ReadStats {
-            bytes: data.len() as u64,
+            bytes: bytes as u64,
             messages: topic.count,
             ..ReadStats::default()
         },
@@ -158,5 +204,5 @@ pub fn read_csv_log(
         modes: Vec::new(),
         clock: "the CSV time column (s)",
         origin: f64::NAN,
-    })
+    }
 }
