@@ -126,16 +126,63 @@ pub fn read_csv_from<R: Read>(
             return Err(CsvError::BadSampleTime(dt));
         }
     }
-    let io_err = |source| CsvError::Io {
-        path: name.to_string(),
-        source,
-    };
     let mut rd = BufReader::with_capacity(1 << 16, reader);
     let mut line = Vec::with_capacity(256);
-    if rd.read_until(b'\n', &mut line).map_err(io_err)? == 0 {
+    let cols = read_header(&mut rd, &mut line, name)?;
+    let ncol = cols.len();
+    let time_col = cols.iter().position(|c| c.name == "t" || c.name == "time");
+    let values = read_values(&mut rd, &mut line, &cols, name)?;
+    let rows = values.len() / ncol;
+    if rows < 2 {
+        return Err(CsvError::TooShort {
+            path: name.into(),
+            rows,
+        });
+    }
+    let (dt, t0) = match time_col {
+        Some(tc) => uniform_time(&values, ncol, rows, tc, name)?,
+        None => (
+            sample_time.ok_or_else(|| CsvError::NoSampleTime { path: name.into() })?,
+            0.0,
+        ),
+    };
+    let keep: Vec<usize> = (0..ncol).filter(|&j| Some(j) != time_col).collect();
+    let mut m = DMatrix::zeros(rows, keep.len());
+    for (jj, &j) in keep.iter().enumerate() {
+        let col = m.column_mut(jj);
+        for (k, v) in col.into_iter().enumerate() {
+            *v = values[k * ncol + j];
+        }
+    }
+    drop(values);
+    Ok(Dataset {
+        sample_time: dt,
+        start_time: t0,
+        channels: keep.iter().map(|&j| cols[j].clone()).collect(),
+        values: m,
+        provenance: name.to_string(),
+    })
+}
+
+/// The I/O error of file `name`.
+fn io_error(name: &str) -> impl Fn(std::io::Error) -> CsvError + '_ {
+    move |source| CsvError::Io {
+        path: name.to_string(),
+        source,
+    }
+}
+
+/// The header row (a leading byte-order mark dropped): one channel per column, names
+/// non-empty and distinct.
+fn read_header<R: Read>(
+    rd: &mut BufReader<R>,
+    line: &mut Vec<u8>,
+    name: &str,
+) -> Result<Vec<Channel>, CsvError> {
+    if rd.read_until(b'\n', line).map_err(io_error(name))? == 0 {
         return Err(CsvError::NoHeader { path: name.into() });
     }
-    let header = String::from_utf8_lossy(&line)
+    let header = String::from_utf8_lossy(line)
         .trim_start_matches('\u{feff}')
         .trim()
         .to_string();
@@ -151,17 +198,27 @@ pub fn read_csv_from<R: Read>(
             });
         }
     }
+    Ok(cols)
+}
+
+/// The data rows after the header, row-major (blank lines skipped, line numbers counted
+/// for errors); every row must have one number per column.
+fn read_values<R: Read>(
+    rd: &mut BufReader<R>,
+    line: &mut Vec<u8>,
+    cols: &[Channel],
+    name: &str,
+) -> Result<Vec<f64>, CsvError> {
     let ncol = cols.len();
-    let time_col = cols.iter().position(|c| c.name == "t" || c.name == "time");
     let mut values: Vec<f64> = Vec::new();
     let mut lineno = 1;
     loop {
         line.clear();
-        if rd.read_until(b'\n', &mut line).map_err(io_err)? == 0 {
+        if rd.read_until(b'\n', line).map_err(io_error(name))? == 0 {
             break;
         }
         lineno += 1;
-        let mut l: &[u8] = &line;
+        let mut l: &[u8] = line;
         while let Some((&last, rest)) = l.split_last() {
             if last == b'\n' || last == b'\r' {
                 l = rest;
@@ -193,56 +250,37 @@ pub fn read_csv_from<R: Read>(
             });
         }
     }
-    let rows = values.len() / ncol;
-    if rows < 2 {
-        return Err(CsvError::TooShort {
+    Ok(values)
+}
+
+/// (sample time, start time) from time column `tc`: the mean step, which every step must
+/// match within 1 %.
+fn uniform_time(
+    values: &[f64],
+    ncol: usize,
+    rows: usize,
+    tc: usize,
+    name: &str,
+) -> Result<(f64, f64), CsvError> {
+    let t = |k: usize| values[k * ncol + tc];
+    let t0 = t(0);
+    let dt = (t(rows - 1) - t0) / (rows - 1) as f64;
+    if !(dt > 0.0 && dt.is_finite()) {
+        return Err(CsvError::NonUniformTime {
             path: name.into(),
-            rows,
+            detail: "it does not increase".into(),
         });
     }
-    let (dt, t0) = match time_col {
-        Some(tc) => {
-            let t = |k: usize| values[k * ncol + tc];
-            let t0 = t(0);
-            let dt = (t(rows - 1) - t0) / (rows - 1) as f64;
-            if !(dt > 0.0 && dt.is_finite()) {
-                return Err(CsvError::NonUniformTime {
-                    path: name.into(),
-                    detail: "it does not increase".into(),
-                });
-            }
-            for k in 1..rows {
-                let d = t(k) - t(k - 1);
-                if (d - dt).is_nan() || (d - dt).abs() > 0.01 * dt {
-                    return Err(CsvError::NonUniformTime {
-                        path: name.into(),
-                        detail: format!("step {d} s at line {} against a mean of {dt} s", k + 2),
-                    });
-                }
-            }
-            (dt, t0)
-        }
-        None => (
-            sample_time.ok_or_else(|| CsvError::NoSampleTime { path: name.into() })?,
-            0.0,
-        ),
-    };
-    let keep: Vec<usize> = (0..ncol).filter(|&j| Some(j) != time_col).collect();
-    let mut m = DMatrix::zeros(rows, keep.len());
-    for (jj, &j) in keep.iter().enumerate() {
-        let col = m.column_mut(jj);
-        for (k, v) in col.into_iter().enumerate() {
-            *v = values[k * ncol + j];
+    for k in 1..rows {
+        let d = t(k) - t(k - 1);
+        if (d - dt).is_nan() || (d - dt).abs() > 0.01 * dt {
+            return Err(CsvError::NonUniformTime {
+                path: name.into(),
+                detail: format!("step {d} s at line {} against a mean of {dt} s", k + 2),
+            });
         }
     }
-    drop(values);
-    Ok(Dataset {
-        sample_time: dt,
-        start_time: t0,
-        channels: keep.iter().map(|&j| cols[j].clone()).collect(),
-        values: m,
-        provenance: name.to_string(),
-    })
+    Ok((dt, t0))
 }
 
 #[inline]
