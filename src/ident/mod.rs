@@ -24,6 +24,7 @@ pub mod era;
 pub mod error;
 pub mod fcm;
 pub mod gk;
+pub mod initial;
 pub mod markov;
 pub mod metrics;
 pub mod model;
@@ -716,6 +717,63 @@ pub fn evaluate(model: &FuzzyModel, io: &IoData) -> Result<Validation> {
     // The two predictions are independent: compute them on both cores.
     let (one, simulated) = rayon::join(|| model.predict_one_step(io), || model.simulate(&io.u));
     let one = one?;
+    let one_step = metrics_of(model, &io.y, &one, s)?;
+    let (free_run, free_pred, free_err) = match simulated {
+        Ok(p) => match metrics_of(model, &io.y, &p, s) {
+            Ok(mt) => (mt, Some(p), None),
+            Err(e) => (Vec::new(), Some(p), Some(e.to_string())),
+        },
+        Err(e) => (Vec::new(), None, Some(e.to_string())),
+    };
+    Ok(Validation {
+        one_step,
+        free_run,
+        free_run_error: free_err,
+        first_sample: s,
+        measured: io.y.clone(),
+        one_step_prediction: one,
+        free_run_prediction: free_pred,
+    })
+}
+
+/// [`evaluate`] with the free run started from the initial state `x0`
+/// ([`initial::InitialState`]: estimated on the first samples of `io`, zero, or the model's
+/// training initial state); the one-step prediction is the same. An estimate that fails because
+/// the model diverges is reported as the free-run error, like a diverging free run.
+pub fn evaluate_with(
+    model: &FuzzyModel,
+    io: &IoData,
+    x0: initial::InitialState,
+) -> Result<Validation> {
+    let s = model.s();
+    let n = io.u.nrows();
+    if n < s + 2 {
+        return Err(IdentError::TooFewSamples {
+            what: format!("validation with s = {s}"),
+            needed: s + 2,
+            got: n,
+        });
+    }
+    if io.u.ncols() != model.r() || io.y.ncols() != model.m() || io.y.nrows() != n {
+        return Err(IdentError::DimensionMismatch(format!(
+            "the model has {} inputs and {} outputs, the data {} and {}",
+            model.r(),
+            model.m(),
+            io.u.ncols(),
+            io.y.ncols()
+        )));
+    }
+    // The two predictions are independent: compute them on both cores.
+    let (one, simulated) = rayon::join(
+        || model.predict_one_step(io),
+        || match initial::initial_states(model, &io.u, &io.y, x0) {
+            Ok((states, _)) => Ok(model.simulate_from(&io.u, &states)),
+            Err(e @ IdentError::NonFinite { .. }) => Ok(Err(e)),
+            Err(e) => Err(e),
+        },
+    );
+    let one = one?;
+    let simulated = simulated?;
     let one_step = metrics_of(model, &io.y, &one, s)?;
     let (free_run, free_pred, free_err) = match simulated {
         Ok(p) => match metrics_of(model, &io.y, &p, s) {
