@@ -3,6 +3,8 @@
 //!
 //! # Layout
 //! - [`run`]: [`fly`] — the phase state machine driving a plan over a [`crate::link::Link`].
+//! - [`schedule`]: the setpoint schedule, a pure function of vehicle time: trim, offsets,
+//!   level hold, and the phase numbers written into `dataset.csv`.
 //! - [`safety`]: the envelope (tilt, rate, link loss, pilot takeover) and [`AbortReason`].
 //! - [`clock`]: the vehicle clock estimate that schedules setpoints in vehicle time.
 //! - [`recorder`]: run folders, the uniform `dataset.csv`, `run.json`.
@@ -13,6 +15,7 @@ pub mod identify;
 pub mod recorder;
 pub mod run;
 pub mod safety;
+pub mod schedule;
 
 pub use run::{fly, FlightError, FlightOptions, FlightResult, Outcome, Phase, Progress};
 pub use safety::AbortReason;
