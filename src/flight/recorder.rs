@@ -39,7 +39,8 @@ pub struct CommandRecord {
     pub yaw: f64,
     /// Thrust, 0..1.
     pub thrust: f64,
-    /// Phase number (0 settle-before, 1 excite, 2 settle-after, 3 hold).
+    /// Phase number ([`super::schedule::SchedulePhase::code`]: 0 settle-before, 1 excite,
+    /// 2 settle-after, 3 hold).
     pub phase: u8,
 }
 
@@ -329,7 +330,7 @@ pub fn create_run_dir(base: &Path, plan: &str, unix_s: u64) -> io::Result<PathBu
 
 /// Write `value` as pretty JSON to `path` (replacing a previous run.json of the same run, via a
 /// temporary file and rename so a crash never leaves half a file).
-pub fn write_json(path: &Path, value: &serde_json::Value) -> io::Result<()> {
+pub fn write_json<T: Serialize + ?Sized>(path: &Path, value: &T) -> io::Result<()> {
     let tmp = path.with_extension("json.tmp");
     let text = serde_json::to_string_pretty(value).map_err(io::Error::other)?;
     std::fs::write(&tmp, text + "\n")?;
