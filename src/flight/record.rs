@@ -615,6 +615,81 @@ mod tests {
         assert_eq!(v["notes"], serde_json::json!([]));
     }
 
+    /// The rows of the `run.json` table in docs/fly.md: (keys of the first cell, identifiers
+    /// in backticks in the second).
+    fn documented_rows() -> Vec<(Vec<String>, BTreeSet<String>)> {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/docs/fly.md");
+        let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{path}: {e}"));
+        let ticked = |cell: &str| -> Vec<String> {
+            cell.split('`')
+                .skip(1)
+                .step_by(2)
+                .filter(|t| {
+                    !t.is_empty()
+                        && t.chars()
+                            .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_')
+                })
+                .map(str::to_string)
+                .collect()
+        };
+        let rows: Vec<_> = text
+            .lines()
+            .skip_while(|l| !l.starts_with("- `run.json`"))
+            .skip(1)
+            .skip_while(|l| !l.trim_start().starts_with('|'))
+            .take_while(|l| l.trim_start().starts_with('|'))
+            .map(|l| {
+                // The key, then the rest (a meaning may hold a `|`, as in |x − y|).
+                l.trim()
+                    .trim_matches('|')
+                    .splitn(2, '|')
+                    .map(str::trim)
+                    .collect::<Vec<_>>()
+            })
+            .filter(|cells| cells.len() == 2 && !cells[0].starts_with("---") && cells[0] != "key")
+            .map(|cells| (ticked(cells[0]), ticked(cells[1]).into_iter().collect()))
+            .collect();
+        assert!(
+            rows.len() >= 15,
+            "the run.json table of {path} not found: {rows:?}"
+        );
+        rows
+    }
+
+    #[test]
+    fn matches_the_table_in_docs_fly_md() {
+        let rows = documented_rows();
+        let top: BTreeSet<String> = rows.iter().flat_map(|(k, _)| k.clone()).collect();
+        assert_eq!(
+            top,
+            set(&DOCUMENTED),
+            "docs/fly.md and this test's list differ"
+        );
+        let r = RunRecord::finished(header(), &Outcome::Completed, end(None));
+        let v = serde_json::to_value(&r).unwrap();
+        assert_eq!(keys(&v), top);
+        // The objects whose keys the table lists in full.
+        for (k, nested) in &rows {
+            let [key] = k.as_slice() else { continue };
+            let objects = [
+                "plan",
+                "gcs",
+                "vehicle",
+                "options",
+                "trim",
+                "link",
+                "stream",
+                "telemetry",
+                "clock",
+                "dataset",
+                "tlog",
+            ];
+            if objects.contains(&key.as_str()) {
+                assert_eq!(&keys(&v[key]), nested, "`{key}` differs from docs/fly.md");
+            }
+        }
+    }
+
     #[test]
     fn in_progress_record_has_the_header_and_outcome_only() {
         let v = serde_json::to_value(RunRecord::in_progress(header())).unwrap();
