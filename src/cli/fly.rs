@@ -260,19 +260,7 @@ pub fn run(args: Args, global: Global) -> anyhow::Result<()> {
         None => None,
     };
     if args.dry_run {
-        let mut s = schedule_json(&plan, 1.0);
-        if let Some(v) = &validation_plan {
-            s["validation"] = schedule_json(v, 1.0);
-        }
-        if args.json {
-            say!("{}", serde_json::to_string_pretty(&s)?);
-        } else {
-            print_schedule(&s);
-            if let Some(v) = s.get("validation") {
-                print_schedule(v);
-            }
-        }
-        return Ok(());
+        return dry_run(&plan, validation_plan.as_ref(), args.json);
     }
     if !(args.time_scale.is_finite() && args.time_scale > 0.0 && args.time_scale <= 1000.0) {
         bail!(
@@ -294,6 +282,25 @@ pub fn run(args: Args, global: Global) -> anyhow::Result<()> {
     rt.block_on(run_async(args, plan, validation_plan, global))
 }
 
+/// `--dry-run`: print the schedule of the plan (and of the validation plan), send nothing.
+fn dry_run(plan: &Plan, validation_plan: Option<&Plan>, json: bool) -> anyhow::Result<()> {
+    let mut s = schedule_json(plan, 1.0);
+    if let Some(v) = validation_plan {
+        s["validation"] = schedule_json(v, 1.0);
+    }
+    if json {
+        say!("{}", serde_json::to_string_pretty(&s)?);
+    } else {
+        print_schedule(&s);
+        if let Some(v) = s.get("validation") {
+            print_schedule(v);
+        }
+    }
+    Ok(())
+}
+
+/// Connect, fly the plan (and the validation plan), identify, report; fails unless the first
+/// flight completed.
 async fn run_async(
     args: Args,
     plan: Plan,
@@ -310,55 +317,13 @@ async fn run_async(
     } else {
         args.identify || bundled
     };
-    let (address, time_scale, extra, sim) = match &args.connect {
-        Some(c) => (
-            Address::parse(c)?,
-            args.time_scale,
-            serde_json::Value::Null,
-            None,
-        ),
-        None => {
-            let sim = glue::start(&args, signing.clone()).await?;
-            (sim.address, args.speed, sim.description.clone(), Some(sim))
-        }
-    };
-    let (shutdown_tx, shutdown_rx) = watch::channel(false);
-    tokio::spawn(async move {
-        if tokio::signal::ctrl_c().await.is_ok() {
-            let _ = shutdown_tx.send(true);
-        }
-    });
-    let mut config = LinkConfig::new(address);
+    let vehicle = Vehicle::start(&args, signing.clone()).await?;
+    let shutdown_rx = shutdown_on_ctrl_c();
+    let mut config = LinkConfig::new(vehicle.address);
     config.signing = signing;
     config.target_system = args.target;
     let (link, mut rx) = Link::open(config).await?;
-    let connection = if bundled {
-        format!("bundled simulator ({address})")
-    } else {
-        address.to_string()
-    };
-    let mut opts = FlightOptions::new(plan.clone());
-    opts.plan_file = Some(args.plan.clone());
-    opts.log_dir = args.log_dir.clone();
-    opts.set_mode = args.set_mode;
-    opts.arm = args.arm;
-    opts.takeoff_alt_m = args.takeoff_alt;
-    if let Some(sim) = &sim {
-        // The bundled simulator starts landed and disarmed in STABILIZE: as a simulator it is
-        // put into the plan's mode, armed and taken off without being asked (documented).
-        opts.set_mode = true;
-        opts.arm = true;
-        opts.takeoff_alt_m = Some(args.takeoff_alt.unwrap_or(sim.takeoff_alt_m));
-    }
-    if let Some(a) = opts.takeoff_alt_m {
-        if !(a > 0.0 && a <= 100.0) {
-            bail!("--takeoff-alt {a} is out of range: allowed greater than 0 and at most 100 m");
-        }
-    }
-    opts.time_scale = time_scale;
-    opts.vehicle_timeout = Duration::from_secs_f64(args.vehicle_timeout_s);
-    opts.connection = connection;
-    opts.extra = extra;
+    let opts = flight_options(&args, plan, &vehicle)?;
     let show = !(global.quiet || args.json);
     let first = fly_with_progress(
         opts.clone(),
@@ -381,7 +346,7 @@ async fn run_async(
         }
     }
     link.close();
-    let sim_stats = match sim {
+    let sim_stats = match vehicle.sim {
         Some(s) => Some(s.shutdown().await),
         None => None,
     };
@@ -391,20 +356,100 @@ async fn run_async(
         None
     };
     report(&args, &runs, ident.as_ref(), sim_stats.as_ref())?;
-    match runs[0].outcome {
+    outcome(&runs[0])
+}
+
+/// The vehicle flown against: its address, time scale and description, and the bundled
+/// simulator when there is no `--connect`.
+struct Vehicle {
+    address: Address,
+    time_scale: f64,
+    extra: serde_json::Value,
+    sim: Option<glue::SimHandle>,
+}
+
+impl Vehicle {
+    /// Parse `--connect`, or start the bundled simulator.
+    async fn start(args: &Args, signing: Option<SigningKey>) -> anyhow::Result<Vehicle> {
+        Ok(match &args.connect {
+            Some(c) => Vehicle {
+                address: Address::parse(c)?,
+                time_scale: args.time_scale,
+                extra: serde_json::Value::Null,
+                sim: None,
+            },
+            None => {
+                let sim = glue::start(args, signing).await?;
+                Vehicle {
+                    address: sim.address,
+                    time_scale: args.speed,
+                    extra: sim.description.clone(),
+                    sim: Some(sim),
+                }
+            }
+        })
+    }
+}
+
+/// A watch channel that turns true on Ctrl-C.
+fn shutdown_on_ctrl_c() -> watch::Receiver<bool> {
+    let (shutdown_tx, shutdown_rx) = watch::channel(false);
+    tokio::spawn(async move {
+        if tokio::signal::ctrl_c().await.is_ok() {
+            let _ = shutdown_tx.send(true);
+        }
+    });
+    shutdown_rx
+}
+
+/// The flight options of the first run, from the flags and the vehicle (checks --takeoff-alt).
+fn flight_options(args: &Args, plan: Plan, vehicle: &Vehicle) -> anyhow::Result<FlightOptions> {
+    let connection = if vehicle.sim.is_some() {
+        format!("bundled simulator ({})", vehicle.address)
+    } else {
+        vehicle.address.to_string()
+    };
+    let mut opts = FlightOptions::new(plan);
+    opts.plan_file = Some(args.plan.clone());
+    opts.log_dir = args.log_dir.clone();
+    opts.set_mode = args.set_mode;
+    opts.arm = args.arm;
+    opts.takeoff_alt_m = args.takeoff_alt;
+    if let Some(sim) = &vehicle.sim {
+        // The bundled simulator starts landed and disarmed in STABILIZE: as a simulator it is
+        // put into the plan's mode, armed and taken off without being asked (documented).
+        opts.set_mode = true;
+        opts.arm = true;
+        opts.takeoff_alt_m = Some(args.takeoff_alt.unwrap_or(sim.takeoff_alt_m));
+    }
+    if let Some(a) = opts.takeoff_alt_m {
+        if !(a > 0.0 && a <= 100.0) {
+            bail!("--takeoff-alt {a} is out of range: allowed greater than 0 and at most 100 m");
+        }
+    }
+    opts.time_scale = vehicle.time_scale;
+    opts.vehicle_timeout = Duration::from_secs_f64(args.vehicle_timeout_s);
+    opts.connection = connection;
+    opts.extra = vehicle.extra.clone();
+    Ok(opts)
+}
+
+/// Ok when the flight completed; otherwise the error naming why and where its data is.
+fn outcome(first: &FlightResult) -> anyhow::Result<()> {
+    match first.outcome {
         Outcome::Completed => Ok(()),
         _ => bail!(
             "flight {}: {} (data kept in {})",
-            match runs[0].outcome {
+            match first.outcome {
                 Outcome::Refused => "refused to start",
                 _ => "aborted",
             },
-            runs[0]
+            first
                 .abort_reason
                 .as_ref()
                 .map(|r| r.to_string())
                 .unwrap_or_default(),
-            runs[0].run_dir.display()
+            first.run_dir.display()
         ),
     }
 }
@@ -466,6 +511,7 @@ fn run_summary(r: &FlightResult) -> serde_json::Value {
     })
 }
 
+/// Print the flights and the identification: the `--json` document or the text summary.
 fn report(
     args: &Args,
     runs: &[FlightResult],
@@ -488,44 +534,55 @@ fn report(
         return Ok(());
     }
     for (i, r) in runs.iter().enumerate() {
-        let s = &r.stream;
-        let l = &r.link;
-        say!(
-            "{} {}: {} — {}",
-            if i == 0 {
-                "flight"
-            } else {
-                "validation flight"
-            },
-            r.run_dir.display(),
-            r.run_json["outcome"].as_str().unwrap_or(""),
-            r.abort_reason
-                .as_ref()
-                .map(|a| a.to_string())
-                .unwrap_or_else(|| "plan flown to the end".into())
-        );
-        say!(
-            "  setpoints: {} sent at {:.1} Hz (target {:.1} Hz), period error p50 {:.3} ms, p99 {:.3} ms",
-            s.sent,
-            s.achieved_rate_hz,
-            s.target_rate_hz,
-            s.period_error_p50_ms,
-            s.period_error_p99_ms
-        );
-        say!(
-            "  link: {} frames in, {} out, {} lost by sequence gaps, {} CRC errors, {} bad signatures, {} unsigned dropped, {} from other systems ignored",
-            l.frames_received,
-            l.frames_sent,
-            l.packets_lost,
-            l.crc_errors,
-            l.bad_signatures,
-            l.unsigned_rejected,
-            l.other_systems_ignored
-        );
-        if let Some(d) = &r.dataset {
-            say!("  dataset.csv: {} rows at {:.3} s", d.len(), d.sample_time);
-        }
+        print_run(i, r);
     }
+    print_identification(ident);
+    Ok(())
+}
+
+/// Text summary of flight `i` (0: the flight, 1: the validation flight).
+fn print_run(i: usize, r: &FlightResult) {
+    let s = &r.stream;
+    let l = &r.link;
+    say!(
+        "{} {}: {} — {}",
+        if i == 0 {
+            "flight"
+        } else {
+            "validation flight"
+        },
+        r.run_dir.display(),
+        r.run_json["outcome"].as_str().unwrap_or(""),
+        r.abort_reason
+            .as_ref()
+            .map(|a| a.to_string())
+            .unwrap_or_else(|| "plan flown to the end".into())
+    );
+    say!(
+        "  setpoints: {} sent at {:.1} Hz (target {:.1} Hz), period error p50 {:.3} ms, p99 {:.3} ms",
+        s.sent,
+        s.achieved_rate_hz,
+        s.target_rate_hz,
+        s.period_error_p50_ms,
+        s.period_error_p99_ms
+    );
+    say!(
+        "  link: {} frames in, {} out, {} lost by sequence gaps, {} CRC errors, {} bad signatures, {} unsigned dropped, {} from other systems ignored",
+        l.frames_received,
+        l.frames_sent,
+        l.packets_lost,
+        l.crc_errors,
+        l.bad_signatures,
+        l.unsigned_rejected,
+        l.other_systems_ignored
+    );
+    if let Some(d) = &r.dataset {
+        say!("  dataset.csv: {} rows at {:.3} s", d.len(), d.sample_time);
+    }
+}
+
+/// Text summary of the identification: model file, free-run VAF, report file, or the failure.
+fn print_identification(ident: Option<&Result<serde_json::Value, String>>) {
     match ident {
         Some(Ok(v)) => {
             say!("model: {}", v["model_file"].as_str().unwrap_or(""));
@@ -555,5 +612,4 @@ fn report(
         Some(Err(e)) => say!("identification failed: {e}"),
         None => {}
     }
-    Ok(())
 }

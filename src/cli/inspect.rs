@@ -4,7 +4,7 @@
 
 use super::Global;
 use anyhow::Context;
-use mavid::data::log::{Format, Log};
+use mavid::data::log::{Format, Log, Topic};
 use mavid::data::open::read_log;
 use mavid::data::tlog::{message_fields_json, BadFrameKind, TlogItem, TlogReader};
 use mavlink::Message;
@@ -47,60 +47,99 @@ pub fn parse_format(s: &str) -> Result<Format, String> {
 
 /// Run `mavid inspect`.
 pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
-    let load_all = args.fields || args.dump;
-    let want = |_: &str| load_all;
-    let log = read_log(&args.log, args.format, &want, None, None)
-        .with_context(|| format!("reading {}", args.log.display()))?;
+    let log = load(&args)?;
     if args.dump {
         return match dump(&args, &log) {
             Err(e) if is_broken_pipe(&e) => Ok(()),
             other => other,
         };
     }
-    let start = log.start_time();
-    let end = log.end_time();
-    let duration = if start.is_finite() && end.is_finite() {
-        end - start
+    let span = Span::of(&log);
+    if args.json {
+        let out = summary_json(&args, &log, &span);
+        return print_out(&format!("{}\n", serde_json::to_string_pretty(&out)?));
+    }
+    print_out(&summary_text(&args, &log, &span)?)
+}
+
+/// Read the log; every topic's columns only with `--fields` or `--dump`.
+fn load(args: &Args) -> anyhow::Result<Log> {
+    let load_all = args.fields || args.dump;
+    let want = |_: &str| load_all;
+    read_log(&args.log, args.format, &want, None, None)
+        .with_context(|| format!("reading {}", args.log.display()))
+}
+
+/// The log's first time and its duration (0 when either end is unknown).
+struct Span {
+    start: f64,
+    duration: f64,
+}
+
+impl Span {
+    /// The span of `log`.
+    fn of(log: &Log) -> Span {
+        let start = log.start_time();
+        let end = log.end_time();
+        let duration = if start.is_finite() && end.is_finite() {
+            end - start
+        } else {
+            0.0
+        };
+        Span { start, duration }
+    }
+}
+
+/// Mean message rate of a topic, Hz (0 with fewer than two messages or no time span).
+fn topic_rate(t: &Topic) -> f64 {
+    let span = t.last_time - t.first_time;
+    if t.count > 1 && span > 0.0 {
+        (t.count - 1) as f64 / span
     } else {
         0.0
-    };
+    }
+}
+
+/// The `--json` summary (stable keys, see docs/data.md).
+fn summary_json(args: &Args, log: &Log, span: &Span) -> serde_json::Value {
+    let start = span.start;
     let topics: Vec<serde_json::Value> = log
         .topics
         .iter()
         .map(|t| {
-            let span = t.last_time - t.first_time;
-            let rate = if t.count > 1 && span > 0.0 { (t.count - 1) as f64 / span } else { 0.0 };
             json!({
                 "name": t.name,
                 "count": t.count,
-                "rate_hz": rate,
+                "rate_hz": topic_rate(t),
                 "first_time_s": finite_or_null(t.first_time - start),
                 "last_time_s": finite_or_null(t.last_time - start),
                 "fields": t.columns.iter().map(|c| json!({"name": c.name, "unit": c.unit})).collect::<Vec<_>>(),
             })
         })
         .collect();
-    if args.json {
-        let out = json!({
-            "file": args.log.display().to_string(),
-            "format": log.format.name(),
-            "clock": log.clock,
-            "start_time_s": finite_or_null(start),
-            "duration_s": duration,
-            "stats": log.stats,
-            "topics": topics,
-            "modes": log.modes.iter().map(|(t, m)| json!({"time_s": t - start, "mode": m})).collect::<Vec<_>>(),
-        });
-        return print_out(&format!("{}\n", serde_json::to_string_pretty(&out)?));
-    }
+    json!({
+        "file": args.log.display().to_string(),
+        "format": log.format.name(),
+        "clock": log.clock,
+        "start_time_s": finite_or_null(start),
+        "duration_s": span.duration,
+        "stats": log.stats,
+        "topics": topics,
+        "modes": log.modes.iter().map(|(t, m)| json!({"time_s": t - start, "mode": m})).collect::<Vec<_>>(),
+    })
+}
+
+/// The text summary: header, reader statistics, the topic table and the flight modes.
+fn summary_text(args: &Args, log: &Log, span: &Span) -> anyhow::Result<String> {
     use std::fmt::Write as _;
+    let start = span.start;
     let mut o = String::new();
     writeln!(
         o,
         "{} ({}), {:.1} s, clock: {}",
         args.log.display(),
         log.format.name(),
-        duration,
+        span.duration,
         log.clock
     )?;
     let s = &log.stats;
@@ -124,12 +163,6 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         "topic", "count", "rate Hz", "first s", "last s"
     )?;
     for t in &log.topics {
-        let span = t.last_time - t.first_time;
-        let rate = if t.count > 1 && span > 0.0 {
-            (t.count - 1) as f64 / span
-        } else {
-            0.0
-        };
         let name = if t.name.is_empty() {
             "(csv columns)"
         } else {
@@ -140,7 +173,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
             "{:<34} {:>9} {:>10.2} {:>10.3} {:>10.3}",
             name,
             t.count,
-            rate,
+            topic_rate(t),
             t.first_time - start,
             t.last_time - start
         )?;
@@ -160,7 +193,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
             writeln!(o, "  {:>10.3} s  {m}", t - start)?;
         }
     }
-    print_out(&o)
+    Ok(o)
 }
 
 fn finite_or_null(x: f64) -> serde_json::Value {

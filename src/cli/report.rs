@@ -13,7 +13,8 @@ use mavid::ident::FuzzyModel;
 use mavid::report::from_model::{from_model, ReportContext, ReportDataset};
 use mavid::report::progress::Progress;
 use mavid::report::{
-    utc_timestamp_now, write_report, DatasetRole, MetricRow, ReportOptions, WrittenFigure,
+    utc_timestamp_now, write_report, DatasetRole, MetricRow, ReportInput, ReportOptions,
+    ReportOutput, WrittenFigure,
 };
 
 /// Role of the main DATASET in the report.
@@ -90,14 +91,50 @@ fn load_dataset(path: &Path, sample_time: Option<f64>) -> anyhow::Result<Dataset
         .with_context(|| format!("cannot read the dataset {}", path.display()))
 }
 
+/// A dataset of the report: its name, its role and the data.
+type Owned = (String, DatasetRole, Dataset);
+
 /// Run `mavid report`.
 pub fn run(args: Args, global: Global) -> anyhow::Result<()> {
-    let text = std::fs::read_to_string(&args.model)
-        .with_context(|| format!("cannot read the model {}", args.model.display()))?;
-    let model = FuzzyModel::from_json(&text)
-        .with_context(|| format!("{} is not a usable mavid model", args.model.display()))?;
+    let model = load_model(&args.model)?;
+    let owned = load_datasets(&args)?;
+    let run_summary = load_run_summary(&args)?;
+    if let Some(dir) = &args.svg_dir {
+        if dir.is_file() {
+            bail!("--svg-dir {} is a file; give a directory", dir.display());
+        }
+    }
+    let progress = Progress::spinner("evaluating the model", global.quiet || args.json);
+    let input = evaluate(&args, &model, &owned, run_summary)?;
+    progress.set_message("drawing the report");
+    let out = write_report(
+        &input,
+        &ReportOptions {
+            html_path: args.output.clone(),
+            svg_dir: args.svg_dir.clone(),
+        },
+    )?;
+    progress.clear();
+    let text = if args.json {
+        json_text(&out, &owned, &input)?
+    } else {
+        summary_text(&args, &out, &input)
+    };
+    crate::cli::out::print_out(&text)
+}
+
+/// Read and parse the model file.
+fn load_model(path: &Path) -> anyhow::Result<FuzzyModel> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read the model {}", path.display()))?;
+    FuzzyModel::from_json(&text)
+        .with_context(|| format!("{} is not a usable mavid model", path.display()))
+}
+
+/// DATASET (whole, or split with --split) and the --validate-on datasets, named and in order.
+fn load_datasets(args: &Args) -> anyhow::Result<Vec<Owned>> {
     let main = load_dataset(&args.dataset, args.sample_time)?;
-    let mut owned: Vec<(String, DatasetRole, Dataset)> = Vec::new();
+    let mut owned: Vec<Owned> = Vec::new();
     match args.split {
         Some(f) => {
             let (a, b) = mavid::ident::split_dataset(&main, f)
@@ -125,6 +162,11 @@ pub fn run(args: Args, global: Global) -> anyhow::Result<()> {
             load_dataset(p, args.sample_time)?,
         ));
     }
+    Ok(owned)
+}
+
+/// The flight run summary: --run-json, else run.json beside the model if there is one.
+fn load_run_summary(args: &Args) -> anyhow::Result<Option<serde_json::Value>> {
     let run_json = match &args.run_json {
         Some(p) => Some(p.clone()),
         None => args
@@ -133,20 +175,23 @@ pub fn run(args: Args, global: Global) -> anyhow::Result<()> {
             .map(|d| d.join("run.json"))
             .filter(|p| p.is_file()),
     };
-    let run_summary = match &run_json {
+    Ok(match &run_json {
         Some(p) => {
             let t = std::fs::read_to_string(p)
                 .with_context(|| format!("cannot read the run summary {}", p.display()))?;
             Some(serde_json::from_str(&t).with_context(|| format!("{} is not JSON", p.display()))?)
         }
         None => None,
-    };
-    if let Some(dir) = &args.svg_dir {
-        if dir.is_file() {
-            bail!("--svg-dir {} is a file; give a directory", dir.display());
-        }
-    }
-    let progress = Progress::spinner("evaluating the model", global.quiet || args.json);
+    })
+}
+
+/// Evaluate the model on every dataset: the report's input.
+fn evaluate(
+    args: &Args,
+    model: &FuzzyModel,
+    owned: &[Owned],
+    run_summary: Option<serde_json::Value>,
+) -> anyhow::Result<ReportInput> {
     let datasets: Vec<ReportDataset> = owned
         .iter()
         .map(|(name, role, data)| ReportDataset {
@@ -164,68 +209,65 @@ pub fn run(args: Args, global: Global) -> anyhow::Result<()> {
         notes: Vec::new(),
         x0: args.x0,
     };
-    let input = from_model(&model, &datasets, &ctx)?;
-    progress.set_message("drawing the report");
-    let out = write_report(
-        &input,
-        &ReportOptions {
-            html_path: args.output.clone(),
-            svg_dir: args.svg_dir.clone(),
-        },
-    )?;
-    progress.clear();
+    Ok(from_model(model, &datasets, &ctx)?)
+}
+
+/// The `--json` document (keys documented in docs/report.md), with its final newline.
+fn json_text(out: &ReportOutput, owned: &[Owned], input: &ReportInput) -> anyhow::Result<String> {
+    let j = JsonOut {
+        html_path: &out.html_path,
+        html_bytes: out.html_bytes,
+        figures: &out.figures,
+        datasets: owned
+            .iter()
+            .map(|(name, role, d)| JsonDataset {
+                name: name.clone(),
+                role: *role,
+                samples: d.len(),
+                source: d.provenance.clone(),
+            })
+            .collect(),
+        metrics: &input.metrics,
+        notes: &input.notes,
+    };
+    let mut text = serde_json::to_string_pretty(&j)?;
+    text.push('\n');
+    Ok(text)
+}
+
+/// The text summary: what was written, the metrics table and the notes.
+fn summary_text(args: &Args, out: &ReportOutput, input: &ReportInput) -> String {
     let mut text = String::new();
-    if args.json {
-        let j = JsonOut {
-            html_path: &out.html_path,
-            html_bytes: out.html_bytes,
-            figures: &out.figures,
-            datasets: owned
-                .iter()
-                .map(|(name, role, d)| JsonDataset {
-                    name: name.clone(),
-                    role: *role,
-                    samples: d.len(),
-                    source: d.provenance.clone(),
-                })
-                .collect(),
-            metrics: &input.metrics,
-            notes: &input.notes,
-        };
-        text.push_str(&serde_json::to_string_pretty(&j)?);
-        text.push('\n');
-    } else {
+    let _ = writeln!(
+        text,
+        "wrote {} ({} figures, {:.0} kB)",
+        out.html_path.display(),
+        out.figures.len(),
+        out.html_bytes as f64 / 1024.0
+    );
+    if let Some(dir) = &args.svg_dir {
         let _ = writeln!(
             text,
-            "wrote {} ({} figures, {:.0} kB)",
-            out.html_path.display(),
+            "wrote {} SVG files to {}",
             out.figures.len(),
-            out.html_bytes as f64 / 1024.0
+            dir.display()
         );
-        if let Some(dir) = &args.svg_dir {
-            let _ = writeln!(
-                text,
-                "wrote {} SVG files to {}",
-                out.figures.len(),
-                dir.display()
-            );
-        }
-        for m in &input.metrics {
-            let _ = writeln!(
-                text,
-                "  {:<10} {:<16} {:<9} VAF {:>7.2} %  fit {:>7.2} %  RMSE {:.4} {}",
-                m.dataset,
-                m.output.name,
-                m.prediction.as_str(),
-                m.vaf_pct,
-                m.fit_pct,
-                m.rmse,
-                m.output.unit
-            );
-        }
-        for n in &input.notes {
-            let _ = writeln!(text, "  note: {n}");
-        }
     }
-    crate::cli::out::print_out(&text)
+    for m in &input.metrics {
+        let _ = writeln!(
+            text,
+            "  {:<10} {:<16} {:<9} VAF {:>7.2} %  fit {:>7.2} %  RMSE {:.4} {}",
+            m.dataset,
+            m.output.name,
+            m.prediction.as_str(),
+            m.vaf_pct,
+            m.fit_pct,
+            m.rmse,
+            m.output.unit
+        );
+    }
+    for n in &input.notes {
+        let _ = writeln!(text, "  note: {n}");
+    }
+    text
 }

@@ -246,27 +246,11 @@ fn oracle_errors(
 
 /// Run the DaISy protocol on one set (auto and oracle figures).
 pub fn daisy_row(dir: &std::path::Path, set: &DaisySet) -> Result<DaisyRow> {
-    let path = dir.join(set.file);
-    let mut data = crate::data::csv::read_csv(&path, Some(1.0))
-        .during(format!("reading {}", path.display()))?;
-    if let Some(k) = data.index_of("k") {
-        data.channels.remove(k);
-        data.values = data.values.clone().remove_column(k);
-    }
-    remove_means(&mut data);
-    let inputs: Vec<String> = (1..=set.inputs).map(|i| format!("u{i}")).collect();
-    let outputs: Vec<String> = (1..=set.outputs).map(|i| format!("y{i}")).collect();
+    let data = load_set(dir, set)?;
+    let (inputs, outputs) = channel_names(set);
     let iu: Vec<&str> = inputs.iter().map(|s| s.as_str()).collect();
     let iy: Vec<&str> = outputs.iter().map(|s| s.as_str()).collect();
-    let ident_part = Dataset {
-        values: data.values.rows(0, set.ident).into_owned(),
-        provenance: format!("{} identification part", set.file),
-        ..data.clone()
-    };
-    let full_io = IoData {
-        u: ident::select_columns(&data, &iu, "inputs")?,
-        y: ident::select_columns(&data, &iy, "outputs")?,
-    };
+    let (ident_part, full_io) = split_parts(&data, set, &iu, &iy)?;
     let settings = auto::AutoSettings::default();
     let t0 = std::time::Instant::now();
     let (model, trials) = auto::auto_identify(&ident_part, &iu, &iy, &settings)?;
@@ -285,51 +269,148 @@ pub fn daisy_row(dir: &std::path::Path, set: &DaisySet) -> Result<DaisyRow> {
         .min_by(|a, b| a.0.total_cmp(&b.0))
         .cloned()
         .ok_or_else(|| ExperimentError::Empty("no grid point could be validated".into()))?;
-    // The same search with affine consequents (`identify --auto --affine`).
-    let mut iu_affine = iu.clone();
+    let affine = affine_search(&data, &ident_part, &iu, &iy, &settings, &full_io, set.ident)?;
+    // `identify --auto --auto-affine`: the better of the two searches on the hold-out.
+    let plain_holdout = best_auto.as_ref().and_then(|t| t.holdout_error_pct);
+    let auto_either_error_pct = match (affine.holdout_pct, plain_holdout) {
+        (Some(a), Some(p)) if a < p => affine.error_pct,
+        _ => Some(auto_err),
+    };
+    let published = [set.cva, set.n4sid, set.moesp];
+    let clustering = clustering_rows(&ident_part, &iu, &iy, &full_io, &trials, &oracle)?;
+    let basis = basis_rows(&ident_part, &iu, &iy, &full_io, &settings, &trials, 5);
+    Ok(DaisyRow {
+        clustering,
+        basis,
+        set: set.file.trim_end_matches(".csv").to_string(),
+        auto_error_pct: auto_err,
+        auto_structure: best_auto.as_ref().map(describe).unwrap_or_default(),
+        auto_affine_error_pct: affine.error_pct,
+        auto_affine_structure: affine.structure,
+        auto_either_error_pct,
+        oracle_error_pct: oe,
+        oracle_structure: describe(&ot),
+        published,
+        best_published_pct: published.iter().copied().fold(f64::INFINITY, f64::min),
+        trials: trials.len(),
+        families: auto::best_by_family(&trials),
+        auto_seconds,
+        oracle_seconds: t0.elapsed().as_secs_f64(),
+    })
+}
+
+/// Read a set's CSV (sample time 1 s), drop its `k` index column and remove the means.
+fn load_set(dir: &std::path::Path, set: &DaisySet) -> Result<Dataset> {
+    let path = dir.join(set.file);
+    let mut data = crate::data::csv::read_csv(&path, Some(1.0))
+        .during(format!("reading {}", path.display()))?;
+    if let Some(k) = data.index_of("k") {
+        data.channels.remove(k);
+        data.values = data.values.clone().remove_column(k);
+    }
+    remove_means(&mut data);
+    Ok(data)
+}
+
+/// The channel names of a set: `u1..ur` and `y1..ym`.
+fn channel_names(set: &DaisySet) -> (Vec<String>, Vec<String>) {
+    let inputs: Vec<String> = (1..=set.inputs).map(|i| format!("u{i}")).collect();
+    let outputs: Vec<String> = (1..=set.outputs).map(|i| format!("y{i}")).collect();
+    (inputs, outputs)
+}
+
+/// The identification part (first `set.ident` rows) and the whole file's inputs and outputs.
+fn split_parts(
+    data: &Dataset,
+    set: &DaisySet,
+    iu: &[&str],
+    iy: &[&str],
+) -> Result<(Dataset, IoData)> {
+    let ident_part = Dataset {
+        values: data.values.rows(0, set.ident).into_owned(),
+        provenance: format!("{} identification part", set.file),
+        ..data.clone()
+    };
+    let full_io = IoData {
+        u: ident::select_columns(data, iu, "inputs")?,
+        y: ident::select_columns(data, iy, "outputs")?,
+    };
+    Ok((ident_part, full_io))
+}
+
+/// The automatic search with affine consequents: validation error, structure, hold-out error.
+struct AffineSearch {
+    /// Validation error, percent (`None`: it failed).
+    error_pct: Option<f64>,
+    /// The structure chosen and its hold-out error, or why the search failed.
+    structure: String,
+    /// Hold-out error of the chosen structure, percent.
+    holdout_pct: Option<f64>,
+}
+
+/// The same search with affine consequents (`identify --auto --affine`).
+fn affine_search(
+    data: &Dataset,
+    ident_part: &Dataset,
+    iu: &[&str],
+    iy: &[&str],
+    settings: &auto::AutoSettings,
+    full_io: &IoData,
+    validation_from: usize,
+) -> Result<AffineSearch> {
+    let mut iu_affine = iu.to_vec();
     iu_affine.push(ident::AFFINE_INPUT);
     let mut affine_settings = settings.clone();
     affine_settings.base.least_squares = ident::okid::LeastSquares::MinimumNorm;
     let affine_io = IoData {
-        u: ident::select_columns(&data, &iu_affine, "inputs")?,
+        u: ident::select_columns(data, &iu_affine, "inputs")?,
         y: full_io.y.clone(),
     };
-    let (auto_affine_error_pct, auto_affine_structure, affine_holdout) =
-        match auto::auto_identify(&ident_part, &iu_affine, &iy, &affine_settings) {
+    Ok(
+        match auto::auto_identify(ident_part, &iu_affine, iy, &affine_settings) {
             Ok((m, t)) => {
                 let best = t.iter().find(|t| t.holdout_error_pct.is_some());
-                (
-                    auto::free_run_error_from(&m, &affine_io, set.ident).ok(),
-                    best.map(|t| {
-                        format!(
-                            "{} (hold-out {:.2})",
-                            t.describe(),
-                            t.holdout_error_pct.unwrap_or(f64::NAN)
-                        )
-                    })
-                    .unwrap_or_default(),
-                    best.and_then(|t| t.holdout_error_pct),
-                )
+                AffineSearch {
+                    error_pct: auto::free_run_error_from(&m, &affine_io, validation_from).ok(),
+                    structure: best
+                        .map(|t| {
+                            format!(
+                                "{} (hold-out {:.2})",
+                                t.describe(),
+                                t.holdout_error_pct.unwrap_or(f64::NAN)
+                            )
+                        })
+                        .unwrap_or_default(),
+                    holdout_pct: best.and_then(|t| t.holdout_error_pct),
+                }
             }
-            Err(e) => (None, format!("failed: {e}"), None),
-        };
-    // `identify --auto --auto-affine`: the better of the two searches on the hold-out.
-    let plain_holdout = best_auto.as_ref().and_then(|t| t.holdout_error_pct);
-    let auto_either_error_pct = match (affine_holdout, plain_holdout) {
-        (Some(a), Some(p)) if a < p => auto_affine_error_pct,
-        _ => Some(auto_err),
-    };
-    let published = [set.cva, set.n4sid, set.moesp];
-    // FCM (the paper's clustering) against Gustafson–Kessel and possibilistic FCM: the unrefined
-    // fuzzy grid (2 and 3 rules, joint antecedent on the outputs, global and local LS) with each,
-    // best hold-out and best validation (oracle) error. The refined fuzzy stage is left out: with
-    // GK it doubles the time of --auto and never won on these sets.
+            Err(e) => AffineSearch {
+                error_pct: None,
+                structure: format!("failed: {e}"),
+                holdout_pct: None,
+            },
+        },
+    )
+}
+
+/// FCM (the paper's clustering) against Gustafson–Kessel and possibilistic FCM: the unrefined
+/// fuzzy grid (2 and 3 rules, joint antecedent on the outputs, global and local LS) with each,
+/// best hold-out and best validation (oracle) error. The refined fuzzy stage is left out: with
+/// GK it doubles the time of --auto and never won on these sets. FCM's figures come from the
+/// main search's unrefined fuzzy `trials` and their `oracle` (re-identified already).
+fn clustering_rows(
+    ident_part: &Dataset,
+    iu: &[&str],
+    iy: &[&str],
+    full_io: &IoData,
+    trials: &[auto::Trial],
+    oracle: &[(f64, auto::Trial)],
+) -> Result<Vec<ClusteringRow>> {
     let grid = auto::AutoSettings {
         rules: vec![2, 3],
         refine: None,
         ..Default::default()
     };
-    // FCM: the main search's unrefined fuzzy trials (its oracle re-identified them already).
     let mut clustering = vec![ClusteringRow {
         clustering: "fcm".into(),
         fuzzy_holdout_error_pct: trials
@@ -347,8 +428,8 @@ pub fn daisy_row(dir: &std::path::Path, set: &DaisySet) -> Result<DaisyRow> {
         let mut g = grid.clone();
         g.base.antecedent.clustering = alternative;
         let t_alt = std::time::Instant::now();
-        let (_, tr) = auto::auto_identify(&ident_part, &iu, &iy, &g)?;
-        let oracle_err = oracle_errors(&ident_part, &iu, &iy, &full_io, &g, &tr)
+        let (_, tr) = auto::auto_identify(ident_part, iu, iy, &g)?;
+        let oracle_err = oracle_errors(ident_part, iu, iy, full_io, &g, &tr)
             .into_iter()
             .map(|(e, _)| e)
             .reduce(f64::min);
@@ -359,23 +440,5 @@ pub fn daisy_row(dir: &std::path::Path, set: &DaisySet) -> Result<DaisyRow> {
             seconds: Some(t_alt.elapsed().as_secs_f64()),
         });
     }
-    let basis = basis_rows(&ident_part, &iu, &iy, &full_io, &settings, &trials, 5);
-    Ok(DaisyRow {
-        clustering,
-        basis,
-        set: set.file.trim_end_matches(".csv").to_string(),
-        auto_error_pct: auto_err,
-        auto_structure: best_auto.as_ref().map(describe).unwrap_or_default(),
-        auto_affine_error_pct,
-        auto_affine_structure,
-        auto_either_error_pct,
-        oracle_error_pct: oe,
-        oracle_structure: describe(&ot),
-        published,
-        best_published_pct: published.iter().copied().fold(f64::INFINITY, f64::min),
-        trials: trials.len(),
-        families: auto::best_by_family(&trials),
-        auto_seconds,
-        oracle_seconds: t0.elapsed().as_secs_f64(),
-    })
+    Ok(clustering)
 }
