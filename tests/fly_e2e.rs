@@ -9,7 +9,7 @@ use mavid::ident::initial::InitialState;
 use mavid_sim::endpoint::{FaultSchedule, LinkFaults};
 
 mod common;
-use common::{fly_sim, plan, SPEED};
+use common::{fly_sim, plan, run_json, SPEED};
 
 /// The two tests fly one after the other: the flights are timed on the wall clock and two pairs
 /// at once would share the two cores.
@@ -48,12 +48,14 @@ async fn train_and_validate(training: &str) -> Vec<f64> {
     );
     assert_eq!(val.outcome, Outcome::Completed, "{:?}", val.abort_reason);
     assert_eq!(train.link.packets_lost, 0);
-    let measured = train.run_json["clock"]["measured_scale"].as_f64().unwrap();
+    let measured = run_json(&train)["clock"]["measured_scale"]
+        .as_f64()
+        .unwrap();
     assert!(
         (measured - SPEED).abs() < 0.5,
         "simulator ran at {measured}×"
     );
-    let vr = train.run_json["stream"]["vehicle_rate_hz"]
+    let vr = run_json(&train)["stream"]["vehicle_rate_hz"]
         .as_f64()
         .unwrap();
     assert!(

@@ -5,7 +5,7 @@ use mavid::flight::{AbortReason, Outcome};
 use mavid_sim::endpoint::{FaultSchedule, LinkFaults, Personality, SimConfig};
 
 mod common;
-use common::{fly_sim, plan};
+use common::{fly_sim, plan, run_json};
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn ten_percent_loss_and_50_ms_delay_completes_with_losses_counted() {
@@ -102,7 +102,7 @@ async fn simulated_pilot_mode_change_stops_the_setpoints() {
         "{} setpoints after the takeover",
         sim.stack.setpoints_rejected
     );
-    let abort_at = r.run_json["phases"]
+    let abort_at = run_json(&r)["phases"]
         .as_array()
         .unwrap()
         .iter()
@@ -137,7 +137,8 @@ async fn px4_offboard_is_entered_after_a_setpoint_stream_and_the_flight_complete
         .await
         .unwrap();
     assert_eq!(r.outcome, Outcome::Completed, "{:?}", r.abort_reason);
-    let phases: Vec<&str> = r.run_json["phases"]
+    let record = run_json(&r);
+    let phases: Vec<&str> = record["phases"]
         .as_array()
         .unwrap()
         .iter()

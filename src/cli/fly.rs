@@ -13,6 +13,7 @@ use tokio::sync::watch;
 use super::Global;
 
 mod glue;
+use mavid::flight::record::{AbortRecord, RunOutcome, StreamRecord, TelemetryRecord};
 use mavid::flight::{fly, FlightOptions, FlightResult, Outcome, Progress};
 use mavid::link::{Address, Link, LinkConfig, SigningKey};
 
@@ -499,28 +500,42 @@ async fn fly_with_progress(
     Ok(r?)
 }
 
-fn run_summary(r: &FlightResult) -> serde_json::Value {
-    json!({
-        "run_dir": r.run_dir.display().to_string(),
-        "outcome": r.run_json["outcome"],
-        "abort_reason": r.run_json["abort_reason"],
-        "dataset_rows": r.dataset.as_ref().map(|d| d.len()),
-        "link": r.run_json["link"],
-        "stream": r.run_json["stream"],
-        "telemetry": r.run_json["telemetry"],
-    })
+/// One flight in `mavid fly --json` (keys in docs/fly.md; `link`, `stream`, `telemetry` and
+/// `abort_reason` as in run.json).
+#[derive(serde::Serialize)]
+struct RunSummary<'a> {
+    run_dir: String,
+    outcome: RunOutcome,
+    abort_reason: Option<&'a AbortRecord>,
+    dataset_rows: Option<usize>,
+    link: Option<&'a mavid::link::LinkStats>,
+    stream: Option<&'a StreamRecord>,
+    telemetry: Option<&'a TelemetryRecord>,
+}
+
+fn run_summary(r: &FlightResult) -> RunSummary<'_> {
+    let end = r.record.end.as_ref();
+    RunSummary {
+        run_dir: r.run_dir.display().to_string(),
+        outcome: r.record.outcome,
+        abort_reason: end.and_then(|e| e.abort_reason.as_ref()),
+        dataset_rows: r.dataset.as_ref().map(|d| d.len()),
+        link: end.map(|e| &e.link),
+        stream: end.map(|e| &e.stream),
+        telemetry: end.map(|e| &e.telemetry),
+    }
 }
 
 /// Print the flights and the identification: the `--json` document or the text summary.
 fn report(
     args: &Args,
     runs: &[FlightResult],
-    ident: Option<&Result<serde_json::Value, String>>,
+    ident: Option<&Result<glue::FlightIdentification, String>>,
     sim: Option<&serde_json::Value>,
 ) -> anyhow::Result<()> {
     let identification = match ident {
         None => serde_json::Value::Null,
-        Some(Ok(v)) => v.clone(),
+        Some(Ok(v)) => serde_json::to_value(v)?,
         Some(Err(e)) => json!({"error": e}),
     };
     if args.json {
@@ -552,7 +567,7 @@ fn print_run(i: usize, r: &FlightResult) {
             "validation flight"
         },
         r.run_dir.display(),
-        r.run_json["outcome"].as_str().unwrap_or(""),
+        r.record.outcome.as_str(),
         r.abort_reason
             .as_ref()
             .map(|a| a.to_string())
@@ -582,32 +597,23 @@ fn print_run(i: usize, r: &FlightResult) {
 }
 
 /// Text summary of the identification: model file, free-run VAF, report file, or the failure.
-fn print_identification(ident: Option<&Result<serde_json::Value, String>>) {
+fn print_identification(ident: Option<&Result<glue::FlightIdentification, String>>) {
     match ident {
         Some(Ok(v)) => {
-            say!("model: {}", v["model_file"].as_str().unwrap_or(""));
-            if let (Some(o), Some(f)) = (v["outputs"].as_array(), v["free_run_vaf_pct"].as_array())
-            {
-                let parts: Vec<String> = o
-                    .iter()
-                    .zip(f)
-                    .map(|(o, f)| {
-                        format!(
-                            "{} {:.2} %",
-                            o.as_str().unwrap_or(""),
-                            f.as_f64().unwrap_or(f64::NAN)
-                        )
-                    })
-                    .collect();
-                say!(
-                    "  free-run VAF on {}: {}",
-                    v["validated_on"].as_str().unwrap_or(""),
-                    parts.join(", ")
-                );
-            }
-            if let Some(r) = v["report_file"].as_str() {
-                say!("report: {r}");
-            }
+            say!("model: {}", v.model_file);
+            let parts: Vec<String> = v
+                .outputs
+                .iter()
+                .zip(&v.free_run_vaf_pct)
+                .map(|(o, f)| format!("{o} {f:.2} %"))
+                .collect();
+            say!(
+                "  free-run VAF on {} (from x0 = {}): {}",
+                v.validated_on,
+                v.x0.as_str(),
+                parts.join(", ")
+            );
+            say!("report: {}", v.report_file);
         }
         Some(Err(e)) => say!("identification failed: {e}"),
         None => {}

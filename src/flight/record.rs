@@ -52,6 +52,18 @@ pub enum RunOutcome {
     Refused,
 }
 
+impl RunOutcome {
+    /// The snake_case name written in `run.json`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            RunOutcome::InProgress => "in_progress",
+            RunOutcome::Completed => "completed",
+            RunOutcome::Aborted => "aborted",
+            RunOutcome::Refused => "refused",
+        }
+    }
+}
+
 impl From<&Outcome> for RunOutcome {
     fn from(o: &Outcome) -> RunOutcome {
         match o {

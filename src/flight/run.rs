@@ -197,9 +197,6 @@ pub struct FlightResult {
     pub dataset: Option<Dataset>,
     /// What `run.json` holds.
     pub record: RunRecord,
-    /// The JSON form of [`FlightResult::record`] (`serde_json::to_value(&record)`), the
-    /// contents of `run.json`; kept for the callers that still index it.
-    pub run_json: serde_json::Value,
     /// Link statistics.
     pub link: LinkStats,
     /// Setpoint stream statistics.
@@ -578,7 +575,6 @@ impl Flight<'_> {
             outcome,
             abort_reason: abort,
             dataset,
-            run_json: serde_json::to_value(&record).unwrap_or_default(),
             record,
             link: link_stats,
             stream,

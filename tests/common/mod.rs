@@ -59,3 +59,9 @@ pub async fn fly_sim(
         .await
         .unwrap()
 }
+
+/// The run's `run.json` as written to its folder (the documented file, not the in-memory record).
+pub fn run_json(r: &FlightResult) -> serde_json::Value {
+    let text = std::fs::read_to_string(r.run_dir.join("run.json")).unwrap();
+    serde_json::from_str(&text).unwrap()
+}

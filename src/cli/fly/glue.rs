@@ -9,6 +9,7 @@ use mavid::flight::identify::{
 };
 use mavid::flight::FlightResult;
 use mavid::ident::initial::InitialState;
+use mavid::ident::IdentifySettings;
 use mavid::link::{Address, SigningKey};
 
 /// A running bundled simulator.
@@ -84,9 +85,33 @@ pub async fn start(args: &Args, signing: Option<SigningKey>) -> anyhow::Result<S
     })
 }
 
+/// The identification after a flight, as `mavid fly --json` prints it under `identification`
+/// (keys in docs/fly.md).
+#[derive(Debug, serde::Serialize)]
+pub struct FlightIdentification {
+    /// The model file written into the first run's folder.
+    pub model_file: String,
+    /// The report written beside it.
+    pub report_file: String,
+    /// What the model was validated on.
+    pub validated_on: String,
+    /// Output channels, in the order of the VAF lists.
+    pub outputs: [&'static str; 3],
+    /// Free-run VAF per output on the validation data, % (empty when the free run diverged).
+    pub free_run_vaf_pct: Vec<f64>,
+    /// One-step VAF per output on the validation data, %.
+    pub one_step_vaf_pct: Vec<f64>,
+    /// Samples of the validation data.
+    pub validation_samples: usize,
+    /// The initial state of the free runs.
+    pub x0: InitialState,
+    /// The settings of the structure the search chose.
+    pub settings: IdentifySettings,
+}
+
 /// Identify from the first run; validate on the second run when there is one, else on the
 /// last 30 % of the first. Writes `model.json` and `report.html` into the first run's folder.
-pub fn identify_runs(runs: &[FlightResult]) -> Result<serde_json::Value, String> {
+pub fn identify_runs(runs: &[FlightResult]) -> Result<FlightIdentification, String> {
     let first = runs.first().ok_or("no flight")?;
     let data = first
         .dataset
@@ -106,7 +131,7 @@ pub fn identify_runs(runs: &[FlightResult]) -> Result<serde_json::Value, String>
             (a, b, "the last 30 % of the run".to_string())
         }
     };
-    let seed = first.run_json["plan"]["seed"].as_u64().unwrap_or(0);
+    let seed = first.record.header.plan.seed;
     let x0 = InitialState::Estimate;
     let fm = identify_and_validate(&train, &validation, &fly_settings(seed), x0)
         .map_err(|e| format!("identification failed: {e}"))?;
@@ -116,17 +141,17 @@ pub fn identify_runs(runs: &[FlightResult]) -> Result<serde_json::Value, String>
     std::fs::write(&path, text).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
     let report = write_flight_report(first, &fm, x0)?;
     let held = fm.identified.held_out.as_ref();
-    Ok(json!({
-        "model_file": path.display().to_string(),
-        "report_file": report.display().to_string(),
-        "validated_on": on,
-        "outputs": OUTPUTS,
-        "free_run_vaf_pct": held.map(|h| h.free_run_vaf_pct()),
-        "one_step_vaf_pct": held.map(|h| h.one_step_vaf_pct()),
-        "validation_samples": fm.validation.len(),
-        "x0": x0.as_str(),
-        "settings": model.settings,
-    }))
+    Ok(FlightIdentification {
+        model_file: path.display().to_string(),
+        report_file: report.display().to_string(),
+        validated_on: on,
+        outputs: OUTPUTS,
+        free_run_vaf_pct: held.map(|h| h.free_run_vaf_pct()).unwrap_or_default(),
+        one_step_vaf_pct: held.map(|h| h.one_step_vaf_pct()).unwrap_or_default(),
+        validation_samples: fm.validation.len(),
+        x0,
+        settings: model.settings.clone(),
+    })
 }
 
 /// Write `report.html` into the first run's folder: the model, the training flight and the
@@ -156,7 +181,7 @@ fn write_flight_report(
     let ctx = ReportContext {
         model_path: Some(first.run_dir.join("model.json").display().to_string()),
         generated_at: Some(utc_timestamp_now()),
-        run_summary: Some(first.run_json.clone()),
+        run_summary: serde_json::to_value(&first.record).ok(),
         x0,
         ..Default::default()
     };
