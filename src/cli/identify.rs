@@ -327,6 +327,81 @@ pub fn print_metrics(
     say!("  (1 = one-step prediction, eq. 19; sim = free-run simulation from the inputs, eq. 5)");
 }
 
+/// The baselines table (docs/identification.md, "Baselines"): per output the model's free
+/// run, then each baseline on the same data and samples; the warnings go to stderr.
+pub fn print_baselines(b: &mavid::job::Baselines) {
+    say!(
+        "baselines on {} (metrics from sample {}; trivial delay and mean from {}):",
+        b.data.phrase(),
+        b.first_sample,
+        match b.delay_chosen_on.as_str() {
+            "training" => "the training data",
+            other => other,
+        }
+    );
+    say!(
+        "  {:<16} {:<8} {:>10} {:>10} {:>12}  {}",
+        "output",
+        "baseline",
+        "VAFsim %",
+        "fitsim %",
+        "RMSEsim",
+        "delay / input / structure"
+    );
+    let mut outputs: Vec<&str> = Vec::new();
+    for r in &b.rows {
+        if !outputs.contains(&r.output.as_str()) {
+            outputs.push(&r.output);
+        }
+    }
+    for o in outputs {
+        match b.model.iter().find(|m| m.name == o) {
+            Some(m) => say!(
+                "  {:<16} {:<8} {:>10.2} {:>10.2} {:>12.4e}",
+                o,
+                "model",
+                m.vaf_pct,
+                m.fit_pct,
+                m.rmse
+            ),
+            None => say!(
+                "  {:<16} {:<8} {:>10} {:>10} {:>12}  (free run gave no figures)",
+                o,
+                "model",
+                "-",
+                "-",
+                "-"
+            ),
+        }
+        for r in b.rows.iter().filter(|r| r.output == o) {
+            let what = match r.baseline {
+                mavid::job::baseline::Baseline::Trivial => format!(
+                    "{} {}",
+                    r.delay_text(),
+                    r.input.as_deref().unwrap_or_default()
+                ),
+                _ => r.structure.clone().unwrap_or_default(),
+            };
+            let line = format!(
+                "  {:<16} {:<8} {:>10.2} {:>10.2} {:>12.4e}  {}",
+                "",
+                r.baseline.as_str(),
+                r.metrics.vaf_pct,
+                r.metrics.fit_pct,
+                r.metrics.rmse,
+                what
+            );
+            say!("{}", line.trim_end());
+        }
+    }
+    for n in &b.notes {
+        say!("  note: {n}");
+    }
+    for w in &b.warnings {
+        eprintln!("warning: {w}");
+    }
+}
+
 /// Peak resident set size of this process (VmHWM from /proc/self/status), Linux only.
 pub fn peak_rss_bytes() -> Option<u64> {
     let s = std::fs::read_to_string("/proc/self/status").ok()?;
@@ -452,7 +527,14 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
     }
     let report_file = report_path(&args);
     if let Some(html) = &report_file {
-        write_identify_report(&result.model, &train, held.as_ref(), &args, html)?;
+        write_identify_report(
+            &result.model,
+            &train,
+            held.as_ref(),
+            &args,
+            html,
+            &result.baselines,
+        )?;
     }
     if args.json {
         let out = identify_json(&args, &result, report_file.as_deref(), (t_load, t_ident));
@@ -505,6 +587,7 @@ fn identify_json(
             None => "holdout".to_string(),
         }),
         "auto_holdout_input_period": result.holdout_input_period,
+        "baselines": result.baselines.to_json(),
     })
 }
 
@@ -543,6 +626,7 @@ fn print_identified(args: &Args, result: &Identified, report_file: Option<&Path>
             h.validation.free_run_error.as_deref(),
         );
     }
+    print_baselines(&result.baselines);
     if let Some(p) = &args.output {
         say!("model written to {}", p.display());
     }
@@ -645,10 +729,11 @@ fn write_identify_report(
     held: Option<&Dataset>,
     args: &Args,
     html: &Path,
+    baselines: &mavid::job::Baselines,
 ) -> anyhow::Result<()> {
+    use mavid::report::from_model::{add_baselines, from_model};
     use mavid::report::{
-        utc_timestamp_now, write_model_report, DatasetRole, ReportContext, ReportDataset,
-        ReportOptions,
+        utc_timestamp_now, write_report, DatasetRole, ReportContext, ReportDataset, ReportOptions,
     };
     let mut datasets = vec![ReportDataset {
         name: "training",
@@ -672,7 +757,15 @@ fn write_identify_report(
         html_path: html.to_path_buf(),
         svg_dir: None,
     };
-    write_model_report(model, &datasets, &ctx, &options)
+    let mut input = from_model(model, &datasets, &ctx)
+        .with_context(|| format!("writing the report {}", html.display()))?;
+    let dataset = if held.is_some() {
+        "held-out"
+    } else {
+        "training"
+    };
+    add_baselines(&mut input, baselines, dataset);
+    write_report(&input, &options)
         .with_context(|| format!("writing the report {}", html.display()))?;
     Ok(())
 }

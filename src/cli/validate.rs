@@ -62,6 +62,12 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         );
     }
     let v = mavid::job::evaluate(&model, &data, args.x0)?.validation;
+    let baselines = {
+        let (inputs, outputs) = (names(&model.inputs), names(&model.outputs));
+        let inputs: Vec<&str> = inputs.iter().map(String::as_str).collect();
+        let outputs: Vec<&str> = outputs.iter().map(String::as_str).collect();
+        mavid::job::baseline::of_validation(&data, &inputs, &outputs, &v)
+    };
     if let Some(p) = &args.predictions {
         write_predictions(p, &model, &data, &v)
             .with_context(|| format!("writing {}", p.display()))?;
@@ -77,6 +83,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
             "free_run": v.free_run,
             "free_run_error": v.free_run_error,
             "predictions_file": args.predictions.as_ref().map(|p| p.display().to_string()),
+            "baselines": baselines.to_json(),
         });
         say!("{}", serde_json::to_string_pretty(&out)?);
         return Ok(());
@@ -94,6 +101,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         &v.free_run,
         v.free_run_error.as_deref(),
     );
+    super::identify::print_baselines(&baselines);
     if let Some(p) = &args.predictions {
         say!("predictions written to {}", p.display());
     }

@@ -69,6 +69,10 @@ pub struct Identified {
     pub training: Evaluation,
     /// The model on the held-out data, when some was given.
     pub held_out: Option<Evaluation>,
+    /// Trivial, mean, zero and linear baselines on the held-out data (else the training
+    /// data), and a warning per baseline that does at least as well as the model
+    /// ([`super::baseline`]).
+    pub baselines: super::baseline::Baselines,
 }
 
 /// Evaluate `model` on `data`: one-step prediction and the free run from the initial state
@@ -99,16 +103,26 @@ impl Job {
         let training = evaluate(&model, train, self.x0)?;
         model.training.one_step = training.validation.one_step.clone();
         model.training.free_run = training.validation.free_run.clone();
+        let held_out_data = held_out;
         let held_out = match held_out {
             Some(h) => Some(evaluate(&model, h, self.x0)?),
             None => None,
         };
+        let baselines = super::baseline::of_job(
+            self,
+            train,
+            held_out_data,
+            &model,
+            trials.as_deref(),
+            held_out.as_ref().unwrap_or(&training),
+        );
         Ok(Identified {
             model,
             trials,
             holdout_input_period,
             training,
             held_out,
+            baselines,
         })
     }
 }

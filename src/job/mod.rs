@@ -7,9 +7,13 @@
 //! - [`identify`]: [`Job`] — the search or fixed settings, the initial-state rule, and
 //!   [`Identified`]: the model, the structure chosen, the trials, training and held-out
 //!   [`Evaluation`]s; [`evaluate`], the one evaluation behind every printed figure.
+//! - [`baseline`]: [`Baselines`] — the trivial (setpoint), mean, zero and linear models scored
+//!   like the model, and a warning when one does at least as well.
 
+pub mod baseline;
 pub mod identify;
 pub mod source;
 
+pub use baseline::{BaselineRow, Baselines};
 pub use identify::{evaluate, AutoSearch, Evaluation, Identified, Job, Search};
 pub use source::{Loaded, Source, SourceError};

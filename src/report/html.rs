@@ -347,7 +347,48 @@ fn metrics(out: &mut String, input: &ReportInput) {
             unit
         );
     }
-    out.push_str("</table>\n</section>\n");
+    out.push_str("</table>\n");
+    baselines_table(out, input);
+    out.push_str("</section>\n");
+}
+
+/// The baselines beside the metrics: trivial models scored like the model's free run on the
+/// same data and samples (docs/identification.md, "Baselines").
+fn baselines_table(out: &mut String, input: &ReportInput) {
+    if input.baselines.is_empty() {
+        return;
+    }
+    out.push_str(
+        "<h3 id=\"baselines\">Baselines</h3>\n<p class=\"lead\">Trivial models scored like the \
+         model's free run, on the same data and samples: trivial = the output's setpoint input, \
+         delayed by the d chosen on the training data; mean = the training mean; zero = 0; \
+         linear = the best linear model of the same search. A model worth its rules beats them \
+         all (VAF against trivial and linear, fit against mean and zero).</p>\n\
+         <table class=\"metrics baselines\">\n<tr><th>dataset</th><th>output</th><th>baseline</th>\
+         <th>predicts</th><th class=\"num\">VAF %</th><th class=\"num\">fit %</th>\
+         <th class=\"num\">RMSE</th><th class=\"num\">model VAF %</th>\
+         <th class=\"num\">model fit %</th><th>as good as the model</th></tr>\n",
+    );
+    for r in &input.baselines {
+        let opt = |v: Option<f64>| v.map_or("—".to_string(), pct);
+        let _ = writeln!(
+            out,
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td class=\"num {}\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"{}\">{}</td></tr>",
+            escape(&r.dataset),
+            escape(&r.output.name),
+            escape(&r.baseline),
+            escape(&r.description),
+            vaf_class(r.vaf_pct),
+            pct(r.vaf_pct),
+            pct(r.fit_pct),
+            num(r.rmse),
+            opt(r.model_vaf_pct),
+            opt(r.model_fit_pct),
+            if r.as_good_as_model { "poor" } else { "" },
+            if r.as_good_as_model { "yes" } else { "no" }
+        );
+    }
+    out.push_str("</table>\n");
 }
 
 fn figures_section(

@@ -323,6 +323,38 @@ pub struct ReportInput {
     pub run_summary: Option<serde_json::Value>,
     /// Remarks the reader should see at the top (e.g. "free-run diverged on held-out data").
     pub notes: Vec<String>,
+    /// Trivial models scored like the model's free run on the same data (the setpoint, the
+    /// mean, zero, the best linear model), shown beside the metrics; empty when none were
+    /// computed.
+    #[serde(default)]
+    pub baselines: Vec<BaselineRow>,
+}
+
+/// One row of the baselines table: a trivial model of one output, scored like the model's free
+/// run on the same data and samples, with the model's figures beside it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BaselineRow {
+    /// Dataset name (as in [`MetricRow::dataset`]), e.g. `held-out`.
+    pub dataset: String,
+    /// Output channel.
+    pub output: Signal,
+    /// `trivial`, `mean`, `zero` or `linear`.
+    pub baseline: String,
+    /// What it predicts, e.g. `pitch_cmd 2 samples (0.100 s) later`.
+    pub description: String,
+    /// VAF of the baseline, %.
+    pub vaf_pct: f64,
+    /// Fit of the baseline, %.
+    pub fit_pct: f64,
+    /// RMSE of the baseline in the output's unit.
+    pub rmse: f64,
+    /// The model's free-run VAF on the same samples, % (`None`: its free run gave none).
+    pub model_vaf_pct: Option<f64>,
+    /// The model's free-run fit on the same samples, %.
+    pub model_fit_pct: Option<f64>,
+    /// The baseline does at least as well as the model (by VAF for `trivial` and `linear`,
+    /// by fit for `mean` and `zero`).
+    pub as_good_as_model: bool,
 }
 
 fn check_len(

@@ -224,5 +224,6 @@ pub fn sample_input(diverge: bool) -> ReportInput {
             "link": {"received": 15230, "lost": 12, "crc_errors": 0, "setpoint_rate_hz": 49.98}
         })),
         notes: vec!["Synthetic data made by the report tests, not an identified model.".into()],
+        baselines: Vec::new(),
     }
 }

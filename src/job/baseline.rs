@@ -1,0 +1,802 @@
+//! Baselines shown beside every model: what a trivial model does on the same data, so a model
+//! that loses to "attitude = its setpoint" says so.
+//!
+//! Per output, on the data the model is judged on (the held-out data when there is some, else
+//! the training data; `mavid validate`: the validated data), over the samples of the model's
+//! free-run metrics (from [`crate::ident::Validation::first_sample`] on):
+//!
+//! - `trivial`: ŷ_k = u_{k−d}, the input that is the output's setpoint by name
+//!   ([`paired_input`]), delayed by d samples (ŷ_k = u_0 for k < d); d ∈ 0..=[`max_delay`] is
+//!   chosen by the lowest squared error on the *training* data ([`choose_delay`]), never on the
+//!   data it is scored on.
+//! - `mean`: ŷ = the training mean of the output (VAF 0 % by definition; fit and RMSE say more).
+//! - `zero`: ŷ = 0.
+//! - `linear`: the best linear model of the same search (a [`Search::Auto`] job: its best
+//!   finished one-rule trial, identified as the search would have; a [`Search::Fixed`] job with
+//!   rules ≥ 2: the same settings with a linear antecedent); none when the model is linear.
+//!
+//! [`verdicts`] warns when the model's free run is not above a baseline: by VAF against
+//! `trivial` and `linear`, by fit % against `mean` and `zero` (whose VAF is 0 by definition;
+//! a VAF ≤ 0 implies a fit ≤ 0, so the fit test is the stricter one).
+//!
+//! Pure computation on datasets: no files, no printing.
+
+use serde::{Deserialize, Serialize};
+
+use super::identify::{evaluate, Evaluation, Job, Search};
+use crate::data::Dataset;
+use crate::ident::auto::{self, Trial};
+use crate::ident::metrics::output_metrics;
+use crate::ident::{self, AntecedentStructure, FuzzyModel, OutputMetrics, Validation};
+
+/// Largest delay of the trivial baseline, samples (also at most 1 s of samples).
+pub const MAX_DELAY: usize = 50;
+
+/// Which baseline a row is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Baseline {
+    /// ŷ_k = u_{k−d}: the output's setpoint, delayed.
+    Trivial,
+    /// ŷ = the training mean of the output.
+    Mean,
+    /// ŷ = 0.
+    Zero,
+    /// The best linear (one-rule) model of the same search.
+    Linear,
+}
+
+impl Baseline {
+    /// `trivial`, `mean`, `zero` or `linear` (the JSON names).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Baseline::Trivial => "trivial",
+            Baseline::Mean => "mean",
+            Baseline::Zero => "zero",
+            Baseline::Linear => "linear",
+        }
+    }
+}
+
+/// The data the baselines (and the model they are compared with) are scored on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BaselineData {
+    /// The job's held-out data.
+    HeldOut,
+    /// The job's training data (no held-out data was given).
+    Training,
+    /// The data `mavid validate` was given.
+    Validated,
+}
+
+impl BaselineData {
+    /// `held_out`, `training` or `validated` (the JSON names).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            BaselineData::HeldOut => "held_out",
+            BaselineData::Training => "training",
+            BaselineData::Validated => "validated",
+        }
+    }
+
+    /// `the held-out data`, `the training data` or `the validated data`.
+    pub fn phrase(self) -> &'static str {
+        match self {
+            BaselineData::HeldOut => "the held-out data",
+            BaselineData::Training => "the training data",
+            BaselineData::Validated => "the validated data",
+        }
+    }
+}
+
+/// One baseline of one output, scored like the model's free run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BaselineRow {
+    /// Output channel.
+    pub output: String,
+    /// Which baseline.
+    pub baseline: Baseline,
+    /// `trivial`: the paired input.
+    pub input: Option<String>,
+    /// `trivial`: the delay d, samples.
+    pub delay_samples: Option<usize>,
+    /// `trivial`: the delay d, seconds.
+    pub delay_s: Option<f64>,
+    /// `linear`: its structure.
+    pub structure: Option<String>,
+    /// VAF, fit, RMSE and relative error over the model's free-run samples.
+    pub metrics: OutputMetrics,
+}
+
+impl BaselineRow {
+    /// How a warning names it: `the trivial model (pitch_cmd 2 samples later)`.
+    pub fn describe(&self) -> String {
+        match self.baseline {
+            Baseline::Trivial => {
+                let input = self.input.as_deref().unwrap_or("its setpoint");
+                match self.delay_samples.unwrap_or(0) {
+                    0 => format!("the trivial model ({input}, no delay)"),
+                    1 => format!("the trivial model ({input} 1 sample later)"),
+                    d => format!("the trivial model ({input} {d} samples later)"),
+                }
+            }
+            Baseline::Mean => "the mean of the training data".into(),
+            Baseline::Zero => "the zero prediction".into(),
+            Baseline::Linear => match &self.structure {
+                Some(s) => format!("the best linear model ({s})"),
+                None => "the best linear model".into(),
+            },
+        }
+    }
+
+    /// The figure the verdict compares, this baseline's and the model's (`model`: its free-run
+    /// metrics of the same output): (`VAF`, …) for `trivial` and `linear`, (`fit`, …) for `mean`
+    /// and `zero`, whose VAF is 0 by definition.
+    pub fn compared(&self, model: &OutputMetrics) -> (&'static str, f64, f64) {
+        match self.baseline {
+            Baseline::Trivial | Baseline::Linear => ("VAF", self.metrics.vaf_pct, model.vaf_pct),
+            Baseline::Mean | Baseline::Zero => ("fit", self.metrics.fit_pct, model.fit_pct),
+        }
+    }
+
+    /// True when the model's free run (`model`) is not above this baseline
+    /// ([`BaselineRow::compared`]).
+    pub fn does_as_well(&self, model: &OutputMetrics) -> bool {
+        let (_, theirs, ours) = self.compared(model);
+        ours.partial_cmp(&theirs) != Some(std::cmp::Ordering::Greater)
+    }
+
+    /// The `trivial` delay as `2 (0.100 s)`, empty for the other baselines.
+    pub fn delay_text(&self) -> String {
+        match (self.delay_samples, self.delay_s) {
+            (Some(d), Some(s)) => format!("{d} ({s:.3} s)"),
+            _ => String::new(),
+        }
+    }
+}
+
+/// The baselines of one evaluation, the model's figures they are compared with, and the verdict.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Baselines {
+    /// The data everything here is scored on.
+    pub data: BaselineData,
+    /// Where the trivial delay and the mean come from: `training`, or for `mavid validate`
+    /// `first half of the validated data`.
+    pub delay_chosen_on: String,
+    /// First sample of the metrics (the model's s).
+    pub first_sample: usize,
+    /// The model's free-run metrics on the same data (empty when its free run gave none).
+    pub model: Vec<OutputMetrics>,
+    /// Why the model's free run gave no metrics, if it did not.
+    pub model_error: Option<String>,
+    /// Every baseline of every output, outputs in the model's order.
+    pub rows: Vec<BaselineRow>,
+    /// One line per baseline that does at least as well as the model (no `warning:` prefix).
+    pub warnings: Vec<String>,
+    /// What could not be computed and why (an output without a paired input, a linear model
+    /// that failed).
+    pub notes: Vec<String>,
+}
+
+impl Baselines {
+    /// The `baselines` object of `--json` (docs/identification.md, "Baselines").
+    pub fn to_json(&self) -> serde_json::Value {
+        let rows: Vec<serde_json::Value> = self
+            .rows
+            .iter()
+            .map(|r| {
+                serde_json::json!({
+                    "output": r.output,
+                    "baseline": r.baseline.as_str(),
+                    "input": r.input,
+                    "delay_samples": r.delay_samples,
+                    "delay_s": r.delay_s,
+                    "structure": r.structure,
+                    "vaf_pct": r.metrics.vaf_pct,
+                    "fit_pct": r.metrics.fit_pct,
+                    "rmse": r.metrics.rmse,
+                    "rel_err_pct": r.metrics.rel_err_pct,
+                    "samples": r.metrics.samples,
+                })
+            })
+            .collect();
+        serde_json::json!({
+            "data": self.data.as_str(),
+            "delay_chosen_on": self.delay_chosen_on,
+            "first_sample": self.first_sample,
+            "rows": rows,
+            "warnings": self.warnings,
+            "notes": self.notes,
+        })
+    }
+}
+
+/// Suffixes that mark a setpoint field (`roll_cmd`, `roll_body`, `q_d`), longest first.
+const FIELD_SUFFIXES: [&str; 7] = ["_setpoint", "_target", "_body", "_cmd", "_ref", "_sp", "_d"];
+/// Prefixes that mark a setpoint field, matched without regard to case (`des_roll`).
+const FIELD_PREFIXES: [&str; 2] = ["des_", "target_"];
+/// Suffixes that mark a setpoint topic (`vehicle_attitude_setpoint`, `ATTITUDE_TARGET`).
+const TOPIC_SUFFIXES: [&str; 5] = ["_setpoint", "_target", "_cmd", "_ref", "_sp"];
+/// (setpoint topic, measured topic, [(setpoint field, measured field)]).
+type TopicForm = (&'static str, &'static str, &'static [(&'static str, &'static str)]);
+
+/// A baseline's prediction before scoring, with its input and delay for `trivial`.
+type Candidate<'a> = (Baseline, Vec<f64>, Option<(&'a str, usize)>);
+
+/// Topic forms the generic markers do not cover, as the attitude preset pairs them:
+/// (setpoint topic, measured topic, [(setpoint field, measured field)]), lower case.
+const TOPIC_FORMS: [TopicForm; 1] = [(
+    "nav_controller_output",
+    "attitude",
+    &[
+        ("nav_roll", "roll"),
+        ("nav_pitch", "pitch"),
+        ("nav_bearing", "yaw"),
+    ],
+)];
+
+/// `text` without one of `suffixes` (case-insensitive), if it ends in one and something is left.
+fn strip_suffix<'a>(text: &'a str, suffixes: &[&str]) -> Option<&'a str> {
+    let lower = text.to_ascii_lowercase();
+    suffixes.iter().find_map(|s| {
+        (lower.len() > s.len() && lower.ends_with(s)).then(|| &text[..text.len() - s.len()])
+    })
+}
+
+/// `field` without a setpoint prefix: `des_`/`target_` in any case, or `Des` followed by an
+/// upper-case letter (`DesRoll`; not `design`).
+fn strip_prefix(field: &str) -> Option<&str> {
+    let lower = field.to_ascii_lowercase();
+    if let Some(p) = FIELD_PREFIXES
+        .iter()
+        .find(|p| lower.len() > p.len() && lower.starts_with(*p))
+    {
+        return Some(&field[p.len()..]);
+    }
+    let rest = field.strip_prefix("Des")?;
+    rest.starts_with(|c: char| c.is_ascii_uppercase())
+        .then_some(rest)
+}
+
+/// `field` with every setpoint marker removed; `None` when it carries none.
+fn strip_field(field: &str) -> Option<&str> {
+    let mut f = field;
+    let mut stripped = false;
+    while let Some(next) = strip_prefix(f).or_else(|| strip_suffix(f, &FIELD_SUFFIXES)) {
+        f = next;
+        stripped = true;
+    }
+    stripped.then_some(f)
+}
+
+/// The name (lower case) of the quantity the channel `input` is the setpoint of, or `None`
+/// when its name carries no setpoint marker. The rule, applied to the topic (before the first
+/// `.`) and the field (after it, or the whole name without a topic):
+///
+/// - a topic loses one suffix `_setpoint`, `_target`, `_cmd`, `_ref` or `_sp`
+///   (`vehicle_attitude_setpoint` → `vehicle_attitude`, `ATTITUDE_TARGET` → `ATTITUDE`);
+/// - a field loses every prefix `des_`, `target_` (any case) or `Des` before an upper-case
+///   letter (`DesRoll` → `Roll`), and every suffix `_setpoint`, `_target`, `_body`, `_cmd`,
+///   `_ref`, `_sp`, `_d` (`roll_body` → `roll`, `roll_cmd` → `roll`);
+/// - the topic forms of [`TOPIC_FORMS`]: `NAV_CONTROLLER_OUTPUT.nav_roll`/`nav_pitch`/
+///   `nav_bearing` → `attitude.roll`/`pitch`/`yaw` (the tlog preset's fallback pairs);
+/// - at least one marker must go; the affine pseudo-input [`ident::AFFINE_INPUT`] never pairs.
+pub fn setpoint_of(input: &str) -> Option<String> {
+    if input == ident::AFFINE_INPUT || input.is_empty() {
+        return None;
+    }
+    let (topic, field) = match crate::data::log::split_channel(input) {
+        Some((t, f)) => (Some(t), f),
+        None => (None, input),
+    };
+    if let Some(t) = topic {
+        let (lt, lf) = (t.to_ascii_lowercase(), field.to_ascii_lowercase());
+        for (from, to, fields) in TOPIC_FORMS {
+            if lt == from {
+                if let Some((_, f)) = fields.iter().find(|(a, _)| *a == lf) {
+                    return Some(format!("{to}.{f}"));
+                }
+            }
+        }
+    }
+    let new_topic = topic.map(|t| strip_suffix(t, &TOPIC_SUFFIXES).ok_or(t));
+    let new_field = strip_field(field);
+    let topic_marked = matches!(new_topic, Some(Ok(_)));
+    if !topic_marked && new_field.is_none() {
+        return None;
+    }
+    let field = new_field.unwrap_or(field).to_ascii_lowercase();
+    Some(match new_topic {
+        Some(t) => format!("{}.{field}", t.unwrap_or_else(|t| t).to_ascii_lowercase()),
+        None => field,
+    })
+}
+
+/// True when channel `input` is the setpoint of channel `output`: [`setpoint_of`]`(input)`
+/// equals `output`, ignoring case.
+pub fn pairs(input: &str, output: &str) -> bool {
+    setpoint_of(input).is_some_and(|s| s == output.to_ascii_lowercase())
+}
+
+/// The first of `inputs` that [`pairs`] with `output`.
+pub fn paired_input<'a>(output: &str, inputs: &[&'a str]) -> Option<&'a str> {
+    inputs.iter().copied().find(|i| pairs(i, output))
+}
+
+/// The largest delay the trivial baseline tries at sample time `dt`: 1 s of samples, at most
+/// [`MAX_DELAY`].
+pub fn max_delay(dt: f64) -> usize {
+    if !(dt.is_finite() && dt > 0.0) {
+        return 0;
+    }
+    ((1.0 / dt).round() as usize).min(MAX_DELAY)
+}
+
+/// `u` delayed by `d` samples: u_{k−d}, and u_0 for k < d.
+pub fn delayed(u: &[f64], d: usize) -> Vec<f64> {
+    (0..u.len()).map(|k| u[k.saturating_sub(d)]).collect()
+}
+
+/// The delay d ∈ 0..=`max` of the lowest Σ (y_k − u_{k−d})² over the samples every delay
+/// reaches (k ≥ max, with `max` capped at half the data); the smallest d on a tie.
+pub fn choose_delay(u: &[f64], y: &[f64], max: usize) -> usize {
+    let n = u.len().min(y.len());
+    let max = max.min(n / 2);
+    let mut best = (0, f64::INFINITY);
+    for d in 0..=max {
+        let sse: f64 = (max..n).map(|k| (y[k] - u[k - d]).powi(2)).sum();
+        if sse < best.1 {
+            best = (d, sse);
+        }
+    }
+    best.0
+}
+
+fn column(data: &Dataset, name: &str) -> Option<Vec<f64>> {
+    data.index_of(name)
+        .map(|j| data.values.column(j).iter().copied().collect())
+}
+
+/// Metrics of `yhat` against `y` from sample `from` on.
+fn scored(y: &[f64], yhat: &[f64], from: usize, name: &str) -> ident::Result<OutputMetrics> {
+    let from = from.min(y.len());
+    output_metrics(&y[from..], &yhat[from..], name)
+}
+
+/// The `trivial`, `mean` and `zero` baselines of every output on `eval`, the delay and the mean
+/// taken from `train`, scored from sample `first_sample` on; and notes on what was left out.
+pub fn simple(
+    train: &Dataset,
+    eval: &Dataset,
+    inputs: &[&str],
+    outputs: &[&str],
+    first_sample: usize,
+) -> (Vec<BaselineRow>, Vec<String>) {
+    let mut rows = Vec::new();
+    let mut notes = Vec::new();
+    let dt = eval.sample_time;
+    for &out in outputs {
+        let (Some(y_train), Some(y)) = (column(train, out), column(eval, out)) else {
+            notes.push(format!("{out}: not in the data, no baselines"));
+            continue;
+        };
+        let mut tried: Vec<Candidate> = Vec::new();
+        match paired_input(out, inputs) {
+            Some(inp) => match (column(train, inp), column(eval, inp)) {
+                (Some(u_train), Some(u)) => {
+                    let d = choose_delay(&u_train, &y_train, max_delay(train.sample_time));
+                    tried.push((Baseline::Trivial, delayed(&u, d), Some((inp, d))));
+                }
+                _ => notes.push(format!("{out}: its setpoint {inp} is not in the data")),
+            },
+            None => notes.push(format!(
+                "{out}: no input is its setpoint by name, so there is no trivial baseline"
+            )),
+        }
+        let mean = y_train.iter().sum::<f64>() / y_train.len().max(1) as f64;
+        tried.push((Baseline::Mean, vec![mean; y.len()], None));
+        tried.push((Baseline::Zero, vec![0.0; y.len()], None));
+        for (kind, yhat, input) in tried {
+            match scored(&y, &yhat, first_sample, out) {
+                Ok(metrics) => rows.push(BaselineRow {
+                    output: out.to_string(),
+                    baseline: kind,
+                    input: input.map(|(i, _)| i.to_string()),
+                    delay_samples: input.map(|(_, d)| d),
+                    delay_s: input.map(|(_, d)| d as f64 * dt),
+                    structure: None,
+                    metrics,
+                }),
+                Err(e) => notes.push(format!("{out}: no {} baseline: {e}", kind.as_str())),
+            }
+        }
+    }
+    (rows, notes)
+}
+
+/// One warning per baseline that does at least as well as the model's free run on an output
+/// (`model`: its metrics; empty with `model_error` when it gave none): by VAF against
+/// `trivial` and `linear`, by fit % against `mean` and `zero`.
+pub fn verdicts(
+    data: BaselineData,
+    model: &[OutputMetrics],
+    model_error: Option<&str>,
+    rows: &[BaselineRow],
+) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut outputs: Vec<&str> = Vec::new();
+    for r in rows {
+        if !outputs.contains(&r.output.as_str()) {
+            outputs.push(&r.output);
+        }
+    }
+    for name in outputs {
+        let mine = rows.iter().filter(|r| r.output == name);
+        let Some(m) = model.iter().find(|m| m.name == name) else {
+            let best = mine
+                .clone()
+                .max_by(|a, b| a.metrics.vaf_pct.total_cmp(&b.metrics.vaf_pct));
+            if let Some(b) = best {
+                out.push(format!(
+                    "on {name} the model's free run gave no figures on {} ({}); {} has VAF {:.1} %",
+                    data.phrase(),
+                    model_error.unwrap_or("it diverged"),
+                    b.describe(),
+                    b.metrics.vaf_pct
+                ));
+            }
+            continue;
+        };
+        for r in mine {
+            let (what, theirs, ours) = r.compared(m);
+            if r.does_as_well(m) {
+                out.push(format!(
+                    "on {name} {} does {} the model on {}: {what} {theirs:.1} % against {ours:.1} %",
+                    r.describe(),
+                    if ours == theirs {
+                        "as well as"
+                    } else {
+                        "better than"
+                    },
+                    data.phrase()
+                ));
+            }
+        }
+    }
+    out
+}
+
+/// Gather `rows` (outputs in `outputs`' order, baselines in enum order) and the verdict on
+/// the model's free run `v`.
+pub fn assemble(
+    data: BaselineData,
+    delay_chosen_on: &str,
+    v: &Validation,
+    outputs: &[&str],
+    mut rows: Vec<BaselineRow>,
+    notes: Vec<String>,
+) -> Baselines {
+    rows.sort_by_key(|r| {
+        (
+            outputs.iter().position(|o| *o == r.output),
+            r.baseline as usize,
+        )
+    });
+    let warnings = verdicts(data, &v.free_run, v.free_run_error.as_deref(), &rows);
+    Baselines {
+        data,
+        delay_chosen_on: delay_chosen_on.to_string(),
+        first_sample: v.first_sample,
+        model: v.free_run.clone(),
+        model_error: v.free_run_error.clone(),
+        rows,
+        warnings,
+        notes,
+    }
+}
+
+/// The best linear model of `job`'s search on `train`, with its structure; `None` when there is
+/// none to compare with (the model is linear, or the search tried no linear structure).
+pub fn linear_model(
+    job: &Job,
+    train: &Dataset,
+    model: &FuzzyModel,
+    trials: Option<&[Trial]>,
+) -> Option<ident::Result<(FuzzyModel, String)>> {
+    if model.rules.len() <= 1 {
+        return None;
+    }
+    let inputs: Vec<&str> = job.inputs.iter().map(String::as_str).collect();
+    let outputs: Vec<&str> = job.outputs.iter().map(String::as_str).collect();
+    match &job.search {
+        Search::Fixed(s) => {
+            if s.rule_count() <= 1 {
+                return None;
+            }
+            let mut lin = s.clone();
+            lin.antecedent.structure = AntecedentStructure::Linear;
+            lin.local_ridge = None;
+            let what = format!(
+                "the same settings with one rule: s {}, alpha {}, beta {}",
+                lin.s, lin.alpha, lin.beta
+            );
+            Some(ident::identify(train, &inputs, &outputs, &lin).map(|m| {
+                let what = format!("{what}, n {}", m.order);
+                (m, what)
+            }))
+        }
+        Search::Auto(a) => {
+            let best = trials?
+                .iter()
+                .filter(|t| t.rules == 1)
+                .filter_map(|t| t.holdout_error_pct.map(|e| (t, e)))
+                .min_by(|x, y| x.1.total_cmp(&y.1))?
+                .0;
+            // The inputs and least squares of the search the trial came from
+            // (auto::with_and_without_affine).
+            let mut settings = a.settings.clone();
+            let mut ins: Vec<&str> = inputs.clone();
+            if a.affine {
+                ins.retain(|i| *i != ident::AFFINE_INPUT);
+                if best.affine {
+                    ins.push(ident::AFFINE_INPUT);
+                    settings.base.least_squares = ident::okid::LeastSquares::MinimumNorm;
+                }
+            }
+            let m = match &a.select {
+                Some(_) => ident::identify(
+                    train,
+                    &ins,
+                    &outputs,
+                    &auto::candidate_settings(&settings, best),
+                ),
+                None => auto::finalise(train, &ins, &outputs, &settings, best),
+            };
+            Some(m.map(|m| (m, best.describe())))
+        }
+    }
+}
+
+/// The baselines of a job's model: scored on `eval` (the model's evaluation on the held-out
+/// data when there is some, else on `train`), delay and mean from `train`, the linear model of
+/// the same search identified on `train` and evaluated with the job's initial-state rule.
+pub fn of_job(
+    job: &Job,
+    train: &Dataset,
+    held_out: Option<&Dataset>,
+    model: &FuzzyModel,
+    trials: Option<&[Trial]>,
+    eval: &Evaluation,
+) -> Baselines {
+    let (data, eval_data) = match held_out {
+        Some(h) => (BaselineData::HeldOut, h),
+        None => (BaselineData::Training, train),
+    };
+    let inputs: Vec<&str> = job.inputs.iter().map(String::as_str).collect();
+    let outputs: Vec<&str> = job.outputs.iter().map(String::as_str).collect();
+    let s = eval.validation.first_sample;
+    let (mut rows, mut notes) = simple(train, eval_data, &inputs, &outputs, s);
+    match linear_model(job, train, model, trials) {
+        None if model.rules.len() <= 1 => {}
+        None => notes.push("no linear baseline: the search tried no linear structure".into()),
+        Some(Err(e)) => notes.push(format!("no linear baseline: identifying it failed: {e}")),
+        Some(Ok((lin, what))) => match evaluate(&lin, eval_data, job.x0) {
+            Ok(ev) => rows.extend(linear_rows(&ev.validation, s, &what, &mut notes)),
+            Err(e) => notes.push(format!("no linear baseline: evaluating it failed: {e}")),
+        },
+    }
+    assemble(data, "training", &eval.validation, &outputs, rows, notes)
+}
+
+/// The `linear` rows of a linear model's validation `v`, its free run scored from sample
+/// `from` on (the model's first sample, so the samples are the model's).
+fn linear_rows(
+    v: &Validation,
+    from: usize,
+    what: &str,
+    notes: &mut Vec<String>,
+) -> Vec<BaselineRow> {
+    let Some(p) = &v.free_run_prediction else {
+        notes.push(format!(
+            "no linear baseline: its free run gave no prediction ({})",
+            v.free_run_error.as_deref().unwrap_or("diverged")
+        ));
+        return Vec::new();
+    };
+    let mut rows = Vec::new();
+    for (j, m) in v.one_step.iter().enumerate() {
+        let y: Vec<f64> = v.measured.column(j).iter().copied().collect();
+        let yhat: Vec<f64> = p.column(j).iter().copied().collect();
+        match scored(&y, &yhat, from, &m.name) {
+            Ok(metrics) => rows.push(BaselineRow {
+                output: m.name.clone(),
+                baseline: Baseline::Linear,
+                input: None,
+                delay_samples: None,
+                delay_s: None,
+                structure: Some(what.to_string()),
+                metrics,
+            }),
+            Err(e) => notes.push(format!("{}: no linear baseline: {e}", m.name)),
+        }
+    }
+    rows
+}
+
+/// The baselines of `mavid validate`: no training data, so the trivial delay and the mean come
+/// from the first half of `data` and everything is scored on all of it (`v`: the model's
+/// evaluation on `data`). No linear baseline (there is no search to take it from).
+pub fn of_validation(
+    data: &Dataset,
+    inputs: &[&str],
+    outputs: &[&str],
+    v: &Validation,
+) -> Baselines {
+    let half = Dataset {
+        sample_time: data.sample_time,
+        start_time: data.start_time,
+        channels: data.channels.clone(),
+        values: data.values.rows(0, data.len() / 2).into_owned(),
+        provenance: format!("{} [first half]", data.provenance),
+    };
+    let (rows, notes) = simple(&half, data, inputs, outputs, v.first_sample);
+    assemble(
+        BaselineData::Validated,
+        "first half of the validated data",
+        v,
+        outputs,
+        rows,
+        notes,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn flight_recorder_names_pair() {
+        assert!(pairs("roll_cmd", "roll"));
+        assert!(pairs("pitch_cmd", "pitch"));
+        assert!(pairs("yaw_cmd", "yaw"));
+        assert!(!pairs("thrust_cmd", "roll"));
+        assert_eq!(
+            paired_input("pitch", &["roll_cmd", "pitch_cmd", "yaw_cmd"]),
+            Some("pitch_cmd")
+        );
+    }
+
+    #[test]
+    fn dataflash_preset_pairs() {
+        for (i, o) in [
+            ("ATT.DesRoll", "ATT.Roll"),
+            ("ATT.DesPitch", "ATT.Pitch"),
+            ("ATT.DesYaw", "ATT.Yaw"),
+        ] {
+            assert!(pairs(i, o), "{i} -> {o}");
+        }
+        assert!(!pairs("ATT.DesRoll", "ATT.Pitch"));
+        assert!(!pairs("ATT.DesRoll", "AHR2.Roll"));
+    }
+
+    #[test]
+    fn ulog_preset_pairs() {
+        for f in ["roll", "pitch", "yaw"] {
+            let i = format!("vehicle_attitude_setpoint.{f}_body");
+            let o = format!("vehicle_attitude.{f}");
+            assert!(pairs(&i, &o), "{i} -> {o}");
+        }
+        assert!(!pairs(
+            "vehicle_attitude_setpoint.roll_body",
+            "vehicle_attitude.pitch"
+        ));
+    }
+
+    #[test]
+    fn tlog_preset_pairs() {
+        for f in ["roll", "pitch", "yaw"] {
+            let i = format!("ATTITUDE_TARGET.{f}");
+            let o = format!("ATTITUDE.{f}");
+            assert!(pairs(&i, &o), "{i} -> {o}");
+        }
+        assert!(pairs("NAV_CONTROLLER_OUTPUT.nav_roll", "ATTITUDE.roll"));
+        assert!(pairs("NAV_CONTROLLER_OUTPUT.nav_pitch", "ATTITUDE.pitch"));
+        assert!(pairs("NAV_CONTROLLER_OUTPUT.nav_bearing", "ATTITUDE.yaw"));
+        assert!(!pairs(
+            "NAV_CONTROLLER_OUTPUT.target_bearing",
+            "ATTITUDE.yaw"
+        ));
+    }
+
+    #[test]
+    fn other_markers_pair() {
+        assert!(pairs("roll_sp", "roll"));
+        assert!(pairs("roll_setpoint", "Roll"));
+        assert!(pairs("roll_target", "roll"));
+        assert!(pairs("roll_ref", "roll"));
+        assert!(pairs("roll_d", "roll"));
+        assert!(pairs("des_roll", "roll"));
+        assert!(pairs("target_roll", "roll"));
+        assert!(pairs("DesRoll", "Roll"));
+        assert!(pairs("q_d", "q"));
+    }
+
+    #[test]
+    fn unrelated_names_do_not_pair() {
+        assert!(!pairs("u1", "y1"));
+        assert!(!pairs("u", "u"), "a marker must go");
+        assert!(
+            !pairs("design", "ign"),
+            "Des needs an upper-case letter after it"
+        );
+        assert!(!pairs("roll_cmd", "pitch"));
+        assert!(!pairs("ATT.DesRoll", "Roll"), "topics must match");
+        assert!(!pairs(ident::AFFINE_INPUT, "1"));
+        assert!(!pairs("_cmd", ""));
+        assert_eq!(paired_input("y1", &["u1", "u2", "1"]), None);
+    }
+
+    #[test]
+    fn delay_is_found_and_applied() {
+        let u: Vec<f64> = (0..200).map(|k| ((k * 7919) % 101) as f64).collect();
+        let y = delayed(&u, 3);
+        assert_eq!(y[0], u[0]);
+        assert_eq!(y[10], u[7]);
+        assert_eq!(choose_delay(&u, &y, 10), 3);
+        assert_eq!(choose_delay(&u, &u, 10), 0);
+        assert_eq!(max_delay(0.05), 20);
+        assert_eq!(max_delay(0.001), MAX_DELAY);
+    }
+
+    fn metrics(name: &str, vaf: f64, fit: f64) -> OutputMetrics {
+        OutputMetrics {
+            name: name.into(),
+            vaf_pct: vaf,
+            fit_pct: fit,
+            rmse: 0.1,
+            rel_err_pct: 10.0,
+            samples: 100,
+        }
+    }
+
+    #[test]
+    fn verdict_names_the_output_the_baseline_and_both_figures() {
+        let rows = vec![
+            BaselineRow {
+                output: "pitch".into(),
+                baseline: Baseline::Trivial,
+                input: Some("pitch_cmd".into()),
+                delay_samples: Some(2),
+                delay_s: Some(0.1),
+                structure: None,
+                metrics: metrics("pitch", 84.9, 60.0),
+            },
+            BaselineRow {
+                output: "pitch".into(),
+                baseline: Baseline::Mean,
+                input: None,
+                delay_samples: None,
+                delay_s: None,
+                structure: None,
+                metrics: metrics("pitch", 0.0, 0.0),
+            },
+        ];
+        let w = verdicts(
+            BaselineData::HeldOut,
+            &[metrics("pitch", 46.7, 20.0)],
+            None,
+            &rows,
+        );
+        assert_eq!(
+            w,
+            vec!["on pitch the trivial model (pitch_cmd 2 samples later) does better than the model on the held-out data: VAF 84.9 % against 46.7 %"]
+        );
+        let w = verdicts(BaselineData::Training, &[], Some("diverged"), &rows);
+        assert_eq!(w.len(), 1);
+        assert!(
+            w[0].contains("gave no figures on the training data"),
+            "{w:?}"
+        );
+    }
+}
