@@ -16,6 +16,7 @@ use serde::Serialize;
 
 use super::{During, ExperimentError, Result};
 use crate::data::Dataset;
+use crate::ident::initial::InitialState;
 use crate::ident::{self, auto, IoData};
 
 /// A DaISy set and its published errors (Favoreel et al. 1998, Table 4).
@@ -74,6 +75,10 @@ pub struct DaisyRow {
     pub set: String,
     /// Our validation error with the structure chosen on the identification part, percent.
     pub auto_error_pct: f64,
+    /// The same model simulated on the validation part alone, from the initial state estimated
+    /// there (`--x0 estimate`) and from rest (`--x0 zero`): [estimate, zero] error %, samples
+    /// k ≥ s (`None`: the free run diverged).
+    pub validation_part_error_pct: [Option<f64>; 2],
     /// The structure chosen: rules, s, alpha = beta, order, blending.
     pub auto_structure: String,
     /// Our best validation error over the grid (the published protocol), percent.
@@ -257,6 +262,16 @@ pub fn daisy_row(dir: &std::path::Path, set: &DaisySet) -> Result<DaisyRow> {
     let auto_seconds = t0.elapsed().as_secs_f64();
     let t0 = std::time::Instant::now();
     let auto_err = auto::free_run_error_from(&model, &full_io, set.ident)?;
+    let validation_part = Dataset {
+        values: data
+            .values
+            .rows(set.ident, data.len() - set.ident)
+            .into_owned(),
+        start_time: data.start_time + set.ident as f64 * data.sample_time,
+        provenance: format!("{} validation part", set.file),
+        ..data.clone()
+    };
+    let on_validation_part = |x0| validation_part_error(&model, &validation_part, x0);
     let best_auto = trials
         .iter()
         .find(|t| t.holdout_error_pct.is_some())
@@ -284,6 +299,10 @@ pub fn daisy_row(dir: &std::path::Path, set: &DaisySet) -> Result<DaisyRow> {
         basis,
         set: set.file.trim_end_matches(".csv").to_string(),
         auto_error_pct: auto_err,
+        validation_part_error_pct: [
+            on_validation_part(InitialState::Estimate),
+            on_validation_part(InitialState::Zero),
+        ],
         auto_structure: best_auto.as_ref().map(describe).unwrap_or_default(),
         auto_affine_error_pct: affine.error_pct,
         auto_affine_structure: affine.structure,
@@ -297,6 +316,18 @@ pub fn daisy_row(dir: &std::path::Path, set: &DaisySet) -> Result<DaisyRow> {
         auto_seconds,
         oracle_seconds: t0.elapsed().as_secs_f64(),
     })
+}
+
+/// The DaISy error % (mean over outputs of 100·‖y − ŷ‖/‖y‖, samples k ≥ s) of the free run on
+/// the validation part alone, from the initial state `x0` chooses (`None`: it diverged).
+fn validation_part_error(
+    model: &ident::FuzzyModel,
+    part: &Dataset,
+    x0: InitialState,
+) -> Option<f64> {
+    let e = crate::job::evaluate(model, part, x0).ok()?;
+    let free = &e.validation.free_run;
+    (!free.is_empty()).then(|| free.iter().map(|m| m.rel_err_pct).sum::<f64>() / free.len() as f64)
 }
 
 /// Read a set's CSV (sample time 1 s), drop its `k` index column and remove the means.

@@ -7,7 +7,8 @@
 //! each [`InitialState`] choice.
 //!
 //! # Cost
-//! The free-run output error over the first W samples (the *window*), each output weighted by
+//! The free-run output error over the first W samples (the *window*; from sample s on, the
+//! first sample every figure is scored on), each output weighted by
 //! 1/σ_j with σ_j the standard deviation of output j over all of the given data (1 when that is
 //! zero), so that all outputs count alike:
 //! J(x₀) = (1/W) Σ_{k<W} Σ_j ((y_kj − ŷ_kj(x₀)) / σ_j)².
@@ -37,7 +38,8 @@
 //!
 //! # Fallback
 //! A solution is accepted only if its cost over the window, evaluated by the model's own
-//! simulation, is no higher than the zero state's; otherwise the zero state is returned
+//! simulation, is no higher than the zero state's, and its cost over all the given samples
+//! (two more simulations) is no higher than the zero state's either; otherwise the zero state is returned
 //! ([`Estimated::accepted`] false). So an estimated start is never worse than zero on the
 //! window. A model whose free run from zero diverges within the window is an error (the
 //! simulation's), and so is one whose free response from a nonzero state (one rule: C A^k; several
@@ -199,6 +201,9 @@ pub fn estimate(model: &FuzzyModel, u: &DMatrix<f64>, y: &DMatrix<f64>) -> Resul
         return Ok(zero_result(iterations));
     };
     let states = prob.states_of(&p);
+    if w < u.nrows() && !no_worse_on_all_samples(model, u, y, &states, &zero) {
+        return Ok(zero_result(iterations));
+    }
     match prob.residuals(&states) {
         Ok(r) if prob.cost(&r) <= zero_cost => Ok(Estimated {
             cost: prob.cost(&r),
@@ -237,6 +242,21 @@ pub fn initial_states(
             Ok((e.states.clone(), Some(e)))
         }
     }
+}
+
+/// Whether the free run from `states` has a cost over all the samples no higher than from
+/// `zero`: the window chooses the state, and the whole data confirms it, so an estimated start
+/// is never worse than rest on the data it is scored on.
+fn no_worse_on_all_samples(
+    model: &FuzzyModel,
+    u: &DMatrix<f64>,
+    y: &DMatrix<f64>,
+    states: &[DVector<f64>],
+    zero: &[DVector<f64>],
+) -> bool {
+    let all = Problem::new(model, u, y, u.nrows());
+    let cost = |x: &[DVector<f64>]| all.residuals(x).map_or(f64::INFINITY, |r| all.cost(&r));
+    cost(states) <= cost(zero)
 }
 
 fn check_data(model: &FuzzyModel, u: &DMatrix<f64>, y: &DMatrix<f64>) -> Result<()> {
@@ -328,6 +348,8 @@ struct Problem<'a> {
     /// 1/σ_j per output.
     weights: Vec<f64>,
     shared: bool,
+    /// The first sample of the cost: s, the first sample every figure is scored on.
+    from: usize,
 }
 
 impl<'a> Problem<'a> {
@@ -351,6 +373,7 @@ impl<'a> Problem<'a> {
             y: y.rows(0, w).into_owned(),
             weights,
             shared: model.simulation == SimulationMode::SharedState || model.rules.len() == 1,
+            from: model.s().min(w.saturating_sub(2)),
         }
     }
 
@@ -390,6 +413,9 @@ impl<'a> Problem<'a> {
         let m = self.y.ncols();
         Ok(DVector::from_fn(self.window() * m, |i, _| {
             let (k, j) = (i / m, i % m);
+            if k < self.from {
+                return 0.0;
+            }
             self.weights[j] * (self.y[(k, j)] - sim[(k, j)])
         }))
     }
@@ -476,7 +502,11 @@ impl<'a> Problem<'a> {
             }
         }
         for (row, mut r) in o.row_iter_mut().enumerate() {
-            r *= self.weights[row % m];
+            r *= if row / m < self.from {
+                0.0
+            } else {
+                self.weights[row % m]
+            };
         }
         o.iter().all(|v| v.is_finite()).then_some(o)
     }

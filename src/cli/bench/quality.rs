@@ -184,6 +184,17 @@ fn print_daisy(daisy: Option<&[daisy::DaisyRow]>) {
                 );
             }
             say!("  auto: structure chosen on the last 25 % of the identification part; oracle: best grid point on the validation part (as the published table).");
+            say!("  the auto model on the validation part alone (samples k >= s), free run from x0 estimated there / from rest:");
+            let pct = |v: Option<f64>| v.map_or("diverged".to_string(), |v| format!("{v:.2}"));
+            for r in rows {
+                let [est, zero] = r.validation_part_error_pct;
+                say!(
+                    "    {:<14} x0 estimate {:>8} | x0 zero {:>8}",
+                    r.set,
+                    pct(est),
+                    pct(zero)
+                );
+            }
             say!("  auto with affine consequents (identify --auto --affine), validation error %, and the better of plain and affine on the hold-out (--auto-affine):");
             for r in rows {
                 say!(
