@@ -188,7 +188,7 @@ async fn completes_records_and_tracks_the_commands() {
         tlog > 8 * (r.link.frames_received + r.link.frames_sent),
         "tlog too short"
     );
-    let j = &run_json(&r);
+    let j = &run_json(&r.run_dir);
     assert_eq!(j["outcome"], "completed");
     assert_eq!(j["vehicle"]["autopilot"], "MAV_AUTOPILOT_ARDUPILOTMEGA");
     assert!(j["stream"]["vehicle_rate_hz"].as_f64().unwrap() > 45.0);
@@ -225,7 +225,7 @@ async fn link_cut_aborts_within_the_timeout_and_keeps_the_data() {
     let d = r.dataset.expect("dataset kept");
     assert!(d.len() > 300, "only {} rows kept", d.len());
     assert!(r.run_dir.join("dataset.csv").exists() && r.run_dir.join("run.tlog").exists());
-    assert_eq!(run_json(&r)["abort_reason"]["kind"], "link_lost");
+    assert_eq!(run_json(&r.run_dir)["abort_reason"]["kind"], "link_lost");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -305,7 +305,7 @@ async fn set_mode_and_arm_only_when_asked() {
     let v = vehicle_report(child);
     assert_eq!(r.outcome, Outcome::Completed, "{:?}", r.abort_reason);
     assert_eq!(v["final_mode"], 20);
-    assert_eq!(run_json(&r)["vehicle"]["mode_at_start"], "STABILIZE");
+    assert_eq!(run_json(&r.run_dir)["vehicle"]["mode_at_start"], "STABILIZE");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -359,7 +359,7 @@ async fn signing_interoperates_and_rejects_a_wrong_key() {
 }
 
 /// The run's `run.json` as written to its folder.
-fn run_json(r: &mavid::flight::FlightResult) -> serde_json::Value {
-    let text = std::fs::read_to_string(r.run_dir.join("run.json")).unwrap();
+fn run_json(run_dir: &std::path::Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(run_dir.join("run.json")).unwrap();
     serde_json::from_str(&text).unwrap()
 }
