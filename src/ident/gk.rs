@@ -78,23 +78,10 @@ pub fn gk_distance2(a: &[f64], v: &[f64], z: &[f64], diff: &mut [f64]) -> f64 {
 pub fn gustafson_kessel(points: &DMatrix<f64>, settings: &FcmSettings) -> Result<GkResult> {
     let init = fuzzy_c_means(points, settings)?;
     let p = points.nrows();
-    let n = points.ncols();
     let c = settings.clusters;
     let eta = settings.fuzziness;
     let data = points.as_slice();
-
-    // det(F_0)^{1/p} of the whole data set, for the covariance blend.
-    let mean: Vec<f64> = (0..p).map(|q| points.row(q).mean()).collect();
-    let mut f0 = DMatrix::<f64>::zeros(p, p);
-    for z in data.chunks(p) {
-        for a in 0..p {
-            for b in 0..p {
-                f0[(a, b)] += (z[a] - mean[a]) * (z[b] - mean[b]);
-            }
-        }
-    }
-    f0 /= n as f64;
-    let f0_scale = geometric_mean_eigen(&f0).unwrap_or(1.0).max(1e-300);
+    let f0_scale = data_covariance_scale(points);
 
     let mut u = init.memberships;
     let mut centres = init.centres;
@@ -105,95 +92,9 @@ pub fn gustafson_kessel(points: &DMatrix<f64>, settings: &FcmSettings) -> Result
     let mut converged = false;
     for it in 1..=settings.max_iterations {
         iterations = it;
-        // Centres and fuzzy covariances from U, in one parallel pass over the data: the sums
-        // Σ μ^η, Σ μ^η z and Σ μ^η z zᵀ per cluster (z is z-scored, so the second-moment form
-        // F = S₂/S₀ − v vᵀ loses nothing noticeable).
-        let us = u.as_slice();
-        let stride = 1 + p + p * p;
-        let parts: Vec<Vec<f64>> = data
-            .par_chunks(BLOCK * p)
-            .zip(us.par_chunks(BLOCK * c))
-            .map(|(zb, ub)| {
-                let mut w = ub.to_vec();
-                pow_fuzziness(&mut w, eta);
-                let mut acc = vec![0.0; c * stride];
-                for (z, wk) in zb.chunks(p).zip(w.chunks(c)) {
-                    for i in 0..c {
-                        let wi = wk[i];
-                        let a = &mut acc[i * stride..(i + 1) * stride];
-                        a[0] += wi;
-                        for q in 0..p {
-                            let wz = wi * z[q];
-                            a[1 + q] += wz;
-                            let row = &mut a[1 + p + q * p..1 + p + (q + 1) * p];
-                            for (r, zr) in row.iter_mut().zip(z) {
-                                *r += wz * zr;
-                            }
-                        }
-                    }
-                }
-                acc
-            })
-            .collect();
-        let mut acc = vec![0.0; c * stride];
-        for part in parts {
-            for (a, b) in acc.iter_mut().zip(part) {
-                *a += b;
-            }
-        }
-        for i in 0..c {
-            let a = &acc[i * stride..(i + 1) * stride];
-            let den = a[0];
-            if !(den > 0.0 && den.is_finite()) {
-                continue; // an empty cluster keeps its centre and norm
-            }
-            for q in 0..p {
-                centres[(q, i)] = a[1 + q] / den;
-            }
-            let mut f = DMatrix::<f64>::zeros(p, p);
-            for r in 0..p {
-                for q in 0..p {
-                    f[(r, q)] = a[1 + p + r * p + q] / den - centres[(r, i)] * centres[(q, i)];
-                }
-            }
-            f = (&f + f.transpose()) * 0.5;
-            f = f * (1.0 - COVARIANCE_BLEND)
-                + DMatrix::identity(p, p) * (COVARIANCE_BLEND * f0_scale);
-            if let Some(a) = norm_matrix(&f) {
-                norms[i] = a;
-            }
-        }
-        // Memberships from the GK distances (eq. 7), the objective and the largest change.
-        let cs = centres.as_slice();
-        let parts: Vec<(f64, f64)> = u
-            .as_mut_slice()
-            .par_chunks_mut(BLOCK * c)
-            .zip(data.par_chunks(BLOCK * p))
-            .map(|(ub, zb)| {
-                let (mut obj, mut ch) = (0.0f64, 0.0f64);
-                let (mut d2, mut mu, mut diff) = (vec![0.0; c], vec![0.0; c], vec![0.0; p]);
-                for (uk, z) in ub.chunks_mut(c).zip(zb.chunks(p)) {
-                    for i in 0..c {
-                        d2[i] = gk_distance2(
-                            norms[i].as_slice(),
-                            &cs[i * p..(i + 1) * p],
-                            z,
-                            &mut diff,
-                        );
-                    }
-                    obj += memberships_from_d2(&d2, eta, &mut mu);
-                    for i in 0..c {
-                        ch = ch.max((mu[i] - uk[i]).abs());
-                        uk[i] = mu[i];
-                    }
-                }
-                (obj, ch)
-            })
-            .collect();
-        // Reduced in block order: the same result on any number of threads.
-        let (obj, change) = parts
-            .into_iter()
-            .fold((0.0, 0.0), |a, b| (a.0 + b.0, f64::max(a.1, b.1)));
+        let acc = weighted_moments(data, u.as_slice(), p, c, eta);
+        update_centres_and_norms(&acc, f0_scale, &mut centres, &mut norms);
+        let (obj, change) = update_memberships(&mut u, data, &centres, &norms, eta);
         objective = obj;
         if !objective.is_finite() {
             return Err(IdentError::InvalidSetting(
@@ -217,6 +118,134 @@ pub fn gustafson_kessel(points: &DMatrix<f64>, settings: &FcmSettings) -> Result
         objective,
         converged,
     })
+}
+
+/// det(F_0)^{1/p} of the covariance F_0 of the whole data set, for the covariance blend.
+fn data_covariance_scale(points: &DMatrix<f64>) -> f64 {
+    let p = points.nrows();
+    let n = points.ncols();
+    let mean: Vec<f64> = (0..p).map(|q| points.row(q).mean()).collect();
+    let mut f0 = DMatrix::<f64>::zeros(p, p);
+    for z in points.as_slice().chunks(p) {
+        for a in 0..p {
+            for b in 0..p {
+                f0[(a, b)] += (z[a] - mean[a]) * (z[b] - mean[b]);
+            }
+        }
+    }
+    f0 /= n as f64;
+    geometric_mean_eigen(&f0).unwrap_or(1.0).max(1e-300)
+}
+
+/// The sums Σ μ^η, Σ μ^η z and Σ μ^η z zᵀ of every cluster (1 + p + p² values each, cluster
+/// after cluster), in one parallel pass over the data in fixed blocks reduced in block order.
+/// z is z-scored, so the second-moment form F = S₂/S₀ − v vᵀ loses nothing noticeable.
+fn weighted_moments(data: &[f64], us: &[f64], p: usize, c: usize, eta: f64) -> Vec<f64> {
+    let stride = 1 + p + p * p;
+    let parts: Vec<Vec<f64>> = data
+        .par_chunks(BLOCK * p)
+        .zip(us.par_chunks(BLOCK * c))
+        .map(|(zb, ub)| {
+            let mut w = ub.to_vec();
+            pow_fuzziness(&mut w, eta);
+            let mut acc = vec![0.0; c * stride];
+            for (z, wk) in zb.chunks(p).zip(w.chunks(c)) {
+                for i in 0..c {
+                    let wi = wk[i];
+                    let a = &mut acc[i * stride..(i + 1) * stride];
+                    a[0] += wi;
+                    for q in 0..p {
+                        let wz = wi * z[q];
+                        a[1 + q] += wz;
+                        let row = &mut a[1 + p + q * p..1 + p + (q + 1) * p];
+                        for (r, zr) in row.iter_mut().zip(z) {
+                            *r += wz * zr;
+                        }
+                    }
+                }
+            }
+            acc
+        })
+        .collect();
+    let mut acc = vec![0.0; c * stride];
+    for part in parts {
+        for (a, b) in acc.iter_mut().zip(part) {
+            *a += b;
+        }
+    }
+    acc
+}
+
+/// Centres v_i and norm matrices A_i from the weighted moments of [`weighted_moments`]: F_i
+/// symmetrised and blended with the data covariance (`f0_scale` = det(F_0)^{1/p}). An empty
+/// cluster keeps its centre and norm; so does a cluster whose F_i gives no norm.
+fn update_centres_and_norms(
+    acc: &[f64],
+    f0_scale: f64,
+    centres: &mut DMatrix<f64>,
+    norms: &mut [DMatrix<f64>],
+) {
+    let (p, c) = centres.shape();
+    let stride = 1 + p + p * p;
+    for i in 0..c {
+        let a = &acc[i * stride..(i + 1) * stride];
+        let den = a[0];
+        if !(den > 0.0 && den.is_finite()) {
+            continue; // an empty cluster keeps its centre and norm
+        }
+        for q in 0..p {
+            centres[(q, i)] = a[1 + q] / den;
+        }
+        let mut f = DMatrix::<f64>::zeros(p, p);
+        for r in 0..p {
+            for q in 0..p {
+                f[(r, q)] = a[1 + p + r * p + q] / den - centres[(r, i)] * centres[(q, i)];
+            }
+        }
+        f = (&f + f.transpose()) * 0.5;
+        f = f * (1.0 - COVARIANCE_BLEND) + DMatrix::identity(p, p) * (COVARIANCE_BLEND * f0_scale);
+        if let Some(a) = norm_matrix(&f) {
+            norms[i] = a;
+        }
+    }
+}
+
+/// Memberships from the GK distances (eq. 7) written into `u` (c × N), in one parallel pass
+/// in fixed blocks; returns the objective Σ μ^η d² and the largest membership change, reduced
+/// in block order (the same result on any number of threads).
+fn update_memberships(
+    u: &mut DMatrix<f64>,
+    data: &[f64],
+    centres: &DMatrix<f64>,
+    norms: &[DMatrix<f64>],
+    eta: f64,
+) -> (f64, f64) {
+    let (p, c) = centres.shape();
+    let cs = centres.as_slice();
+    let parts: Vec<(f64, f64)> = u
+        .as_mut_slice()
+        .par_chunks_mut(BLOCK * c)
+        .zip(data.par_chunks(BLOCK * p))
+        .map(|(ub, zb)| {
+            let (mut obj, mut ch) = (0.0f64, 0.0f64);
+            let (mut d2, mut mu, mut diff) = (vec![0.0; c], vec![0.0; c], vec![0.0; p]);
+            for (uk, z) in ub.chunks_mut(c).zip(zb.chunks(p)) {
+                for i in 0..c {
+                    d2[i] =
+                        gk_distance2(norms[i].as_slice(), &cs[i * p..(i + 1) * p], z, &mut diff);
+                }
+                obj += memberships_from_d2(&d2, eta, &mut mu);
+                for i in 0..c {
+                    ch = ch.max((mu[i] - uk[i]).abs());
+                    uk[i] = mu[i];
+                }
+            }
+            (obj, ch)
+        })
+        .collect();
+    parts
+        .into_iter()
+        .fold((0.0, 0.0), |a, b| (a.0 + b.0, f64::max(a.1, b.1)))
 }
 
 /// det(F)^{1/p} F^{-1} with the eigenvalues of F clipped to λ_max / [`MAX_CONDITION`]; `None`
