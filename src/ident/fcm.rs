@@ -488,129 +488,13 @@ fn membership_pass(
     ex: Exponent,
     ub: &mut [f64],
 ) -> PassOut {
-    let cs = centres.as_slice();
     let partials: Vec<PassOut> = ub
         .par_chunks_mut(BLOCK * c)
         .zip(zb.par_chunks(BLOCK * p))
-        .map(|(ublk, zblk)| {
-            let len = zblk.len() / p;
-            let mut out = PassOut {
-                objective: 0.0,
-                max_change: 0.0,
-                num: vec![0.0; p * c],
-                den: vec![0.0; c],
-            };
-            let mut invd = vec![0.0; c * len];
-            let mut w = vec![0.0; c * len];
-            let mut sum = vec![0.0; len];
-            for i in 0..c {
-                let v = &cs[i * p..(i + 1) * p];
-                let id = &mut invd[i * len..(i + 1) * len];
-                let d2: &mut [f64] = id;
-                d2.iter_mut().for_each(|x| *x = 0.0);
-                for (q, vq) in v.iter().enumerate() {
-                    let zq = &zblk[q * len..(q + 1) * len];
-                    for (d, z) in d2.iter_mut().zip(zq) {
-                        let t = z - vq;
-                        *d += t * t;
-                    }
-                }
-                let wi = &mut w[i * len..(i + 1) * len];
-                for ((wv, d), s) in wi.iter_mut().zip(d2.iter_mut()).zip(sum.iter_mut()) {
-                    let inv = 1.0 / *d;
-                    *d = inv;
-                    let x = ex.pow_inv(inv);
-                    *wv = x;
-                    *s += x;
-                }
-            }
-            // S^(1/e) and the degenerate points (on a centre, or under/overflow).
-            let mut bad = false;
-            for s in sum.iter_mut() {
-                if !(s.is_finite() && *s > 0.0) {
-                    bad = true;
-                }
-            }
-            let mut rinv = vec![0.0; len];
-            for (r, s) in rinv.iter_mut().zip(&sum) {
-                *r = 1.0 / ex.root(*s);
-            }
-            out.objective = dot4(&rinv, &vec![1.0; len]);
-            for i in 0..c {
-                let wi = &mut w[i * len..(i + 1) * len];
-                let id = &invd[i * len..(i + 1) * len];
-                let ui = &mut ublk[i * len..(i + 1) * len];
-                // Four independent accumulators (the reductions are latency-bound otherwise).
-                let mut den4 = [0.0f64; 4];
-                let mut ch4 = [0.0f64; 4];
-                let mut t = 0;
-                while t + 4 <= len {
-                    for j in 0..4 {
-                        let tt = t + j;
-                        let mu = wi[tt] / sum[tt];
-                        ch4[j] = ch4[j].max((mu - ui[tt]).abs());
-                        ui[tt] = mu;
-                        let me = mu * id[tt] * rinv[tt];
-                        wi[tt] = me;
-                        den4[j] += me;
-                    }
-                    t += 4;
-                }
-                while t < len {
-                    let mu = wi[t] / sum[t];
-                    ch4[0] = ch4[0].max((mu - ui[t]).abs());
-                    ui[t] = mu;
-                    let me = mu * id[t] * rinv[t];
-                    wi[t] = me;
-                    den4[0] += me;
-                    t += 1;
-                }
-                let den = (den4[0] + den4[1]) + (den4[2] + den4[3]);
-                let change = ch4[0].max(ch4[1]).max(ch4[2].max(ch4[3]));
-                out.den[i] = den;
-                out.max_change = out.max_change.max(change);
-                for q in 0..p {
-                    let zq = &zblk[q * len..(q + 1) * len];
-                    out.num[i * p + q] = dot4(wi, zq);
-                }
-            }
-            if bad || !out.objective.is_finite() {
-                // Redo the block carefully, point by point.
-                out = PassOut {
-                    objective: 0.0,
-                    max_change: 0.0,
-                    num: vec![0.0; p * c],
-                    den: vec![0.0; c],
-                };
-                let mut z = vec![0.0; p];
-                let mut mu = vec![0.0; c];
-                for t in 0..len {
-                    for q in 0..p {
-                        z[q] = zblk[q * len + t];
-                    }
-                    out.objective += point_memberships_exp(centres, ex, &z, &mut mu);
-                    for i in 0..c {
-                        let prev = ublk[i * len + t];
-                        out.max_change = out.max_change.max((mu[i] - prev).abs());
-                        ublk[i * len + t] = mu[i];
-                        let me = pow_eta(mu[i], 1.0 + 1.0 / ex.e, ex);
-                        out.den[i] += me;
-                        for (acc, zq) in out.num[i * p..(i + 1) * p].iter_mut().zip(&z) {
-                            *acc += me * zq;
-                        }
-                    }
-                }
-            }
-            out
-        })
+        .map(|(ublk, zblk)| block_pass(ublk, zblk, p, centres, ex))
         .collect();
     let _ = n;
-    let mut total = PassOut {
-        objective: 0.0,
-        max_change: 0.0,
-        num: vec![0.0; p * c],
-        den: vec![0.0; c],
-    };
+    let mut total = PassOut::zero(p, c);
     for part in partials {
         total.objective += part.objective;
         total.max_change = total.max_change.max(part.max_change);
@@ -622,6 +506,176 @@ fn membership_pass(
         }
     }
     total
+}
+
+impl PassOut {
+    /// All sums zero, for p variables and c clusters.
+    fn zero(p: usize, c: usize) -> Self {
+        PassOut {
+            objective: 0.0,
+            max_change: 0.0,
+            num: vec![0.0; p * c],
+            den: vec![0.0; c],
+        }
+    }
+}
+
+/// [`membership_pass`] on one block of points (`zblk` and `ublk` block-major, `len` points):
+/// the vectorised update, redone point by point when a point is degenerate (on a centre, or
+/// under/overflow) or the objective is not finite.
+fn block_pass(
+    ublk: &mut [f64],
+    zblk: &[f64],
+    p: usize,
+    centres: &DMatrix<f64>,
+    ex: Exponent,
+) -> PassOut {
+    let c = centres.ncols();
+    let len = zblk.len() / p;
+    let mut out = PassOut::zero(p, c);
+    let mut s = inverse_distances(zblk, p, centres.as_slice(), ex);
+    // S^(1/e) and the degenerate points (on a centre, or under/overflow).
+    let mut bad = false;
+    for s in s.sum.iter_mut() {
+        if !(s.is_finite() && *s > 0.0) {
+            bad = true;
+        }
+    }
+    let mut rinv = vec![0.0; len];
+    for (r, s) in rinv.iter_mut().zip(&s.sum) {
+        *r = 1.0 / ex.root(*s);
+    }
+    out.objective = dot4(&rinv, &vec![1.0; len]);
+    update_block(ublk, zblk, p, &mut s, &rinv, &mut out);
+    if bad || !out.objective.is_finite() {
+        out = careful_block_pass(ublk, zblk, p, centres, ex);
+    }
+    out
+}
+
+/// Work arrays of one block (cluster-major runs of `len` values): `invd` = d_ik^{−2},
+/// `w` = d_ik^{−2/(η−1)} (later μ_ik^η), `sum` = S_k = Σ_i w_ik.
+struct BlockScratch {
+    invd: Vec<f64>,
+    w: Vec<f64>,
+    sum: Vec<f64>,
+}
+
+/// The inverse squared distances of every point of the block to every centre (`cs`, p values
+/// per centre) and their powers and sums.
+fn inverse_distances(zblk: &[f64], p: usize, cs: &[f64], ex: Exponent) -> BlockScratch {
+    let c = cs.len() / p;
+    let len = zblk.len() / p;
+    let mut invd = vec![0.0; c * len];
+    let mut w = vec![0.0; c * len];
+    let mut sum = vec![0.0; len];
+    for i in 0..c {
+        let v = &cs[i * p..(i + 1) * p];
+        let id = &mut invd[i * len..(i + 1) * len];
+        let d2: &mut [f64] = id;
+        d2.iter_mut().for_each(|x| *x = 0.0);
+        for (q, vq) in v.iter().enumerate() {
+            let zq = &zblk[q * len..(q + 1) * len];
+            for (d, z) in d2.iter_mut().zip(zq) {
+                let t = z - vq;
+                *d += t * t;
+            }
+        }
+        let wi = &mut w[i * len..(i + 1) * len];
+        for ((wv, d), s) in wi.iter_mut().zip(d2.iter_mut()).zip(sum.iter_mut()) {
+            let inv = 1.0 / *d;
+            *d = inv;
+            let x = ex.pow_inv(inv);
+            *wv = x;
+            *s += x;
+        }
+    }
+    BlockScratch { invd, w, sum }
+}
+
+/// The new memberships μ_ik = w_ik / S_k into `ublk`, their largest change, μ^η and the
+/// block's sums of eq. 8 into `out` (`rinv` = S_k^{−1/e}).
+fn update_block(
+    ublk: &mut [f64],
+    zblk: &[f64],
+    p: usize,
+    s: &mut BlockScratch,
+    rinv: &[f64],
+    out: &mut PassOut,
+) {
+    let c = out.den.len();
+    let len = zblk.len() / p;
+    let sum = &s.sum;
+    for i in 0..c {
+        let wi = &mut s.w[i * len..(i + 1) * len];
+        let id = &s.invd[i * len..(i + 1) * len];
+        let ui = &mut ublk[i * len..(i + 1) * len];
+        // Four independent accumulators (the reductions are latency-bound otherwise).
+        let mut den4 = [0.0f64; 4];
+        let mut ch4 = [0.0f64; 4];
+        let mut t = 0;
+        while t + 4 <= len {
+            for j in 0..4 {
+                let tt = t + j;
+                let mu = wi[tt] / sum[tt];
+                ch4[j] = ch4[j].max((mu - ui[tt]).abs());
+                ui[tt] = mu;
+                let me = mu * id[tt] * rinv[tt];
+                wi[tt] = me;
+                den4[j] += me;
+            }
+            t += 4;
+        }
+        while t < len {
+            let mu = wi[t] / sum[t];
+            ch4[0] = ch4[0].max((mu - ui[t]).abs());
+            ui[t] = mu;
+            let me = mu * id[t] * rinv[t];
+            wi[t] = me;
+            den4[0] += me;
+            t += 1;
+        }
+        let den = (den4[0] + den4[1]) + (den4[2] + den4[3]);
+        let change = ch4[0].max(ch4[1]).max(ch4[2].max(ch4[3]));
+        out.den[i] = den;
+        out.max_change = out.max_change.max(change);
+        for q in 0..p {
+            let zq = &zblk[q * len..(q + 1) * len];
+            out.num[i * p + q] = dot4(wi, zq);
+        }
+    }
+}
+
+/// [`block_pass`] done carefully, point by point (eq. 7 with the degenerate cases handled).
+fn careful_block_pass(
+    ublk: &mut [f64],
+    zblk: &[f64],
+    p: usize,
+    centres: &DMatrix<f64>,
+    ex: Exponent,
+) -> PassOut {
+    let c = centres.ncols();
+    let len = zblk.len() / p;
+    let mut out = PassOut::zero(p, c);
+    let mut z = vec![0.0; p];
+    let mut mu = vec![0.0; c];
+    for t in 0..len {
+        for q in 0..p {
+            z[q] = zblk[q * len + t];
+        }
+        out.objective += point_memberships_exp(centres, ex, &z, &mut mu);
+        for i in 0..c {
+            let prev = ublk[i * len + t];
+            out.max_change = out.max_change.max((mu[i] - prev).abs());
+            ublk[i * len + t] = mu[i];
+            let me = pow_eta(mu[i], 1.0 + 1.0 / ex.e, ex);
+            out.den[i] += me;
+            for (acc, zq) in out.num[i * p..(i + 1) * p].iter_mut().zip(&z) {
+                *acc += me * zq;
+            }
+        }
+    }
+    out
 }
 
 /// Seeded k-means++ choice of c initial centres (columns of a p × c matrix).
