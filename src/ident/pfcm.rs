@@ -80,39 +80,7 @@ pub fn possibilistic_fcm(points: &DMatrix<f64>, settings: &FcmSettings) -> Resul
     let data = points.as_slice();
     let mut centres = init.centres;
     let mut u = init.memberships;
-
-    // γ_i from the FCM partition: Σ μ^η d² / Σ μ^η.
-    let gamma: Vec<f64> = {
-        let cs = centres.as_slice();
-        let mut num = vec![0.0; c];
-        let mut den = vec![0.0; c];
-        let mut w = vec![0.0; c];
-        for (z, uk) in data.chunks(p).zip(u.as_slice().chunks(c)) {
-            w.copy_from_slice(uk);
-            pow_fuzziness(&mut w, eta);
-            for i in 0..c {
-                let d2: f64 = z
-                    .iter()
-                    .zip(&cs[i * p..(i + 1) * p])
-                    .map(|(a, b)| (a - b) * (a - b))
-                    .sum();
-                num[i] += w[i] * d2;
-                den[i] += w[i];
-            }
-        }
-        // A cluster with no spread (all members on the centre) gets a tiny positive scale.
-        num.iter()
-            .zip(&den)
-            .map(|(a, b)| {
-                let g = if *b > 0.0 { a / b } else { 0.0 };
-                if g.is_finite() && g > 1e-12 {
-                    g
-                } else {
-                    1e-12
-                }
-            })
-            .collect()
-    };
+    let gamma = typicality_scales(data, &centres, &u, eta);
 
     let mut t = DMatrix::<f64>::zeros(c, n);
     let mut j_old = f64::INFINITY;
@@ -121,58 +89,7 @@ pub fn possibilistic_fcm(points: &DMatrix<f64>, settings: &FcmSettings) -> Resul
     let mut converged = false;
     for it in 1..=settings.max_iterations {
         iterations = it;
-        // From the centres: memberships (eq. 7), typicalities, objective, largest membership
-        // change, and the sums of the next centres — one parallel pass in fixed blocks.
-        let cs = centres.as_slice();
-        let stride = 1 + p;
-        let parts: Vec<(f64, f64, Vec<f64>)> = u
-            .as_mut_slice()
-            .par_chunks_mut(BLOCK * c)
-            .zip(t.as_mut_slice().par_chunks_mut(BLOCK * c))
-            .zip(data.par_chunks(BLOCK * p))
-            .map(|((ub, tb), zb)| {
-                let (mut obj, mut ch) = (0.0f64, 0.0f64);
-                let mut acc = vec![0.0; c * stride];
-                let (mut d2, mut mu, mut w) = (vec![0.0; c], vec![0.0; c], vec![0.0; c]);
-                for ((uk, tk), z) in ub.chunks_mut(c).zip(tb.chunks_mut(c)).zip(zb.chunks(p)) {
-                    for i in 0..c {
-                        d2[i] = z
-                            .iter()
-                            .zip(&cs[i * p..(i + 1) * p])
-                            .map(|(a, b)| (a - b) * (a - b))
-                            .sum();
-                    }
-                    memberships_from_d2(&d2, eta, &mut mu);
-                    w.copy_from_slice(&mu);
-                    pow_fuzziness(&mut w, eta);
-                    for i in 0..c {
-                        ch = ch.max((mu[i] - uk[i]).abs());
-                        uk[i] = mu[i];
-                        let ti = typicality(d2[i], gamma[i]);
-                        tk[i] = ti;
-                        let tt = ti.powf(TYPICALITY_EXPONENT);
-                        let wi = WEIGHT_MEMBERSHIP * w[i] + WEIGHT_TYPICALITY * tt;
-                        obj += wi * d2[i] + gamma[i] * (1.0 - ti).powf(TYPICALITY_EXPONENT);
-                        let a = &mut acc[i * stride..(i + 1) * stride];
-                        a[0] += wi;
-                        for (q, zq) in z.iter().enumerate() {
-                            a[1 + q] += wi * zq;
-                        }
-                    }
-                }
-                (obj, ch, acc)
-            })
-            .collect();
-        // Reduced in block order: the same result on any number of threads.
-        let mut acc = vec![0.0; c * stride];
-        let (mut obj, mut change) = (0.0f64, 0.0f64);
-        for (o, ch, part) in parts {
-            obj += o;
-            change = change.max(ch);
-            for (a, b) in acc.iter_mut().zip(part) {
-                *a += b;
-            }
-        }
+        let (obj, change, acc) = pfcm_pass(&mut u, &mut t, data, &centres, &gamma, eta);
         objective = obj;
         if !objective.is_finite() {
             return Err(IdentError::InvalidSetting(
@@ -191,6 +108,7 @@ pub fn possibilistic_fcm(points: &DMatrix<f64>, settings: &FcmSettings) -> Resul
             converged = true;
             break;
         }
+        let stride = 1 + p;
         for i in 0..c {
             let a = &acc[i * stride..(i + 1) * stride];
             if a[0] > 0.0 && a[0].is_finite() {
@@ -209,6 +127,105 @@ pub fn possibilistic_fcm(points: &DMatrix<f64>, settings: &FcmSettings) -> Resul
         objective,
         converged,
     })
+}
+
+/// γ_i from the FCM partition: Σ μ^η d² / Σ μ^η per cluster. A cluster with no spread (all
+/// members on the centre) gets a tiny positive scale.
+fn typicality_scales(data: &[f64], centres: &DMatrix<f64>, u: &DMatrix<f64>, eta: f64) -> Vec<f64> {
+    let (p, c) = centres.shape();
+    let cs = centres.as_slice();
+    let mut num = vec![0.0; c];
+    let mut den = vec![0.0; c];
+    let mut w = vec![0.0; c];
+    for (z, uk) in data.chunks(p).zip(u.as_slice().chunks(c)) {
+        w.copy_from_slice(uk);
+        pow_fuzziness(&mut w, eta);
+        for i in 0..c {
+            let d2: f64 = z
+                .iter()
+                .zip(&cs[i * p..(i + 1) * p])
+                .map(|(a, b)| (a - b) * (a - b))
+                .sum();
+            num[i] += w[i] * d2;
+            den[i] += w[i];
+        }
+    }
+    num.iter()
+        .zip(&den)
+        .map(|(a, b)| {
+            let g = if *b > 0.0 { a / b } else { 0.0 };
+            if g.is_finite() && g > 1e-12 {
+                g
+            } else {
+                1e-12
+            }
+        })
+        .collect()
+}
+
+/// One PFCM pass from the centres: memberships (eq. 7) into `u` and typicalities into `t`;
+/// returns the objective, the largest membership change and the sums of the next centres
+/// (Σ w and Σ w z per cluster, w = a μ^η + b t^τ) — one parallel pass in fixed blocks,
+/// reduced in block order (the same result on any number of threads).
+fn pfcm_pass(
+    u: &mut DMatrix<f64>,
+    t: &mut DMatrix<f64>,
+    data: &[f64],
+    centres: &DMatrix<f64>,
+    gamma: &[f64],
+    eta: f64,
+) -> (f64, f64, Vec<f64>) {
+    let (p, c) = centres.shape();
+    let cs = centres.as_slice();
+    let stride = 1 + p;
+    let parts: Vec<(f64, f64, Vec<f64>)> = u
+        .as_mut_slice()
+        .par_chunks_mut(BLOCK * c)
+        .zip(t.as_mut_slice().par_chunks_mut(BLOCK * c))
+        .zip(data.par_chunks(BLOCK * p))
+        .map(|((ub, tb), zb)| {
+            let (mut obj, mut ch) = (0.0f64, 0.0f64);
+            let mut acc = vec![0.0; c * stride];
+            let (mut d2, mut mu, mut w) = (vec![0.0; c], vec![0.0; c], vec![0.0; c]);
+            for ((uk, tk), z) in ub.chunks_mut(c).zip(tb.chunks_mut(c)).zip(zb.chunks(p)) {
+                for i in 0..c {
+                    d2[i] = z
+                        .iter()
+                        .zip(&cs[i * p..(i + 1) * p])
+                        .map(|(a, b)| (a - b) * (a - b))
+                        .sum();
+                }
+                memberships_from_d2(&d2, eta, &mut mu);
+                w.copy_from_slice(&mu);
+                pow_fuzziness(&mut w, eta);
+                for i in 0..c {
+                    ch = ch.max((mu[i] - uk[i]).abs());
+                    uk[i] = mu[i];
+                    let ti = typicality(d2[i], gamma[i]);
+                    tk[i] = ti;
+                    let tt = ti.powf(TYPICALITY_EXPONENT);
+                    let wi = WEIGHT_MEMBERSHIP * w[i] + WEIGHT_TYPICALITY * tt;
+                    obj += wi * d2[i] + gamma[i] * (1.0 - ti).powf(TYPICALITY_EXPONENT);
+                    let a = &mut acc[i * stride..(i + 1) * stride];
+                    a[0] += wi;
+                    for (q, zq) in z.iter().enumerate() {
+                        a[1 + q] += wi * zq;
+                    }
+                }
+            }
+            (obj, ch, acc)
+        })
+        .collect();
+    let mut acc = vec![0.0; c * stride];
+    let (mut obj, mut change) = (0.0f64, 0.0f64);
+    for (o, ch, part) in parts {
+        obj += o;
+        change = change.max(ch);
+        for (a, b) in acc.iter_mut().zip(part) {
+            *a += b;
+        }
+    }
+    (obj, change, acc)
 }
 
 #[cfg(test)]
