@@ -102,16 +102,7 @@ pub fn observer_markov_parameters(
         });
     }
     let q = r + m;
-    // w_k = [u_k; y_k] as the columns of a q × N matrix (contiguous per sample).
-    let mut w = vec![0.0; q * n];
-    for k in 0..n {
-        for i in 0..r {
-            w[k * q + i] = u[(k, i)];
-        }
-        for i in 0..m {
-            w[k * q + r + i] = y[(k, i)];
-        }
-    }
+    let w = stacked_samples(u, y);
     let ctx = Ctx {
         w: &w,
         y,
@@ -124,55 +115,71 @@ pub fn observer_markov_parameters(
     };
     let rows = n - s;
     let blocks = block_ranges(s, n);
-
-    // Pass 1: normal matrix (upper blocks) and right-hand side.
-    let partials: Vec<Acc> = blocks
-        .par_iter()
-        .map(|&(k0, k1)| ctx.accumulate(k0, k1))
-        .collect();
-    let mut parts = partials.into_iter();
-    let Some(mut total) = parts.next() else {
+    let Some((g, b)) = normal_equations(&ctx, &blocks) else {
         return Err(IdentError::TooFewSamples {
             what: "OKID".into(),
             needed,
             got: n,
         });
     };
+    let yy: f64 = (s..n).map(|k| y.row(k).norm_squared()).sum();
+    match solver {
+        LeastSquares::MinimumNorm => minimum_norm(ctx, &blocks, g, &b, rows, yy),
+        LeastSquares::Strict => strict_solution(&ctx, &blocks, g, &b, rows, yy),
+    }
+}
+
+/// w_k = [u_k; y_k] as the columns of a q × N matrix (contiguous per sample).
+fn stacked_samples(u: &DMatrix<f64>, y: &DMatrix<f64>) -> Vec<f64> {
+    let (n, r) = u.shape();
+    let m = y.ncols();
+    let q = r + m;
+    let mut w = vec![0.0; q * n];
+    for k in 0..n {
+        for i in 0..r {
+            w[k * q + i] = u[(k, i)];
+        }
+        for i in 0..m {
+            w[k * q + r + i] = y[(k, i)];
+        }
+    }
+    w
+}
+
+/// Pass 1: the normal matrix and right-hand side, accumulated over the blocks in parallel and
+/// summed in block order; `None` when there are no blocks.
+fn normal_equations(
+    ctx: &Ctx<'_>,
+    blocks: &[(usize, usize)],
+) -> Option<(DMatrix<f64>, DMatrix<f64>)> {
+    let partials: Vec<Acc> = blocks
+        .par_iter()
+        .map(|&(k0, k1)| ctx.accumulate(k0, k1))
+        .collect();
+    let mut parts = partials.into_iter();
+    let mut total = parts.next()?;
     for p in parts {
         for (a, b) in total.tiles.iter_mut().zip(&p.tiles) {
             *a += b;
         }
         total.b += &p.b;
     }
-    let (g, b) = ctx.assemble(&total);
-    let yy: f64 = (s..n).map(|k| y.row(k).norm_squared()).sum();
-    if solver == LeastSquares::MinimumNorm {
-        return minimum_norm(ctx, &blocks, g, &b, rows, yy);
-    }
-    // Equilibrate.
-    let mut dscale = DVector::<f64>::zeros(rl);
-    for i in 0..rl {
-        let gi = g[(i, i)];
-        if gi.is_nan() || gi <= 0.0 || !gi.is_finite() {
-            return Err(IdentError::RankDeficient {
-                what: format!(
-                    "OKID (regressor column {} of rule {} is identically zero)",
-                    i % l,
-                    i / l
-                ),
-                rcond: 0.0,
-                limit: RCOND_LIMIT,
-                unknowns: rl,
-            });
-        }
-        dscale[i] = 1.0 / gi.sqrt();
-    }
-    let mut gs = g;
-    for j in 0..rl {
-        for i in 0..rl {
-            gs[(i, j)] *= dscale[i] * dscale[j];
-        }
-    }
+    Some(ctx.assemble(&total))
+}
+
+/// The full-rank solution: the normal matrix equilibrated and factored by Cholesky, refused
+/// below [`RCOND_LIMIT`], refined once below [`RCOND_REFINE`].
+fn strict_solution(
+    ctx: &Ctx<'_>,
+    blocks: &[(usize, usize)],
+    g: DMatrix<f64>,
+    b: &DMatrix<f64>,
+    rows: usize,
+    yy: f64,
+) -> Result<OkidResult> {
+    let rl = g.nrows();
+    let m = b.ncols();
+    let (dscale, gs) = equilibrate(g, ctx.l)?;
     let norm1 = (0..rl)
         .map(|j| gs.column(j).iter().map(|v| v.abs()).sum::<f64>())
         .fold(0.0, f64::max);
@@ -207,29 +214,60 @@ pub fn observer_markov_parameters(
         x
     };
     // Θᵀ (R·L × m) in the internal regressor order.
-    let mut theta_t = solve(&b);
+    let mut theta_t = solve(b);
     let mut refined = false;
     if rcond < RCOND_REFINE {
-        let corr = residual_pass(&ctx, &blocks, &theta_t).0;
+        let corr = residual_pass(ctx, blocks, &theta_t).0;
         theta_t += solve(&corr);
         refined = true;
     }
     let ssr = if refined {
-        residual_pass(&ctx, &blocks, &theta_t).1
+        residual_pass(ctx, blocks, &theta_t).1
     } else {
         // At the least-squares solution Σ‖y − Θψ‖² = Σ‖y‖² − tr(Θ B); cheap, and accurate to
         // far more digits than the diagnostic needs.
-        (yy - theta_t.component_mul(&b).sum()).max(0.0)
+        (yy - theta_t.component_mul(b).sum()).max(0.0)
     };
     let residual_rms = (ssr / (rows * m) as f64).sqrt();
     Ok(OkidResult {
-        theta: to_paper_order(&ctx, &theta_t),
+        theta: to_paper_order(ctx, &theta_t),
         rows,
         unknowns: rl,
         rcond,
         refined,
         residual_rms,
     })
+}
+
+/// The scales 1/√G_ii and the equilibrated matrix D G D (unit diagonal); a zero or
+/// non-finite diagonal entry (regressor column `i % l` of rule `i / l` identically zero) is
+/// refused as rank-deficient.
+fn equilibrate(g: DMatrix<f64>, l: usize) -> Result<(DVector<f64>, DMatrix<f64>)> {
+    let rl = g.nrows();
+    let mut dscale = DVector::<f64>::zeros(rl);
+    for i in 0..rl {
+        let gi = g[(i, i)];
+        if gi.is_nan() || gi <= 0.0 || !gi.is_finite() {
+            return Err(IdentError::RankDeficient {
+                what: format!(
+                    "OKID (regressor column {} of rule {} is identically zero)",
+                    i % l,
+                    i / l
+                ),
+                rcond: 0.0,
+                limit: RCOND_LIMIT,
+                unknowns: rl,
+            });
+        }
+        dscale[i] = 1.0 / gi.sqrt();
+    }
+    let mut gs = g;
+    for j in 0..rl {
+        for i in 0..rl {
+            gs[(i, j)] *= dscale[i] * dscale[j];
+        }
+    }
+    Ok((dscale, gs))
 }
 
 fn minimum_norm(
@@ -645,7 +683,37 @@ pub fn local_observer_markov_parameters(
         });
     }
     let rows = n - s;
-    // Φ: rows × L in the paper's order [u_k, (u_{k−1}, y_{k−1}), …, (u_{k−s}, y_{k−s})].
+    let phi = lagged_regressor(u, y, s);
+    let yt = y.rows(s, rows).into_owned();
+    let results: Vec<Result<(DMatrix<f64>, f64)>> = (0..rules)
+        .into_par_iter()
+        .map(|i| local_rule_fit(&phi, &yt, gamma, i, s, ridge))
+        .collect();
+    let mut theta = Vec::with_capacity(rules);
+    let mut rcond = f64::INFINITY;
+    for res in results {
+        let (t, rc) = res?;
+        rcond = rcond.min(rc);
+        theta.push(t);
+    }
+    let ssr = blended_ssr(&theta, &phi, &yt, gamma, s);
+    Ok(OkidResult {
+        theta,
+        rows,
+        unknowns: rules * l,
+        rcond,
+        refined: false,
+        residual_rms: (ssr / (rows * m) as f64).sqrt(),
+    })
+}
+
+/// Φ: (N − s) × L in the paper's order [u_k, (u_{k−1}, y_{k−1}), …, (u_{k−s}, y_{k−s})],
+/// one row per sample k = s … N−1.
+fn lagged_regressor(u: &DMatrix<f64>, y: &DMatrix<f64>, s: usize) -> DMatrix<f64> {
+    let (n, r) = u.shape();
+    let m = y.ncols();
+    let l = regressor_len(r, m, s);
+    let rows = n - s;
     let mut phi = DMatrix::zeros(rows, l);
     for k in s..n {
         let row = k - s;
@@ -662,43 +730,55 @@ pub fn local_observer_markov_parameters(
             }
         }
     }
-    let yt = y.rows(s, rows).into_owned();
-    let results: Vec<Result<(DMatrix<f64>, f64)>> = (0..rules)
-        .into_par_iter()
-        .map(|i| {
-            let mut pw = phi.clone();
-            let mut yw = yt.clone();
-            for row in 0..rows {
-                let g = gamma[(i, row + s)].max(0.0).sqrt();
-                pw.row_mut(row).scale_mut(g);
-                yw.row_mut(row).scale_mut(g);
-            }
-            let mut gm = pw.tr_mul(&pw);
-            let b = pw.tr_mul(&yw);
-            let tr = gm.trace() / l as f64;
-            for j in 0..l {
-                gm[(j, j)] += ridge * tr;
-            }
-            let diag_max = gm.diagonal().iter().copied().fold(0.0, f64::max);
-            let diag_min = gm.diagonal().iter().copied().fold(f64::INFINITY, f64::min);
-            let chol = Cholesky::new(gm).ok_or_else(|| IdentError::RankDeficient {
-                what: format!("local OKID of rule {i} (try a ridge > 0)"),
-                rcond: 0.0,
-                limit: RCOND_LIMIT,
-                unknowns: l,
-            })?;
-            let x = chol.solve(&b); // L × m
-            Ok((x.transpose(), diag_min / diag_max))
-        })
-        .collect();
-    let mut theta = Vec::with_capacity(rules);
-    let mut rcond = f64::INFINITY;
-    for res in results {
-        let (t, rc) = res?;
-        rcond = rcond.min(rc);
-        theta.push(t);
+    phi
+}
+
+/// θ^i (m × L) of rule `i` by ridge-regularised weighted least squares, and the ratio of the
+/// smallest to the largest diagonal entry of its normal matrix.
+fn local_rule_fit(
+    phi: &DMatrix<f64>,
+    yt: &DMatrix<f64>,
+    gamma: &DMatrix<f64>,
+    i: usize,
+    s: usize,
+    ridge: f64,
+) -> Result<(DMatrix<f64>, f64)> {
+    let (rows, l) = phi.shape();
+    let mut pw = phi.clone();
+    let mut yw = yt.clone();
+    for row in 0..rows {
+        let g = gamma[(i, row + s)].max(0.0).sqrt();
+        pw.row_mut(row).scale_mut(g);
+        yw.row_mut(row).scale_mut(g);
     }
-    // Blended one-step residual.
+    let mut gm = pw.tr_mul(&pw);
+    let b = pw.tr_mul(&yw);
+    let tr = gm.trace() / l as f64;
+    for j in 0..l {
+        gm[(j, j)] += ridge * tr;
+    }
+    let diag_max = gm.diagonal().iter().copied().fold(0.0, f64::max);
+    let diag_min = gm.diagonal().iter().copied().fold(f64::INFINITY, f64::min);
+    let chol = Cholesky::new(gm).ok_or_else(|| IdentError::RankDeficient {
+        what: format!("local OKID of rule {i} (try a ridge > 0)"),
+        rcond: 0.0,
+        limit: RCOND_LIMIT,
+        unknowns: l,
+    })?;
+    let x = chol.solve(&b); // L × m
+    Ok((x.transpose(), diag_min / diag_max))
+}
+
+/// Sum of squares of the blended one-step residual y_k − Σ_i γ^i_k θ^i φ_k.
+fn blended_ssr(
+    theta: &[DMatrix<f64>],
+    phi: &DMatrix<f64>,
+    yt: &DMatrix<f64>,
+    gamma: &DMatrix<f64>,
+    s: usize,
+) -> f64 {
+    let (rows, l) = phi.shape();
+    let m = yt.ncols();
     let mut ssr = 0.0;
     for row in 0..rows {
         for o in 0..m {
@@ -714,14 +794,7 @@ pub fn local_observer_markov_parameters(
             ssr += (yt[(row, o)] - v).powi(2);
         }
     }
-    Ok(OkidResult {
-        theta,
-        rows,
-        unknowns: rules * l,
-        rcond,
-        refined: false,
-        residual_rms: (ssr / (rows * m) as f64).sqrt(),
-    })
+    ssr
 }
 
 #[cfg(test)]
