@@ -525,8 +525,53 @@ fn search(
     {
         return Err(IdentError::InvalidFuzziness(eta));
     }
-    let antecedents = auto.antecedents.len().max(1);
     let affine = inputs.contains(&super::AFFINE_INPUT);
+    let grid = structure_grid(auto, affine);
+    if grid.is_empty() {
+        return Err(IdentError::InvalidSetting(
+            "the --auto grid is empty".into(),
+        ));
+    }
+    let cache = AntecedentCache::new(fit_part, inputs, outputs, auto, &grid);
+    let score = |t: Trial| {
+        let s = candidate_settings(auto, &t);
+        let r = super::identify_with_antecedent(fit_part, inputs, outputs, &s, cache.get(&t))
+            .and_then(|m| scoring.error(&m));
+        record(t, r)
+    };
+    let scores = identify_each(fit_part, inputs, outputs, auto, &grid, &cache, |m| {
+        scoring.error(m)
+    });
+    let mut trials: Vec<Trial> = grid
+        .into_iter()
+        .zip(scores)
+        .map(|(t, r)| record(t, r))
+        .collect();
+    sort_trials(&mut trials);
+    if auto.refine.is_some() {
+        // Stage 2: the best linear (s, α=β) per order, refined.
+        let picks = refined_linear_picks(&trials);
+        let mut linear: Vec<Trial> = picks.into_par_iter().map(score).collect();
+        sort_trials(&mut linear);
+        // Stage 3: fuzzy models started from the best refined linear ones.
+        let sizes = (fit_part.len(), inputs.len(), outputs.len());
+        let fuzzy = refined_fuzzy_trials(auto, &trials, &linear, sizes);
+        let fuzzy: Vec<Trial> = fuzzy
+            .into_par_iter()
+            .map(|t| if t.error.is_some() { t } else { score(t) })
+            .collect();
+        trials.extend(linear);
+        trials.extend(fuzzy);
+        sort_trials(&mut trials);
+    }
+    Ok(trials)
+}
+
+/// Stage 1's candidates: every combination of rules, antecedent, η, s, α = β, order and
+/// blending (one antecedent and η for a linear model, which has no parallel states), then the
+/// fuzzy ones again with each local least-squares ridge.
+fn structure_grid(auto: &AutoSettings, affine: bool) -> Vec<Trial> {
+    let antecedents = auto.antecedents.len().max(1);
     let mut grid = Vec::new();
     for &rules in &auto.rules {
         let etas: Vec<Option<f64>> = if rules == 1 || auto.fuzziness.is_empty() {
@@ -576,103 +621,88 @@ fn search(
         })
         .collect();
     grid.extend(local);
-    if grid.is_empty() {
-        return Err(IdentError::InvalidSetting(
-            "the --auto grid is empty".into(),
-        ));
-    }
-    let cache = AntecedentCache::new(fit_part, inputs, outputs, auto, &grid);
-    let score = |t: Trial| {
-        let s = candidate_settings(auto, &t);
-        let r = super::identify_with_antecedent(fit_part, inputs, outputs, &s, cache.get(&t))
-            .and_then(|m| scoring.error(&m));
-        record(t, r)
-    };
-    let scores = identify_each(fit_part, inputs, outputs, auto, &grid, &cache, |m| {
-        scoring.error(m)
-    });
-    let mut trials: Vec<Trial> = grid
-        .into_iter()
-        .zip(scores)
-        .map(|(t, r)| record(t, r))
-        .collect();
-    sort_trials(&mut trials);
-    if auto.refine.is_some() {
-        // Stage 2: the best linear (s, α=β) per order, refined.
-        let mut picks: Vec<Trial> = Vec::new();
-        for t in trials
-            .iter()
-            .filter(|t| t.rules == 1 && t.holdout_error_pct.is_some())
-        {
-            if !picks.iter().any(|p| p.order == t.order) {
-                picks.push(Trial {
-                    refined: Some(RefineStart::Linear),
-                    holdout_error_pct: None,
-                    error: None,
-                    ..t.clone()
-                });
-            }
+    grid
+}
+
+/// Stage 2's candidates: the best scored linear trial of each order (`trials` sorted best
+/// first), to be refined from the linear start.
+fn refined_linear_picks(trials: &[Trial]) -> Vec<Trial> {
+    let mut picks: Vec<Trial> = Vec::new();
+    for t in trials
+        .iter()
+        .filter(|t| t.rules == 1 && t.holdout_error_pct.is_some())
+    {
+        if !picks.iter().any(|p| p.order == t.order) {
+            picks.push(Trial {
+                refined: Some(RefineStart::Linear),
+                holdout_error_pct: None,
+                error: None,
+                ..t.clone()
+            });
         }
-        let mut linear: Vec<Trial> = picks.into_par_iter().map(score).collect();
-        sort_trials(&mut linear);
-        // Stage 3: fuzzy models started from the best refined linear ones.
-        let samples = (fit_part.len() * outputs.len()) as f64;
-        let (r, m) = (inputs.len(), outputs.len());
-        let mut fuzzy = Vec::new();
-        for &rules in auto.rules.iter().filter(|&&c| c > 1) {
-            for antecedent in 0..antecedents {
-                // η of the best unrefined fuzzy trial with these rules and antecedent.
-                let fuzziness = trials
-                    .iter()
-                    .find(|t| {
-                        t.rules == rules
-                            && t.antecedent == antecedent
-                            && t.holdout_error_pct.is_some()
-                    })
-                    .and_then(|t| t.fuzziness)
-                    .or_else(|| auto.fuzziness.first().copied());
-                for base in linear
-                    .iter()
-                    .filter(|t| t.holdout_error_pct.is_some())
-                    .take(auto.refine_fuzzy_top)
-                {
-                    let n = base.order;
-                    let p = (rules * (n * n + n * r + m * n + m * r) + n) as f64;
-                    let ridges: &[f64] = if auto.refine_ridges.is_empty() {
-                        &[0.0]
-                    } else {
-                        &auto.refine_ridges
+    }
+    picks
+}
+
+/// Stage 3's candidates: for every fuzzy rule count and antecedent, the best
+/// `refine_fuzzy_top` refined linear trials as shared-state fuzzy models with each refinement
+/// ridge, with the η of the best unrefined fuzzy trial of that rule count and antecedent.
+/// A candidate whose refinement would exceed the budget is marked skipped. `sizes` is
+/// (samples, inputs, outputs) of the fitting part.
+fn refined_fuzzy_trials(
+    auto: &AutoSettings,
+    trials: &[Trial],
+    linear: &[Trial],
+    sizes: (usize, usize, usize),
+) -> Vec<Trial> {
+    let antecedents = auto.antecedents.len().max(1);
+    let samples = (sizes.0 * sizes.2) as f64;
+    let (r, m) = (sizes.1, sizes.2);
+    let mut fuzzy = Vec::new();
+    for &rules in auto.rules.iter().filter(|&&c| c > 1) {
+        for antecedent in 0..antecedents {
+            // η of the best unrefined fuzzy trial with these rules and antecedent.
+            let fuzziness = trials
+                .iter()
+                .find(|t| {
+                    t.rules == rules && t.antecedent == antecedent && t.holdout_error_pct.is_some()
+                })
+                .and_then(|t| t.fuzziness)
+                .or_else(|| auto.fuzziness.first().copied());
+            for base in linear
+                .iter()
+                .filter(|t| t.holdout_error_pct.is_some())
+                .take(auto.refine_fuzzy_top)
+            {
+                let n = base.order;
+                let p = (rules * (n * n + n * r + m * n + m * r) + n) as f64;
+                let ridges: &[f64] = if auto.refine_ridges.is_empty() {
+                    &[0.0]
+                } else {
+                    &auto.refine_ridges
+                };
+                for &ridge in ridges {
+                    let mut t = Trial {
+                        rules,
+                        antecedent,
+                        fuzziness,
+                        simulation: SimulationMode::SharedState,
+                        ridge,
+                        holdout_error_pct: None,
+                        error: None,
+                        ..base.clone()
                     };
-                    for &ridge in ridges {
-                        let mut t = Trial {
-                            rules,
-                            antecedent,
-                            fuzziness,
-                            simulation: SimulationMode::SharedState,
-                            ridge,
-                            holdout_error_pct: None,
-                            error: None,
-                            ..base.clone()
-                        };
-                        if p * p * samples > auto.refine_budget {
-                            t.error = Some(format!(
-                                "skipped: refinement of {p} parameters over {samples} residuals exceeds the --auto budget"
-                            ));
-                        }
-                        fuzzy.push(t);
+                    if p * p * samples > auto.refine_budget {
+                        t.error = Some(format!(
+                            "skipped: refinement of {p} parameters over {samples} residuals exceeds the --auto budget"
+                        ));
                     }
+                    fuzzy.push(t);
                 }
             }
         }
-        let fuzzy: Vec<Trial> = fuzzy
-            .into_par_iter()
-            .map(|t| if t.error.is_some() { t } else { score(t) })
-            .collect();
-        trials.extend(linear);
-        trials.extend(fuzzy);
-        sort_trials(&mut trials);
     }
-    Ok(trials)
+    fuzzy
 }
 
 /// A model's training free-run cost Σ_j (1 − VAF_j/100) over its outputs (the objective of the
