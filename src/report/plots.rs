@@ -339,51 +339,8 @@ fn line_chart(
             }
         })
         .unwrap_or((0.0, 1.0));
-    let (y_lo, y_hi, clip) = match y_axis {
-        YAxis::Fixed(lo, hi) => (lo, hi, false),
-        YAxis::Auto => {
-            let all = finite_range(lines.iter().flat_map(|l| l.y.iter().copied()));
-            let base = finite_range(
-                lines
-                    .iter()
-                    .filter(|l| l.sets_range)
-                    .flat_map(|l| l.y.iter().copied()),
-            );
-            match (all, base) {
-                (Some(a), Some(b)) if (a.1 - a.0) > 4.0 * (b.1 - b.0).max(f64::MIN_POSITIVE) => {
-                    let (lo, hi) = pad(b, 0.25);
-                    (lo, hi, true)
-                }
-                (Some(a), _) => {
-                    let (lo, hi) = pad(a, 0.05);
-                    (lo, hi, false)
-                }
-                (None, _) => (-1.0, 1.0, false),
-            }
-        }
-    };
-    let mut clipped = false;
-    let prepared: Vec<Vec<Vec<(f64, f64)>>> = lines
-        .iter()
-        .map(|l| {
-            let mut segs = if l.mean {
-                decimate_mean(l.x, &l.y, MAX_BUCKETS)
-            } else {
-                decimate(l.x, &l.y, MAX_BUCKETS)
-            };
-            if clip {
-                for seg in &mut segs {
-                    for p in seg.iter_mut() {
-                        if p.1 < y_lo || p.1 > y_hi {
-                            clipped = true;
-                            p.1 = p.1.clamp(y_lo, y_hi);
-                        }
-                    }
-                }
-            }
-            segs
-        })
-        .collect();
+    let (y_lo, y_hi, clip) = y_limits(lines, y_axis);
+    let (prepared, clipped) = thinned_lines(lines, clip, y_lo, y_hi);
     let labels: Vec<String> = lines.iter().map(|l| l.label.clone()).collect();
     let left = 78;
     let rows = legend_rows(size.0, left, &labels);
@@ -424,6 +381,64 @@ fn line_chart(
         Ok(())
     })?;
     Ok((svg, clipped))
+}
+
+/// The y limits of [`line_chart`] and whether lines must be clipped to them.
+fn y_limits(lines: &[LineSpec], y_axis: YAxis) -> (f64, f64, bool) {
+    match y_axis {
+        YAxis::Fixed(lo, hi) => (lo, hi, false),
+        YAxis::Auto => {
+            let all = finite_range(lines.iter().flat_map(|l| l.y.iter().copied()));
+            let base = finite_range(
+                lines
+                    .iter()
+                    .filter(|l| l.sets_range)
+                    .flat_map(|l| l.y.iter().copied()),
+            );
+            match (all, base) {
+                (Some(a), Some(b)) if (a.1 - a.0) > 4.0 * (b.1 - b.0).max(f64::MIN_POSITIVE) => {
+                    let (lo, hi) = pad(b, 0.25);
+                    (lo, hi, true)
+                }
+                (Some(a), _) => {
+                    let (lo, hi) = pad(a, 0.05);
+                    (lo, hi, false)
+                }
+                (None, _) => (-1.0, 1.0, false),
+            }
+        }
+    }
+}
+
+/// The drawn points of one line: segments between gaps.
+type Segments = Vec<Vec<(f64, f64)>>;
+
+/// Every line thinned for drawing and, with `clip`, clamped to [y_lo, y_hi]; also whether any
+/// point was clamped.
+fn thinned_lines(lines: &[LineSpec], clip: bool, y_lo: f64, y_hi: f64) -> (Vec<Segments>, bool) {
+    let mut clipped = false;
+    let prepared: Vec<Segments> = lines
+        .iter()
+        .map(|l| {
+            let mut segs = if l.mean {
+                decimate_mean(l.x, &l.y, MAX_BUCKETS)
+            } else {
+                decimate(l.x, &l.y, MAX_BUCKETS)
+            };
+            if clip {
+                for seg in &mut segs {
+                    for p in seg.iter_mut() {
+                        if p.1 < y_lo || p.1 > y_hi {
+                            clipped = true;
+                            p.1 = p.1.clamp(y_lo, y_hi);
+                        }
+                    }
+                }
+            }
+            segs
+        })
+        .collect();
+    (prepared, clipped)
 }
 
 fn configure_mesh<'a, X, Y>(
@@ -672,21 +687,7 @@ pub(crate) fn hankel_figure(
 ) -> Result<Figure, ReportError> {
     let id = ids.id(&["hankel-singular-values"]);
     let size = (720, 400);
-    let count = rules
-        .iter()
-        .map(|r| r.hankel_singular_values.len())
-        .max()
-        .unwrap_or(0)
-        .max(1);
-    let positive = finite_range(
-        rules
-            .iter()
-            .flat_map(|r| r.hankel_singular_values.iter().copied())
-            .filter(|v| *v > 0.0),
-    );
-    let (lo, hi) = positive.map_or((1e-3, 1.0), |(lo, hi)| (lo / 3.0, hi * 3.0));
-    let hi = if hi > lo { hi } else { lo * 10.0 };
-    let same_order = rules.windows(2).all(|w| w[0].order == w[1].order);
+    let axes = HankelAxes::of(rules);
     let mut labels: Vec<String> = rules.iter().map(|r| r.label.clone()).collect();
     labels.push("chosen order n".into());
     let left = 78;
@@ -706,65 +707,7 @@ pub(crate) fn hankel_figure(
         items.push(("chosen order n".into(), BLACK, Mark::Line(1)));
         draw_legend(root, left, 40, &items)?;
         let top = 30 + LEGEND_ROW_PX * rows;
-        let mut chart = ChartBuilder::on(root)
-            .margin_top(top as u32)
-            .margin_right(18)
-            .margin_bottom(6)
-            .x_label_area_size(44)
-            .y_label_area_size(left as u32 - 6)
-            .build_cartesian_2d(0.5..count as f64 + 0.5, (lo..hi).log_scale())?;
-        let int_label = |v: &f64| {
-            if (v - v.round()).abs() < 1e-9 && *v >= 1.0 {
-                format!("{}", v.round() as i64)
-            } else {
-                String::new()
-            }
-        };
-        let sci = |v: &f64| format!("{v:.0e}");
-        chart
-            .configure_mesh()
-            .x_desc("index j of the singular value σⱼ")
-            .y_desc("σⱼ [-] (log scale)")
-            .axis_desc_style((FONT, LABEL_PX))
-            .label_style((FONT, TICK_PX))
-            .light_line_style(GRID_LIGHT)
-            .bold_line_style(GRID_BOLD)
-            .axis_style(AXIS_GREY)
-            .max_light_lines(1)
-            .x_labels(count.min(25))
-            .x_label_formatter(&int_label)
-            .y_label_formatter(&sci)
-            .draw()?;
-        let vline = |chart: &mut ChartContext<_, _>, x: f64, color: RGBColor| -> DrawResult {
-            chart.draw_series(LineSeries::new([(x, lo), (x, hi)], color.stroke_width(1)))?;
-            Ok(())
-        };
-        for (i, r) in rules.iter().enumerate() {
-            let color = series_color(i);
-            let pts: Vec<(f64, f64)> = r
-                .hankel_singular_values
-                .iter()
-                .enumerate()
-                .filter(|(_, v)| v.is_finite() && **v > 0.0)
-                .map(|(j, v)| ((j + 1) as f64, *v))
-                .collect();
-            chart.draw_series(LineSeries::new(pts.clone(), color.mix(0.5).stroke_width(1)))?;
-            draw_shapes(&mut chart, &pts, i, color)?;
-            if !same_order && r.order > 0 {
-                vline(&mut chart, r.order as f64 + 0.5, color)?;
-            }
-        }
-        if same_order {
-            if let Some(n) = rules.first().map(|r| r.order).filter(|n| *n > 0) {
-                vline(&mut chart, n as f64 + 0.5, BLACK)?;
-                chart.draw_series(std::iter::once(Text::new(
-                    format!("n = {n}"),
-                    (n as f64 + 0.6, hi / 1.6),
-                    (FONT, LABEL_PX).into_font(),
-                )))?;
-            }
-        }
-        Ok(())
+        draw_hankel_chart(root, rules, &axes, top, left)
     })?;
     let orders: Vec<String> = rules
         .iter()
@@ -782,6 +725,107 @@ pub(crate) fn hankel_figure(
         ),
         svg,
     })
+}
+
+/// The axes of [`hankel_figure`]: the number of singular values (x) and the log-scale y limits
+/// around the positive ones.
+struct HankelAxes {
+    count: usize,
+    lo: f64,
+    hi: f64,
+}
+
+impl HankelAxes {
+    fn of(rules: &[RuleSummary]) -> Self {
+        let count = rules
+            .iter()
+            .map(|r| r.hankel_singular_values.len())
+            .max()
+            .unwrap_or(0)
+            .max(1);
+        let positive = finite_range(
+            rules
+                .iter()
+                .flat_map(|r| r.hankel_singular_values.iter().copied())
+                .filter(|v| *v > 0.0),
+        );
+        let (lo, hi) = positive.map_or((1e-3, 1.0), |(lo, hi)| (lo / 3.0, hi * 3.0));
+        let hi = if hi > lo { hi } else { lo * 10.0 };
+        Self { count, lo, hi }
+    }
+}
+
+/// The chart of [`hankel_figure`] below the legend: each rule's singular values as a line
+/// with markers, and the chosen order as a vertical line (one shared line, labelled, when all
+/// rules have the same order).
+fn draw_hankel_chart(
+    root: &DrawingArea<SVGBackend, Shift>,
+    rules: &[RuleSummary],
+    axes: &HankelAxes,
+    top: i32,
+    left: i32,
+) -> DrawResult {
+    let (count, lo, hi) = (axes.count, axes.lo, axes.hi);
+    let same_order = rules.windows(2).all(|w| w[0].order == w[1].order);
+    let mut chart = ChartBuilder::on(root)
+        .margin_top(top as u32)
+        .margin_right(18)
+        .margin_bottom(6)
+        .x_label_area_size(44)
+        .y_label_area_size(left as u32 - 6)
+        .build_cartesian_2d(0.5..count as f64 + 0.5, (lo..hi).log_scale())?;
+    let int_label = |v: &f64| {
+        if (v - v.round()).abs() < 1e-9 && *v >= 1.0 {
+            format!("{}", v.round() as i64)
+        } else {
+            String::new()
+        }
+    };
+    let sci = |v: &f64| format!("{v:.0e}");
+    chart
+        .configure_mesh()
+        .x_desc("index j of the singular value σⱼ")
+        .y_desc("σⱼ [-] (log scale)")
+        .axis_desc_style((FONT, LABEL_PX))
+        .label_style((FONT, TICK_PX))
+        .light_line_style(GRID_LIGHT)
+        .bold_line_style(GRID_BOLD)
+        .axis_style(AXIS_GREY)
+        .max_light_lines(1)
+        .x_labels(count.min(25))
+        .x_label_formatter(&int_label)
+        .y_label_formatter(&sci)
+        .draw()?;
+    let vline = |chart: &mut ChartContext<_, _>, x: f64, color: RGBColor| -> DrawResult {
+        chart.draw_series(LineSeries::new([(x, lo), (x, hi)], color.stroke_width(1)))?;
+        Ok(())
+    };
+    for (i, r) in rules.iter().enumerate() {
+        let color = series_color(i);
+        let pts: Vec<(f64, f64)> = r
+            .hankel_singular_values
+            .iter()
+            .enumerate()
+            .filter(|(_, v)| v.is_finite() && **v > 0.0)
+            .map(|(j, v)| ((j + 1) as f64, *v))
+            .collect();
+        chart.draw_series(LineSeries::new(pts.clone(), color.mix(0.5).stroke_width(1)))?;
+        draw_shapes(&mut chart, &pts, i, color)?;
+        if !same_order && r.order > 0 {
+            vline(&mut chart, r.order as f64 + 0.5, color)?;
+        }
+    }
+    if same_order {
+        if let Some(n) = rules.first().map(|r| r.order).filter(|n| *n > 0) {
+            vline(&mut chart, n as f64 + 0.5, BLACK)?;
+            chart.draw_series(std::iter::once(Text::new(
+                format!("n = {n}"),
+                (n as f64 + 0.6, hi / 1.6),
+                (FONT, LABEL_PX).into_font(),
+            )))?;
+        }
+    }
+    Ok(())
 }
 
 /// Eigenvalues of every rule's A in the complex plane with the unit circle (stability).
@@ -988,6 +1032,18 @@ pub(crate) fn output_figures(
             &note,
         )?);
     }
+    let rfig = residual_figure(c, j, ids)?;
+    Ok((figs, rfig))
+}
+
+/// The residuals y − ŷ of output `j` of a dataset for each prediction it has, over the whole
+/// dataset; `None` when it has none.
+fn residual_figure(
+    c: &DatasetComparison,
+    j: usize,
+    ids: &mut IdAllocator,
+) -> Result<Option<Figure>, ReportError> {
+    let o = &c.outputs[j];
     let residual = |p: &Vec<f64>| -> Vec<f64> {
         o.measured
             .iter()
@@ -1019,7 +1075,7 @@ pub(crate) fn output_figures(
         });
     }
     if res_lines.is_empty() {
-        return Ok((figs, None));
+        return Ok(None);
     }
     let rid = ids.id(&["residual", &o.signal.name, &c.name]);
     let rtitle = format!("Residuals of {} — {} data", o.signal.name, c.name);
@@ -1039,7 +1095,7 @@ pub(crate) fn output_figures(
     } else {
         ""
     };
-    let rfig = Figure {
+    Ok(Some(Figure {
         id: rid,
         section: Section::Residuals,
         title: rtitle,
@@ -1049,8 +1105,7 @@ pub(crate) fn output_figures(
             c.name
         ),
         svg: rsvg,
-    };
-    Ok((figs, Some(rfig)))
+    }))
 }
 
 #[cfg(test)]
