@@ -581,6 +581,7 @@ fn identify_json(
         "peak_rss_bytes": peak_rss_bytes(),
         "spectral_radius": model.rules.iter().map(|r| r.state_space.spectral_radius()).collect::<Vec<_>>(),
         "blended_stability": model.training.blended,
+        "stability": ident::stability::summary(model),
         "auto_trials": trials,
         "auto_selected_on": trials.map(|_| match &args.auto_select {
             Some(p) => p.display().to_string(),
@@ -670,7 +671,7 @@ fn print_structure(model: &ident::FuzzyModel) {
     let radii: Vec<String> = model
         .rules
         .iter()
-        .map(|r| format!("{:.4}", r.state_space.spectral_radius()))
+        .map(|r| ident::stability::format_radius(r.state_space.spectral_radius()))
         .collect();
     say!(
         "  spectral radius of A per rule: {} (>= 1: that local model is unstable)",
@@ -687,6 +688,10 @@ fn print_structure(model: &ident::FuzzyModel) {
             }
         );
     }
+    say!(
+        "  stability: {}",
+        ident::stability::summary(model).description
+    );
 }
 
 /// The best ten structures `--auto` tried.

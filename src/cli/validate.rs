@@ -68,6 +68,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         let outputs: Vec<&str> = outputs.iter().map(String::as_str).collect();
         mavid::job::baseline::of_validation(&data, &inputs, &outputs, &v)
     };
+    let stability = ident::stability::summary(&model);
     if let Some(p) = &args.predictions {
         write_predictions(p, &model, &data, &v)
             .with_context(|| format!("writing {}", p.display()))?;
@@ -82,6 +83,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
             "one_step": v.one_step,
             "free_run": v.free_run,
             "free_run_error": v.free_run_error,
+            "stability": stability,
             "predictions_file": args.predictions.as_ref().map(|p| p.display().to_string()),
             "baselines": baselines.to_json(),
         });
@@ -102,6 +104,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         v.free_run_error.as_deref(),
     );
     super::identify::print_baselines(&baselines);
+    say!("stability: {}", stability.description);
     if let Some(p) = &args.predictions {
         say!("predictions written to {}", p.display());
     }

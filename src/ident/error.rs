@@ -107,6 +107,39 @@ pub enum IdentError {
     /// A model file that cannot be parsed or has an unsupported schema.
     #[error("model JSON: {0}")]
     ModelFormat(String),
+    /// A free-run simulation (or the free response behind an initial-state estimate) became
+    /// non-finite on finite data: the model diverged, not the data.
+    #[error(
+        "the model diverged (the data are fine): its {what} is no longer finite at sample \
+         {sample}; the largest spectral radius of a rule's A is {radius}{hint}. Identify again \
+         with a lower --order, with --refine (fits the free run) or with --auto (chooses the \
+         structure by its free run), and check the `stability:` line of `mavid identify`",
+        radius = super::stability::format_radius(*.spectral_radius),
+        hint = diverged_hint(*.spectral_radius)
+    )]
+    Diverged {
+        /// What diverged, e.g. "free run of output `roll`" or "free response from the initial
+        /// state (initial-state estimate over the first 400 samples)".
+        what: String,
+        /// Sample (row) index, 0-based, where it was first non-finite.
+        sample: usize,
+        /// Largest spectral radius of the rules' A matrices (NaN when a matrix is non-finite).
+        spectral_radius: f64,
+    },
+}
+
+/// Why a model with largest per-rule spectral radius `rho` diverges, for [`IdentError::Diverged`].
+fn diverged_hint(rho: f64) -> &'static str {
+    use super::stability::MARGINAL_TOLERANCE as TOL;
+    if !rho.is_finite() {
+        " (a non-finite model matrix)"
+    } else if rho > 1.0 + TOL {
+        " (outside the unit circle: unstable)"
+    } else if rho >= 1.0 - TOL {
+        " (on the unit circle: marginal, integrator-like)"
+    } else {
+        " (every rule is stable alone: the blend of the rules diverges)"
+    }
 }
 
 /// Result alias of the identification core.

@@ -768,7 +768,19 @@ pub fn evaluate_with(
         || model.predict_one_step(io),
         || match initial::initial_states(model, &io.u, &io.y, x0) {
             Ok((states, _)) => Ok(model.simulate_from(&io.u, &states)),
-            Err(e @ IdentError::NonFinite { .. }) => Ok(Err(e)),
+            // On finite data a non-finite estimate is the model's free response overflowing.
+            Err(IdentError::NonFinite { sample, .. })
+                if io.u.iter().chain(io.y.iter()).all(|v| v.is_finite()) =>
+            {
+                Ok(Err(IdentError::Diverged {
+                    what: "free response from a nonzero state (while estimating the initial \
+                           state, --x0 estimate)"
+                        .into(),
+                    sample,
+                    spectral_radius: stability::max_spectral_radius(model),
+                }))
+            }
+            Err(e @ (IdentError::NonFinite { .. } | IdentError::Diverged { .. })) => Ok(Err(e)),
             Err(e) => Err(e),
         },
     );

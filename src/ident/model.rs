@@ -525,11 +525,19 @@ impl FuzzyModel {
             fill_z(&src, &uk, &pre, &mut z);
             ev.activations(&z, &mut gamma);
             blend(&gamma, &local, &mut yk);
-            if yk.iter().any(|v| !v.is_finite()) {
-                return Err(IdentError::NonFinite {
-                    channel: "free-run simulation (the model diverged; try a lower order or check stability)".into(),
+            if let Some(j) = yk.iter().position(|v| !v.is_finite()) {
+                // A non-finite input is bad data; anything else is the model diverging.
+                if let Some(i) = uk.iter().position(|v| !v.is_finite()) {
+                    return Err(IdentError::NonFinite {
+                        channel: self.inputs[i].name.clone(),
+                        sample: k,
+                        value: format!("{}", uk[i]),
+                    });
+                }
+                return Err(IdentError::Diverged {
+                    what: format!("free run of output `{}`", self.outputs[j].name),
                     sample: k,
-                    value: format!("{}", yk[0]),
+                    spectral_radius: super::stability::max_spectral_radius(self),
                 });
             }
             out.row_mut(k).copy_from(&yk.transpose());
