@@ -141,3 +141,213 @@ fn identify_reads_a_dataflash_log_directly() {
         "{text}"
     );
 }
+
+/// The shared flight-log folder, or None after recording that `test` is skipped without it.
+fn shared_logs(test: &str) -> Option<PathBuf> {
+    let base = std::env::var("MAVID_SHARED_DATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|_| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
+    let dir = base.join("flight-logs");
+    if dir.is_dir() {
+        Some(dir)
+    } else {
+        skip::skip(
+            test,
+            &format!(
+                "{} not found (no shared data; set MAVID_SHARED_DATA)",
+                dir.display()
+            ),
+        );
+        None
+    }
+}
+
+/// `mavid import LOG --preset attitude --json` (plus `extra`): the summary and the stderr.
+fn import_json(
+    log: &std::path::Path,
+    out: &std::path::Path,
+    extra: &[&str],
+) -> (serde_json::Value, String) {
+    let o = mavid()
+        .args(["import", log.to_str().unwrap(), "--preset", "attitude"])
+        .args(extra)
+        .args(["-o", out.to_str().unwrap(), "--force", "--json"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(o.status.success(), "{}: {err}", log.display());
+    (serde_json::from_slice(&o.stdout).unwrap(), err)
+}
+
+#[test]
+fn import_of_each_dataflash_log_reports_the_flight_it_kept() {
+    let Some(dir) =
+        shared_logs("data_cli::import_of_each_dataflash_log_reports_the_flight_it_kept")
+    else {
+        return;
+    };
+    let mut logs: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e.eq_ignore_ascii_case("bin")))
+        .collect();
+    logs.sort();
+    assert!(!logs.is_empty());
+    let tmp = temp_dir();
+    for log in &logs {
+        let (j, err) = import_json(log, &tmp.join("ds.csv"), &[]);
+        let notes: Vec<&str> = j["notes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|n| n.as_str().unwrap())
+            .collect();
+        let kept = notes
+            .iter()
+            .find(|n| n.starts_with("kept "))
+            .unwrap_or_else(|| panic!("{}: no kept-stretch note in {notes:?}", log.display()));
+        assert!(kept.contains("armed and airborne"), "{kept}");
+        assert!(kept.contains("NOT_LANDED event"), "{kept}");
+        // the window reported is the stretch the note names (up to the activity trim)
+        let w = j["window_s"].as_array().unwrap();
+        let (a, b) = (w[0].as_f64().unwrap(), w[1].as_f64().unwrap());
+        let span = kept["kept ".len()..].split(" s:").next().unwrap();
+        let (ka, kb) = span.split_once('–').unwrap();
+        let (ka, kb): (f64, f64) = (ka.parse().unwrap(), kb.parse().unwrap());
+        assert!(
+            a >= ka - 0.06 && b <= kb + 0.06,
+            "{}: window {a}..{b}, note {kept}",
+            log.display()
+        );
+        // each warning is printed on stderr too
+        for w in j["warnings"].as_array().unwrap() {
+            assert!(
+                err.contains(&format!("warning: {}", w.as_str().unwrap())),
+                "{err}"
+            );
+        }
+    }
+    std::fs::remove_dir_all(&tmp).unwrap();
+}
+
+#[test]
+fn import_of_the_dronekit_tlog_warns_about_its_slow_attitude() {
+    let Some(dir) =
+        shared_logs("data_cli::import_of_the_dronekit_tlog_warns_about_its_slow_attitude")
+    else {
+        return;
+    };
+    let tmp = temp_dir();
+    let log = dir.join("arducopter-dronekit-flight.tlog");
+    let (j, err) = import_json(&log, &tmp.join("ds.csv"), &["--rate", "50"]);
+    let warnings: Vec<&str> = j["warnings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|w| w.as_str().unwrap())
+        .collect();
+    let att = warnings
+        .iter()
+        .find(|w| w.starts_with("ATTITUDE.roll"))
+        .unwrap_or_else(|| panic!("no ATTITUDE warning in {warnings:?}"));
+    // ATTITUDE is recorded at about 2.7 Hz in this log
+    let hz: f64 = att
+        .split(" recorded at ")
+        .nth(1)
+        .unwrap()
+        .split(' ')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!((2.4..=2.9).contains(&hz), "{att}");
+    assert!(
+        att.contains("resampled to 50 Hz") && att.contains("use --rate 2.5 or less"),
+        "{att}"
+    );
+    assert!(err.contains(&format!("warning: {att}")), "{err}");
+    // the flight: armed by the heartbeat, airborne by its system_status
+    let notes = j["notes"].as_array().unwrap();
+    assert!(
+        notes
+            .iter()
+            .any(|n| n.as_str().unwrap().starts_with("kept ")
+                && n.as_str().unwrap().contains("HEARTBEAT armed flag set")),
+        "{notes:?}"
+    );
+    // --window all keeps the whole log, as import did before windows existed
+    let (all, _) = import_json(
+        &log,
+        &tmp.join("all.csv"),
+        &["--rate", "5", "--window", "all", "--gaps", "longest"],
+    );
+    assert!(all["samples"].as_u64().unwrap() > 0);
+    std::fs::remove_dir_all(&tmp).unwrap();
+}
+
+#[test]
+fn units_survive_import_and_read_back() {
+    let dir = temp_dir();
+    let log = dir.join("log.csv");
+    let mut text = String::from("time,roll_cmd [rad],rate [rad/s],q[0],y [rad]\n");
+    for k in 0..50 {
+        let t = k as f64 * 0.02;
+        text.push_str(&format!(
+            "{t},{},{},{},{}\n",
+            (t * 7.0).sin(),
+            t,
+            k % 2,
+            (t * 5.0).cos()
+        ));
+    }
+    std::fs::write(&log, text).unwrap();
+    let out = dir.join("ds.csv");
+    let o = mavid()
+        .args([
+            "import",
+            log.to_str().unwrap(),
+            "--inputs",
+            "roll_cmd,rate,q[0]",
+        ])
+        .args(["--outputs", "y", "-o", out.to_str().unwrap(), "--json"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(j["channels"][0]["unit"], "rad");
+    assert_eq!(j["channels"][1]["unit"], "rad/s");
+    assert_eq!(j["channels"][2]["unit"], "");
+    let written = std::fs::read_to_string(&out).unwrap();
+    assert_eq!(
+        written.lines().next().unwrap(),
+        "time,roll_cmd [rad],rate [rad/s],q[0],y [rad]"
+    );
+    // the dataset CSV reader (identify's) and the CSV log reader (import's) give the units back
+    let d = mavid::data::csv::read_csv(&out, None).unwrap();
+    let units: Vec<(&str, &str)> = d
+        .channels
+        .iter()
+        .map(|c| (c.name.as_str(), c.unit.as_str()))
+        .collect();
+    assert_eq!(
+        units,
+        vec![
+            ("roll_cmd", "rad"),
+            ("rate", "rad/s"),
+            ("q[0]", ""),
+            ("y", "rad")
+        ]
+    );
+    let again = mavid::data::open::open(
+        &out,
+        &mavid::data::open::OpenOptions {
+            inputs: vec!["roll_cmd".into()],
+            outputs: vec!["y".into()],
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(again.dataset.channels[0].unit, "rad");
+    assert_eq!(again.dataset.channels[1].unit, "rad");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

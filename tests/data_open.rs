@@ -1,7 +1,7 @@
 //! `data::open`: channel selection, zero-order hold vs linear interpolation, windows, gaps,
 //! typed errors, and the attitude preset on the shared real logs.
 
-use mavid::data::open::{open, GapPolicy, OpenOptions};
+use mavid::data::open::{open, GapPolicy, OpenOptions, Window};
 use mavid::data::DataError;
 use std::path::PathBuf;
 
@@ -71,14 +71,15 @@ fn window_selects_times_after_the_log_start() {
     }
     let p = temp_csv("w.csv", &text);
     let mut o = opts(&[], &["y"], 10.0);
-    o.from = Some(2.0);
-    o.to = Some(5.0);
+    o.window = Window::Span {
+        from: Some(2.0),
+        to: Some(5.0),
+    };
     let r = open(&p, &o).unwrap();
     assert_eq!(r.dataset.len(), 31);
     assert!((r.dataset.start_time - 12.0).abs() < 1e-9);
     assert!((r.dataset.values[(0, 0)] - 20.0).abs() < 1e-9);
-    o.from = Some(50.0);
-    o.to = Some(60.0);
+    o.window = "50..60".parse().unwrap();
     assert!(matches!(open(&p, &o), Err(DataError::BadWindow { .. })));
 }
 
@@ -208,6 +209,7 @@ fn attitude_preset_on_the_ulogs() {
         };
         let o = OpenOptions {
             preset: Some("attitude".into()),
+            window: Window::All,
             ..OpenOptions::default()
         };
         let r = open(&p, &o).unwrap();
@@ -215,6 +217,165 @@ fn attitude_preset_on_the_ulogs() {
         assert_eq!(r.outputs[0], "vehicle_attitude.roll");
         assert!(r.dataset.values.iter().all(|v| v.is_finite()));
     }
+}
+
+#[test]
+fn flight_window_on_the_ulogs() {
+    let o = OpenOptions {
+        preset: Some("attitude".into()),
+        ..OpenOptions::default()
+    };
+    // sample.ulg is a bench log: vehicle_status.arming_state never ARMED
+    if let Some(p) = shared("data_open::flight_window_on_the_ulogs", "sample.ulg") {
+        match open(&p, &o) {
+            Err(e @ DataError::NotFlown { .. }) => {
+                let msg = e.to_string();
+                assert!(msg.contains("--window all"), "{msg}");
+                assert!(msg.contains("vehicle_status.arming_state"), "{msg}");
+            }
+            other => panic!("expected NotFlown, got {other:?}"),
+        }
+    }
+    // sample_log_small.ulg: armed from the start to 5.5 s, airborne 2.4–3.5 s
+    let Some(p) = shared(
+        "data_open::flight_window_on_the_ulogs",
+        "sample_log_small.ulg",
+    ) else {
+        return;
+    };
+    let r = open(&p, &o).unwrap();
+    assert!(
+        (r.window.0 - 2.4).abs() < 0.1 && (r.window.1 - 3.5).abs() < 0.1,
+        "{:?}",
+        r.window
+    );
+    let kept = r.notes.iter().find(|n| n.starts_with("kept ")).unwrap();
+    assert!(kept.contains("armed and airborne"), "{kept}");
+    assert!(
+        kept.contains("vehicle_land_detected landed false"),
+        "{kept}"
+    );
+}
+
+#[test]
+fn window_flag_values_parse() {
+    assert_eq!("all".parse::<Window>().unwrap(), Window::All);
+    assert_eq!("flight".parse::<Window>().unwrap(), Window::Flight);
+    assert_eq!(
+        "mode:ALT_HOLD".parse::<Window>().unwrap(),
+        Window::Mode("ALT_HOLD".into())
+    );
+    assert_eq!(
+        "12.5..318".parse::<Window>().unwrap(),
+        Window::Span {
+            from: Some(12.5),
+            to: Some(318.0)
+        }
+    );
+    assert_eq!(
+        "..90".parse::<Window>().unwrap(),
+        Window::Span {
+            from: None,
+            to: Some(90.0)
+        }
+    );
+    for bad in ["", "..", "mode:", "5..2", "a..b", "takeoff"] {
+        assert!(bad.parse::<Window>().is_err(), "{bad}");
+    }
+    assert_eq!(OpenOptions::default().window, Window::Flight);
+}
+
+#[test]
+fn constant_and_barely_varying_inputs_warn() {
+    let mut text = String::from("time,u_const,u_small [rad],u_cv,u_ok [rad],y\n");
+    for k in 0..200 {
+        let t = k as f64 * 0.02;
+        let s = if k % 2 == 0 { 1.0 } else { -1.0 };
+        text.push_str(&format!(
+            "{t},1.5,{},{},{},{}\n",
+            0.001 * s,
+            100.0 + 0.1 * s,
+            0.2 * s,
+            (t * 3.0).sin()
+        ));
+    }
+    let p = temp_csv("const.csv", &text);
+    let o = opts(&["u_const", "u_small", "u_cv", "u_ok"], &["y"], 50.0);
+    let r = open(&p, &o).unwrap();
+    let w = |name: &str| r.warnings.iter().filter(|w| w.contains(name)).count();
+    let constant = r.warnings.iter().find(|w| w.contains("u_const")).unwrap();
+    assert!(constant.contains("constant or nearly so"), "{constant}");
+    assert!(
+        constant.contains("1e-6") && constant.contains("1e-9"),
+        "{constant}"
+    );
+    let small = r.warnings.iter().find(|w| w.contains("u_small")).unwrap();
+    assert!(small.contains("0.0087 rad (0.5°)"), "{small}");
+    let cv = r.warnings.iter().find(|w| w.contains("u_cv")).unwrap();
+    assert!(
+        cv.contains("coefficient of variation") && cv.contains("< 0.01"),
+        "{cv}"
+    );
+    assert_eq!(w("u_ok"), 0, "{:?}", r.warnings);
+    assert_eq!(r.warnings.len(), 3, "{:?}", r.warnings);
+    // the same checks apply to a dataset read as it is (identify on a dataset CSV)
+    let d = mavid::data::csv::read_csv(&p, None).unwrap();
+    let again = mavid::data::open::input_warnings(&d, &["u_const".to_string()]);
+    assert_eq!(again.len(), 1);
+}
+
+#[test]
+fn flight_window_trims_stretches_where_every_input_is_constant() {
+    // the input holds 0 for 10 s, steps about for 5 s, then holds for 10 s
+    let mut text = String::from("time,u,y\n");
+    for k in 0..=250 {
+        let t = k as f64 * 0.1;
+        let u = if (10.0..15.0).contains(&t) {
+            (t * 2.0).floor()
+        } else {
+            0.0
+        };
+        text.push_str(&format!("{t},{u},{}\n", t.sin()));
+    }
+    let p = temp_csv("trim.csv", &text);
+    let r = open(&p, &opts(&["u"], &["y"], 10.0)).unwrap();
+    // first change at 10 s (0 -> 20), last at 15 s (29 -> 0); 1 s kept around them
+    assert!((r.window.0 - 9.0).abs() < 1e-6, "{:?}", r.window);
+    assert!((r.window.1 - 16.0).abs() < 1e-6, "{:?}", r.window);
+    assert!(
+        r.notes
+            .iter()
+            .any(|n| n.starts_with("trimmed 9.0 s at the start")),
+        "{:?}",
+        r.notes
+    );
+    assert!(r.notes.iter().any(|n| n.contains("CSV log has no arming")));
+    // `all` keeps everything, as before windows existed
+    let mut o = opts(&["u"], &["y"], 10.0);
+    o.window = Window::All;
+    assert_eq!(open(&p, &o).unwrap().window, (0.0, 25.0));
+}
+
+#[test]
+fn slow_channels_warn_with_both_rates() {
+    let mut text = String::from("time,u,y\n");
+    for k in 0..30 {
+        let t = k as f64 / 2.7;
+        text.push_str(&format!("{t},{},{}\n", k % 3, t.sin()));
+    }
+    let p = temp_csv("slow.csv", &text);
+    let r = open(&p, &opts(&["u"], &["y"], 50.0)).unwrap();
+    assert_eq!(
+        r.warnings,
+        vec![
+            "u recorded at 2.7 Hz, resampled to 50 Hz: the dataset holds each value between samples; use --rate 2.5 or less",
+            "y recorded at 2.7 Hz, resampled to 50 Hz: the dataset interpolates between samples; use --rate 2.5 or less",
+        ]
+    );
+    assert!(open(&p, &opts(&["u"], &["y"], 2.5))
+        .unwrap()
+        .warnings
+        .is_empty());
 }
 
 #[test]
@@ -247,11 +408,11 @@ fn flight_mode_window_on_the_dataflash_log() {
     let mut o = OpenOptions {
         preset: Some("attitude".into()),
         gaps: GapPolicy::Longest,
-        mode: Some("ALT_HOLD".into()),
+        window: Window::Mode("ALT_HOLD".into()),
         ..OpenOptions::default()
     };
     let r = open(&p, &o).unwrap();
     assert!(r.notes.iter().any(|n| n.starts_with("mode ALT_HOLD")));
-    o.mode = Some("AUTO".into());
+    o.window = Window::Mode("AUTO".into());
     assert!(matches!(open(&p, &o), Err(DataError::ModeNotFound { .. })));
 }

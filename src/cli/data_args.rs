@@ -1,7 +1,7 @@
 //! The data flags every command that reads a dataset or a log shares.
 
 use mavid::data::log::Format;
-use mavid::data::open::{GapPolicy, OpenOptions};
+use mavid::data::open::{GapPolicy, OpenOptions, Window};
 
 /// Channel selection, windowing and resampling flags: the one set of data flags of
 /// `mavid import`, `identify`, `validate` and `report`, mapped to [`OpenOptions`] in one place.
@@ -22,13 +22,20 @@ pub struct DataArgs {
     /// Rate of the uniform grid, Hz.
     #[arg(long, default_value_t = 50.0)]
     pub rate: f64,
-    /// Window start, seconds after the first message of the log.
-    #[arg(long)]
+    /// Part of the log to keep: `flight` (default: the armed and airborne stretch, trimmed to
+    /// the inputs' activity; the whole log when it has no arming or landing signal), `all`,
+    /// `mode:NAME` (longest stretch flown in that mode) or `FROM..TO` (seconds after the
+    /// log's first message; `30..` and `..90` leave an end open).
+    #[arg(long, value_parser = parse_window, conflicts_with_all = ["from", "to", "mode"])]
+    pub window: Option<Window>,
+    /// Window start, seconds after the first message of the log (the same as --window FROM..).
+    #[arg(long, conflicts_with = "mode")]
     pub from: Option<f64>,
-    /// Window end, seconds after the first message of the log.
-    #[arg(long)]
+    /// Window end, seconds after the first message of the log (the same as --window ..TO).
+    #[arg(long, conflicts_with = "mode")]
     pub to: Option<f64>,
-    /// Keep only the longest stretch flown in this flight mode (e.g. STABILIZE, OFFBOARD).
+    /// Keep only the longest stretch flown in this flight mode, e.g. STABILIZE, OFFBOARD (the
+    /// same as --window mode:NAME).
     #[arg(long)]
     pub mode: Option<String>,
     /// Longest allowed stretch without a sample in a selected channel, seconds.
@@ -54,6 +61,10 @@ pub struct DataArgs {
     pub longest_clean_stretch: bool,
 }
 
+fn parse_window(s: &str) -> Result<Window, String> {
+    s.parse()
+}
+
 fn parse_gaps(s: &str) -> Result<GapPolicy, String> {
     match s {
         "refuse" => Ok(GapPolicy::Refuse),
@@ -63,6 +74,23 @@ fn parse_gaps(s: &str) -> Result<GapPolicy, String> {
 }
 
 impl DataArgs {
+    /// The window: `--window`, else `--from`/`--to` (a span) or `--mode`, else `flight`.
+    pub fn window(&self) -> Window {
+        if let Some(w) = &self.window {
+            return w.clone();
+        }
+        if let Some(m) = &self.mode {
+            return Window::Mode(m.clone());
+        }
+        if self.from.is_some() || self.to.is_some() {
+            return Window::Span {
+                from: self.from,
+                to: self.to,
+            };
+        }
+        Window::Flight
+    }
+
     /// The validated [`OpenOptions`].
     pub fn options(&self) -> OpenOptions {
         OpenOptions {
@@ -71,9 +99,7 @@ impl DataArgs {
             inputs: self.inputs.clone(),
             outputs: self.outputs.clone(),
             rate: self.rate,
-            from: self.from,
-            to: self.to,
-            mode: self.mode.clone(),
+            window: self.window(),
             max_gap: self.max_gap,
             gaps: if self.longest_clean_stretch {
                 GapPolicy::Longest

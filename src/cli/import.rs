@@ -27,11 +27,19 @@ pub struct Args {
     pub json: bool,
 }
 
-/// Run `mavid import`.
-pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
+/// Run `mavid import`. Warnings go to stderr as `warning: ...` lines (also with --json, where
+/// they are in `warnings` too), unless --quiet.
+pub fn run(args: Args, global: Global) -> anyhow::Result<()> {
     let opened = open(&args.log, &args.select.options())
         .with_context(|| format!("importing {}", args.log.display()))?;
     write_dataset_csv(&args.output, &opened, args.force)?;
+    if !global.quiet {
+        let mut err = std::io::stderr().lock();
+        for w in &opened.warnings {
+            // a closed stderr is no reason to fail the import
+            let _ = writeln!(err, "warning: {w}");
+        }
+    }
     let summary = summary_json(&args.output, &opened);
     if args.json {
         return crate::cli::out::print_out(&format!(
@@ -73,11 +81,13 @@ pub fn summary_json(output: &Path, opened: &Opened) -> serde_json::Value {
         "channels": d.channels.iter().map(|c| json!({"name": c.name, "unit": c.unit})).collect::<Vec<_>>(),
         "stats": opened.stats,
         "notes": opened.notes,
+        "warnings": opened.warnings,
     })
 }
 
-/// Write the dataset as CSV: header `time,<channel>...`, time in seconds on the log's clock,
-/// values in the channels' SI units, full precision.
+/// Write the dataset as CSV: header `time,<channel>...` (`name [unit]` for a channel with a
+/// unit, [`mavid::data::csv::header_cell`]), time in seconds on the log's clock, values in the
+/// channels' SI units, full precision.
 pub fn write_dataset_csv(path: &Path, opened: &Opened, force: bool) -> anyhow::Result<()> {
     let file = if force {
         std::fs::File::create(path)
@@ -93,7 +103,7 @@ pub fn write_dataset_csv(path: &Path, opened: &Opened, force: bool) -> anyhow::R
     let mut header = String::from("time");
     for c in &d.channels {
         header.push(',');
-        header.push_str(&c.name);
+        header.push_str(&mavid::data::csv::header_cell(c));
     }
     writeln!(w, "{header}")?;
     for k in 0..d.len() {

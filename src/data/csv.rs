@@ -3,7 +3,8 @@
 //! A column called `t` or `time` (seconds) gives the sample time (mean spacing; it must be
 //! uniform within 1 %) and the start time, and is not a channel. Without it the sample time
 //! must be given (`--sample-time`). The file is streamed: rows are parsed as they are read and
-//! no strings are kept. Units may be written in the header as `name[unit]`.
+//! no strings are kept. Units are written in the header as `name [unit]` (`name[unit]` is read
+//! too, except an array index such as `q[0]`, which is part of the name).
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::path::Path;
@@ -100,18 +101,39 @@ pub fn read_csv(path: &Path, sample_time: Option<f64>) -> Result<Dataset, CsvErr
     read_csv_from(file, &name, sample_time)
 }
 
-fn split_unit(h: &str) -> Channel {
+/// A header cell as a channel: `name [unit]` (what mavid writes), or `name[unit]` unless the
+/// brackets hold an array index (`q[0]` is a name); anything else is a name without a unit.
+pub fn split_unit(h: &str) -> Channel {
     let h = h.trim();
-    if let (Some(a), true) = (h.find('['), h.ends_with(']')) {
-        Channel {
-            name: h[..a].trim().to_string(),
-            unit: h[a + 1..h.len() - 1].trim().to_string(),
-        }
+    let plain = || Channel {
+        name: h.to_string(),
+        unit: String::new(),
+    };
+    let Some(inner) = h.strip_suffix(']') else {
+        return plain();
+    };
+    let Some(a) = inner.rfind('[') else {
+        return plain();
+    };
+    let (name, unit) = (inner[..a].trim_end(), inner[a + 1..].trim());
+    let spaced = inner[..a].ends_with(char::is_whitespace);
+    let index = unit.bytes().all(|b| b.is_ascii_digit());
+    if name.is_empty() || unit.is_empty() || (!spaced && index) {
+        return plain();
+    }
+    Channel {
+        name: name.to_string(),
+        unit: unit.to_string(),
+    }
+}
+
+/// The header cell of a channel in a dataset CSV: `name [unit]`, or `name` without a unit
+/// (read back by [`split_unit`]).
+pub fn header_cell(c: &Channel) -> String {
+    if c.unit.is_empty() {
+        c.name.clone()
     } else {
-        Channel {
-            name: h.to_string(),
-            unit: String::new(),
-        }
+        format!("{} [{}]", c.name, c.unit)
     }
 }
 
@@ -296,18 +318,13 @@ fn parse_field(f: &[u8]) -> Option<f64> {
     s.parse::<f64>().ok()
 }
 
-/// Write a dataset as CSV with a leading `t` column (seconds) and `name[unit]` headers where a
-/// unit is known. Values are written with full round-trip precision.
+/// Write a dataset as CSV with a leading `t` column (seconds) and `name [unit]` headers where a
+/// unit is known ([`header_cell`]). Values are written with full round-trip precision.
 pub fn write_csv<W: Write>(mut w: W, data: &Dataset) -> std::io::Result<()> {
     let mut header = String::from("t");
     for c in &data.channels {
         header.push(',');
-        header.push_str(&c.name);
-        if !c.unit.is_empty() {
-            header.push('[');
-            header.push_str(&c.unit);
-            header.push(']');
-        }
+        header.push_str(&header_cell(c));
     }
     writeln!(w, "{header}")?;
     for k in 0..data.len() {
@@ -323,6 +340,41 @@ pub fn write_csv<W: Write>(mut w: W, data: &Dataset) -> std::io::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn units_round_trip_through_the_header() {
+        let d = Dataset {
+            sample_time: 0.02,
+            start_time: 1.0,
+            channels: vec![
+                Channel {
+                    name: "ATT.DesRoll".into(),
+                    unit: "rad".into(),
+                },
+                Channel {
+                    name: "vehicle_attitude.q[0]".into(),
+                    unit: String::new(),
+                },
+                Channel {
+                    name: "RATE.R".into(),
+                    unit: "rad/s".into(),
+                },
+            ],
+            values: DMatrix::from_row_slice(3, 3, &[0.1, 1.0, 2.0, 0.2, 1.0, 3.0, 0.3, 1.0, 4.0]),
+            provenance: String::new(),
+        };
+        let mut buf = Vec::new();
+        write_csv(&mut buf, &d).unwrap();
+        let text = String::from_utf8(buf).unwrap();
+        assert!(text.starts_with("t,ATT.DesRoll [rad],vehicle_attitude.q[0],RATE.R [rad/s]\n"));
+        let back = read_csv_from(text.as_bytes(), "x", None).unwrap();
+        assert_eq!(back.channels, d.channels);
+        assert_eq!(back.values, d.values);
+        assert_eq!(split_unit("q[0] [rad]").unit, "rad");
+        assert_eq!(split_unit("q[0] [rad]").name, "q[0]");
+        assert_eq!(split_unit("y[12]").name, "y[12]");
+        assert_eq!(split_unit("y [12]").unit, "12");
+    }
 
     #[test]
     fn reads_time_column_and_units() {

@@ -9,7 +9,7 @@
 //! in seconds. Bytes that do not start a known message are skipped one by one and counted, as
 //! pymavlink does.
 
-use crate::data::log::{Column, Format, Log, ReadStats, Topic};
+use crate::data::log::{Column, FlightSignals, Format, Log, ReadStats, StateTrack, Topic};
 use crate::data::tlog::{arducopter_mode_name, DEG};
 use crate::data::DataError;
 use std::collections::HashMap;
@@ -234,6 +234,12 @@ pub fn read_dataflash(data: &[u8], want: &dyn Fn(&str) -> bool) -> Result<Log, D
         });
     }
     apply_units(&scan.formats, &scan.fmtu, &mut scan.topics);
+    let start = scan
+        .topics
+        .iter()
+        .map(|t| t.first_time)
+        .filter(|t| t.is_finite())
+        .fold(f64::NAN, f64::min);
     Ok(Log {
         format: Format::Dataflash,
         topics: scan.topics,
@@ -241,7 +247,149 @@ pub fn read_dataflash(data: &[u8], want: &dyn Fn(&str) -> bool) -> Result<Log, D
         stats: scan.stats,
         clock: "ArduPilot time since boot (TimeUS/TimeMS)",
         origin: f64::NAN,
+        flight: scan.flight.finish(start),
     })
+}
+
+/// ArduCopter `EV` ids (AP_Logger `LogEvent`) that tell arming and landing.
+const EV_ARMED: u8 = 10;
+const EV_DISARMED: u8 = 11;
+const EV_LAND_COMPLETE: u8 = 18;
+const EV_NOT_LANDED: u8 = 28;
+/// CTUN throttle output (fraction of full) above which the vehicle counts as airborne, when
+/// the log has no landing events.
+const AIRBORNE_THROTTLE: f64 = 0.15;
+
+/// Arming and landing as a DataFlash log records them (times NaN until a message with a time
+/// has been seen: they are put at the log start):
+///
+/// - armed: `ARM.ArmState` when the log has `ARM` messages, else the `EV` events `ARMED` (10)
+///   and `DISARMED` (11);
+/// - airborne: the `EV` events `NOT_LANDED` (28) and `LAND_COMPLETE` (18) (arming and
+///   disarming also mean on the ground); without them, `CTUN` throttle output (`ThO`, 0–1, or
+///   `ThrOut`, 0–1000) above 15 %.
+#[derive(Debug, Default)]
+struct DfFlight {
+    /// (time, id) of every EV message.
+    events: Vec<(f64, u8)>,
+    arm: StateTrack,
+    throttle: StateTrack,
+}
+
+impl DfFlight {
+    /// Take in a message of type `name` at time `t` (EV, ARM and CTUN are read, others ignored).
+    fn message(&mut self, f: &MsgFormat, body: &[u8], t: f64) {
+        let field = |name: &str| {
+            f.fields
+                .iter()
+                .find(|(l, k, _)| l == name && *k != Kind::Skip)
+                .filter(|(_, k, o)| o + kind_size(*k) <= body.len())
+                .map(|(_, k, o)| read_kind(*k, &body[*o..]))
+        };
+        match f.name.as_str() {
+            "EV" => {
+                if let Some(id) = field("Id") {
+                    self.events.push((t, id as u8));
+                }
+            }
+            "ARM" => {
+                if let Some(state) = field("ArmState") {
+                    let armed = state != 0.0;
+                    let what = if armed {
+                        "ARM message ArmState 1"
+                    } else {
+                        "ARM message ArmState 0"
+                    };
+                    self.arm.changes.push(crate::data::log::Change {
+                        time: t,
+                        on: armed,
+                        what,
+                    });
+                }
+            }
+            "CTUN" => {
+                let thr = field("ThO").or_else(|| field("ThrOut").map(|v| v / 1000.0));
+                if let Some(thr) = thr.filter(|v| v.is_finite()) {
+                    if thr > AIRBORNE_THROTTLE {
+                        self.throttle.set(t, true, "CTUN throttle above 15 %");
+                    } else {
+                        self.throttle.set(t, false, "CTUN throttle at most 15 %");
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+
+    /// The tracks, with times not yet known (NaN) put at `start`.
+    fn finish(self, start: f64) -> FlightSignals {
+        let at = |t: f64| if t.is_finite() { t } else { start };
+        let mut ev_armed = StateTrack::new("EV events ARMED (10) / DISARMED (11)");
+        let mut ev_air =
+            StateTrack::new("EV events NOT_LANDED (28) / LAND_COMPLETE (18), arming and disarming");
+        let has_land_events = self
+            .events
+            .iter()
+            .any(|(_, id)| matches!(*id, EV_NOT_LANDED | EV_LAND_COMPLETE));
+        for &(t, id) in &self.events {
+            let t = at(t);
+            let push = |track: &mut StateTrack, on: bool, what: &'static str| {
+                track
+                    .changes
+                    .push(crate::data::log::Change { time: t, on, what })
+            };
+            match id {
+                EV_ARMED => {
+                    push(&mut ev_armed, true, "ARMED event");
+                    push(
+                        &mut ev_air,
+                        false,
+                        "ARMED event: arming happens on the ground",
+                    );
+                }
+                EV_DISARMED => {
+                    push(&mut ev_armed, false, "DISARMED event");
+                    push(&mut ev_air, false, "DISARMED event");
+                }
+                EV_NOT_LANDED => push(&mut ev_air, true, "NOT_LANDED event"),
+                EV_LAND_COMPLETE => push(&mut ev_air, false, "LAND_COMPLETE event"),
+                _ => {}
+            }
+        }
+        let mut arm = self.arm;
+        arm.source = "ARM messages (ArmState)".into();
+        let mut throttle = self.throttle;
+        throttle.source = "CTUN throttle output above 15 %".into();
+        let done = |mut t: StateTrack| {
+            for c in &mut t.changes {
+                c.time = at(c.time);
+            }
+            t.finish();
+            (!t.changes.is_empty()).then_some(t)
+        };
+        let airborne = if has_land_events {
+            done(ev_air)
+        } else {
+            done(throttle)
+        };
+        FlightSignals {
+            armed: done(arm).or_else(|| done(ev_armed)),
+            airborne,
+            looked_for: "ARM messages and EV ARMED/DISARMED events; EV NOT_LANDED/LAND_COMPLETE events and CTUN throttle",
+        }
+    }
+}
+
+/// Bytes of a field of kind `k`.
+fn kind_size(k: Kind) -> usize {
+    match k {
+        Kind::I8 | Kind::U8 => 1,
+        Kind::I16 | Kind::U16 | Kind::F16 => 2,
+        Kind::Scaled(Base::I16 | Base::U16, _) => 2,
+        Kind::I32 | Kind::U32 | Kind::F32 | Kind::Scaled(_, _) => 4,
+        Kind::I64 | Kind::U64 | Kind::F64 => 8,
+        Kind::Skip => 0,
+    }
 }
 
 /// What [`read_dataflash`] has learnt so far while walking the messages.
@@ -256,6 +404,8 @@ struct Scan {
     modes: Vec<(f64, String)>,
     /// Time of the latest message that had one.
     last_time: f64,
+    /// Arming and landing signals seen so far.
+    flight: DfFlight,
 }
 
 impl Scan {
@@ -271,6 +421,7 @@ impl Scan {
             units: HashMap::new(),
             modes: Vec::new(),
             last_time: f64::NAN,
+            flight: DfFlight::default(),
         }
     }
 
@@ -310,6 +461,9 @@ impl Scan {
             }
             None => self.last_time,
         };
+        if matches!(f.name.as_str(), "EV" | "ARM" | "CTUN") {
+            self.flight.message(f, body, t);
+        }
         let topic = &mut self.topics[ti];
         topic.count += 1;
         if t.is_finite() {

@@ -78,6 +78,19 @@ pub enum DataError {
         /// Data end, s.
         end: f64,
     },
+    /// The default window (`flight`) found no armed and airborne time where the channels
+    /// have data.
+    #[error("the log shows the vehicle {state} at no time in [{from:.1} s, {to:.1} s], where the selected channels have data ({signals}); pass --window all to keep the whole log, or --window FROM..TO")]
+    NotFlown {
+        /// The state looked for, e.g. `armed and airborne`.
+        state: String,
+        /// Start of the channels' common span, s after the log start.
+        from: f64,
+        /// End of the channels' common span, s after the log start.
+        to: f64,
+        /// The signals read, e.g. `armed from EV events ...`.
+        signals: String,
+    },
     /// The flight mode asked for never occurs.
     #[error("flight mode `{mode}` does not occur in the log (modes seen: {seen})")]
     ModeNotFound {

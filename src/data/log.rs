@@ -98,6 +98,98 @@ pub struct Log {
     pub clock: &'static str,
     /// Start of the log on that clock when the file states it (ULog header), s; else NaN.
     pub origin: f64,
+    /// When the vehicle was armed and airborne, as far as the log says (see [`FlightSignals`]).
+    pub flight: FlightSignals,
+}
+
+/// One change of an on/off state of the vehicle (armed, airborne).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Change {
+    /// Time on the log's clock, s.
+    pub time: f64,
+    /// The state from this time on.
+    pub on: bool,
+    /// What the log recorded, e.g. `ARMED event`, `HEARTBEAT armed flag`.
+    pub what: &'static str,
+}
+
+/// An on/off state of the vehicle through a log, from one signal.
+///
+/// Convention: `changes` are in time order; the state before the first change is the opposite
+/// of the first change's (a log that starts with an `ARMED` event was disarmed before it).
+/// Readers of state messages (heartbeats, ULog topics) record the first sample as a change.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct StateTrack {
+    /// The signal the changes were read from, e.g. `EV events ARMED/DISARMED`.
+    pub source: String,
+    /// The changes, in time order.
+    pub changes: Vec<Change>,
+}
+
+impl StateTrack {
+    /// A track read from `source`, with no change yet.
+    pub fn new(source: &str) -> Self {
+        Self {
+            source: source.to_string(),
+            changes: Vec::new(),
+        }
+    }
+
+    /// Record that the state is `on` from `time` on, unless it already is.
+    pub fn set(&mut self, time: f64, on: bool, what: &'static str) {
+        if self.changes.last().map(|c| c.on != on).unwrap_or(true) {
+            self.changes.push(Change { time, on, what });
+        }
+    }
+
+    /// Sort the changes by time (stable). Repeats of the current state are kept (a second
+    /// `ARMED` event is the latest arming) and change nothing in [`StateTrack::on_intervals`].
+    pub fn finish(&mut self) {
+        self.changes.sort_by(|a, b| a.time.total_cmp(&b.time));
+    }
+
+    /// The stretches of [lo, hi] in which the state is on, in time order.
+    pub fn on_intervals(&self, lo: f64, hi: f64) -> Vec<(f64, f64)> {
+        let Some(first) = self.changes.first() else {
+            return Vec::new();
+        };
+        let mut out = Vec::new();
+        let mut on = !first.on;
+        let mut since = f64::NEG_INFINITY;
+        for c in &self.changes {
+            if c.on != on {
+                if on {
+                    push_clipped(&mut out, since, c.time, lo, hi);
+                }
+                on = c.on;
+                since = c.time;
+            }
+        }
+        if on {
+            push_clipped(&mut out, since, f64::INFINITY, lo, hi);
+        }
+        out
+    }
+}
+
+fn push_clipped(out: &mut Vec<(f64, f64)>, a: f64, b: f64, lo: f64, hi: f64) {
+    let (a, b) = (a.max(lo), b.min(hi));
+    if b > a {
+        out.push((a, b));
+    }
+}
+
+/// What a log says about when the vehicle flew: arming and landed/airborne state, each from
+/// the best signal the format has (docs/data.md, "The flight window"). `None` when the log has
+/// no such signal.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct FlightSignals {
+    /// Armed (on) / disarmed (off).
+    pub armed: Option<StateTrack>,
+    /// Airborne (on) / on the ground (off).
+    pub airborne: Option<StateTrack>,
+    /// Which signals the reader looked for, for the note when one is missing.
+    pub looked_for: &'static str,
 }
 
 impl Log {

@@ -1,10 +1,12 @@
 //! CSV logs with a header row: one column of time in seconds (`time`, `t`, `time_s`,
 //! `timestamp_s`, or the column named by the caller) or, without one, a fixed sample time given
 //! by the caller. Every other column must be numeric (empty cells and `nan` become NaN).
-//! The uniform dataset CSV that `mavid import` writes is such a file, so it reads back.
+//! The uniform dataset CSV that `mavid import` writes is such a file, so it reads back, units
+//! included: a header `name [unit]` is the channel `name` with unit `unit`.
 
-use crate::data::log::{Column, Format, Log, ReadStats, Topic};
-use crate::data::DataError;
+use crate::data::csv::split_unit;
+use crate::data::log::{Column, FlightSignals, Format, Log, ReadStats, Topic};
+use crate::data::{Channel, DataError};
 
 /// Names recognised as the time column (seconds), in order of preference.
 pub const TIME_COLUMNS: &[&str] = &["time", "t", "time_s", "timestamp_s", "k"];
@@ -34,7 +36,9 @@ pub fn read_csv_log(
             reason: "the header row is empty".into(),
         });
     }
-    let names: Vec<String> = headers.iter().map(|h| h.to_string()).collect();
+    // `name [unit]` headers (as mavid writes dataset CSVs) give the channel's name and unit
+    let cells: Vec<Channel> = headers.iter().map(split_unit).collect();
+    let names: Vec<String> = cells.iter().map(|c| c.name.clone()).collect();
     let time_idx = time_column_index(&names, time_column, sample_time)?;
     let clock = RowClock {
         time_idx,
@@ -42,7 +46,12 @@ pub fn read_csv_log(
         sample_time,
     };
     let (times, cols) = read_rows(&mut rdr, &names, &clock)?;
-    Ok(assemble_log(data.len(), &names, cols, times, time_idx))
+    let mut log = assemble_log(data.len(), &names, cols, times, time_idx);
+    let units = (0..cells.len()).filter(|j| Some(*j) != time_idx);
+    for (c, j) in log.topics[0].columns.iter_mut().zip(units) {
+        c.unit = cells[j].unit.clone();
+    }
+    Ok(log)
 }
 
 /// Index of the time column: `time_column` when given (an error if absent), else the first of
@@ -204,5 +213,6 @@ fn assemble_log(
         modes: Vec::new(),
         clock: "the CSV time column (s)",
         origin: f64::NAN,
+        flight: FlightSignals::default(),
     }
 }

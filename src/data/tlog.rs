@@ -52,7 +52,9 @@ impl TlogWriter {
 // Reader
 // ---------------------------------------------------------------------------------------------
 
-use crate::data::log::{add_euler_columns, Format, Log, ReadStats, TopicBuilder};
+use crate::data::log::{
+    add_euler_columns, FlightSignals, Format, Log, ReadStats, StateTrack, TopicBuilder,
+};
 use mavlink::dialects::ardupilotmega::MavMessage;
 use mavlink::{MavHeader, MavlinkVersion, Message};
 use std::collections::HashMap;
@@ -432,12 +434,14 @@ pub(crate) fn arducopter_mode_name(n: u32) -> String {
 /// keeping one clock for all channels; a reboot (boot time going back) starts a new offset.
 /// `ATTITUDE_TARGET` gains `roll`, `pitch`, `yaw` (rad) from its
 /// quaternion; fields in degrees are converted to radians (see docs/data.md). Flight modes come
-/// from the autopilot's HEARTBEAT (`custom_mode`, ArduCopter names).
+/// from the autopilot's HEARTBEAT (`custom_mode`, ArduCopter names); arming and airborne state
+/// as [`TlogFlight`] reads them.
 pub fn read_tlog(data: &[u8], want: &dyn Fn(&str) -> bool) -> Log {
     let mut reader = TlogReader::new(data);
     let mut topics: Vec<TopicBuilder> = Vec::new();
     let mut index: HashMap<&'static str, (usize, bool)> = HashMap::new();
     let mut modes: Vec<(f64, String)> = Vec::new();
+    let mut flight = TlogFlight::default();
     for item in reader.by_ref() {
         let TlogItem::Message(m) = item else { continue };
         let t = m.unix_time_us as f64 * 1e-6;
@@ -460,6 +464,7 @@ pub fn read_tlog(data: &[u8], want: &dyn Fn(&str) -> bool) -> Log {
                 }
             }
         }
+        flight.message(t, &m.message);
     }
     let mut out: Vec<_> = topics.into_iter().map(|b| b.topic).collect();
     align_to_vehicle_clock(&mut out);
@@ -490,6 +495,102 @@ pub fn read_tlog(data: &[u8], want: &dyn Fn(&str) -> bool) -> Log {
         stats: reader.stats().clone(),
         clock: "unix time of the tlog records",
         origin: f64::NAN,
+        flight: flight.finish(),
+    }
+}
+
+/// VFR_HUD throttle (%) above which a vehicle in a failsafe state counts as airborne.
+const FAILSAFE_AIRBORNE_THROTTLE_PCT: u16 = 15;
+
+/// Arming and airborne state of the vehicle in a tlog, from the messages of its autopilot:
+///
+/// - armed: `HEARTBEAT.base_mode` flag `MAV_MODE_FLAG_SAFETY_ARMED` (heartbeats of an
+///   autopilot, not of a ground station);
+/// - airborne: `EXTENDED_SYS_STATE.landed_state` when the log has it (`ON_GROUND` → on the
+///   ground; `IN_AIR`, `TAKEOFF`, `LANDING` → airborne); else an ArduPilot `HEARTBEAT`'s
+///   `system_status` (ArduCopter reports `STANDBY` while its land detector says landed and
+///   `ACTIVE` in the air); during a failsafe (`CRITICAL`, `EMERGENCY`), which says neither,
+///   `VFR_HUD.throttle` above 15 % counts as airborne.
+#[derive(Debug, Default)]
+pub(crate) struct TlogFlight {
+    armed: StateTrack,
+    landed_state: StateTrack,
+    status: StateTrack,
+    /// The last ArduPilot heartbeat reported a failsafe state.
+    failsafe: bool,
+}
+
+impl TlogFlight {
+    /// Take in one message at record time `t`.
+    fn message(&mut self, t: f64, message: &MavMessage) {
+        use mavlink::dialects::ardupilotmega::{
+            MavAutopilot, MavLandedState, MavModeFlag, MavState,
+        };
+        match message {
+            MavMessage::HEARTBEAT(hb) if hb.autopilot != MavAutopilot::MAV_AUTOPILOT_INVALID => {
+                let armed = hb
+                    .base_mode
+                    .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
+                let what = if armed {
+                    "HEARTBEAT armed flag set"
+                } else {
+                    "HEARTBEAT armed flag clear"
+                };
+                self.armed.set(t, armed, what);
+                if hb.autopilot == MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA {
+                    self.failsafe = false;
+                    match hb.system_status {
+                        MavState::MAV_STATE_ACTIVE => {
+                            self.status.set(t, true, "HEARTBEAT system_status ACTIVE")
+                        }
+                        MavState::MAV_STATE_STANDBY => {
+                            self.status.set(t, false, "HEARTBEAT system_status STANDBY")
+                        }
+                        MavState::MAV_STATE_CRITICAL | MavState::MAV_STATE_EMERGENCY => {
+                            self.failsafe = true
+                        }
+                        _ => {}
+                    }
+                }
+            }
+            MavMessage::EXTENDED_SYS_STATE(e) => match e.landed_state {
+                MavLandedState::MAV_LANDED_STATE_ON_GROUND => {
+                    self.landed_state
+                        .set(t, false, "EXTENDED_SYS_STATE landed_state ON_GROUND")
+                }
+                MavLandedState::MAV_LANDED_STATE_UNDEFINED => {}
+                _ => self
+                    .landed_state
+                    .set(t, true, "EXTENDED_SYS_STATE landed_state in the air"),
+            },
+            MavMessage::VFR_HUD(v) if self.failsafe => {
+                if v.throttle > FAILSAFE_AIRBORNE_THROTTLE_PCT {
+                    self.status
+                        .set(t, true, "VFR_HUD throttle above 15 % during a failsafe");
+                } else {
+                    self.status
+                        .set(t, false, "VFR_HUD throttle at most 15 % during a failsafe");
+                }
+            }
+            _ => {}
+        }
+    }
+
+    fn finish(mut self) -> FlightSignals {
+        self.armed.source = "HEARTBEAT base_mode armed flag".into();
+        self.landed_state.source = "EXTENDED_SYS_STATE landed_state".into();
+        self.status.source =
+            "ArduPilot HEARTBEAT system_status (VFR_HUD throttle during a failsafe)".into();
+        let some = |mut t: StateTrack| {
+            t.finish();
+            (!t.changes.is_empty()).then_some(t)
+        };
+        let airborne = some(self.landed_state).or_else(|| some(self.status));
+        FlightSignals {
+            armed: some(self.armed),
+            airborne,
+            looked_for: "HEARTBEAT base_mode armed flag; EXTENDED_SYS_STATE landed_state, ArduPilot HEARTBEAT system_status and VFR_HUD throttle",
+        }
     }
 }
 

@@ -7,7 +7,9 @@
 //! are dropped). Times are each message's `timestamp` field (µs since boot) in seconds.
 //! Damage is skipped up to the next `S` sync message or plausible message header and counted.
 
-use crate::data::log::{add_euler_columns, Column, Format, Log, ReadStats, Topic};
+use crate::data::log::{
+    add_euler_columns, Column, FlightSignals, Format, Log, ReadStats, StateTrack, Topic,
+};
 use crate::data::DataError;
 use std::collections::HashMap;
 
@@ -255,7 +257,9 @@ const KNOWN_TYPES: &[u8] = b"BFIMPQADRLCSO";
 /// only when `want(topic)` is true (topic = message name, with `@<multi_id>` for instances > 0).
 /// `vehicle_attitude*` topics gain `roll`, `pitch`, `yaw` (rad) from `q`;
 /// `vehicle_attitude_setpoint` gains `roll_body`, `pitch_body`, `yaw_body` from `q_d` when the
-/// log does not have them. Flight modes come from `vehicle_status.nav_state`.
+/// log does not have them. Flight modes come from `vehicle_status.nav_state`, arming from
+/// `vehicle_status.arming_state` and airborne state from `vehicle_land_detected.landed` (both
+/// topics are always decoded; their columns are kept only when `want` asks for them).
 pub fn read_ulog(data: &[u8], want: &dyn Fn(&str) -> bool) -> Result<Log, DataError> {
     if data.len() < 16 || !is_ulog(data) {
         return Err(DataError::BadHeader {
@@ -317,7 +321,13 @@ struct Scan {
     /// Raw rows of the loaded topics (row size, fields, bytes), decoded column-wise at the end.
     raw: Vec<Option<RawRows>>,
     topic_index: HashMap<String, usize>,
+    /// Topics decoded only for the flight signals (columns dropped after use).
+    unwanted: Vec<String>,
 }
+
+/// Topics always decoded: `vehicle_status` (`arming_state`, `nav_state`) and
+/// `vehicle_land_detected` (`landed`).
+const FLIGHT_TOPICS: &[&str] = &["vehicle_status", "vehicle_land_detected"];
 
 impl Scan {
     fn new(bytes: usize) -> Self {
@@ -331,6 +341,7 @@ impl Scan {
             topics: Vec::new(),
             raw: Vec::new(),
             topic_index: HashMap::new(),
+            unwanted: Vec::new(),
         }
     }
 
@@ -373,7 +384,13 @@ impl Scan {
         } else {
             format!("{name}@{multi}")
         };
-        let load = want(&topic_name);
+        let wanted = want(&topic_name);
+        // the arming and landing topics are always decoded (flight modes and the flight
+        // window need them); their columns are dropped again in `finish` unless wanted
+        let load = wanted || FLIGHT_TOPICS.contains(&topic_name.as_str());
+        if !wanted && load {
+            self.unwanted.push(topic_name.clone());
+        }
         let ti = *self
             .topic_index
             .entry(topic_name.clone())
@@ -464,6 +481,7 @@ impl Scan {
             stats,
             mut topics,
             raw,
+            unwanted,
             ..
         } = self;
         if topics.is_empty() && stats.messages == 0 {
@@ -481,6 +499,11 @@ impl Scan {
             finish_topic(t);
         }
         let modes = modes_from_status(&topics);
+        let flight = flight_from_status(&topics);
+        for t in topics.iter_mut().filter(|t| unwanted.contains(&t.name)) {
+            t.times = Vec::new();
+            t.columns = Vec::new();
+        }
         Ok(Log {
             format: Format::Ulog,
             topics,
@@ -488,7 +511,61 @@ impl Scan {
             stats,
             clock: "PX4 time since boot (ULog timestamp)",
             origin,
+            flight,
         })
+    }
+}
+
+/// Timestamps at or above 2^63 µs are negative times written unsigned (PX4 writes such a first
+/// sample of some topics); they are not used as state changes.
+const WRAPPED_TIME_S: f64 = 9.223_372_036_854_776e12;
+
+/// The on/off state `on(value)` of `topic.field` through the log, one change per switch.
+fn ulog_track(
+    topics: &[Topic],
+    topic: &str,
+    field: &str,
+    on: fn(f64) -> bool,
+    what: [&'static str; 2],
+) -> Option<StateTrack> {
+    let t = topics.iter().find(|t| t.name == topic)?;
+    let c = t.columns.iter().find(|c| c.name == field)?;
+    let mut track = StateTrack::new(&format!("{topic}.{field}"));
+    for (time, v) in t.times.iter().zip(&c.values) {
+        if time.is_finite() && *time < WRAPPED_TIME_S && v.is_finite() {
+            let s = on(*v);
+            track.set(*time, s, what[usize::from(!s)]);
+        }
+    }
+    track.finish();
+    (!track.changes.is_empty()).then_some(track)
+}
+
+/// Arming from `vehicle_status.arming_state` (2 = ARMED), airborne from
+/// `vehicle_land_detected.landed` (0 = airborne).
+fn flight_from_status(topics: &[Topic]) -> FlightSignals {
+    FlightSignals {
+        armed: ulog_track(
+            topics,
+            "vehicle_status",
+            "arming_state",
+            |v| v == 2.0,
+            [
+                "vehicle_status arming_state ARMED",
+                "vehicle_status arming_state not ARMED",
+            ],
+        ),
+        airborne: ulog_track(
+            topics,
+            "vehicle_land_detected",
+            "landed",
+            |v| v == 0.0,
+            [
+                "vehicle_land_detected landed false",
+                "vehicle_land_detected landed true",
+            ],
+        ),
+        looked_for: "vehicle_status arming_state; vehicle_land_detected landed",
     }
 }
 

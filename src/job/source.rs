@@ -31,6 +31,10 @@ pub struct Loaded {
     pub outputs: Vec<String>,
     /// What the reader did (window, gaps, resampling), one line each.
     pub notes: Vec<String>,
+    /// What may make the data unfit for identification (channels resampled above their
+    /// recorded rate, inputs that hardly vary), one line each; [`Source::load`] also logs each
+    /// with `tracing::warn!`, so `mavid identify` prints them.
+    pub warnings: Vec<String>,
 }
 
 /// Why a data file could not be read.
@@ -83,21 +87,24 @@ impl Source {
                 return Err(SourceError::NoChannels { path: name });
             }
             let dataset = self.read_dataset_csv()?;
-            return Ok(Loaded {
+            let warnings = crate::data::open::input_warnings(&dataset, &o.inputs);
+            return Ok(warned(Loaded {
                 dataset,
                 inputs: o.inputs.clone(),
                 outputs: o.outputs.clone(),
                 notes: Vec::new(),
-            });
+                warnings,
+            }));
         }
         let opened = crate::data::open(&self.path, &self.log_options(&o.inputs))
             .map_err(|source| SourceError::Data { path: name, source })?;
-        Ok(Loaded {
+        Ok(warned(Loaded {
             dataset: opened.dataset,
             inputs: opened.inputs,
             outputs: opened.outputs,
             notes: opened.notes,
-        })
+            warnings: opened.warnings,
+        }))
     }
 
     /// Read another data file (held-out or selection data) for a model with these channels:
@@ -155,6 +162,14 @@ impl Source {
         }
         Ok(sniff(&self.path, &head(&self.path)?))
     }
+}
+
+/// `loaded`, after logging each of its warnings.
+fn warned(loaded: Loaded) -> Loaded {
+    for w in &loaded.warnings {
+        tracing::warn!("{w}");
+    }
+    loaded
 }
 
 /// The first 64 bytes of a file.
