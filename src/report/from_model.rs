@@ -462,6 +462,10 @@ pub fn from_model(
                 .collect(),
         })
         .collect();
+    let stability = crate::ident::stability::summary(model);
+    if stability.verdict != crate::ident::stability::Verdict::Stable {
+        notes.push(format!("Stability: {}.", stability.description));
+    }
     for r in &rules {
         let max = r.eigenvalues.iter().map(|l| l.abs()).fold(0.0, f64::max);
         if max >= 1.0 {

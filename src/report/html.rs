@@ -237,16 +237,17 @@ fn summary(out: &mut String, input: &ReportInput) {
         ),
     ];
     if let Some(a) = max_abs {
-        let stable = a < 1.0;
-        cards.push((
-            num(a),
-            if stable {
-                "largest |λ| — all rules stable".into()
-            } else {
-                "largest |λ| — UNSTABLE rule".into()
-            },
-            if stable { "" } else { "warn" },
-        ));
+        // The verdict of `ident::stability::summary`: within its tolerance of the unit circle a
+        // pole acts as an integrator over a log.
+        let tol = crate::ident::stability::MARGINAL_TOLERANCE;
+        let (label, class) = if a < 1.0 - tol {
+            ("largest |λ| — all rules stable", "")
+        } else if a <= 1.0 + tol {
+            ("largest |λ| — marginal (integrator-like)", "warn")
+        } else {
+            ("largest |λ| — UNSTABLE rule", "warn")
+        };
+        cards.push((num(a), label.into(), class));
     }
     let mut datasets: Vec<&str> = Vec::new();
     for r in &input.metrics {
