@@ -531,6 +531,37 @@ pub fn realize(
     let ok = &prepared.okid;
     let (n, r, m) = (io.u.nrows(), io.u.ncols(), io.y.ncols());
     let rules = settings.rule_count();
+    check_prepared(prepared, settings, rules)?;
+    check_sample_count(n, r, m, rules, settings)?;
+    let mut model = prepared.skeleton.clone();
+    model.order_auto = settings.order.is_none();
+    model.simulation = settings.simulation;
+    model.settings = settings.clone();
+    let (order, realized) = realize_rules(ok, r, m, settings)?;
+    model.rules.extend(realized);
+    model.order = order;
+    model.training.regression_rows = ok.rows;
+    model.training.unknowns_per_output = ok.unknowns;
+    model.training.rcond = ok.rcond;
+    model.training.refined = ok.refined;
+    model.training.residual_rms = ok.residual_rms;
+    if let Some(rs) = &settings.refine {
+        if rules > 1 && rs.start == refine::RefineStart::Linear {
+            start_from_linear(&mut model, data, inputs, outputs, settings, order)?;
+        }
+        let (refined, summary) = refine::refine(&model, io, rs)?;
+        model = refined;
+        model.training.refinement = Some(summary);
+    }
+    if summarise {
+        summarise_training(&mut model, io)?;
+    }
+    Ok(model)
+}
+
+/// Refuse settings that disagree with the prepared identification in the rules, s, the local
+/// ridge or the least-squares solver.
+fn check_prepared(prepared: &Prepared, settings: &IdentifySettings, rules: usize) -> Result<()> {
     let was = &prepared.skeleton.settings;
     if rules != prepared.skeleton.antecedent.rules
         || settings.s != was.s
@@ -547,14 +578,20 @@ pub fn realize(
             settings.local_ridge
         )));
     }
-    check_sample_count(n, r, m, rules, settings)?;
-    let mut model = prepared.skeleton.clone();
-    model.order_auto = settings.order.is_none();
-    model.simulation = settings.simulation;
-    model.settings = settings.clone();
+    Ok(())
+}
 
-    // Markov parameters, Hankel singular values, order, ERA.
+/// Every rule's system Markov parameters, Hankel singular values and numerical rank, the order
+/// (given, or chosen from the singular values) and the ERA realizations (one basis per rule or
+/// a common one): (order, rules).
+fn realize_rules(
+    ok: &okid::OkidResult,
+    r: usize,
+    m: usize,
+    settings: &IdentifySettings,
+) -> Result<(usize, Vec<Rule>)> {
     let count = settings.alpha + settings.beta;
+    let rules = ok.theta.len();
     let mut markovs = Vec::with_capacity(rules);
     let mut svs = Vec::with_capacity(rules);
     let mut ranks = Vec::with_capacity(rules);
@@ -583,43 +620,41 @@ pub fn realize(
             .map(|(i, mk)| era::era(mk, settings.alpha, settings.beta, order, i))
             .collect::<Result<_>>()?
     };
+    let mut out = Vec::with_capacity(rules);
     for ((real, th), sv) in reals.into_iter().zip(&ok.theta).zip(&svs) {
         let real = era::Realization {
             singular_values: sv.clone(),
             ..real
         };
-        model.rules.push(Rule {
+        out.push(Rule {
             state_space: real.state_space,
             observer_markov: th.clone(),
             hankel_singular_values: real.singular_values,
             hankel_rank: real.rank,
         });
     }
-    model.order = order;
-    model.training.regression_rows = ok.rows;
-    model.training.unknowns_per_output = ok.unknowns;
-    model.training.rcond = ok.rcond;
-    model.training.refined = ok.refined;
-    model.training.residual_rms = ok.residual_rms;
-    if let Some(rs) = &settings.refine {
-        if rules > 1 && rs.start == refine::RefineStart::Linear {
-            let mut lin = settings.clone();
-            lin.antecedent.structure = AntecedentStructure::Linear;
-            lin.order = Some(order);
-            let linear = identify(data, inputs, outputs, &lin)?;
-            for rule in &mut model.rules {
-                rule.state_space = linear.rules[0].state_space.clone();
-            }
-            model.initial_state = linear.initial_state.clone();
-        }
-        let (refined, summary) = refine::refine(&model, io, rs)?;
-        model = refined;
-        model.training.refinement = Some(summary);
+    Ok((order, out))
+}
+
+/// Put every rule of `model` at the refined linear model of the same s, α, β and `order`
+/// (and take its initial state): the start of [`refine::RefineStart::Linear`].
+fn start_from_linear(
+    model: &mut FuzzyModel,
+    data: &Dataset,
+    inputs: &[&str],
+    outputs: &[&str],
+    settings: &IdentifySettings,
+    order: usize,
+) -> Result<()> {
+    let mut lin = settings.clone();
+    lin.antecedent.structure = AntecedentStructure::Linear;
+    lin.order = Some(order);
+    let linear = identify(data, inputs, outputs, &lin)?;
+    for rule in &mut model.rules {
+        rule.state_space = linear.rules[0].state_space.clone();
     }
-    if summarise {
-        summarise_training(&mut model, io)?;
-    }
-    Ok(model)
+    model.initial_state = linear.initial_state.clone();
+    Ok(())
 }
 
 /// Record the stability of the blended model on the training data `data`
@@ -705,35 +740,7 @@ pub fn validate(model: &FuzzyModel, data: &Dataset) -> Result<Validation> {
 
 /// [`validate`] on already selected inputs/outputs.
 pub fn evaluate(model: &FuzzyModel, io: &IoData) -> Result<Validation> {
-    let s = model.s();
-    let n = io.u.nrows();
-    if n < s + 2 {
-        return Err(IdentError::TooFewSamples {
-            what: format!("validation with s = {s}"),
-            needed: s + 2,
-            got: n,
-        });
-    }
-    // The two predictions are independent: compute them on both cores.
-    let (one, simulated) = rayon::join(|| model.predict_one_step(io), || model.simulate(&io.u));
-    let one = one?;
-    let one_step = metrics_of(model, &io.y, &one, s)?;
-    let (free_run, free_pred, free_err) = match simulated {
-        Ok(p) => match metrics_of(model, &io.y, &p, s) {
-            Ok(mt) => (mt, Some(p), None),
-            Err(e) => (Vec::new(), Some(p), Some(e.to_string())),
-        },
-        Err(e) => (Vec::new(), None, Some(e.to_string())),
-    };
-    Ok(Validation {
-        one_step,
-        free_run,
-        free_run_error: free_err,
-        first_sample: s,
-        measured: io.y.clone(),
-        one_step_prediction: one,
-        free_run_prediction: free_pred,
-    })
+    evaluate_with(model, io, initial::InitialState::Zero)
 }
 
 /// [`evaluate`] with the free run started from the initial state `x0`
