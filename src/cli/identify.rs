@@ -736,9 +736,8 @@ fn write_identify_report(
     html: &Path,
     baselines: &mavid::job::Baselines,
 ) -> anyhow::Result<()> {
-    use mavid::report::from_model::{add_baselines, from_model};
     use mavid::report::{
-        utc_timestamp_now, write_report, DatasetRole, ReportContext, ReportDataset, ReportOptions,
+        utc_timestamp_now, DatasetRole, ReportContext, ReportDataset, ReportOptions,
     };
     let mut datasets = vec![ReportDataset {
         name: "training",
@@ -762,15 +761,12 @@ fn write_identify_report(
         html_path: html.to_path_buf(),
         svg_dir: None,
     };
-    let mut input = from_model(model, &datasets, &ctx)
-        .with_context(|| format!("writing the report {}", html.display()))?;
     let dataset = if held.is_some() {
         "held-out"
     } else {
         "training"
     };
-    add_baselines(&mut input, baselines, dataset);
-    write_report(&input, &options)
+    mavid::job::report::write_report(model, &datasets, baselines, dataset, &ctx, &options)
         .with_context(|| format!("writing the report {}", html.display()))?;
     Ok(())
 }

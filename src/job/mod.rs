@@ -7,11 +7,14 @@
 //! - [`identify`]: [`Job`] — the search or fixed settings, the initial-state rule, and
 //!   [`Identified`]: the model, the structure chosen, the trials, training and held-out
 //!   [`Evaluation`]s; [`evaluate`], the one evaluation behind every printed figure.
+//! - [`baseline`]: the trivial, mean, zero and linear models beside the model.
+//! - [`report`]: the job's HTML report (the model's report with its baselines).
 //! - [`baseline`]: [`Baselines`] — the trivial (setpoint), mean, zero and linear models scored
 //!   like the model, and a warning when one does at least as well.
 
 pub mod baseline;
 pub mod identify;
+pub mod report;
 pub mod source;
 
 pub use baseline::{BaselineRow, Baselines};

@@ -162,8 +162,7 @@ fn write_flight_report(
     x0: InitialState,
 ) -> Result<std::path::PathBuf, String> {
     use mavid::report::{
-        utc_timestamp_now, write_model_report, DatasetRole, ReportContext, ReportDataset,
-        ReportOptions,
+        utc_timestamp_now, DatasetRole, ReportContext, ReportDataset, ReportOptions,
     };
     let datasets = [
         ReportDataset {
@@ -189,8 +188,16 @@ fn write_flight_report(
         html_path: html.clone(),
         svg_dir: None,
     };
-    write_model_report(&fm.identified.model, &datasets, &ctx, &options)
-        .map_err(|e| format!("cannot write {}: {e}", html.display()))?;
+    let baselines = &fm.identified.baselines;
+    mavid::job::report::write_report(
+        &fm.identified.model,
+        &datasets,
+        baselines,
+        "validation",
+        &ctx,
+        &options,
+    )
+    .map_err(|e| format!("cannot write {}: {e}", html.display()))?;
     Ok(html)
 }
 
