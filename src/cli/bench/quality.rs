@@ -205,51 +205,54 @@ fn print_daisy(daisy: Option<&[daisy::DaisyRow]>) {
                     r.auto_affine_structure
                 );
             }
+            print_daisy_details(rows);
+        }
+    }
+}
+
+/// The DaISy comparisons behind the main table: families, clusterings, state bases.
+fn print_daisy_details(rows: &[daisy::DaisyRow]) {
+    say!("  best hold-out error % per family of models (global LS = the paper's eq. 21-22):");
+    for r in rows {
+        let f: Vec<String> = r
+            .families
+            .iter()
+            .map(|(name, e, _)| format!("{name} {e:.2}"))
+            .collect();
+        say!("    {:<14} {}", r.set, f.join(" | "));
+    }
+    say!("  unrefined fuzzy grid (2-3 rules) by clustering: best hold-out error % / best validation error % (oracle):");
+    for r in rows {
+        let f: Vec<String> = r
+            .clustering
+            .iter()
+            .map(|c| {
+                format!(
+                    "{} {} / {}{}",
+                    c.clustering,
+                    c.fuzzy_holdout_error_pct
+                        .map_or("-".into(), |v| format!("{v:.2}")),
+                    c.fuzzy_oracle_error_pct
+                        .map_or("-".into(), |v| format!("{v:.2}")),
+                    c.seconds.map_or(String::new(), |v| format!(" ({v:.1} s)"))
+                )
+            })
+            .collect();
+        say!("    {:<14} {}", r.set, f.join(" | "));
+    }
+    say!("  per-rule ERA bases vs one common state basis, the 5 best unrefined fuzzy structures: hold-out error % per-rule / common, validation error % per-rule / common:");
+    let pct = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
+    for r in rows {
+        for b in &r.basis {
             say!(
-                "  best hold-out error % per family of models (global LS = the paper's eq. 21-22):"
+                "    {:<14} {} / {}   {} / {}   {}",
+                r.set,
+                pct(b.per_rule_holdout_error_pct),
+                pct(b.common_holdout_error_pct),
+                pct(b.per_rule_validation_error_pct),
+                pct(b.common_validation_error_pct),
+                b.structure
             );
-            for r in rows {
-                let f: Vec<String> = r
-                    .families
-                    .iter()
-                    .map(|(name, e, _)| format!("{name} {e:.2}"))
-                    .collect();
-                say!("    {:<14} {}", r.set, f.join(" | "));
-            }
-            say!("  unrefined fuzzy grid (2-3 rules) by clustering: best hold-out error % / best validation error % (oracle):");
-            for r in rows {
-                let f: Vec<String> = r
-                    .clustering
-                    .iter()
-                    .map(|c| {
-                        format!(
-                            "{} {} / {}{}",
-                            c.clustering,
-                            c.fuzzy_holdout_error_pct
-                                .map_or("-".into(), |v| format!("{v:.2}")),
-                            c.fuzzy_oracle_error_pct
-                                .map_or("-".into(), |v| format!("{v:.2}")),
-                            c.seconds.map_or(String::new(), |v| format!(" ({v:.1} s)"))
-                        )
-                    })
-                    .collect();
-                say!("    {:<14} {}", r.set, f.join(" | "));
-            }
-            say!("  per-rule ERA bases vs one common state basis, the 5 best unrefined fuzzy structures: hold-out error % per-rule / common, validation error % per-rule / common:");
-            let pct = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
-            for r in rows {
-                for b in &r.basis {
-                    say!(
-                        "    {:<14} {} / {}   {} / {}   {}",
-                        r.set,
-                        pct(b.per_rule_holdout_error_pct),
-                        pct(b.common_holdout_error_pct),
-                        pct(b.per_rule_validation_error_pct),
-                        pct(b.common_validation_error_pct),
-                        b.structure
-                    );
-                }
-            }
         }
     }
 }
