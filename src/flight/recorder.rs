@@ -141,57 +141,14 @@ pub fn build_dataset(
     {
         return None;
     }
-    // ATTITUDE by vehicle time, strictly increasing (duplicates and reordering dropped).
-    let mut att: Vec<AttitudeSample> = Vec::with_capacity(rec.attitude.len());
-    for (_, a) in &rec.attitude {
-        if att.last().is_none_or(|l| a.time_boot_s > l.time_boot_s) {
-            att.push(*a);
-        }
-    }
-    let ax: Vec<f64> = att.iter().map(|a| a.time_boot_s).collect();
-    let col = |f: fn(&AttitudeSample) -> f64| att.iter().map(f).collect::<Vec<f64>>();
-    let (roll, pitch, rs, ps, ys) = (
-        col(|a| a.roll),
-        col(|a| a.pitch),
-        col(|a| a.rollspeed),
-        col(|a| a.pitchspeed),
-        col(|a| a.yawspeed),
-    );
-    let mut yaw = col(|a| a.yaw);
-    unwrap(&mut yaw);
-    let cx: Vec<f64> = rec.commands.iter().map(|c| c.t_boot).collect();
-    let ccol = |f: fn(&CommandRecord) -> f64| rec.commands.iter().map(f).collect::<Vec<f64>>();
-    let (rc, pc, yc, tc, phc) = (
-        ccol(|c| c.roll),
-        ccol(|c| c.pitch),
-        ccol(|c| c.yaw),
-        ccol(|c| c.thrust),
-        ccol(|c| f64::from(c.phase)),
-    );
-    // Put the measured yaw on the same turn as the commanded yaw.
-    let yaw_ref = hold(&cx, &yc, ax[0]);
-    align_turns(&mut yaw, yaw_ref);
-    let mut targets: Vec<AttitudeTargetSample> = Vec::new();
-    for t in &rec.targets {
-        if targets.last().is_none_or(|l| t.time_boot_s > l.time_boot_s) {
-            targets.push(*t);
-        }
-    }
-    let has_targets = !targets.is_empty();
-    let tx: Vec<f64> = targets.iter().map(|t| t.time_boot_s).collect();
-    let tr: Vec<f64> = targets.iter().map(|t| t.roll).collect();
-    let tp: Vec<f64> = targets.iter().map(|t| t.pitch).collect();
-    let mut ty: Vec<f64> = targets.iter().map(|t| t.yaw).collect();
-    unwrap(&mut ty);
-    if has_targets {
-        align_turns(&mut ty, hold(&cx, &yc, tx[0]));
-    }
-
+    let cmd = CommandSeries::of(rec);
+    let att = AttitudeSeries::of(rec, &cmd);
+    let targets = TargetSeries::of(rec, &cmd);
     let n = ((t_end - t_start) / dt).floor() as usize + 1;
     let channels: Vec<(&str, &str)> = CHANNELS
         .iter()
         .copied()
-        .filter(|(name, _)| has_targets || !name.ends_with("_target"))
+        .filter(|(name, _)| targets.is_some() || !name.ends_with("_target"))
         .collect();
     let mut values = DMatrix::<f64>::zeros(n, channels.len());
     for k in 0..n {
@@ -203,22 +160,11 @@ pub fn build_dataset(
         };
         put(t);
         put(gcs_of_boot(t));
-        put(hold(&cx, &phc, t));
-        put(hold(&cx, &rc, t));
-        put(hold(&cx, &pc, t));
-        put(hold(&cx, &yc, t));
-        put(hold(&cx, &tc, t));
-        if has_targets {
-            put(hold(&tx, &tr, t));
-            put(hold(&tx, &tp, t));
-            put(hold(&tx, &ty, t));
+        cmd.put(t, &mut put);
+        if let Some(tg) = &targets {
+            tg.put(t, &mut put);
         }
-        put(interp(&ax, &roll, t));
-        put(interp(&ax, &pitch, t));
-        put(interp(&ax, &yaw, t));
-        put(interp(&ax, &rs, t));
-        put(interp(&ax, &ps, t));
-        put(interp(&ax, &ys, t));
+        att.put(t, &mut put);
     }
     Some(Dataset {
         sample_time: dt,
@@ -233,6 +179,130 @@ pub fn build_dataset(
         values,
         provenance,
     })
+}
+
+/// Samples whose vehicle time strictly increases (duplicates and reordering dropped).
+fn increasing<T: Copy>(samples: impl Iterator<Item = T>, time: impl Fn(&T) -> f64) -> Vec<T> {
+    let mut out: Vec<T> = Vec::new();
+    for s in samples {
+        if out.last().is_none_or(|l| time(&s) > time(l)) {
+            out.push(s);
+        }
+    }
+    out
+}
+
+/// The setpoints sent, as columns by vehicle time (held between commands).
+struct CommandSeries {
+    t: Vec<f64>,
+    phase: Vec<f64>,
+    roll: Vec<f64>,
+    pitch: Vec<f64>,
+    yaw: Vec<f64>,
+    thrust: Vec<f64>,
+}
+
+impl CommandSeries {
+    fn of(rec: &Recording) -> Self {
+        let col = |f: fn(&CommandRecord) -> f64| rec.commands.iter().map(f).collect::<Vec<f64>>();
+        CommandSeries {
+            t: col(|c| c.t_boot),
+            phase: col(|c| f64::from(c.phase)),
+            roll: col(|c| c.roll),
+            pitch: col(|c| c.pitch),
+            yaw: col(|c| c.yaw),
+            thrust: col(|c| c.thrust),
+        }
+    }
+
+    /// The commanded yaw at vehicle time `t` (the turn the measured yaw is put on).
+    fn yaw_at(&self, t: f64) -> f64 {
+        hold(&self.t, &self.yaw, t)
+    }
+
+    /// `phase`, `roll_cmd`, `pitch_cmd`, `yaw_cmd`, `thrust_cmd` at `t`.
+    fn put(&self, t: f64, put: &mut impl FnMut(f64)) {
+        for c in [
+            &self.phase,
+            &self.roll,
+            &self.pitch,
+            &self.yaw,
+            &self.thrust,
+        ] {
+            put(hold(&self.t, c, t));
+        }
+    }
+}
+
+/// ATTITUDE as columns by vehicle time, yaw unwrapped onto the commanded yaw's turn.
+struct AttitudeSeries {
+    t: Vec<f64>,
+    columns: [Vec<f64>; 6],
+}
+
+impl AttitudeSeries {
+    fn of(rec: &Recording, cmd: &CommandSeries) -> Self {
+        let att = increasing(
+            rec.attitude.iter().map(|(_, a)| *a),
+            |a: &AttitudeSample| a.time_boot_s,
+        );
+        let col = |f: fn(&AttitudeSample) -> f64| att.iter().map(f).collect::<Vec<f64>>();
+        let t = col(|a| a.time_boot_s);
+        let mut yaw = col(|a| a.yaw);
+        unwrap(&mut yaw);
+        // Put the measured yaw on the same turn as the commanded yaw.
+        align_turns(&mut yaw, cmd.yaw_at(t[0]));
+        let columns = [
+            col(|a| a.roll),
+            col(|a| a.pitch),
+            yaw,
+            col(|a| a.rollspeed),
+            col(|a| a.pitchspeed),
+            col(|a| a.yawspeed),
+        ];
+        AttitudeSeries { t, columns }
+    }
+
+    /// `roll`, `pitch`, `yaw`, `rollspeed`, `pitchspeed`, `yawspeed` at `t` (interpolated).
+    fn put(&self, t: f64, put: &mut impl FnMut(f64)) {
+        for c in &self.columns {
+            put(interp(&self.t, c, t));
+        }
+    }
+}
+
+/// ATTITUDE_TARGET as columns by vehicle time (None when the vehicle sent none).
+struct TargetSeries {
+    t: Vec<f64>,
+    columns: [Vec<f64>; 3],
+}
+
+impl TargetSeries {
+    fn of(rec: &Recording, cmd: &CommandSeries) -> Option<Self> {
+        let targets = increasing(rec.targets.iter().copied(), |t: &AttitudeTargetSample| {
+            t.time_boot_s
+        });
+        if targets.is_empty() {
+            return None;
+        }
+        let t: Vec<f64> = targets.iter().map(|t| t.time_boot_s).collect();
+        let mut yaw: Vec<f64> = targets.iter().map(|t| t.yaw).collect();
+        unwrap(&mut yaw);
+        align_turns(&mut yaw, cmd.yaw_at(t[0]));
+        let columns = [
+            targets.iter().map(|t| t.roll).collect(),
+            targets.iter().map(|t| t.pitch).collect(),
+            yaw,
+        ];
+        Some(TargetSeries { t, columns })
+    }
+
+    /// `roll_target`, `pitch_target`, `yaw_target` at `t` (held).
+    fn put(&self, t: f64, put: &mut impl FnMut(f64)) {
+        for c in &self.columns {
+            put(hold(&self.t, c, t));
+        }
+    }
 }
 
 /// Write `data` as CSV: a header `t,<channel>...` and one row per sample, `t` in seconds from
