@@ -335,23 +335,13 @@ fn describe_distance(rho: f64) -> String {
 ///   recorded);
 /// - else **marginal**.
 pub fn summary(model: &FuzzyModel) -> Summary {
-    let tol = MARGINAL_TOLERANCE;
     let rules: Vec<RuleStability> = model
         .rules
         .iter()
         .enumerate()
         .map(|(i, r)| rule_stability(i, &r.state_space.a))
         .collect();
-    // The worst rule (a NaN radius counts as the worst).
-    let worst = rules.iter().reduce(|w, r| {
-        if !w.spectral_radius.is_nan()
-            && (r.spectral_radius.is_nan() || r.spectral_radius > w.spectral_radius)
-        {
-            r
-        } else {
-            w
-        }
-    });
+    let worst = worst_rule(&rules);
     let max_rho = worst.map_or(0.0, |w| w.spectral_radius);
     let blended = if model.rules.len() > 1 {
         model.training.blended.clone()
@@ -359,16 +349,53 @@ pub fn summary(model: &FuzzyModel) -> Summary {
         None
     };
     let shared = model.simulation == super::model::SimulationMode::SharedState;
-    let blend = blended.as_ref().filter(|_| shared);
+    let (verdict, description) = verdict(model, &rules, worst, blended.as_ref(), shared);
+    Summary {
+        verdict,
+        description,
+        tolerance: MARGINAL_TOLERANCE,
+        max_spectral_radius: max_rho,
+        rules,
+        blended,
+    }
+}
+
+/// The worst rule: the largest spectral radius (a NaN radius counts as the worst).
+fn worst_rule(rules: &[RuleStability]) -> Option<&RuleStability> {
+    rules.iter().reduce(|w, r| {
+        if !w.spectral_radius.is_nan()
+            && (r.spectral_radius.is_nan() || r.spectral_radius > w.spectral_radius)
+        {
+            r
+        } else {
+            w
+        }
+    })
+}
+
+/// "the blend sum(gamma_i A_i) has spectral radius … at training sample …".
+fn blend_text(b: &BlendedStability) -> String {
+    format!(
+        "the blend sum(gamma_i A_i) has spectral radius {} at training sample {}",
+        format_radius(b.max_spectral_radius_on_data),
+        b.at_sample
+    )
+}
+
+/// The verdict of [`summary`] and its one-line description (the blended check counts only in
+/// shared-state simulation).
+fn verdict(
+    model: &FuzzyModel,
+    rules: &[RuleStability],
+    worst: Option<&RuleStability>,
+    blended: Option<&BlendedStability>,
+    shared: bool,
+) -> (Verdict, String) {
+    let tol = MARGINAL_TOLERANCE;
+    let max_rho = worst.map_or(0.0, |w| w.spectral_radius);
+    let blend = blended.filter(|_| shared);
     let blend_rho = blend.map(|b| b.max_spectral_radius_on_data);
-    let blend_text = |b: &BlendedStability| {
-        format!(
-            "the blend sum(gamma_i A_i) has spectral radius {} at training sample {}",
-            format_radius(b.max_spectral_radius_on_data),
-            b.at_sample
-        )
-    };
-    let (verdict, description) = match worst {
+    match worst {
         None => (
             Verdict::Stable,
             "stable: the model has no rules".to_string(),
@@ -425,44 +452,48 @@ pub fn summary(model: &FuzzyModel) -> Summary {
                 ),
             )
         }
-        Some(w) => {
-            let mut d = format!(
-                "stable: largest pole modulus {}{}, {}",
-                format_radius(w.spectral_radius),
-                if rules.len() > 1 {
-                    format!(" (rule {})", w.rule)
-                } else {
-                    String::new()
-                },
-                describe_distance(w.spectral_radius)
-            );
-            if rules.len() > 1 {
-                d.push_str(&match (&blended, shared) {
-                    (_, false) => "; parallel states: every rule runs on its own state".into(),
-                    (None, true) => "; the blend of the rules was not checked".into(),
-                    (Some(b), true) => match &b.lyapunov_candidate {
-                        Some(c) => {
-                            format!("; a common Lyapunov function ({c}) makes every blend stable")
-                        }
-                        None => format!(
-                            "; the blend's spectral radius on the training data is at most {} \
-                             (no common Lyapunov function found)",
-                            format_radius(b.max_spectral_radius_on_data)
-                        ),
-                    },
-                });
-            }
-            (Verdict::Stable, d)
-        }
-    };
-    Summary {
-        verdict,
-        description,
-        tolerance: tol,
-        max_spectral_radius: max_rho,
-        rules,
-        blended,
+        Some(w) => (
+            Verdict::Stable,
+            stable_description(w, rules.len(), blended, shared),
+        ),
     }
+}
+
+/// The description of a stable model: its largest pole modulus and, for several rules, what
+/// makes the blend stable (or that it was not checked).
+fn stable_description(
+    w: &RuleStability,
+    rules: usize,
+    blended: Option<&BlendedStability>,
+    shared: bool,
+) -> String {
+    let mut d = format!(
+        "stable: largest pole modulus {}{}, {}",
+        format_radius(w.spectral_radius),
+        if rules > 1 {
+            format!(" (rule {})", w.rule)
+        } else {
+            String::new()
+        },
+        describe_distance(w.spectral_radius)
+    );
+    if rules > 1 {
+        d.push_str(&match (blended, shared) {
+            (_, false) => "; parallel states: every rule runs on its own state".into(),
+            (None, true) => "; the blend of the rules was not checked".into(),
+            (Some(b), true) => match &b.lyapunov_candidate {
+                Some(c) => {
+                    format!("; a common Lyapunov function ({c}) makes every blend stable")
+                }
+                None => format!(
+                    "; the blend's spectral radius on the training data is at most {} \
+                     (no common Lyapunov function found)",
+                    format_radius(b.max_spectral_radius_on_data)
+                ),
+            },
+        });
+    }
+    d
 }
 
 /// The largest spectral radius over `model`'s rules (NaN when an A is non-finite; 0 without
