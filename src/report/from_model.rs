@@ -358,75 +358,17 @@ pub fn from_model(
     let mut activations = Vec::new();
     let mut comparisons = Vec::new();
     let mut metrics = Vec::new();
-    let mut provenance = Vec::new();
-    if let Some(p) = &ctx.model_path {
-        provenance.push(KeyValue::new("model file", p));
-    }
-    provenance.push(KeyValue::new(
-        "sample time",
-        format!("{dt} s ({:.4} Hz)", 1.0 / dt),
-    ));
-    provenance.push(KeyValue::new("FCM seed", model.settings.seed));
-    provenance.push(KeyValue::new("mavid version", env!("CARGO_PKG_VERSION")));
+    let mut provenance = model_provenance(model, ctx);
     let rule_labels: Vec<String> = (1..=model.rules.len())
         .map(|i| format!("rule {i}"))
         .collect();
     for ds in datasets {
-        let io = model.io_data(ds.data)?;
-        let n = ds.data.len();
-        let time_s: Vec<f64> = (0..n)
-            .map(|k| ds.data.start_time + k as f64 * ds.data.sample_time)
-            .collect();
-        let v = crate::ident::evaluate_with(model, &io, ctx.x0)?;
-        if let Some(e) = &v.free_run_error {
-            notes.push(format!(
-                "Free-run simulation on the {} data gave no metrics: {e}",
-                ds.name
-            ));
-        }
-        if model.rules.len() > 1 {
-            let g = model.activations(&io)?;
-            activations.push(ActivationSeries {
-                dataset: ds.name.to_string(),
-                time_s: time_s.clone(),
-                activations: (0..g.nrows())
-                    .map(|i| g.row(i).iter().copied().collect())
-                    .collect(),
-                rule_labels: rule_labels.clone(),
-            });
-        }
-        let outputs = model
-            .outputs
-            .iter()
-            .enumerate()
-            .map(|(j, c)| OutputSeries {
-                signal: signal(c),
-                measured: v.measured.column(j).iter().copied().collect(),
-                one_step: Some(v.one_step_prediction.column(j).iter().copied().collect()),
-                free_run: v
-                    .free_run_prediction
-                    .as_ref()
-                    .map(|p| p.column(j).iter().copied().collect()),
-            })
-            .collect();
-        comparisons.push(DatasetComparison {
-            name: ds.name.to_string(),
-            role: ds.role,
-            time_s,
-            outputs,
-        });
-        metrics.extend(metric_rows(model, ds.name, &v));
-        provenance.push(KeyValue::new(
-            format!("{} data", ds.name),
-            format!(
-                "{} — {} samples, t = {:.3} … {:.3} s, metrics from sample {}",
-                ds.data.provenance,
-                n,
-                ds.data.start_time,
-                ds.data.start_time + n.saturating_sub(1) as f64 * ds.data.sample_time,
-                v.first_sample
-            ),
-        ));
+        let part = evaluate_dataset(model, ds, ctx, &rule_labels)?;
+        notes.extend(part.note);
+        activations.extend(part.activations);
+        comparisons.push(part.comparison);
+        metrics.extend(part.metrics);
+        provenance.push(part.provenance);
     }
     provenance.extend(ctx.extra_provenance.iter().cloned());
     let membership_data = datasets
@@ -437,16 +379,134 @@ pub fn from_model(
         Some(d) => memberships(model, d.data)?,
         None => Vec::new(),
     };
-    for (j, g) in model.antecedent.groups.iter().enumerate() {
-        if !g.converged {
-            notes.push(format!(
-                "FCM for z{} stopped at its iteration cap ({} iterations) before reaching the tolerance ξ.",
-                j + 1,
-                g.iterations
-            ));
-        }
+    let rules = rule_summaries(model, &rule_labels);
+    model_notes(model, &rules, &mut notes);
+    Ok(ReportInput {
+        title: report_title(model, ctx),
+        generated_at: ctx.generated_at.clone(),
+        model: ModelSummary {
+            inputs: model.inputs.iter().map(signal).collect(),
+            outputs: model.outputs.iter().map(signal).collect(),
+            sample_time_s: dt,
+            rules: model.rules.len(),
+            antecedent: antecedent_text(model),
+        },
+        settings: settings_rows(model),
+        provenance,
+        memberships,
+        activations,
+        rules,
+        comparisons,
+        metrics,
+        run_summary: ctx.run_summary.clone(),
+        notes,
+        baselines: Vec::new(),
+    })
+}
+
+/// The first provenance rows: model file, sample time, FCM seed, mavid version.
+fn model_provenance(model: &FuzzyModel, ctx: &ReportContext) -> Vec<KeyValue> {
+    let dt = model.sample_time;
+    let mut provenance = Vec::new();
+    if let Some(p) = &ctx.model_path {
+        provenance.push(KeyValue::new("model file", p));
     }
-    let rules: Vec<RuleSummary> = model
+    provenance.push(KeyValue::new(
+        "sample time",
+        format!("{dt} s ({:.4} Hz)", 1.0 / dt),
+    ));
+    provenance.push(KeyValue::new("FCM seed", model.settings.seed));
+    provenance.push(KeyValue::new("mavid version", env!("CARGO_PKG_VERSION")));
+    provenance
+}
+
+/// What one dataset contributes to the report.
+struct DatasetPart {
+    /// Why the free run gave no metrics, if it gave none.
+    note: Option<String>,
+    /// The rule activations (several rules only).
+    activations: Option<ActivationSeries>,
+    comparison: DatasetComparison,
+    metrics: Vec<MetricRow>,
+    provenance: KeyValue,
+}
+
+/// Evaluate `model` on one dataset (initial state by `ctx.x0`): activations, measured and
+/// predicted outputs, metrics and its provenance row.
+fn evaluate_dataset(
+    model: &FuzzyModel,
+    ds: &ReportDataset,
+    ctx: &ReportContext,
+    rule_labels: &[String],
+) -> Result<DatasetPart, ReportError> {
+    let io = model.io_data(ds.data)?;
+    let n = ds.data.len();
+    let time_s: Vec<f64> = (0..n)
+        .map(|k| ds.data.start_time + k as f64 * ds.data.sample_time)
+        .collect();
+    let v = crate::ident::evaluate_with(model, &io, ctx.x0)?;
+    let note = v.free_run_error.as_ref().map(|e| {
+        format!(
+            "Free-run simulation on the {} data gave no metrics: {e}",
+            ds.name
+        )
+    });
+    let activations = if model.rules.len() > 1 {
+        let g = model.activations(&io)?;
+        Some(ActivationSeries {
+            dataset: ds.name.to_string(),
+            time_s: time_s.clone(),
+            activations: (0..g.nrows())
+                .map(|i| g.row(i).iter().copied().collect())
+                .collect(),
+            rule_labels: rule_labels.to_vec(),
+        })
+    } else {
+        None
+    };
+    let outputs = model
+        .outputs
+        .iter()
+        .enumerate()
+        .map(|(j, c)| OutputSeries {
+            signal: signal(c),
+            measured: v.measured.column(j).iter().copied().collect(),
+            one_step: Some(v.one_step_prediction.column(j).iter().copied().collect()),
+            free_run: v
+                .free_run_prediction
+                .as_ref()
+                .map(|p| p.column(j).iter().copied().collect()),
+        })
+        .collect();
+    let comparison = DatasetComparison {
+        name: ds.name.to_string(),
+        role: ds.role,
+        time_s,
+        outputs,
+    };
+    let provenance = KeyValue::new(
+        format!("{} data", ds.name),
+        format!(
+            "{} — {} samples, t = {:.3} … {:.3} s, metrics from sample {}",
+            ds.data.provenance,
+            n,
+            ds.data.start_time,
+            ds.data.start_time + n.saturating_sub(1) as f64 * ds.data.sample_time,
+            v.first_sample
+        ),
+    );
+    Ok(DatasetPart {
+        note,
+        activations,
+        comparison,
+        metrics: metric_rows(model, ds.name, &v),
+        provenance,
+    })
+}
+
+/// Each rule's Hankel singular values, order and eigenvalues.
+fn rule_summaries(model: &FuzzyModel, rule_labels: &[String]) -> Vec<RuleSummary> {
+    model
         .rules
         .iter()
         .enumerate()
@@ -461,12 +521,26 @@ pub fn from_model(
                 .map(|p| Complex { re: p.re, im: p.im })
                 .collect(),
         })
-        .collect();
+        .collect()
+}
+
+/// Notes on the model itself: FCM stopped at its cap, the stability verdict when not stable,
+/// unstable local models, and the blended model's stability.
+fn model_notes(model: &FuzzyModel, rules: &[RuleSummary], notes: &mut Vec<String>) {
+    for (j, g) in model.antecedent.groups.iter().enumerate() {
+        if !g.converged {
+            notes.push(format!(
+                "FCM for z{} stopped at its iteration cap ({} iterations) before reaching the tolerance ξ.",
+                j + 1,
+                g.iterations
+            ));
+        }
+    }
     let stability = crate::ident::stability::summary(model);
     if stability.verdict != crate::ident::stability::Verdict::Stable {
         notes.push(format!("Stability: {}.", stability.description));
     }
-    for r in &rules {
+    for r in rules {
         let max = r.eigenvalues.iter().map(|l| l.abs()).fold(0.0, f64::max);
         if max >= 1.0 {
             notes.push(format!(
@@ -492,38 +566,22 @@ pub fn from_model(
             }
         ));
     }
+}
+
+/// `ctx.title`, or "Fuzzy TS model: outputs from inputs".
+fn report_title(model: &FuzzyModel, ctx: &ReportContext) -> String {
     let names = |c: &[crate::data::Channel]| {
         c.iter()
             .map(|c| c.name.as_str())
             .collect::<Vec<_>>()
             .join(", ")
     };
-    Ok(ReportInput {
-        title: ctx.title.clone().unwrap_or_else(|| {
-            format!(
-                "Fuzzy TS model: {} from {}",
-                names(&model.outputs),
-                names(&model.inputs)
-            )
-        }),
-        generated_at: ctx.generated_at.clone(),
-        model: ModelSummary {
-            inputs: model.inputs.iter().map(signal).collect(),
-            outputs: model.outputs.iter().map(signal).collect(),
-            sample_time_s: dt,
-            rules: model.rules.len(),
-            antecedent: antecedent_text(model),
-        },
-        settings: settings_rows(model),
-        provenance,
-        memberships,
-        activations,
-        rules,
-        comparisons,
-        metrics,
-        run_summary: ctx.run_summary.clone(),
-        notes,
-        baselines: Vec::new(),
+    ctx.title.clone().unwrap_or_else(|| {
+        format!(
+            "Fuzzy TS model: {} from {}",
+            names(&model.outputs),
+            names(&model.inputs)
+        )
     })
 }
 
