@@ -579,6 +579,24 @@ fn json_html(out: &mut String, v: &serde_json::Value, depth: usize) {
 /// The whole page. `figs` are the rendered figures in order.
 pub(crate) fn page(input: &ReportInput, figs: &[Figure]) -> String {
     let mut out = String::with_capacity(figs.iter().map(|f| f.svg.len()).sum::<usize>() + 64_000);
+    page_head(&mut out, input);
+    let ordered = numbered_figures(figs);
+    summary(&mut out, input);
+    metrics(&mut out, input);
+    figure_sections(&mut out, input, &ordered);
+    settings_section(&mut out, input);
+    provenance_section(&mut out, input);
+    run_section(&mut out, input);
+    out.push_str(
+        "<footer>This page is self-contained: it loads no scripts, fonts or images from anywhere. \
+         Plots are drawn with plotters; long series are thinned for drawing (per-bucket min/max), \
+         metrics use every sample.</footer>\n</main>\n</body>\n</html>\n",
+    );
+    out
+}
+
+/// The document head, the page header and the table of contents.
+fn page_head(out: &mut String, input: &ReportInput) {
     let _ = write!(
         out,
         "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n\
@@ -597,44 +615,49 @@ pub(crate) fn page(input: &ReportInput, figs: &[Figure]) -> String {
         let _ = writeln!(out, "<a href=\"#{}\">{}</a>", s.id(), escape(s.heading()));
     }
     out.push_str("</nav>\n");
+}
 
-    // Figures are numbered in page order.
+/// The figures in page order (by section), each with its figure number.
+fn numbered_figures(figs: &[Figure]) -> Vec<(usize, &Figure)> {
     let mut ordered: Vec<(usize, &Figure)> = Vec::new();
     for s in Section::ALL {
         for f in figs.iter().filter(|f| f.section == s) {
             ordered.push((ordered.len() + 1, f));
         }
     }
+    ordered
+}
 
-    summary(&mut out, input);
-    metrics(&mut out, input);
+/// The sections of figures, from the memberships to the eigenvalues, with the Hankel and
+/// eigenvalue tables.
+fn figure_sections(out: &mut String, input: &ReportInput, ordered: &[(usize, &Figure)]) {
     figures_section(
-        &mut out,
+        out,
         Section::Memberships,
         "Fuzzy sets found by clustering (Fuzzy C-Means as in the paper, or Gustafson-Kessel; see the antecedent above) for each antecedent variable (paper Fig. 1 and 6).",
-        &ordered,
+        ordered,
         "No membership functions: the model has a single rule (a linear model) or none were supplied.",
         true,
     );
     out.push_str("</section>\n");
     figures_section(
-        &mut out,
+        out,
         Section::Activations,
         "How strongly each rule's local model is used over time (paper Fig. 2 and 7).",
-        &ordered,
+        ordered,
         "No rule activations were supplied.",
         false,
     );
     out.push_str("</section>\n");
     figures_section(
-        &mut out,
+        out,
         Section::Hankel,
         "The order n is chosen where the singular values drop (paper Fig. 3 and 8).",
-        &ordered,
+        ordered,
         "No Hankel singular values were supplied.",
         false,
     );
-    hankel_table(&mut out, input);
+    hankel_table(out, input);
     out.push_str("</section>\n");
     for s in [Section::Outputs, Section::Residuals] {
         let lead = if s == Section::Outputs {
@@ -643,48 +666,54 @@ pub(crate) fn page(input: &ReportInput, figs: &[Figure]) -> String {
             "Residuals y − ŷ: structure left in them is dynamics the model missed."
         };
         figures_section(
-            &mut out,
+            out,
             s,
             lead,
-            &ordered,
+            ordered,
             "No measured/predicted series were supplied.",
             false,
         );
         out.push_str("</section>\n");
     }
     figures_section(
-        &mut out,
+        out,
         Section::Eigenvalues,
         "Stability of each local model at a glance.",
-        &ordered,
+        ordered,
         "No eigenvalues were supplied.",
         false,
     );
-    eigen_table(&mut out, input);
+    eigen_table(out, input);
     out.push_str("</section>\n");
+}
 
+/// The identification settings section.
+fn settings_section(out: &mut String, input: &ReportInput) {
     section_open(
-        &mut out,
+        out,
         Section::Settings,
         "Identification settings as used (c: rules, η: fuzziness, ξ: tolerance, s: observer \
          horizon, α/β: Hankel block rows/columns, n: order).",
     );
     if input.settings.is_empty() {
-        none(&mut out, "No settings were recorded.");
+        none(out, "No settings were recorded.");
     } else {
-        kv_table(&mut out, &input.settings);
+        kv_table(out, &input.settings);
     }
     out.push_str("</section>\n");
+}
 
+/// The provenance section: the recorded rows and a table of the datasets.
+fn provenance_section(out: &mut String, input: &ReportInput) {
     section_open(
-        &mut out,
+        out,
         Section::Provenance,
         "Where the data came from, so the result can be reproduced.",
     );
     if input.provenance.is_empty() {
-        none(&mut out, "No provenance was recorded.");
+        none(out, "No provenance was recorded.");
     } else {
-        kv_table(&mut out, &input.provenance);
+        kv_table(out, &input.provenance);
     }
     let sets: Vec<String> = input
         .comparisons
@@ -715,24 +744,21 @@ pub(crate) fn page(input: &ReportInput, figs: &[Figure]) -> String {
         out.push_str("\n</table>\n");
     }
     out.push_str("</section>\n");
+}
 
+/// The flight run summary section.
+fn run_section(out: &mut String, input: &ReportInput) {
     section_open(
-        &mut out,
+        out,
         Section::Run,
         "For models identified from a flight: the run summary (phases, aborts, link statistics).",
     );
     match &input.run_summary {
-        Some(v) => json_html(&mut out, v, 0),
+        Some(v) => json_html(out, v, 0),
         None => none(
-            &mut out,
+            out,
             "This model was not identified from a flight run by mavid; there is no run summary.",
         ),
     }
     out.push_str("</section>\n");
-    out.push_str(
-        "<footer>This page is self-contained: it loads no scripts, fonts or images from anywhere. \
-         Plots are drawn with plotters; long series are thinned for drawing (per-bucket min/max), \
-         metrics use every sample.</footer>\n</main>\n</body>\n</html>\n",
-    );
-    out
 }
