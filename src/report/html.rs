@@ -196,15 +196,9 @@ fn mean_vaf(metrics: &[MetricRow], dataset: &str, p: Prediction) -> Option<f64> 
     }
 }
 
-fn summary(out: &mut String, input: &ReportInput) {
-    section_open(out, Section::Summary, "");
-    if !input.notes.is_empty() {
-        out.push_str("<div class=\"notes\"><b>Notes</b><ul>\n");
-        for n in &input.notes {
-            let _ = writeln!(out, "<li>{}</li>", escape(n));
-        }
-        out.push_str("</ul></div>\n");
-    }
+/// The summary cards (value, label, CSS class): rules, order, channels, sample time, the
+/// largest pole modulus with its verdict, and the mean VAF of each prediction per dataset.
+fn summary_cards(input: &ReportInput) -> Vec<(String, String, &'static str)> {
     let m = &input.model;
     let orders: Vec<usize> = input.rules.iter().map(|r| r.order).collect();
     let order_text = match (orders.first(), orders.windows(2).all(|w| w[0] == w[1])) {
@@ -266,6 +260,21 @@ fn summary(out: &mut String, input: &ReportInput) {
             }
         }
     }
+    cards
+}
+
+/// The summary section: notes, the summary cards and the model's channels.
+fn summary(out: &mut String, input: &ReportInput) {
+    section_open(out, Section::Summary, "");
+    if !input.notes.is_empty() {
+        out.push_str("<div class=\"notes\"><b>Notes</b><ul>\n");
+        for n in &input.notes {
+            let _ = writeln!(out, "<li>{}</li>", escape(n));
+        }
+        out.push_str("</ul></div>\n");
+    }
+    let m = &input.model;
+    let cards = summary_cards(input);
     out.push_str("<div class=\"cards\">\n");
     for (v, k, class) in cards {
         let _ = writeln!(
