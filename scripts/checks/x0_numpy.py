@@ -9,7 +9,7 @@ estimated initial state; here numpy estimates that state itself from the model.j
 metrics:
 
 1. linear model (`--antecedent linear`): x0 = least squares of the stacked observability matrix
-   [C; CA; ...; CA^(W-1)] against y - y_zero over the first W samples (numpy.linalg.lstsq);
+   [C; CA; ...; CA^(W-1)] against y - y_zero over the first W samples, from sample s on (numpy.linalg.lstsq);
 2. 2-rule fuzzy models (joint FCM antecedent on the output; shared state and parallel states):
    the blended free run reimplemented here (FCM memberships from the stored centres, eq. 7) and
    x0 by Gauss-Newton on the same window cost, from zero and from the linear-style start (the
@@ -158,9 +158,12 @@ def weights(y):
     return np.where(sd > 0, 1.0 / np.where(sd > 0, sd, 1.0), 1.0)
 
 
-def residuals(model, u, y, w, p):
+def residuals(model, u, y, w, p, first):
+    """Weighted free-run errors from sample `first` on (earlier rows are zero)."""
     states = [p] * len(model.A) if model.shared else np.split(p, len(model.A))
-    return ((y - model.simulate(u, states)) * w).ravel()
+    e = (y - model.simulate(u, states)) * w
+    e[:first] = 0.0
+    return e.ravel()
 
 
 def cost(r, window_len):
@@ -189,33 +192,42 @@ def observability(model, gammas, w):
 
 
 def estimate(model, u, y):
-    """numpy's initial state: (x0, window, zero cost, cost)."""
+    """numpy's initial state: (x0, window, zero cost, cost). The cost counts from sample
+    s (min(s, W - 2)), and an estimate must also be no worse than zero on all the samples."""
     W = window(model, len(u))
     w = weights(y)
     uw, yw = u[:W], y[:W]
     n = model.order
+    first = min(model.s, max(W - 2, 0))
     zero = np.zeros(n if model.shared else n * len(model.A))
-    r0 = residuals(model, uw, yw, w, zero)
+    r0 = residuals(model, uw, yw, w, zero, first)
     c0 = cost(r0, W)
     if len(model.A) == 1:
         o = observability(model, np.ones((W, 1)), w)
+        o[: first * len(w)] = 0.0
         x, *_ = np.linalg.lstsq(o, r0, rcond=None)
         candidates = [x]
     else:
         gammas = np.array([model.activations(uw[k], yw[k]) for k in range(W)])
-        lin, *_ = np.linalg.lstsq(observability(model, gammas, w), r0, rcond=None)
-        candidates = [gauss_newton(model, uw, yw, w, p0) for p0 in (zero, lin)]
+        o = observability(model, gammas, w)
+        o[: first * len(w)] = 0.0
+        lin, *_ = np.linalg.lstsq(o, r0, rcond=None)
+        candidates = [gauss_newton(model, uw, yw, w, p0, first) for p0 in (zero, lin)]
     best, best_cost = zero, c0
     for x in candidates:
-        c = cost(residuals(model, uw, yw, w, x), W)
+        c = cost(residuals(model, uw, yw, w, x, first), W)
         if c <= best_cost:
             best, best_cost = x, c
+    if W < len(u):
+        whole = lambda x: cost(residuals(model, u, y, w, x, first), len(u))
+        if whole(best) > whole(zero):
+            best, best_cost = zero, c0
     return best, W, c0, best_cost
 
 
-def gauss_newton(model, u, y, w, p, iterations=50):
+def gauss_newton(model, u, y, w, p, first, iterations=50):
     """Gauss-Newton with step halving and a central-difference Jacobian."""
-    r = residuals(model, u, y, w, p)
+    r = residuals(model, u, y, w, p, first)
     c = float(r @ r)
     scale = max(np.abs(p).max(), (1.0 / w).max(), 1e-6)
     for _ in range(iterations):
@@ -224,12 +236,12 @@ def gauss_newton(model, u, y, w, p, iterations=50):
             h = 1e-6 * max(abs(p[j]), scale)
             e = np.zeros(len(p))
             e[j] = h
-            cols.append((residuals(model, u, y, w, p + e) - residuals(model, u, y, w, p - e)) / (2 * h))
+            cols.append((residuals(model, u, y, w, p + e, first) - residuals(model, u, y, w, p - e, first)) / (2 * h))
         J = np.column_stack(cols)
         step, *_ = np.linalg.lstsq(J, -r, rcond=None)
         t = 1.0
         while t > 1e-6:
-            rt = residuals(model, u, y, w, p + t * step)
+            rt = residuals(model, u, y, w, p + t * step, first)
             ct = float(rt @ rt)
             if ct < c:
                 break
