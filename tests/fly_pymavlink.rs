@@ -305,7 +305,10 @@ async fn set_mode_and_arm_only_when_asked() {
     let v = vehicle_report(child);
     assert_eq!(r.outcome, Outcome::Completed, "{:?}", r.abort_reason);
     assert_eq!(v["final_mode"], 20);
-    assert_eq!(run_json(&r.run_dir)["vehicle"]["mode_at_start"], "STABILIZE");
+    assert_eq!(
+        run_json(&r.run_dir)["vehicle"]["mode_at_start"],
+        "STABILIZE"
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
