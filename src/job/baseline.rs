@@ -219,7 +219,11 @@ const FIELD_PREFIXES: [&str; 2] = ["des_", "target_"];
 /// Suffixes that mark a setpoint topic (`vehicle_attitude_setpoint`, `ATTITUDE_TARGET`).
 const TOPIC_SUFFIXES: [&str; 5] = ["_setpoint", "_target", "_cmd", "_ref", "_sp"];
 /// (setpoint topic, measured topic, [(setpoint field, measured field)]).
-type TopicForm = (&'static str, &'static str, &'static [(&'static str, &'static str)]);
+type TopicForm = (
+    &'static str,
+    &'static str,
+    &'static [(&'static str, &'static str)],
+);
 
 /// A baseline's prediction before scoring, with its input and delay for `trivial`.
 type Candidate<'a> = (Baseline, Vec<f64>, Option<(&'a str, usize)>);

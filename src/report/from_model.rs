@@ -9,7 +9,7 @@ use crate::ident::antecedent::AntecedentStructure;
 use crate::ident::{FuzzyModel, Validation};
 
 use super::input::{
-    ActivationSeries, BaselineRow, Complex, CurveStyle, DatasetComparison, DatasetRole, KeyValue,
+    ActivationSeries, Complex, CurveStyle, DatasetComparison, DatasetRole, KeyValue,
     MembershipCurves, MetricRow, ModelSummary, OutputSeries, Prediction, ReportInput, RuleSummary,
     Signal,
 };
@@ -583,57 +583,6 @@ fn report_title(model: &FuzzyModel, ctx: &ReportContext) -> String {
             names(&model.inputs)
         )
     })
-}
-
-/// Put the baselines `b` of the model's free run on the dataset named `dataset` into `input`:
-/// their warnings first among the notes at the top of the page, their rows in the baselines
-/// table beside the metrics.
-pub fn add_baselines(input: &mut ReportInput, b: &crate::job::Baselines, dataset: &str) {
-    use crate::job::baseline::Baseline;
-    let warnings = b.warnings.iter().map(|w| {
-        let mut w = w.clone();
-        if let Some(c) = w.get(..1).map(str::to_ascii_uppercase) {
-            w.replace_range(..1, &c);
-        }
-        format!("Warning: {w}.")
-    });
-    input.notes.splice(0..0, warnings);
-    for r in &b.rows {
-        let model = b.model.iter().find(|m| m.name == r.output);
-        let output = input
-            .model
-            .outputs
-            .iter()
-            .find(|o| o.name == r.output)
-            .cloned()
-            .unwrap_or_else(|| Signal::new(r.output.clone(), ""));
-        let description = match r.baseline {
-            Baseline::Trivial => format!(
-                "{} {}",
-                r.input.as_deref().unwrap_or("its setpoint"),
-                match (r.delay_samples, r.delay_s) {
-                    (Some(0), _) | (None, _) => "at the same sample".to_string(),
-                    (Some(d), Some(s)) => format!("{d} sample(s) ({s:.3} s) later"),
-                    (Some(d), None) => format!("{d} sample(s) later"),
-                }
-            ),
-            Baseline::Mean => "the training mean".into(),
-            Baseline::Zero => "0".into(),
-            Baseline::Linear => r.structure.clone().unwrap_or_default(),
-        };
-        input.baselines.push(BaselineRow {
-            dataset: dataset.to_string(),
-            output,
-            baseline: r.baseline.as_str().to_string(),
-            description,
-            vaf_pct: r.metrics.vaf_pct,
-            fit_pct: r.metrics.fit_pct,
-            rmse: r.metrics.rmse,
-            model_vaf_pct: model.map(|m| m.vaf_pct),
-            model_fit_pct: model.map(|m| m.fit_pct),
-            as_good_as_model: model.is_none_or(|m| r.does_as_well(m)),
-        });
-    }
 }
 
 /// [`from_model`] then [`super::write_report`]: what `mavid identify` and `mavid fly` call at
