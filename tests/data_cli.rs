@@ -121,7 +121,7 @@ fn identify_reads_a_dataflash_log_directly() {
     let log = base.join("flight-logs/arducopter-3.3-30-3-2015_73.BIN");
     if !log.exists() {
         skip::skip(
-            "data_cli::identify_reads_a_dataflash_log_directly",
+            "data_cli/identify_reads_a_dataflash_log_directly",
             &format!(
                 "{} not found (no shared data; set MAVID_SHARED_DATA)",
                 log.display()
@@ -181,8 +181,7 @@ fn import_json(
 
 #[test]
 fn import_of_each_dataflash_log_reports_the_flight_it_kept() {
-    let Some(dir) =
-        shared_logs("data_cli::import_of_each_dataflash_log_reports_the_flight_it_kept")
+    let Some(dir) = shared_logs("data_cli/import_of_each_dataflash_log_reports_the_flight_it_kept")
     else {
         return;
     };
@@ -233,7 +232,7 @@ fn import_of_each_dataflash_log_reports_the_flight_it_kept() {
 #[test]
 fn import_of_the_dronekit_tlog_warns_about_its_slow_attitude() {
     let Some(dir) =
-        shared_logs("data_cli::import_of_the_dronekit_tlog_warns_about_its_slow_attitude")
+        shared_logs("data_cli/import_of_the_dronekit_tlog_warns_about_its_slow_attitude")
     else {
         return;
     };

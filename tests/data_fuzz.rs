@@ -53,7 +53,7 @@ fn shared_prefix(name: &str, max: usize) -> Option<Vec<u8>> {
     let Ok(data) = std::fs::read(&path) else {
         if !RECORDED.load(Ordering::Relaxed) {
             skip::skip(
-                "data_fuzz::damaged_shared_logs_never_panic",
+                "data_fuzz/damaged_shared_logs_never_panic",
                 &format!(
                     "{} not found (no shared data; set MAVID_SHARED_DATA): fuzzed a synthetic \
                      tlog in its place",

@@ -159,7 +159,7 @@ fn bad_settings_and_names_give_typed_errors() {
 #[test]
 fn attitude_preset_on_the_dataflash_log() {
     let Some(p) = shared(
-        "data_open::attitude_preset_on_the_dataflash_log",
+        "data_open/attitude_preset_on_the_dataflash_log",
         "arducopter-3.3-30-3-2015_73.BIN",
     ) else {
         return;
@@ -204,7 +204,7 @@ fn attitude_preset_on_the_dataflash_log() {
 #[test]
 fn attitude_preset_on_the_ulogs() {
     for name in ["sample.ulg", "sample_log_small.ulg"] {
-        let Some(p) = shared("data_open::attitude_preset_on_the_ulogs", name) else {
+        let Some(p) = shared("data_open/attitude_preset_on_the_ulogs", name) else {
             return;
         };
         let o = OpenOptions {
@@ -226,7 +226,7 @@ fn flight_window_on_the_ulogs() {
         ..OpenOptions::default()
     };
     // sample.ulg is a bench log: vehicle_status.arming_state never ARMED
-    if let Some(p) = shared("data_open::flight_window_on_the_ulogs", "sample.ulg") {
+    if let Some(p) = shared("data_open/flight_window_on_the_ulogs", "sample.ulg") {
         match open(&p, &o) {
             Err(e @ DataError::NotFlown { .. }) => {
                 let msg = e.to_string();
@@ -238,7 +238,7 @@ fn flight_window_on_the_ulogs() {
     }
     // sample_log_small.ulg: armed from the start to 5.5 s, airborne 2.4–3.5 s
     let Some(p) = shared(
-        "data_open::flight_window_on_the_ulogs",
+        "data_open/flight_window_on_the_ulogs",
         "sample_log_small.ulg",
     ) else {
         return;
@@ -381,7 +381,7 @@ fn slow_channels_warn_with_both_rates() {
 #[test]
 fn attitude_preset_on_the_tlog_falls_back_to_nav_controller_output() {
     let Some(p) = shared(
-        "data_open::attitude_preset_on_the_tlog_falls_back_to_nav_controller_output",
+        "data_open/attitude_preset_on_the_tlog_falls_back_to_nav_controller_output",
         "arducopter-dronekit-flight.tlog",
     ) else {
         return;
@@ -400,7 +400,7 @@ fn attitude_preset_on_the_tlog_falls_back_to_nav_controller_output() {
 #[test]
 fn flight_mode_window_on_the_dataflash_log() {
     let Some(p) = shared(
-        "data_open::flight_mode_window_on_the_dataflash_log",
+        "data_open/flight_mode_window_on_the_dataflash_log",
         "arducopter-3.3-30-3-2015_73.BIN",
     ) else {
         return;

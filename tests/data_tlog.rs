@@ -174,7 +174,7 @@ fn file_cut_inside_a_record_keeps_every_complete_record() {
 #[test]
 fn dronekit_tlog_has_the_records_pymavlink_reads() {
     let Some(path) = shared(
-        "data_tlog::dronekit_tlog_has_the_records_pymavlink_reads",
+        "data_tlog/dronekit_tlog_has_the_records_pymavlink_reads",
         "arducopter-dronekit-flight.tlog",
     ) else {
         return;

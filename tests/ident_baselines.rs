@@ -281,7 +281,7 @@ fn flight_logs() -> Option<PathBuf> {
 
 #[test]
 fn real_arducopter_log_prints_the_table() {
-    const NAME: &str = "ident_baselines::real_arducopter_log_prints_the_table";
+    const NAME: &str = "ident_baselines/real_arducopter_log_prints_the_table";
     let Some(dir) = flight_logs() else {
         skip::skip(
             NAME,

@@ -196,7 +196,7 @@ fn shared_data() -> Option<PathBuf> {
 fn daisy_cd_player_identifies() {
     let Some(root) = shared_data() else {
         skip::skip(
-            "ident_cli::daisy_cd_player_identifies",
+            "ident_cli/daisy_cd_player_identifies",
             "no daisy/cd_player_arm.csv in $MAVID_SHARED_DATA or ../shared/data",
         );
         return;

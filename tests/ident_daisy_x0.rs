@@ -50,7 +50,7 @@ fn error_pct(model: &ident::FuzzyModel, d: &Dataset, x0: InitialState) -> f64 {
 fn on_every_daisy_set_the_estimated_initial_state_is_no_worse_than_rest() {
     let Some(dir) = daisy::daisy_dir(None) else {
         skip::skip(
-            "ident_daisy_x0::on_every_daisy_set_the_estimated_initial_state_is_no_worse_than_rest",
+            "ident_daisy_x0/on_every_daisy_set_the_estimated_initial_state_is_no_worse_than_rest",
             "no ../shared/data/daisy (set MAVID_SHARED_DATA)",
         );
         return;

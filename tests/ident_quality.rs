@@ -21,7 +21,7 @@ fn narendra_free_run_with_fuzzy_refinement_reaches_the_papers_table() {
 fn dryer2_simulation_error_is_below_the_best_published_subspace_result() {
     let Some(dir) = daisy::daisy_dir(None) else {
         skip::skip(
-            "ident_quality::dryer2_simulation_error_is_below_the_best_published_subspace_result",
+            "ident_quality/dryer2_simulation_error_is_below_the_best_published_subspace_result",
             "no ../shared/data/daisy (set MAVID_SHARED_DATA)",
         );
         return;

@@ -240,7 +240,7 @@ fn progress_shows_on_a_terminal_and_not_with_quiet() {
         .unwrap_or(false);
     if !have_script {
         skip::skip(
-            "report_from_model::progress_shows_on_a_terminal_and_not_with_quiet",
+            "report_from_model/progress_shows_on_a_terminal_and_not_with_quiet",
             "util-linux `script` not found, cannot make a terminal",
         );
         return;

@@ -146,7 +146,7 @@ fn analyse(png_path: &Path) -> Stats {
 fn report_renders_in_headless_chromium() {
     let Some(chromium) = find_chromium() else {
         skip::skip(
-            "report_screenshot::report_renders_in_headless_chromium",
+            "report_screenshot/report_renders_in_headless_chromium",
             "no chromium found (install Debian's `chromium` or set MAVID_CHROMIUM)",
         );
         return;

@@ -260,7 +260,7 @@ fn figures_json(f: &Figures) -> serde_json::Value {
 
 /// The text rendering.
 fn print_figures(f: &Figures) {
-    say!("identification speed, {} (settings of issue 2: 4 rules, eta 1.25, s 10, alpha = beta = 20, n = 6)", f.data.display());
+    say!("identification speed, {} (the baseline's settings: 4 rules, eta 1.25, s 10, alpha = beta = 20, n = 6)", f.data.display());
     if let Some(b) = f.baseline {
         say!(
             "  numpy baseline (algorithm only): {:.3} s  (fcm {:.3} s / {} iterations, okid {:.3} s, era {:.3} s)",
