@@ -115,7 +115,7 @@ macro_rules! need_python {
             Some(p) => p,
             None => {
                 skip::skip(
-                    concat!("fly_pymavlink::", $test),
+                    concat!("fly_pymavlink/", $test),
                     "no Python with pymavlink (set MAVID_PYTHON or run scripts/setup-python)",
                 );
                 return;
