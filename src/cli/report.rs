@@ -209,7 +209,33 @@ fn evaluate(
         notes: Vec::new(),
         x0: args.x0,
     };
-    Ok(from_model(model, &datasets, &ctx)?)
+    let mut input = from_model(model, &datasets, &ctx)?;
+    add_baselines(model, owned, args.x0, &mut input)?;
+    Ok(input)
+}
+
+/// The baselines beside the model (docs/identification.md, "Baselines") on the first held-out
+/// dataset, else on the first dataset; chosen there as `mavid validate` does (the trivial
+/// delay and the mean from its first half).
+fn add_baselines(
+    model: &FuzzyModel,
+    owned: &[Owned],
+    x0: mavid::ident::initial::InitialState,
+    input: &mut ReportInput,
+) -> anyhow::Result<()> {
+    let Some((name, _, data)) = owned
+        .iter()
+        .find(|o| o.1 == DatasetRole::HeldOut)
+        .or(owned.first())
+    else {
+        return Ok(());
+    };
+    let inputs: Vec<&str> = model.inputs.iter().map(|c| c.name.as_str()).collect();
+    let outputs: Vec<&str> = model.outputs.iter().map(|c| c.name.as_str()).collect();
+    let v = mavid::job::evaluate(model, data, x0)?.validation;
+    let b = mavid::job::baseline::of_validation(data, &inputs, &outputs, &v);
+    mavid::job::report::add_baselines(input, &b, name);
+    Ok(())
 }
 
 /// The `--json` document (keys documented in docs/report.md), with its final newline.

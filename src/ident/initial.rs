@@ -698,19 +698,7 @@ mod tests {
             order_auto: false,
             simulation: mode,
             settings,
-            training: TrainingSummary {
-                samples: 0,
-                regression_rows: 0,
-                unknowns_per_output: 0,
-                rcond: 0.0,
-                refined: false,
-                residual_rms: 0.0,
-                fcm_iterations: Vec::new(),
-                one_step: Vec::new(),
-                free_run: Vec::new(),
-                refinement: None,
-                blended: None,
-            },
+            training: TrainingSummary::default(),
             initial_state: Vec::new(),
         }
     }

@@ -452,16 +452,7 @@ pub fn prepare(
         settings: settings.clone(),
         training: TrainingSummary {
             samples: n,
-            regression_rows: 0,
-            unknowns_per_output: 0,
-            rcond: 0.0,
-            refined: false,
-            residual_rms: 0.0,
-            fcm_iterations: Vec::new(),
-            one_step: Vec::new(),
-            free_run: Vec::new(),
-            refinement: None,
-            blended: None,
+            ..TrainingSummary::default()
         },
         initial_state: Vec::new(),
     };

@@ -175,7 +175,7 @@ pub fn resolve_variable(name: &str, inputs: &[&str], outputs: &[&str]) -> Option
 }
 
 /// Summary of the training run (numbers to judge it by).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct TrainingSummary {
     /// Samples in the training data.
     pub samples: usize,
