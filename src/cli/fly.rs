@@ -613,6 +613,9 @@ fn print_identification(ident: Option<&Result<glue::FlightIdentification, String
                 v.x0.as_str(),
                 parts.join(", ")
             );
+            for w in &v.baseline_warnings {
+                say!("  warning: {w}");
+            }
             say!("report: {}", v.report_file);
         }
         Some(Err(e)) => say!("identification failed: {e}"),

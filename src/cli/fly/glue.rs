@@ -107,6 +107,10 @@ pub struct FlightIdentification {
     pub x0: InitialState,
     /// The settings of the structure the search chose.
     pub settings: IdentifySettings,
+    /// Where a baseline (the setpoint itself, the mean, the best linear model) does at least as
+    /// well as the model on the validation data, one plain sentence each (docs/identification.md,
+    /// "Baselines").
+    pub baseline_warnings: Vec<String>,
 }
 
 /// Identify from the first run; validate on the second run when there is one, else on the
@@ -151,6 +155,7 @@ pub fn identify_runs(runs: &[FlightResult]) -> Result<FlightIdentification, Stri
         validation_samples: fm.validation.len(),
         x0,
         settings: model.settings.clone(),
+        baseline_warnings: fm.identified.baselines.warnings.clone(),
     })
 }
 
