@@ -201,7 +201,7 @@ pub fn estimate(model: &FuzzyModel, u: &DMatrix<f64>, y: &DMatrix<f64>) -> Resul
         return Ok(zero_result(iterations));
     };
     let states = prob.states_of(&p);
-    if w < u.nrows() && !no_worse_on_all_samples(model, u, y, &states, &zero) {
+    if w < u.nrows() && !no_worse_on_all_samples(&prob, u, y, &states, &zero) {
         return Ok(zero_result(iterations));
     }
     match prob.residuals(&states) {
@@ -248,15 +248,26 @@ pub fn initial_states(
 /// `zero`: the window chooses the state, and the whole data confirms it, so an estimated start
 /// is never worse than rest on the data it is scored on.
 fn no_worse_on_all_samples(
-    model: &FuzzyModel,
+    prob: &Problem,
     u: &DMatrix<f64>,
     y: &DMatrix<f64>,
     states: &[DVector<f64>],
     zero: &[DVector<f64>],
 ) -> bool {
-    let all = Problem::new(model, u, y, u.nrows());
-    let cost = |x: &[DVector<f64>]| all.residuals(x).map_or(f64::INFINITY, |r| all.cost(&r));
-    cost(states) <= cost(zero)
+    // The same weights and first sample as the window's cost, over all rows; the two free runs
+    // on both cores, no copy of the data.
+    let cost = |x: &[DVector<f64>]| match prob.model.simulate_from(u, x) {
+        Ok(sim) => (prob.from..y.nrows())
+            .map(|k| {
+                (0..y.ncols())
+                    .map(|j| (prob.weights[j] * (y[(k, j)] - sim[(k, j)])).powi(2))
+                    .sum::<f64>()
+            })
+            .sum::<f64>(),
+        Err(_) => f64::INFINITY,
+    };
+    let (c, c0) = rayon::join(|| cost(states), || cost(zero));
+    c <= c0
 }
 
 fn check_data(model: &FuzzyModel, u: &DMatrix<f64>, y: &DMatrix<f64>) -> Result<()> {
