@@ -33,6 +33,7 @@ pub mod pfcm;
 pub mod refine;
 pub mod serde_rowmajor;
 pub mod stability;
+pub mod subspace;
 
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};

@@ -1,0 +1,974 @@
+//! Linear subspace identification beside OKID/ERA: N4SID, PO-MOESP and CVA from one LQ
+//! factorisation of the input-output block Hankel matrix (Van Overschee & De Moor,
+//! *Subspace Identification for Linear Systems*, 1996, ch. 4; Verhaegen 1994).
+//!
+//! # Data matrices
+//! With i block rows, N samples and j = N − 2i + 1 columns, the block Hankel matrices of the
+//! past and the future are U_p = U_{0|i−1}, U_f = U_{i|2i−1} (ir × j) and Y_p, Y_f (im × j),
+//! W_p = [U_p; Y_p]. They are factored once, scaled by 1/√j:
+//!
+//! $$\tfrac{1}{\sqrt j}\begin{bmatrix}U_f\\ W_p\\ Y_f\end{bmatrix} =
+//!   \begin{bmatrix}L_{11}&0&0\\ L_{21}&L_{22}&0\\ L_{31}&L_{32}&L_{33}\end{bmatrix}
+//!   \begin{bmatrix}Q_1\\ Q_2\\ Q_3\end{bmatrix}$$
+//!
+//! # The three methods (the weighting W_1 O_i W_2 of the oblique projection)
+//! The oblique projection of the future outputs along the future inputs onto the past is
+//! O_i = Y_f /_{U_f} W_p = L_32 L_22^† W_p. Its column space is the extended observability
+//! matrix Γ_i; the methods differ in the weights of the SVD that finds it:
+//! - [`SubspaceMethod::N4sid`]: W_1 = W_2 = I, the SVD of O_i itself, i.e. of
+//!   [L_32 L_22^† L_21, L_32 L_22^† L_22]; Γ_i = U_n S_n^{1/2}.
+//! - [`SubspaceMethod::Moesp`] (PO-MOESP): W_1 = I, W_2 = Π_{U_f}^⊥, i.e. the SVD of L_32;
+//!   Γ_i = U_n S_n^{1/2}.
+//! - [`SubspaceMethod::Cva`]: W_1 = (Y_f Π_{U_f}^⊥ Y_fᵀ)^{−1/2} = (L_32 L_32ᵀ + L_33 L_33ᵀ)^{−1/2},
+//!   W_2 = Π_{U_f}^⊥, i.e. the SVD of W_1 L_32 (its singular values are the canonical
+//!   correlations between future outputs and past data given the future inputs);
+//!   Γ_i = W_1^{−1} U_n S_n^{1/2}.
+//!
+//! L_22^† and W_1 are pseudo-inverses: singular values below 10⁻¹⁰·σ_max of L_22 and eigenvalues
+//! below 10⁻¹²·λ_max of Y_f Π^⊥ Y_fᵀ count as zero, so noise-free data (where W_p and Y_f Π^⊥ lose
+//! rank) are handled.
+//!
+//! # The model of one order
+//! [`SubspaceDecomposition::realize`] takes Γ_i of order n, C = its first m rows and A from the
+//! shift invariance Γ_i(first (i−1)m rows) A = Γ_i(last (i−1)m rows) by least squares. B, D and
+//! the initial state x₀ of the identification data then follow, for all three methods, from the
+//! linear least-squares fit of the simulated output to the data given A, C (output-error
+//! optimal for fixed A, C, and robust: it needs no further projection of the noise), not from
+//! the book's regression on the state sequence or Verhaegen's Γ^⊥ formula — the departure
+//! from the textbook algorithms.
+//!
+//! # Factorisation
+//! The LQ factor is computed from the Gram matrix H Hᵀ (one matrix product, the expensive
+//! step), equilibrated, by Cholesky (the correlation route of SLICOT's `IB01MD`); when a pivot of
+//! the equilibrated factor is below [`REFINE_PIVOT`] one Cholesky-QR2 pass restores the accuracy
+//! of an orthogonal factorisation (Yamamoto et al. 2015), and when the Gram matrix is
+//! numerically singular (noise-free data) Householder QR is used instead.
+
+use std::fmt;
+use std::str::FromStr;
+
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+use super::era::numerical_rank;
+use super::error::{IdentError, Result};
+use super::model::StateSpace;
+
+/// Smallest equilibrated Cholesky pivot (distance of a normalised row of H from the span of the
+/// rows before it) below which one Cholesky-QR2 pass refines the LQ factor.
+pub const REFINE_PIVOT: f64 = 1e-2;
+/// Smallest equilibrated Cholesky pivot accepted at all: below it Householder QR is used.
+pub const MIN_PIVOT: f64 = 1e-7;
+/// Relative tolerance of the pseudo-inverse of L_22 (N4SID's oblique projection).
+const PINV_RTOL: f64 = 1e-10;
+/// Relative eigenvalue tolerance of the CVA weight (Y_f Π^⊥ Y_fᵀ)^{−1/2}.
+const CVA_RTOL: f64 = 1e-12;
+/// Reciprocal condition number of the equilibrated input block Hankel matrix below which the
+/// inputs are not persistently exciting.
+pub const INPUT_RCOND_LIMIT: f64 = 1e-10;
+/// Rows of H per Householder QR block (the fallback factorisation).
+const QR_CHUNK: usize = 1024;
+/// Samples per block of the regressor of B, D, x₀.
+const REGRESSOR_CHUNK: usize = 256;
+
+/// The subspace method: how the oblique projection is weighted before its SVD.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SubspaceMethod {
+    /// Van Overschee & De Moor's N4SID, unweighted (W_1 = W_2 = I).
+    N4sid,
+    /// Verhaegen's PO-MOESP (W_1 = I, W_2 = Π_{U_f}^⊥).
+    Moesp,
+    /// Larimore's canonical variate analysis (W_1 = (Y_f Π^⊥ Y_fᵀ)^{−1/2}, W_2 = Π_{U_f}^⊥).
+    Cva,
+}
+
+impl SubspaceMethod {
+    /// All methods, in the order of the documentation.
+    pub const ALL: [SubspaceMethod; 3] = [
+        SubspaceMethod::N4sid,
+        SubspaceMethod::Moesp,
+        SubspaceMethod::Cva,
+    ];
+
+    /// "n4sid", "moesp" or "cva" (the serde and [`FromStr`] names).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SubspaceMethod::N4sid => "n4sid",
+            SubspaceMethod::Moesp => "moesp",
+            SubspaceMethod::Cva => "cva",
+        }
+    }
+}
+
+impl fmt::Display for SubspaceMethod {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl FromStr for SubspaceMethod {
+    type Err = IdentError;
+
+    /// The lower-case name, ignoring case and surrounding blanks.
+    fn from_str(s: &str) -> Result<Self> {
+        SubspaceMethod::ALL
+            .into_iter()
+            .find(|x| x.as_str().eq_ignore_ascii_case(s.trim()))
+            .ok_or_else(|| {
+                IdentError::InvalidSetting(format!(
+                    "unknown subspace method `{s}`: use n4sid, moesp or cva"
+                ))
+            })
+    }
+}
+
+/// One subspace decomposition of a dataset: the LQ factor, the weighted SVD of the method and
+/// what [`Self::realize`] needs for any order up to [`Self::max_order`].
+#[derive(Debug, Clone)]
+pub struct SubspaceDecomposition {
+    method: SubspaceMethod,
+    block_rows: usize,
+    /// L (2i(r+m) square, lower triangular) of the scaled block Hankel matrix.
+    lq: DMatrix<f64>,
+    /// Singular values of the weighted projection, descending.
+    singular_values: Vec<f64>,
+    /// W_1^{−1} U (im × q): Γ_i of order n = its first n columns times S_n^{1/2}.
+    basis: DMatrix<f64>,
+    /// Numerical rank of the weighted projection.
+    rank: usize,
+    u: DMatrix<f64>,
+    y: DMatrix<f64>,
+}
+
+/// Decompose the inputs `u` (N × r) and outputs `y` (N × m; samples are rows, as in
+/// [`super::IoData`]) with `block_rows` = i block rows by `method` (module documentation).
+///
+/// Errors: `block_rows` < 2 (the shift invariance needs two block rows), no input or output,
+/// different sample counts, a non-finite value, a constant channel, fewer than
+/// 2i(r+m) + 2i − 1 samples (the block Hankel matrix needs at least as many columns as rows),
+/// inputs that are not persistently exciting of order 2i (`RankDeficient`).
+pub fn decompose(
+    u: &DMatrix<f64>,
+    y: &DMatrix<f64>,
+    method: SubspaceMethod,
+    block_rows: usize,
+) -> Result<SubspaceDecomposition> {
+    check_data(u, y, block_rows)?;
+    let ht = block_hankel_transposed(u, y, block_rows);
+    let lq = lq_factor(&ht)?;
+    check_input_excitation(&lq, block_rows, u.ncols())?;
+    SubspaceDecomposition::from_factor(lq, u.clone(), y.clone(), method, block_rows)
+}
+
+impl SubspaceDecomposition {
+    fn from_factor(
+        lq: DMatrix<f64>,
+        u: DMatrix<f64>,
+        y: DMatrix<f64>,
+        method: SubspaceMethod,
+        block_rows: usize,
+    ) -> Result<Self> {
+        let (r, m) = (u.ncols(), y.ncols());
+        let (weighted, left) = weighted_projection(&lq, block_rows, r, m, method)?;
+        let (rows, cols) = weighted.shape();
+        let (uu, sv) = sorted_left_svd(weighted)?;
+        let basis = match left {
+            Some(w_inv) => w_inv * uu,
+            None => uu,
+        };
+        let rank = numerical_rank(&sv, rows, cols);
+        Ok(Self {
+            method,
+            block_rows,
+            lq,
+            singular_values: sv,
+            basis,
+            rank,
+            u,
+            y,
+        })
+    }
+
+    /// The same data decomposed by another `method`, reusing the LQ factor (only the weighted
+    /// SVD is computed again).
+    pub fn with_method(&self, method: SubspaceMethod) -> Result<Self> {
+        Self::from_factor(
+            self.lq.clone(),
+            self.u.clone(),
+            self.y.clone(),
+            method,
+            self.block_rows,
+        )
+    }
+
+    /// The method of this decomposition.
+    pub fn method(&self) -> SubspaceMethod {
+        self.method
+    }
+
+    /// Block rows i.
+    pub fn block_rows(&self) -> usize {
+        self.block_rows
+    }
+
+    /// Singular values of the weighted oblique projection, descending (CVA: the canonical
+    /// correlations); a gap after the n-th suggests order n.
+    pub fn singular_values(&self) -> &[f64] {
+        &self.singular_values
+    }
+
+    /// The largest order [`Self::realize`] accepts: the numerical rank of the weighted
+    /// projection (σ_k > σ_1 · max(rows, cols) · 10⁻¹²), at most (i − 1)·m.
+    pub fn max_order(&self) -> usize {
+        self.rank.min((self.block_rows - 1) * self.y.ncols())
+    }
+
+    /// The model of `order` n: A, C from Γ_i (shift invariance), then B, D by least squares on
+    /// the simulated output of the identification data (module documentation).
+    pub fn realize(&self, order: usize) -> Result<StateSpace> {
+        Ok(self.realize_with_initial_state(order)?.0)
+    }
+
+    /// [`Self::realize`] and the initial state x₀ fitted with B and D: the state at the first
+    /// sample of the identification data.
+    pub fn realize_with_initial_state(&self, order: usize) -> Result<(StateSpace, DVector<f64>)> {
+        let (a, c) = self.state_and_output_matrices(order)?;
+        let (b, d, x0) = fit_input_matrices(&a, &c, &self.u, &self.y)?;
+        Ok((StateSpace { a, b, c, d }, x0))
+    }
+
+    /// A (n × n) and C (m × n) of `order` n from the extended observability matrix
+    /// Γ_i = basis_n S_n^{1/2}: C its first m rows, A the least-squares solution of
+    /// Γ_i(first (i−1)m rows) A = Γ_i(last (i−1)m rows).
+    pub fn state_and_output_matrices(&self, order: usize) -> Result<(DMatrix<f64>, DMatrix<f64>)> {
+        self.check_order(order)?;
+        let m = self.y.ncols();
+        let i = self.block_rows;
+        let n = order;
+        let gamma = DMatrix::from_fn(i * m, n, |row, col| {
+            self.basis[(row, col)] * self.singular_values[col].sqrt()
+        });
+        let c = gamma.rows(0, m).into_owned();
+        let upper = gamma.rows(0, (i - 1) * m).into_owned();
+        let lower = gamma.rows(m, (i - 1) * m).into_owned();
+        let svd = upper.svd(true, true);
+        let smax = svd.singular_values.max();
+        let a = svd
+            .solve(&lower, smax * f64::EPSILON * ((i - 1) * m) as f64)
+            .map_err(|e| IdentError::InvalidSetting(format!("shift invariance of Γ: {e}")))?;
+        Ok((a, c))
+    }
+
+    fn check_order(&self, order: usize) -> Result<()> {
+        let max = self.max_order();
+        if order == 0 || order > max {
+            return Err(IdentError::InvalidSetting(format!(
+                "order n = {order} is not available from this subspace decomposition ({}, {} \
+                 block rows): choose 1 <= n <= {max} (the numerical rank of the weighted \
+                 projection is {}, and n <= (i - 1)·m = {}); more block rows allow higher orders",
+                self.method,
+                self.block_rows,
+                self.rank,
+                (self.block_rows - 1) * self.y.ncols()
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// Refuse data and settings the decomposition cannot use (see [`decompose`]).
+fn check_data(u: &DMatrix<f64>, y: &DMatrix<f64>, block_rows: usize) -> Result<()> {
+    if block_rows < 2 {
+        return Err(IdentError::InvalidSetting(format!(
+            "subspace block rows must be at least 2 (got {block_rows}): the shift invariance \
+             of the observability matrix needs two block rows; 10 to 20 are common"
+        )));
+    }
+    let (n, r, m) = (u.nrows(), u.ncols(), y.ncols());
+    if r == 0 || m == 0 {
+        return Err(IdentError::InvalidSetting(format!(
+            "subspace identification needs at least one input and one output (got {r} and {m})"
+        )));
+    }
+    if y.nrows() != n {
+        return Err(IdentError::DimensionMismatch(format!(
+            "the inputs have {n} samples, the outputs {}",
+            y.nrows()
+        )));
+    }
+    for (name, mat) in [("u", u), ("y", y)] {
+        check_channels(name, mat)?;
+    }
+    let i = block_rows;
+    let rows = 2 * i * (r + m);
+    let needed = rows + 2 * i - 1;
+    if n < needed {
+        return Err(IdentError::TooFewSamples {
+            what: format!(
+                "subspace identification with {i} block rows, {r} input(s) and {m} output(s) \
+                 (a block Hankel matrix of {rows} rows needs as many columns; lower the block rows)"
+            ),
+            needed,
+            got: n,
+        });
+    }
+    Ok(())
+}
+
+/// Every value finite and no channel constant; channels are named `u1`, `y2`, ….
+fn check_channels(prefix: &str, mat: &DMatrix<f64>) -> Result<()> {
+    for (c, col) in mat.column_iter().enumerate() {
+        let channel = format!("{prefix}{}", c + 1);
+        if let Some((sample, v)) = col.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(IdentError::NonFinite {
+                channel,
+                sample,
+                value: v.to_string(),
+            });
+        }
+        let first = col[0];
+        if col.iter().all(|&v| v == first) {
+            return Err(IdentError::ConstantChannel {
+                channel,
+                value: first,
+                context: "the subspace identification data".into(),
+                why: if prefix == "u" {
+                    "a constant input excites nothing".into()
+                } else {
+                    "a constant output has no dynamics to identify".into()
+                },
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Hᵀ/√j (j × 2i(r+m)): the columns are the rows of [U_f; U_p; Y_p; Y_f], each a window of one
+/// channel (block b, channel c: samples b … b + j − 1).
+fn block_hankel_transposed(u: &DMatrix<f64>, y: &DMatrix<f64>, i: usize) -> DMatrix<f64> {
+    let (n, r, m) = (u.nrows(), u.ncols(), y.ncols());
+    let j = n - 2 * i + 1;
+    let scale = 1.0 / (j as f64).sqrt();
+    let mut ht = DMatrix::zeros(j, 2 * i * (r + m));
+    let mut col = 0;
+    let blocks: [(&DMatrix<f64>, std::ops::Range<usize>); 4] =
+        [(u, i..2 * i), (u, 0..i), (y, 0..i), (y, i..2 * i)];
+    for (data, range) in blocks {
+        for b in range {
+            for c in 0..data.ncols() {
+                ht.column_mut(col).copy_from(&data.view((b, c), (j, 1)));
+                col += 1;
+            }
+        }
+    }
+    ht *= scale;
+    ht
+}
+
+/// Lower-triangular L with H = L Q (Q orthonormal rows), given Hᵀ: equilibrated Cholesky of
+/// the Gram matrix, one Cholesky-QR2 pass when a pivot is below [`REFINE_PIVOT`], Householder QR
+/// when the Gram matrix is numerically singular (pivot below [`MIN_PIVOT`]).
+fn lq_factor(ht: &DMatrix<f64>) -> Result<DMatrix<f64>> {
+    let k = ht.ncols();
+    let gram = ht.transpose() * ht;
+    let d: Vec<f64> = (0..k).map(|c| gram[(c, c)].sqrt()).collect();
+    if d.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
+        return Err(IdentError::InvalidSetting(
+            "the block Hankel matrix has a zero or non-finite row".into(),
+        ));
+    }
+    let gs = DMatrix::from_fn(k, k, |a, b| gram[(a, b)] / (d[a] * d[b]));
+    let Some(ch) = gs.cholesky() else {
+        return householder_lq(ht);
+    };
+    let ls = ch.l();
+    let pivot = ls.diagonal().min();
+    let dm = DMatrix::from_diagonal(&DVector::from_vec(d.clone()));
+    if pivot >= REFINE_PIVOT {
+        return Ok(&dm * ls);
+    }
+    if pivot < MIN_PIVOT {
+        return householder_lq(ht);
+    }
+    // Cholesky QR2: Q1 = Hᵀ (D L_s)⁻ᵀ has orthonormal columns up to the error of the first
+    // pass; the Cholesky factor of Q1ᵀQ1 corrects it, and L = D L_s L_2.
+    let factor = &dm * &ls;
+    let Some(inv) = factor.solve_lower_triangular(&DMatrix::identity(k, k)) else {
+        return householder_lq(ht);
+    };
+    let q1 = ht * inv.transpose();
+    let Some(ch2) = (q1.transpose() * &q1).cholesky() else {
+        return householder_lq(ht);
+    };
+    Ok(factor * ch2.l())
+}
+
+/// L of H = L Q by Householder QR of Hᵀ in blocks of [`QR_CHUNK`] rows (each block stacked
+/// under the R of the blocks before it), diagonal made non-negative.
+fn householder_lq(ht: &DMatrix<f64>) -> Result<DMatrix<f64>> {
+    let (j, k) = ht.shape();
+    let mut r = DMatrix::<f64>::zeros(0, k);
+    let mut start = 0;
+    while start < j {
+        let len = QR_CHUNK.max(k).min(j - start);
+        let mut stacked = DMatrix::zeros(r.nrows() + len, k);
+        stacked.view_mut((0, 0), (r.nrows(), k)).copy_from(&r);
+        stacked
+            .view_mut((r.nrows(), 0), (len, k))
+            .copy_from(&ht.rows(start, len));
+        r = stacked.qr().r();
+        start += len;
+    }
+    if r.nrows() < k {
+        return Err(IdentError::InvalidSetting(
+            "the block Hankel matrix has fewer columns than rows".into(),
+        ));
+    }
+    for row in 0..k {
+        if r[(row, row)] < 0.0 {
+            r.row_mut(row).neg_mut();
+        }
+    }
+    Ok(r.transpose())
+}
+
+/// The inputs must be persistently exciting of order 2i: the input block Hankel matrix
+/// [U_f; U_p] (the first 2ir rows of L), rows equilibrated, of full rank.
+fn check_input_excitation(lq: &DMatrix<f64>, i: usize, r: usize) -> Result<()> {
+    let k = 2 * i * r;
+    let block = lq.view((0, 0), (k, k));
+    let scaled = DMatrix::from_fn(k, k, |a, b| {
+        let norm = block.row(a).norm();
+        if norm > 0.0 {
+            block[(a, b)] / norm
+        } else {
+            0.0
+        }
+    });
+    let sv = scaled.singular_values();
+    let rcond = sv.min() / sv.max();
+    if !(rcond >= INPUT_RCOND_LIMIT) {
+        return Err(IdentError::RankDeficient {
+            what: format!(
+                "the input block Hankel matrix of the subspace identification ({} block rows of \
+                 {r} input(s)): the inputs are not persistently exciting of order {}; lower the \
+                 block rows",
+                2 * i,
+                2 * i
+            ),
+            rcond,
+            limit: INPUT_RCOND_LIMIT,
+            unknowns: k,
+        });
+    }
+    Ok(())
+}
+
+/// The matrix whose SVD gives Γ_i for `method`, and W_1^{−1} when W_1 ≠ I (module
+/// documentation).
+fn weighted_projection(
+    lq: &DMatrix<f64>,
+    i: usize,
+    r: usize,
+    m: usize,
+    method: SubspaceMethod,
+) -> Result<(DMatrix<f64>, Option<DMatrix<f64>>)> {
+    let (nu, nw, ny) = (i * r, i * (r + m), i * m);
+    let l32 = lq.view((nu + nw, nu), (ny, nw)).into_owned();
+    match method {
+        SubspaceMethod::Moesp => Ok((l32, None)),
+        SubspaceMethod::N4sid => {
+            let l21 = lq.view((nu, 0), (nw, nu));
+            let l22 = lq.view((nu, nu), (nw, nw)).into_owned();
+            let x = l32 * pseudo_inverse(l22.clone(), PINV_RTOL)?;
+            let mut out = DMatrix::zeros(ny, nu + nw);
+            out.view_mut((0, 0), (ny, nu)).copy_from(&(&x * l21));
+            out.view_mut((0, nu), (ny, nw)).copy_from(&(&x * l22));
+            Ok((out, None))
+        }
+        SubspaceMethod::Cva => {
+            let l33 = lq.view((nu + nw, nu + nw), (ny, ny));
+            let cov = &l32 * l32.transpose() + l33 * l33.transpose();
+            let (w, w_inv) = inverse_square_root(cov)?;
+            Ok((w * l32, Some(w_inv)))
+        }
+    }
+}
+
+/// Pseudo-inverse by SVD, singular values below `rtol`·σ_max treated as zero.
+fn pseudo_inverse(mat: DMatrix<f64>, rtol: f64) -> Result<DMatrix<f64>> {
+    let svd = mat.svd(true, true);
+    let tol = svd.singular_values.max() * rtol;
+    svd.pseudo_inverse(tol)
+        .map_err(|e| IdentError::InvalidSetting(format!("pseudo-inverse: {e}")))
+}
+
+/// (S^{−1/2}, S^{1/2}) of a symmetric positive semi-definite S, eigenvalues below
+/// [`CVA_RTOL`]·λ_max treated as zero (in both).
+fn inverse_square_root(s: DMatrix<f64>) -> Result<(DMatrix<f64>, DMatrix<f64>)> {
+    let eig = s.symmetric_eigen();
+    let lmax = eig.eigenvalues.max();
+    if !(lmax > 0.0) {
+        return Err(IdentError::InvalidSetting(
+            "CVA: the future outputs have no part orthogonal to the future inputs".into(),
+        ));
+    }
+    let v = &eig.eigenvectors;
+    let scaled = |f: &dyn Fn(f64) -> f64| {
+        let diag = eig
+            .eigenvalues
+            .map(|l| if l > lmax * CVA_RTOL { f(l) } else { 0.0 });
+        v * DMatrix::from_diagonal(&diag) * v.transpose()
+    };
+    Ok((scaled(&|l| 1.0 / l.sqrt()), scaled(&|l| l.sqrt())))
+}
+
+/// Left singular vectors and singular values, descending.
+fn sorted_left_svd(mat: DMatrix<f64>) -> Result<(DMatrix<f64>, Vec<f64>)> {
+    let rows = mat.nrows();
+    let svd = mat.svd(true, false);
+    let Some(u) = svd.u else {
+        return Err(IdentError::InvalidSetting(
+            "SVD of the weighted projection failed".into(),
+        ));
+    };
+    let mut idx: Vec<usize> = (0..svd.singular_values.len()).collect();
+    idx.sort_by(|&a, &b| svd.singular_values[b].total_cmp(&svd.singular_values[a]));
+    let sv: Vec<f64> = idx.iter().map(|&k| svd.singular_values[k]).collect();
+    let sorted = DMatrix::from_fn(rows, idx.len(), |a, b| u[(a, idx[b])]);
+    if sv.iter().any(|v| !v.is_finite()) {
+        return Err(IdentError::InvalidSetting(
+            "the weighted projection has non-finite singular values".into(),
+        ));
+    }
+    Ok((sorted, sv))
+}
+
+/// B (n × r), D (m × r) and x₀ (n) minimising Σ_k ‖y_k − ŷ_k‖² with
+/// ŷ_k = C A^k x₀ + Σ_{t<k} C A^{k−1−t} B u_t + D u_k: linear least squares in (x₀, vec B, vec D).
+fn fit_input_matrices(
+    a: &DMatrix<f64>,
+    c: &DMatrix<f64>,
+    u: &DMatrix<f64>,
+    y: &DMatrix<f64>,
+) -> Result<(DMatrix<f64>, DMatrix<f64>, DVector<f64>)> {
+    let (n, r, m) = (a.nrows(), u.ncols(), c.nrows());
+    let phi = regressor(a, c, u)?;
+    let target = DVector::from_column_slice(y.transpose().as_slice());
+    let theta = least_squares(&phi, &target)?;
+    let x0 = theta.rows(0, n).into_owned();
+    let b = DMatrix::from_column_slice(n, r, theta.rows(n, n * r).as_slice());
+    let d = DMatrix::from_column_slice(m, r, theta.rows(n + n * r, m * r).as_slice());
+    Ok((b, d, x0))
+}
+
+/// The regressor Φ (N·m × (n + nr + mr), row k·m + l for output l at sample k) of
+/// (x₀, vec B, vec D): the free responses C A^k e_p, the responses C Σ_t A^{k−1−t} e_p u_q(t),
+/// and u_q(k) e_l. The state responses Z_k = [A^k, S_1(k), …, S_r(k)] follow
+/// Z_{k+1} = A Z_k + [0, u_1(k) I, …, u_r(k) I]; each block of samples is laid out so that one
+/// product C·Z gives Φ's columns directly.
+fn regressor(a: &DMatrix<f64>, c: &DMatrix<f64>, u: &DMatrix<f64>) -> Result<DMatrix<f64>> {
+    let (n, m, (samples, r)) = (a.nrows(), c.nrows(), u.shape());
+    let w = n + n * r;
+    let mut phi = DMatrix::zeros(samples * m, w + m * r);
+    let mut z = DMatrix::zeros(n, w);
+    z.view_mut((0, 0), (n, n)).fill_with_identity();
+    let mut next = DMatrix::zeros(n, w);
+    let mut buf = DMatrix::zeros(n, w * REGRESSOR_CHUNK);
+    let mut k0 = 0;
+    while k0 < samples {
+        let len = REGRESSOR_CHUNK.min(samples - k0);
+        for t in 0..len {
+            for col in 0..w {
+                buf.column_mut(col * len + t).copy_from(&z.column(col));
+            }
+            next.gemm(1.0, a, &z, 0.0);
+            for q in 0..r {
+                let uq = u[(k0 + t, q)];
+                for p in 0..n {
+                    next[(p, n + q * n + p)] += uq;
+                }
+            }
+            std::mem::swap(&mut z, &mut next);
+        }
+        let out = c * buf.columns(0, w * len);
+        if out.iter().any(|v| !v.is_finite()) {
+            return Err(diverged("state response behind the fit of B, D and x0", k0, a));
+        }
+        let slice = out.as_slice();
+        for col in 0..w {
+            phi.view_mut((k0 * m, col), (len * m, 1))
+                .copy_from_slice(&slice[col * len * m..(col + 1) * len * m]);
+        }
+        k0 += len;
+    }
+    for q in 0..r {
+        for l in 0..m {
+            let col = w + q * m + l;
+            for k in 0..samples {
+                phi[(k * m + l, col)] = u[(k, q)];
+            }
+        }
+    }
+    Ok(phi)
+}
+
+fn diverged(what: &str, sample: usize, a: &DMatrix<f64>) -> IdentError {
+    let radius = if a.iter().all(|v| v.is_finite()) && a.nrows() > 0 {
+        a.complex_eigenvalues()
+            .iter()
+            .map(|p| p.norm())
+            .fold(0.0, f64::max)
+    } else {
+        f64::NAN
+    };
+    IdentError::Diverged {
+        what: what.into(),
+        sample,
+        spectral_radius: radius,
+    }
+}
+
+/// min ‖Φθ − y‖: columns equilibrated, Cholesky of the normal matrix with one corrected
+/// semi-normal refinement step (as accurate as QR while κ(Φ) ≪ 10⁸), SVD (minimum norm) when a
+/// pivot of the equilibrated factor is below [`MIN_PIVOT`].
+fn least_squares(phi: &DMatrix<f64>, y: &DVector<f64>) -> Result<DVector<f64>> {
+    let p = phi.ncols();
+    let norms: Vec<f64> = phi
+        .column_iter()
+        .map(|c| {
+            let v = c.norm();
+            if v > 0.0 {
+                v
+            } else {
+                1.0
+            }
+        })
+        .collect();
+    let mut scaled = phi.clone();
+    for (c, s) in norms.iter().enumerate() {
+        scaled.column_mut(c).unscale_mut(*s);
+    }
+    let st = scaled.transpose();
+    let chol = (&st * &scaled)
+        .cholesky()
+        .filter(|ch| ch.l_dirty().diagonal().min() >= MIN_PIVOT);
+    let theta = match chol {
+        Some(ch) => {
+            let mut th = ch.solve(&(&st * y));
+            let residual = y - &scaled * &th;
+            th += ch.solve(&(&st * residual));
+            th
+        }
+        None => {
+            let svd = scaled.svd(true, true);
+            let tol = svd.singular_values.max() * f64::EPSILON * phi.nrows().max(p) as f64;
+            svd.solve(y, tol)
+                .map_err(|e| IdentError::InvalidSetting(format!("least squares of B, D: {e}")))?
+        }
+    };
+    Ok(DVector::from_fn(p, |c, _| theta[c] / norms[c]))
+}
+
+/// Free run of `ss` from the state `x0` driven by `u` (N × r): x_{k+1} = A x_k + B u_k,
+/// ŷ_k = C x_k + D u_k (N × m). Errors when the sizes disagree or the run overflows
+/// ([`IdentError::Diverged`]).
+pub fn simulate(ss: &StateSpace, x0: &DVector<f64>, u: &DMatrix<f64>) -> Result<DMatrix<f64>> {
+    check_sizes(ss, x0, u)?;
+    let (samples, m) = (u.nrows(), ss.c.nrows());
+    let mut out = DMatrix::zeros(samples, m);
+    let mut x = x0.clone();
+    let mut next = DVector::zeros(x.len());
+    let mut yk = DVector::zeros(m);
+    for k in 0..samples {
+        let uk = u.row(k).transpose();
+        yk.gemv(1.0, &ss.c, &x, 0.0);
+        yk.gemv(1.0, &ss.d, &uk, 1.0);
+        if yk.iter().any(|v| !v.is_finite()) {
+            return Err(diverged("free run of the subspace model", k, &ss.a));
+        }
+        out.row_mut(k).copy_from(&yk.transpose());
+        next.gemv(1.0, &ss.a, &x, 0.0);
+        next.gemv(1.0, &ss.b, &uk, 1.0);
+        std::mem::swap(&mut x, &mut next);
+    }
+    Ok(out)
+}
+
+fn check_sizes(ss: &StateSpace, x0: &DVector<f64>, u: &DMatrix<f64>) -> Result<()> {
+    let n = ss.a.nrows();
+    let ok = ss.a.ncols() == n
+        && ss.b.nrows() == n
+        && ss.c.ncols() == n
+        && ss.d.nrows() == ss.c.nrows()
+        && ss.d.ncols() == ss.b.ncols()
+        && x0.len() == n
+        && u.ncols() == ss.b.ncols();
+    if !ok {
+        return Err(IdentError::DimensionMismatch(format!(
+            "state space A {:?}, B {:?}, C {:?}, D {:?}, initial state of {} and inputs of {} \
+             columns do not fit together",
+            ss.a.shape(),
+            ss.b.shape(),
+            ss.c.shape(),
+            ss.d.shape(),
+            x0.len(),
+            u.ncols()
+        )));
+    }
+    Ok(())
+}
+
+/// The initial state that best explains `y` (N × m) given `u` (N × r) in a free run of `ss`: the
+/// least-squares solution of the stacked observability matrix [C; CA; …; CA^{N−1}] against
+/// y − ŷ_zero over all N samples, each output weighted by 1/σ_l (its standard deviation, 1 when
+/// zero) as in [`super::initial`]; by SVD with columns equilibrated, so unobservable directions
+/// get zero.
+pub fn estimate_x0(ss: &StateSpace, u: &DMatrix<f64>, y: &DMatrix<f64>) -> Result<DVector<f64>> {
+    let n = ss.a.nrows();
+    let zero = DVector::zeros(n);
+    let free = simulate(ss, &zero, u)?;
+    let (samples, m) = (u.nrows(), ss.c.nrows());
+    if y.shape() != free.shape() {
+        return Err(IdentError::DimensionMismatch(format!(
+            "the outputs are {:?}, the model gives {:?}",
+            y.shape(),
+            free.shape()
+        )));
+    }
+    if n == 0 {
+        return Ok(zero);
+    }
+    let weights: Vec<f64> = y
+        .column_iter()
+        .map(|c| {
+            let s = c.variance().sqrt();
+            if s > 0.0 {
+                1.0 / s
+            } else {
+                1.0
+            }
+        })
+        .collect();
+    let mut obs = DMatrix::zeros(samples * m, n);
+    let mut target = DVector::zeros(samples * m);
+    let mut ca = ss.c.clone();
+    for k in 0..samples {
+        for l in 0..m {
+            obs.row_mut(k * m + l).copy_from(&(ca.row(l) * weights[l]));
+            target[k * m + l] = (y[(k, l)] - free[(k, l)]) * weights[l];
+        }
+        ca = &ca * &ss.a;
+        if ca.iter().any(|v| !v.is_finite()) {
+            return Err(diverged("free response C A^k of the initial state", k, &ss.a));
+        }
+    }
+    let norms: Vec<f64> = obs
+        .column_iter()
+        .map(|c| if c.norm() > 0.0 { c.norm() } else { 1.0 })
+        .collect();
+    for (c, s) in norms.iter().enumerate() {
+        obs.column_mut(c).unscale_mut(*s);
+    }
+    let svd = obs.svd(true, true);
+    let tol = svd.singular_values.max() * f64::EPSILON * (samples * m).max(n) as f64;
+    let x = svd
+        .solve(&target, tol)
+        .map_err(|e| IdentError::InvalidSetting(format!("initial state least squares: {e}")))?;
+    Ok(DVector::from_fn(n, |p, _| x[p] / norms[p]))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Deterministic uniform numbers in [−1, 1) (xorshift64*).
+    struct Rng(u64);
+    impl Rng {
+        fn next(&mut self) -> f64 {
+            self.0 ^= self.0 >> 12;
+            self.0 ^= self.0 << 25;
+            self.0 ^= self.0 >> 27;
+            let v = self.0.wrapping_mul(0x2545_F491_4F6C_DD1D);
+            (v >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+        }
+        fn matrix(&mut self, rows: usize, cols: usize) -> DMatrix<f64> {
+            DMatrix::from_fn(rows, cols, |_, _| self.next())
+        }
+    }
+
+    /// A second-order SISO plant: poles 0.75 ± 0.371i, DC gain C(I − A)⁻¹B + D = 4.1.
+    fn second_order() -> StateSpace {
+        StateSpace {
+            a: DMatrix::from_row_slice(2, 2, &[1.5, -0.7, 1.0, 0.0]),
+            b: DMatrix::from_row_slice(2, 1, &[1.0, 0.0]),
+            c: DMatrix::from_row_slice(1, 2, &[0.5, 0.3]),
+            d: DMatrix::from_row_slice(1, 1, &[0.1]),
+        }
+    }
+
+    fn dc_gain(ss: &StateSpace) -> DMatrix<f64> {
+        let n = ss.order();
+        let inv = (DMatrix::identity(n, n) - &ss.a).try_inverse().unwrap();
+        &ss.c * inv * &ss.b + &ss.d
+    }
+
+    fn sorted_poles(ss: &StateSpace) -> Vec<(f64, f64)> {
+        let mut p: Vec<(f64, f64)> = ss.poles().iter().map(|z| (z.re, z.im)).collect();
+        p.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
+        p
+    }
+
+    #[test]
+    fn a_noise_free_second_order_system_is_recovered_by_every_method() {
+        let truth = second_order();
+        let mut rng = Rng(7);
+        let u = rng.matrix(600, 1);
+        let x0 = DVector::from_vec(vec![0.8, -0.4]);
+        let y = simulate(&truth, &x0, &u).unwrap();
+        let dc_true = dc_gain(&truth)[(0, 0)];
+        for method in SubspaceMethod::ALL {
+            let dec = decompose(&u, &y, method, 6).unwrap();
+            let sv = dec.singular_values();
+            assert!(sv[2] < 1e-8 * sv[0], "{method}: no gap after 2: {sv:?}");
+            assert_eq!(dec.max_order(), 2, "{method}");
+            let (ss, x0_hat) = dec.realize_with_initial_state(2).unwrap();
+            for (p, q) in sorted_poles(&ss).iter().zip(sorted_poles(&truth)) {
+                assert!(
+                    (p.0 - q.0).abs() < 1e-6 && (p.1 - q.1).abs() < 1e-6,
+                    "{method}: pole {p:?} against {q:?}"
+                );
+            }
+            let dc = dc_gain(&ss)[(0, 0)];
+            assert!((dc - dc_true).abs() < 1e-6 * dc_true.abs(), "{method}: DC {dc}");
+            assert!((ss.d[(0, 0)] - 0.1).abs() < 1e-8, "{method}: D {}", ss.d);
+            let yhat = simulate(&ss, &x0_hat, &u).unwrap();
+            assert!((&yhat - &y).norm() < 1e-8 * y.norm(), "{method}: free run");
+            // The initial state estimated on the data alone gives the same free run.
+            let x0_est = estimate_x0(&ss, &u, &y).unwrap();
+            let again = simulate(&ss, &x0_est, &u).unwrap();
+            assert!((&again - &y).norm() < 1e-8 * y.norm(), "{method}: estimate_x0");
+        }
+    }
+
+    /// A stable 4th-order system with 2 inputs and 3 outputs, and a little output noise.
+    fn mimo_data(samples: usize, noise: f64) -> (StateSpace, DMatrix<f64>, DMatrix<f64>) {
+        let a = DMatrix::from_row_slice(
+            4,
+            4,
+            &[
+                0.9, 0.2, 0.0, 0.0, -0.2, 0.9, 0.0, 0.0, 0.0, 0.0, 0.5, 0.1, 0.0, 0.0, 0.0, 0.3,
+            ],
+        );
+        let truth = StateSpace {
+            a,
+            b: DMatrix::from_row_slice(4, 2, &[1.0, 0.0, 0.0, 1.0, 0.5, 0.5, 1.0, -1.0]),
+            c: DMatrix::from_row_slice(3, 4, &[1.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 1.0, 1.0, 1.0, 0.0, 0.0]),
+            d: DMatrix::zeros(3, 2),
+        };
+        let mut rng = Rng(11);
+        let u = rng.matrix(samples, 2);
+        let mut y = simulate(&truth, &DVector::zeros(4), &u).unwrap();
+        y += rng.matrix(samples, 3) * noise;
+        (truth, u, y)
+    }
+
+    #[test]
+    fn mimo_shapes_and_dc_gain() {
+        let (truth, u, y) = mimo_data(3000, 1e-3);
+        let dc_true = dc_gain(&truth);
+        for method in SubspaceMethod::ALL {
+            let dec = decompose(&u, &y, method, 8).unwrap();
+            assert_eq!(dec.singular_values().len(), 24, "{method}");
+            assert_eq!(dec.max_order(), 21, "{method}: (i-1)m");
+            let ss = dec.realize(4).unwrap();
+            assert_eq!(ss.a.shape(), (4, 4));
+            assert_eq!(ss.b.shape(), (4, 2));
+            assert_eq!(ss.c.shape(), (3, 4));
+            assert_eq!(ss.d.shape(), (3, 2));
+            let err = (dc_gain(&ss) - &dc_true).norm() / dc_true.norm();
+            assert!(err < 1e-2, "{method}: DC gain error {err}");
+            for order in 1..=8 {
+                let ss = dec.realize(order).unwrap();
+                assert_eq!(ss.order(), order);
+            }
+        }
+    }
+
+    #[test]
+    fn another_method_on_the_same_factor_is_the_same_as_decomposing_again() {
+        let (_, u, y) = mimo_data(800, 1e-2);
+        let moesp = decompose(&u, &y, SubspaceMethod::Moesp, 5).unwrap();
+        for method in SubspaceMethod::ALL {
+            let direct = decompose(&u, &y, method, 5).unwrap();
+            let reused = moesp.with_method(method).unwrap();
+            assert_eq!(reused.method(), method);
+            assert_eq!(direct.singular_values(), reused.singular_values());
+        }
+    }
+
+    #[test]
+    fn bad_data_and_settings_are_errors_not_panics() {
+        let (_, u, y) = mimo_data(300, 1e-2);
+        let moesp = SubspaceMethod::Moesp;
+        for i in [0, 1] {
+            assert!(matches!(
+                decompose(&u, &y, moesp, i),
+                Err(IdentError::InvalidSetting(_))
+            ));
+        }
+        assert!(matches!(
+            decompose(&u, &y, moesp, 40),
+            Err(IdentError::TooFewSamples { .. })
+        ));
+        let mut bad = y.clone();
+        bad[(17, 1)] = f64::NAN;
+        assert!(matches!(
+            decompose(&u, &bad, moesp, 5),
+            Err(IdentError::NonFinite { ref channel, sample: 17, .. }) if channel == "y2"
+        ));
+        let mut constant = u.clone();
+        constant.column_mut(1).fill(0.0);
+        assert!(matches!(
+            decompose(&constant, &y, moesp, 5),
+            Err(IdentError::ConstantChannel { .. })
+        ));
+        // A duplicated input: never persistently exciting.
+        let mut dup = u.clone();
+        let first = u.column(0).into_owned();
+        dup.column_mut(1).copy_from(&first);
+        assert!(matches!(
+            decompose(&dup, &y, moesp, 5),
+            Err(IdentError::RankDeficient { .. })
+        ));
+        assert!(matches!(
+            decompose(&u, &y.rows(0, 299).into_owned(), moesp, 5),
+            Err(IdentError::DimensionMismatch(_))
+        ));
+        let dec = decompose(&u, &y, moesp, 5).unwrap();
+        assert!(matches!(dec.realize(0), Err(IdentError::InvalidSetting(_))));
+        let too_many = dec.max_order() + 1;
+        assert!(matches!(
+            dec.realize(too_many),
+            Err(IdentError::InvalidSetting(_))
+        ));
+        let ss = dec.realize(4).unwrap();
+        assert!(matches!(
+            simulate(&ss, &DVector::zeros(3), &u),
+            Err(IdentError::DimensionMismatch(_))
+        ));
+    }
+
+    #[test]
+    fn method_names_round_trip() {
+        for method in SubspaceMethod::ALL {
+            assert_eq!(method.as_str().parse::<SubspaceMethod>().unwrap(), method);
+            let json = serde_json::to_string(&method).unwrap();
+            assert_eq!(json, format!("\"{}\"", method.as_str()));
+            assert_eq!(serde_json::from_str::<SubspaceMethod>(&json).unwrap(), method);
+        }
+        assert_eq!(" MOESP ".parse::<SubspaceMethod>().unwrap(), SubspaceMethod::Moesp);
+        assert!("okid".parse::<SubspaceMethod>().is_err());
+    }
+}
