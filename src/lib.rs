@@ -16,6 +16,8 @@
 //! - [`link`]: the MAVLink edge: connection, heartbeat, commands with ack and retry, setpoint
 //!   stream, telemetry decoding. f32→f64 and unit conversion happen only here.
 //! - [`flight`]: the experiment: phase state machine, safety envelope, recorder.
+//! - [`freq`]: frequency-domain analysis: Welch H1 and coherence, multisine lines, model
+//!   frequency responses, bandwidth/phase/delay figures, the flight's data-quality gauge. Pure.
 //! - [`report`]: SVG plots and the self-contained HTML report.
 //! - [`job`]: the identification job (data source → model, structure, trials, figures), the
 //!   one place identification is wired for `identify`, `fly` and `bench`.
@@ -28,6 +30,7 @@
 pub mod data;
 pub mod experiments;
 pub mod flight;
+pub mod freq;
 pub mod ident;
 pub mod job;
 pub mod link;
