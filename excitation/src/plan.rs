@@ -140,6 +140,30 @@ pub struct Safety {
     pub max_rate_deg_s: f64,
     /// Abort when no ATTITUDE arrives for this long, s of wall time (0.1..=10).
     pub link_timeout_s: f64,
+    /// Abort when no HEARTBEAT arrives from the vehicle for this long, s of wall time
+    /// (1.5..=30, default 3: three missed 1 Hz heartbeats).
+    #[serde(default = "default_heartbeat_timeout_s")]
+    pub heartbeat_timeout_s: f64,
+    /// Abort when more than this share of the vehicle's frames is lost (sequence gaps) over
+    /// the last 2 s of wall time, % (1..=100, default 20; 100 never aborts).
+    #[serde(default = "default_max_loss_pct")]
+    pub max_loss_pct: f64,
+    /// Abort when a telemetry radio's RADIO_STATUS shows a fade margin (rssi − noise, either
+    /// end, in the radio's units) below this (0..=255, default 0: off).
+    #[serde(default)]
+    pub min_radio_margin: f64,
+    /// Abort when a telemetry radio's RADIO_STATUS shows less free transmit buffer than this, %
+    /// (0..=100, default 0: off).
+    #[serde(default)]
+    pub min_radio_txbuf_pct: f64,
+}
+
+fn default_heartbeat_timeout_s() -> f64 {
+    3.0
+}
+
+fn default_max_loss_pct() -> f64 {
+    20.0
 }
 
 impl Default for Safety {
@@ -148,8 +172,25 @@ impl Default for Safety {
             max_tilt_deg: 30.0,
             max_rate_deg_s: 360.0,
             link_timeout_s: 1.0,
+            heartbeat_timeout_s: default_heartbeat_timeout_s(),
+            max_loss_pct: default_max_loss_pct(),
+            min_radio_margin: 0.0,
+            min_radio_txbuf_pct: 0.0,
         }
     }
+}
+
+/// `[telemetry]`: the stream rates mavid asks the vehicle for (MAV_CMD_SET_MESSAGE_INTERVAL),
+/// Hz of vehicle time. Absent keys follow the setpoint rate (see [`Plan::attitude_hz`]).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TelemetryRates {
+    /// ATTITUDE rate, Hz (1..=500; default max(setpoint_rate_hz, 50)). Every sample is checked
+    /// against the safety envelope, so it is also the safety monitor's rate.
+    pub attitude_hz: Option<f64>,
+    /// ATTITUDE_TARGET rate, Hz (0..=500, 0: ask the vehicle to stop sending it; default as
+    /// `attitude_hz`).
+    pub attitude_target_hz: Option<f64>,
 }
 
 /// `[autopilot]`: what the vehicle must be doing for the plan to start.
@@ -202,6 +243,9 @@ pub struct RawPlan {
     /// Autopilot expectations.
     #[serde(default)]
     pub autopilot: Autopilot,
+    /// Telemetry stream rates.
+    #[serde(default)]
+    pub telemetry: TelemetryRates,
     /// Per-axis excitation, keyed `roll`, `pitch`, `yaw`, `thrust`.
     pub axes: std::collections::BTreeMap<String, RawAxis>,
 }
@@ -285,7 +329,47 @@ fn need<T: Copy>(field: String, v: Option<T>, why: &str) -> Result<T, PlanError>
     })
 }
 
+/// `[telemetry]`: rates in range, and ATTITUDE often enough that the link timeout cannot trip
+/// between two samples.
+fn check_telemetry(raw: &RawPlan, link_timeout_s: f64) -> Result<(), PlanError> {
+    let t = &raw.telemetry;
+    if let Some(a) = t.attitude_hz {
+        in_range("telemetry.attitude_hz", a, 1.0, 500.0, "Hz")?;
+        let least = (2.0 / link_timeout_s).ceil();
+        if a < least {
+            return Err(PlanError::OutOfRange {
+                field: "telemetry.attitude_hz".into(),
+                value: a,
+                allowed: format!(
+                    "at least {least} Hz (two samples per safety.link_timeout_s = {link_timeout_s} s) and at most 500 Hz"
+                ),
+            });
+        }
+    }
+    if let Some(a) = t.attitude_target_hz {
+        in_range("telemetry.attitude_target_hz", a, 0.0, 500.0, "Hz")?;
+    }
+    Ok(())
+}
+
 impl Plan {
+    /// The ATTITUDE rate to ask for, Hz: `telemetry.attitude_hz`, else max(setpoint rate, 50).
+    pub fn attitude_hz(&self) -> f64 {
+        self.raw
+            .telemetry
+            .attitude_hz
+            .unwrap_or(self.raw.setpoint_rate_hz.max(50.0))
+    }
+
+    /// The ATTITUDE_TARGET rate to ask for, Hz (0: off): `telemetry.attitude_target_hz`, else
+    /// [`Plan::attitude_hz`].
+    pub fn attitude_target_hz(&self) -> f64 {
+        self.raw
+            .telemetry
+            .attitude_target_hz
+            .unwrap_or_else(|| self.attitude_hz())
+    }
+
     /// Parse and check a plan from TOML text.
     pub fn from_toml_str(text: &str) -> Result<Plan, PlanError> {
         let raw: RawPlan = toml::from_str(text).map_err(|e| PlanError::Toml(e.to_string()))?;
@@ -321,7 +405,30 @@ impl Plan {
             2000.0,
             "deg/s",
         )?;
-        in_range("safety.link_timeout_s", s.link_timeout_s, 0.1, 10.0, "s")?;
+        let link_timeout = in_range("safety.link_timeout_s", s.link_timeout_s, 0.1, 10.0, "s")?;
+        in_range(
+            "safety.heartbeat_timeout_s",
+            s.heartbeat_timeout_s,
+            1.5,
+            30.0,
+            "s",
+        )?;
+        in_range("safety.max_loss_pct", s.max_loss_pct, 1.0, 100.0, "%")?;
+        in_range(
+            "safety.min_radio_margin",
+            s.min_radio_margin,
+            0.0,
+            255.0,
+            "",
+        )?;
+        in_range(
+            "safety.min_radio_txbuf_pct",
+            s.min_radio_txbuf_pct,
+            0.0,
+            100.0,
+            "%",
+        )?;
+        check_telemetry(&raw, link_timeout)?;
         let hover = in_range(
             "autopilot.hover_thrust",
             raw.autopilot.hover_thrust,

@@ -23,10 +23,27 @@ pub struct Args {
     /// The excitation plan (TOML), e.g. excitation/plans/attitude-multisine.toml.
     #[arg(long)]
     pub plan: PathBuf,
-    /// Vehicle address: udpin:HOST:PORT (listen, e.g. udpin:0.0.0.0:14550) or udpout:HOST:PORT.
-    /// Without it, mavid starts the bundled simulator on loopback UDP and flies against it.
+    /// Vehicle address: udpin:HOST:PORT (listen, e.g. udpin:0.0.0.0:14550; also udp:),
+    /// udpout:HOST:PORT, tcp:HOST:PORT (e.g. ArduPilot SITL tcp:127.0.0.1:5760), tcpin:HOST:PORT,
+    /// serial:DEVICE:BAUD or DEVICE:BAUD (e.g. /dev/ttyUSB0:57600). Without it, mavid starts the
+    /// bundled simulator on loopback UDP and flies against it.
     #[arg(long)]
     pub connect: Option<String>,
+    /// ATTITUDE rate to ask the vehicle for, Hz of vehicle time (overrides the plan's
+    /// [telemetry] attitude_hz; default max(setpoint rate, 50)).
+    #[arg(long)]
+    pub attitude_hz: Option<f64>,
+    /// ATTITUDE_TARGET rate to ask for, Hz (0: ask the vehicle to stop it; overrides the
+    /// plan's [telemetry] attitude_target_hz; default the ATTITUDE rate).
+    #[arg(long)]
+    pub attitude_target_hz: Option<f64>,
+    /// Measure the link for this many vehicle seconds (at least 1 s of wall time) before
+    /// anything is armed, and refuse a plan that needs more than it gives (0: no check).
+    #[arg(long, default_value_t = 3.0)]
+    pub link_check_s: f64,
+    /// Fly even when the link check finds the link cannot carry the plan (warnings instead).
+    #[arg(long)]
+    pub ignore_link_budget: bool,
     /// Only command this system id (default: the first autopilot heard).
     #[arg(long)]
     pub target: Option<u8>,
@@ -200,7 +217,8 @@ pub fn schedule_json(plan: &Plan, hand_back_s: f64) -> serde_json::Value {
         "phases": phases,
         "axes": axes,
         "peak_offsets": {"roll_deg": peak[0].to_degrees(), "pitch_deg": peak[1].to_degrees(), "yaw_deg": peak[2].to_degrees(), "thrust": peak[3]},
-        "safety": {"max_tilt_deg": r.safety.max_tilt_deg, "max_rate_deg_s": r.safety.max_rate_deg_s, "link_timeout_s": r.safety.link_timeout_s},
+        "safety": {"max_tilt_deg": r.safety.max_tilt_deg, "max_rate_deg_s": r.safety.max_rate_deg_s, "link_timeout_s": r.safety.link_timeout_s, "heartbeat_timeout_s": r.safety.heartbeat_timeout_s, "max_loss_pct": r.safety.max_loss_pct, "min_radio_margin": r.safety.min_radio_margin, "min_radio_txbuf_pct": r.safety.min_radio_txbuf_pct},
+        "telemetry": {"attitude_hz": plan.attitude_hz(), "attitude_target_hz": plan.attitude_target_hz()},
         "autopilot": {"mode": r.autopilot.mode, "require_armed": r.autopilot.require_armed, "hover_thrust": r.autopilot.hover_thrust},
     })
 }
@@ -253,9 +271,25 @@ fn print_schedule(s: &serde_json::Value) {
     say!("dry run: nothing was sent");
 }
 
+/// The plan with `--attitude-hz` / `--attitude-target-hz` put into its `[telemetry]`, checked
+/// again as the plan's own keys are.
+fn with_rates(plan: Plan, args: &Args) -> anyhow::Result<Plan> {
+    if args.attitude_hz.is_none() && args.attitude_target_hz.is_none() {
+        return Ok(plan);
+    }
+    let mut raw = plan.raw;
+    if let Some(a) = args.attitude_hz {
+        raw.telemetry.attitude_hz = Some(a);
+    }
+    if let Some(a) = args.attitude_target_hz {
+        raw.telemetry.attitude_target_hz = Some(a);
+    }
+    Plan::from_raw(raw).map_err(|e| anyhow::anyhow!("--attitude-hz / --attitude-target-hz: {e}",))
+}
+
 /// Run `mavid fly`.
 pub fn run(args: Args, global: Global) -> anyhow::Result<()> {
-    let plan = load_plan(&args.plan, args.excite_s, args.seed)?;
+    let plan = with_rates(load_plan(&args.plan, args.excite_s, args.seed)?, &args)?;
     let validation_plan = match &args.validation_plan {
         Some(p) => Some(load_plan(p, None, None)?),
         None => None,
@@ -267,6 +301,12 @@ pub fn run(args: Args, global: Global) -> anyhow::Result<()> {
         bail!(
             "--time-scale {} is out of range: allowed greater than 0 and at most 1000",
             args.time_scale
+        );
+    }
+    if !(args.link_check_s.is_finite() && (0.0..=60.0).contains(&args.link_check_s)) {
+        bail!(
+            "--link-check-s {} is out of range: allowed 0 (no check) to 60 s",
+            args.link_check_s
         );
     }
     if !(args.vehicle_timeout_s > 0.0 && args.vehicle_timeout_s <= 3600.0) {
@@ -320,7 +360,7 @@ async fn run_async(
     };
     let vehicle = Vehicle::start(&args, signing.clone()).await?;
     let shutdown_rx = shutdown_on_ctrl_c();
-    let mut config = LinkConfig::new(vehicle.address);
+    let mut config = LinkConfig::new(vehicle.address.clone());
     config.signing = signing;
     config.target_system = args.target;
     let (link, mut rx) = Link::open(config).await?;
@@ -382,7 +422,7 @@ impl Vehicle {
             None => {
                 let sim = glue::start(args, signing).await?;
                 Vehicle {
-                    address: sim.address,
+                    address: sim.address.clone(),
                     time_scale: args.speed,
                     extra: sim.description.clone(),
                     sim: Some(sim),
@@ -429,6 +469,9 @@ fn flight_options(args: &Args, plan: Plan, vehicle: &Vehicle) -> anyhow::Result<
         }
     }
     opts.time_scale = vehicle.time_scale;
+    opts.link_check_s = args.link_check_s;
+    opts.ignore_link_budget = args.ignore_link_budget;
+    opts.capacity_bytes_per_s = vehicle.address.capacity_bytes_per_s();
     opts.vehicle_timeout = Duration::from_secs_f64(args.vehicle_timeout_s);
     opts.connection = connection;
     opts.extra = vehicle.extra.clone();
@@ -511,6 +554,8 @@ struct RunSummary<'a> {
     link: Option<&'a mavid::link::LinkStats>,
     stream: Option<&'a StreamRecord>,
     telemetry: Option<&'a TelemetryRecord>,
+    link_budget: Option<&'a mavid::flight::budget::LinkBudget>,
+    radio: Option<&'a mavid::flight::budget::RadioRecord>,
 }
 
 fn run_summary(r: &FlightResult) -> RunSummary<'_> {
@@ -523,6 +568,32 @@ fn run_summary(r: &FlightResult) -> RunSummary<'_> {
         link: end.map(|e| &e.link),
         stream: end.map(|e| &e.stream),
         telemetry: end.map(|e| &e.telemetry),
+        link_budget: end.and_then(|e| e.link_budget.as_ref()),
+        radio: end.and_then(|e| e.radio.as_ref()),
+    }
+}
+
+/// The link budget's line: rates achieved of those asked for, bytes per second, loss, gaps.
+fn print_budget(b: &mavid::flight::budget::LinkBudget) {
+    let hz = |v: Option<f64>| v.map_or_else(|| "-".to_string(), |v| format!("{v:.1}"));
+    let cap = match (b.capacity_bytes_per_s, b.downlink_use_pct, b.uplink_use_pct) {
+        (Some(c), Some(d), Some(u)) => format!(" of {c:.0} B/s ({d:.0} % down, {u:.0} % up)"),
+        _ => String::new(),
+    };
+    say!(
+        "  link budget: {} — ATTITUDE {}/{} Hz, ATTITUDE_TARGET {}/{} Hz (achieved/asked), {:.0} B/s down, {:.0} B/s up{cap}, {:.1} % lost, ATTITUDE gaps p99 {:.0} ms",
+        b.verdict,
+        hz(b.achieved.attitude_hz),
+        hz(b.requested.attitude_hz),
+        hz(b.achieved.attitude_target_hz),
+        hz(b.requested.attitude_target_hz),
+        b.downlink_bytes_per_s,
+        b.uplink_bytes_per_s,
+        b.loss_pct,
+        b.attitude_gap_p99_ms
+    );
+    for w in b.problems.iter().chain(&b.warnings) {
+        say!("    {w}");
     }
 }
 
@@ -591,6 +662,9 @@ fn print_run(i: usize, r: &FlightResult) {
         l.unsigned_rejected,
         l.other_systems_ignored
     );
+    if let Some(b) = r.record.end.as_ref().and_then(|e| e.link_budget.as_ref()) {
+        print_budget(b);
+    }
     if let Some(d) = &r.dataset {
         say!("  dataset.csv: {} rows at {:.3} s", d.len(), d.sample_time);
     }

@@ -7,13 +7,17 @@
 //!   streamer).
 //! - [`schedule`]: the setpoint schedule, a pure function of vehicle time: trim, offsets,
 //!   level hold, and the phase numbers written into `dataset.csv`.
-//! - [`safety`]: the envelope (tilt, rate, link loss, pilot takeover) and [`AbortReason`].
+//! - [`safety`]: the envelope (tilt, rate, link and heartbeat loss, link quality, radio, pilot
+//!   takeover) and [`AbortReason`].
+//! - [`budget`]: the telemetry budget measured before anything is armed: rates, bytes per
+//!   second, loss and gaps against what the plan needs.
 //! - [`clock`]: the vehicle clock estimate that schedules setpoints in vehicle time.
 //! - [`recorder`]: run folders, the uniform dataset grid, CSV and JSON files.
 //! - [`dataset`]: a flight's `dataset.csv` and the clock alignment behind its `t_gcs`.
 //! - [`record`]: [`RunRecord`], exactly what `run.json` holds.
 //! - [`identify`]: the one place that calls the identification core after a flight.
 
+pub mod budget;
 pub mod clock;
 pub mod dataset;
 pub mod identify;

@@ -13,6 +13,7 @@ use std::path::Path;
 use mavid_excitation::plan::RawPlan;
 use serde::{Serialize, Serializer};
 
+use super::budget::{LinkBudget, RadioRecord};
 use super::clock::ClockAlignment;
 use super::recorder::{self, CommandRecord, Recording};
 use super::run::{FlightOptions, Outcome, Transition};
@@ -162,8 +163,14 @@ pub struct OptionsRecord {
     pub trim_capture_s: f64,
     /// `hand_back_s`: vehicle s.
     pub hand_back_s: f64,
-    /// `telemetry_rate_hz`: the ATTITUDE / ATTITUDE_TARGET rate requested.
+    /// `telemetry_rate_hz`: the ATTITUDE rate requested, Hz of vehicle time.
     pub telemetry_rate_hz: f64,
+    /// `attitude_target_rate_hz`: the ATTITUDE_TARGET rate requested (0: turned off).
+    pub attitude_target_rate_hz: f64,
+    /// `link_check_s`: how long the link was measured before arming, vehicle s (0: not).
+    pub link_check_s: f64,
+    /// `ignore_link_budget`: `--ignore-link-budget`.
+    pub ignore_link_budget: bool,
 }
 
 impl RunHeader {
@@ -194,6 +201,9 @@ impl RunHeader {
                 trim_capture_s: opts.trim_capture_s,
                 hand_back_s: opts.hand_back_s,
                 telemetry_rate_hz: opts.telemetry_rate_hz,
+                attitude_target_rate_hz: opts.attitude_target_rate_hz,
+                link_check_s: opts.link_check_s,
+                ignore_link_budget: opts.ignore_link_budget,
             },
             extra: opts.extra.clone(),
         }
@@ -223,6 +233,11 @@ pub struct RunEnd {
     pub dataset: Option<DatasetRecord>,
     /// `notes`: warnings (e.g. a vehicle that ignored the rate request).
     pub notes: Vec<String>,
+    /// `link_budget`: the link measured against the plan before anything was armed (null when
+    /// it was not measured: `--link-check-s 0`, or the flight ended before).
+    pub link_budget: Option<LinkBudget>,
+    /// `radio`: what a telemetry radio reported (RADIO_STATUS; null when none did).
+    pub radio: Option<RadioRecord>,
     /// `tlog`.
     pub tlog: TlogRecord,
 }
@@ -295,6 +310,9 @@ pub struct TelemetryRecord {
     pub attitude_rate_hz: f64,
     /// `attitude_target_samples`: ATTITUDE_TARGET messages recorded.
     pub attitude_target_samples: usize,
+    /// `attitude_target_rate_hz`: their rate in vehicle time, first to last (0 for fewer than
+    /// two).
+    pub attitude_target_rate_hz: f64,
     /// `safety_samples_checked`: ATTITUDE samples the safety monitor checked.
     pub safety_samples_checked: u64,
 }
@@ -309,10 +327,18 @@ impl TelemetryRecord {
             }
             _ => 0.0,
         };
+        let tg = &recording.targets;
+        let attitude_target_rate_hz = match (tg.first(), tg.last()) {
+            (Some(a), Some(b)) if b.time_boot_s > a.time_boot_s => {
+                (tg.len() - 1) as f64 / (b.time_boot_s - a.time_boot_s)
+            }
+            _ => 0.0,
+        };
         TelemetryRecord {
             attitude_samples: att.len(),
             attitude_rate_hz,
             attitude_target_samples: recording.targets.len(),
+            attitude_target_rate_hz,
             safety_samples_checked,
         }
     }
@@ -396,7 +422,7 @@ mod tests {
     use mavlink::dialects::ardupilotmega::{MavAutopilot, MavType};
 
     /// The top-level keys of run.json as listed in docs/fly.md.
-    const DOCUMENTED: [&str; 21] = [
+    const DOCUMENTED: [&str; 23] = [
         "schema_version",
         "mavid_version",
         "started_utc",
@@ -417,10 +443,12 @@ mod tests {
         "clock",
         "dataset",
         "notes",
+        "link_budget",
+        "radio",
         "tlog",
     ];
     /// The keys docs/fly.md lists only for the end of the flight.
-    const END_ONLY: [&str; 11] = [
+    const END_ONLY: [&str; 13] = [
         "ended_utc",
         "abort_reason",
         "trim",
@@ -431,6 +459,8 @@ mod tests {
         "clock",
         "dataset",
         "notes",
+        "link_budget",
+        "radio",
         "tlog",
     ];
 
@@ -495,6 +525,8 @@ mod tests {
             clock: ClockAlignment::default(),
             dataset: Some(DatasetRecord::new("dataset.csv", &data)),
             notes: vec![],
+            link_budget: None,
+            radio: None,
             tlog: TlogRecord {
                 file: "run.tlog".into(),
                 error: None,
@@ -538,7 +570,10 @@ mod tests {
                 "time_scale",
                 "trim_capture_s",
                 "hand_back_s",
-                "telemetry_rate_hz"
+                "telemetry_rate_hz",
+                "attitude_target_rate_hz",
+                "link_check_s",
+                "ignore_link_budget"
             ])
         );
         assert_eq!(keys(&v["trim"]), set(&["roll", "pitch", "yaw", "thrust"]));
@@ -568,6 +603,10 @@ mod tests {
             "other_systems_ignored",
             "before_target_ignored",
             "send_errors",
+            "bytes_received",
+            "bytes_sent",
+            "garbage_bytes",
+            "radio_status_received",
         ] {
             assert!(link.contains(k), "link.{k} missing: {link:?}");
         }
@@ -592,6 +631,7 @@ mod tests {
                 "attitude_samples",
                 "attitude_rate_hz",
                 "attitude_target_samples",
+                "attitude_target_rate_hz",
                 "safety_samples_checked"
             ])
         );

@@ -1,7 +1,7 @@
 //! The flight itself: the phase state machine that drives a plan against one vehicle.
 //!
 //! ```text
-//! WaitVehicle ─▶ RequestStreams ─▶ Configure (only with --set-mode/--arm) ─▶ Takeoff (only
+//! WaitVehicle ─▶ RequestStreams ─▶ MeasureLink ─▶ Configure (only with --set-mode/--arm) ─▶ Takeoff (only
 //!   with --takeoff-alt) ─▶ CheckState ─▶ CaptureTrim ─▶ SettleBefore ─▶ Excite ─▶ SettleAfter
 //!   ─▶ HandBack ─▶ Done
 //!          any phase ─▶ AbortHold (level, holding setpoint; silent on pilot takeover) ─▶ Aborted
@@ -31,6 +31,7 @@ use mavid_excitation::Plan;
 use serde::Serialize;
 use tokio::sync::{mpsc, watch};
 
+use super::budget::{LinkBudget, RadioSummary};
 use super::clock::{ClockAlignment, VehicleClock};
 use super::dataset;
 use super::record::{
@@ -43,6 +44,7 @@ use crate::data::Dataset;
 use crate::link::{Link, LinkError, LinkStats, Received, StreamStats, Streamer, VehicleStatus};
 use setpoints::{lock, StreamMode, StreamShared};
 
+mod measure;
 mod prepare;
 mod pump;
 mod setpoints;
@@ -62,6 +64,8 @@ pub enum Phase {
     WaitVehicle,
     /// Asking for ATTITUDE / ATTITUDE_TARGET rates (MAV_CMD_SET_MESSAGE_INTERVAL).
     RequestStreams,
+    /// Measuring what the link delivers against what the plan needs (the telemetry budget).
+    MeasureLink,
     /// Mode change and arming (only when asked).
     Configure,
     /// Taking off to `--takeoff-alt` and waiting until the climb has settled (only when asked).
@@ -119,8 +123,17 @@ pub struct FlightOptions {
     pub trim_capture_s: f64,
     /// Level hold at the end or after an abort, vehicle s.
     pub hand_back_s: f64,
-    /// ATTITUDE / ATTITUDE_TARGET rate to request, Hz.
+    /// ATTITUDE rate to request, Hz of vehicle time (the plan's [`Plan::attitude_hz`]).
     pub telemetry_rate_hz: f64,
+    /// ATTITUDE_TARGET rate to request, Hz of vehicle time (0: ask the vehicle to stop it).
+    pub attitude_target_rate_hz: f64,
+    /// How long to measure the link before anything is armed, vehicle s (at least 1 s of wall
+    /// time; 0: no measurement, no budget).
+    pub link_check_s: f64,
+    /// Fly even when the budget says the link cannot carry the plan (warn instead).
+    pub ignore_link_budget: bool,
+    /// The link's capacity each way, bytes per wall second (a serial port's baud / 10).
+    pub capacity_bytes_per_s: Option<f64>,
     /// Tries and wait per try for each command.
     pub command_tries: u32,
     /// Wait per command try (wall).
@@ -134,7 +147,8 @@ pub struct FlightOptions {
 impl FlightOptions {
     /// Defaults for a plan: log into `logs/`, no mode change, no arming, time scale 1.
     pub fn new(plan: Plan) -> FlightOptions {
-        let rate = plan.raw.setpoint_rate_hz.max(50.0);
+        let rate = plan.attitude_hz();
+        let target_rate = plan.attitude_target_hz();
         FlightOptions {
             plan,
             plan_file: None,
@@ -147,6 +161,10 @@ impl FlightOptions {
             trim_capture_s: 1.0,
             hand_back_s: 1.0,
             telemetry_rate_hz: rate,
+            attitude_target_rate_hz: target_rate,
+            link_check_s: 3.0,
+            ignore_link_budget: false,
+            capacity_bytes_per_s: None,
             command_tries: 3,
             command_timeout: Duration::from_millis(1500),
             connection: String::new(),
@@ -258,6 +276,12 @@ struct Flight<'a> {
     stats_at_start: LinkStats,
     /// The highest [`Received::index`] handled so far.
     last_frame: u64,
+    /// What a telemetry radio reported (RADIO_STATUS).
+    radio: RadioSummary,
+    /// The telemetry budget, once measured.
+    link_budget: Option<LinkBudget>,
+    /// Whether the vehicle accepted the ATTITUDE and ATTITUDE_TARGET rate requests.
+    rates_accepted: [bool; 2],
 }
 
 /// Fly `opts.plan` on an open `link` (with its message channel, which can be reused for a
@@ -311,6 +335,9 @@ pub async fn fly(
         schedule_start: None,
         last_frame: stats_at_start.frames_received,
         stats_at_start,
+        radio: RadioSummary::default(),
+        link_budget: None,
+        rates_accepted: [false; 2],
     };
     let result = f.execute(&run_dir, started_us).await;
     let _ = hb_stop_tx.send(true);
@@ -373,7 +400,10 @@ impl Flight<'_> {
         self.write_progress_record(run_dir, started_us);
 
         if let Err(reason) = self.prepare().await {
-            let outcome = if matches!(reason, AbortReason::VehicleNotReady { .. }) {
+            let outcome = if matches!(
+                reason,
+                AbortReason::VehicleNotReady { .. } | AbortReason::LinkBudget { .. }
+            ) {
                 Outcome::Refused
             } else {
                 Outcome::Aborted
@@ -558,6 +588,8 @@ impl Flight<'_> {
             clock: align,
             dataset: dataset_record,
             notes: self.notes.clone(),
+            link_budget: self.link_budget.clone(),
+            radio: self.radio.record(),
             tlog: TlogRecord {
                 file: RUN_TLOG.into(),
                 error: self.link.tlog_error(),

@@ -1,12 +1,19 @@
 //! The safety envelope, checked on every telemetry sample: maximum tilt, maximum body rate,
-//! link loss (no ATTITUDE for too long), and pilot takeover (the vehicle leaves the mode the
-//! plan flies in, or disarms).
+//! link loss (no ATTITUDE, or no HEARTBEAT, for too long), link quality (frames lost over the
+//! last seconds, a telemetry radio's fade margin and transmit buffer), and pilot takeover (the
+//! vehicle leaves the mode the plan flies in, or disarms).
 
+use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
-use crate::link::{AttitudeSample, VehicleStatus};
+use crate::link::{AttitudeSample, RadioStatus, VehicleStatus};
+
+/// The window over which the share of lost frames is measured (wall time).
+pub const LOSS_WINDOW: Duration = Duration::from_secs(2);
+/// Fewer frames than this (received + lost) in the window say nothing about the loss.
+const LOSS_MIN_FRAMES: u64 = 20;
 
 /// Why a flight stopped before its end.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -32,6 +39,41 @@ pub enum AbortReason {
         silent_s: f64,
         /// The configured timeout, s.
         timeout_s: f64,
+    },
+    /// No HEARTBEAT from the vehicle for longer than the timeout (wall time).
+    HeartbeatLost {
+        /// Time since the last HEARTBEAT, s.
+        silent_s: f64,
+        /// The configured timeout, s.
+        timeout_s: f64,
+    },
+    /// Too many of the vehicle's frames lost (sequence gaps) over the last seconds.
+    LinkQuality {
+        /// Share lost in the window, %.
+        loss_pct: f64,
+        /// The limit, %.
+        limit_pct: f64,
+        /// The window, s.
+        window_s: f64,
+    },
+    /// A telemetry radio reported a fade margin (rssi − noise) below the limit.
+    RadioMargin {
+        /// The smaller margin of the two ends (radio units).
+        margin: f64,
+        /// The limit.
+        limit: f64,
+    },
+    /// A telemetry radio reported its transmit buffer nearly full (the link is congested).
+    RadioCongested {
+        /// Free transmit buffer, %.
+        txbuf_pct: f64,
+        /// The limit, %.
+        limit_pct: f64,
+    },
+    /// The link cannot carry what the plan needs (measured before anything was armed).
+    LinkBudget {
+        /// The numbers, and what to change.
+        message: String,
     },
     /// The vehicle left the expected mode (or disarmed): the pilot took over.
     PilotTakeover {
@@ -77,6 +119,33 @@ impl std::fmt::Display for AbortReason {
                 f,
                 "link lost: no ATTITUDE for {silent_s:.2} s (timeout {timeout_s} s)"
             ),
+            AbortReason::HeartbeatLost {
+                silent_s,
+                timeout_s,
+            } => write!(
+                f,
+                "link lost: no HEARTBEAT for {silent_s:.2} s (timeout {timeout_s} s)"
+            ),
+            AbortReason::LinkQuality {
+                loss_pct,
+                limit_pct,
+                window_s,
+            } => write!(
+                f,
+                "link quality: {loss_pct:.1} % of the vehicle's frames lost over the last {window_s} s (limit {limit_pct} %)"
+            ),
+            AbortReason::RadioMargin { margin, limit } => write!(
+                f,
+                "radio link weak: fade margin (rssi − noise) {margin} below the limit {limit}"
+            ),
+            AbortReason::RadioCongested {
+                txbuf_pct,
+                limit_pct,
+            } => write!(
+                f,
+                "radio congested: {txbuf_pct} % of its transmit buffer free (limit {limit_pct} %)"
+            ),
+            AbortReason::LinkBudget { message } => write!(f, "link budget: {message}"),
             AbortReason::PilotTakeover {
                 mode,
                 expected,
@@ -104,6 +173,14 @@ pub struct Envelope {
     pub max_rate: f64,
     /// Longest tolerated silence of ATTITUDE (wall time).
     pub link_timeout: Duration,
+    /// Longest tolerated silence of HEARTBEAT (wall time).
+    pub heartbeat_timeout: Duration,
+    /// Largest tolerated share of lost frames over [`LOSS_WINDOW`], % (100: never).
+    pub max_loss_pct: f64,
+    /// Smallest tolerated radio fade margin (0: off).
+    pub min_radio_margin: f64,
+    /// Smallest tolerated free radio transmit buffer, % (0: off).
+    pub min_radio_txbuf_pct: f64,
 }
 
 impl Envelope {
@@ -113,6 +190,10 @@ impl Envelope {
             max_tilt: s.max_tilt_deg.to_radians(),
             max_rate: s.max_rate_deg_s.to_radians(),
             link_timeout: Duration::from_secs_f64(s.link_timeout_s),
+            heartbeat_timeout: Duration::from_secs_f64(s.heartbeat_timeout_s),
+            max_loss_pct: s.max_loss_pct,
+            min_radio_margin: s.min_radio_margin,
+            min_radio_txbuf_pct: s.min_radio_txbuf_pct,
         }
     }
 }
@@ -123,6 +204,9 @@ pub struct SafetyMonitor {
     /// The limits.
     pub envelope: Envelope,
     last_attitude: Option<Instant>,
+    last_heartbeat: Option<Instant>,
+    /// (arrival, frames received, frames lost) of the link over the last [`LOSS_WINDOW`].
+    loss: VecDeque<(Instant, u64, u64)>,
     /// Samples checked so far.
     pub samples_checked: u64,
 }
@@ -133,6 +217,8 @@ impl SafetyMonitor {
         SafetyMonitor {
             envelope,
             last_attitude: None,
+            last_heartbeat: None,
+            loss: VecDeque::new(),
             samples_checked: 0,
         }
     }
@@ -187,14 +273,72 @@ impl SafetyMonitor {
         None
     }
 
-    /// Check for link loss at `now`.
+    /// Note that a HEARTBEAT from the vehicle arrived at `at`.
+    pub fn heard_heartbeat(&mut self, at: Instant) {
+        self.last_heartbeat = Some(at);
+    }
+
+    /// Check for link loss at `now`: no ATTITUDE, or no HEARTBEAT, for too long.
     pub fn check_link(&self, now: Instant) -> Option<AbortReason> {
-        let last = self.last_attitude?;
-        let silent = now.saturating_duration_since(last);
-        if silent > self.envelope.link_timeout {
-            return Some(AbortReason::LinkLost {
-                silent_s: silent.as_secs_f64(),
-                timeout_s: self.envelope.link_timeout.as_secs_f64(),
+        let silent = |last: Option<Instant>| last.map(|l| now.saturating_duration_since(l));
+        if let Some(s) = silent(self.last_attitude) {
+            if s > self.envelope.link_timeout {
+                return Some(AbortReason::LinkLost {
+                    silent_s: s.as_secs_f64(),
+                    timeout_s: self.envelope.link_timeout.as_secs_f64(),
+                });
+            }
+        }
+        if let Some(s) = silent(self.last_heartbeat) {
+            if s > self.envelope.heartbeat_timeout {
+                return Some(AbortReason::HeartbeatLost {
+                    silent_s: s.as_secs_f64(),
+                    timeout_s: self.envelope.heartbeat_timeout.as_secs_f64(),
+                });
+            }
+        }
+        None
+    }
+
+    /// Check the share of lost frames over the last [`LOSS_WINDOW`], given the link's running
+    /// counts at `now` (frames received from the vehicle, frames lost by sequence gaps).
+    pub fn check_loss(&mut self, now: Instant, received: u64, lost: u64) -> Option<AbortReason> {
+        self.loss.push_back((now, received, lost));
+        while self
+            .loss
+            .front()
+            .is_some_and(|(t, ..)| now.saturating_duration_since(*t) > LOSS_WINDOW)
+        {
+            self.loss.pop_front();
+        }
+        let (_, r0, l0) = *self.loss.front()?;
+        let (dr, dl) = (received.saturating_sub(r0), lost.saturating_sub(l0));
+        if dr + dl < LOSS_MIN_FRAMES || self.envelope.max_loss_pct >= 100.0 {
+            return None;
+        }
+        let pct = 100.0 * dl as f64 / (dr + dl) as f64;
+        (pct > self.envelope.max_loss_pct).then(|| AbortReason::LinkQuality {
+            loss_pct: pct,
+            limit_pct: self.envelope.max_loss_pct,
+            window_s: LOSS_WINDOW.as_secs_f64(),
+        })
+    }
+
+    /// Check a telemetry radio's RADIO_STATUS against the margin and buffer limits.
+    pub fn check_radio(&self, r: &RadioStatus) -> Option<AbortReason> {
+        let e = &self.envelope;
+        let margin = f64::from(r.margin());
+        if e.min_radio_margin > 0.0 && margin < e.min_radio_margin {
+            return Some(AbortReason::RadioMargin {
+                margin,
+                limit: e.min_radio_margin,
+            });
+        }
+        let txbuf = f64::from(r.txbuf);
+        if e.min_radio_txbuf_pct > 0.0 && txbuf < e.min_radio_txbuf_pct {
+            return Some(AbortReason::RadioCongested {
+                txbuf_pct: txbuf,
+                limit_pct: e.min_radio_txbuf_pct,
             });
         }
         None
@@ -217,13 +361,73 @@ mod tests {
         }
     }
 
-    #[test]
-    fn limits_trip_and_nan_is_unsafe() {
-        let mut m = SafetyMonitor::new(Envelope {
+    fn envelope() -> Envelope {
+        Envelope {
             max_tilt: 0.5,
             max_rate: 3.0,
             link_timeout: Duration::from_millis(100),
-        });
+            heartbeat_timeout: Duration::from_millis(300),
+            max_loss_pct: 20.0,
+            min_radio_margin: 10.0,
+            min_radio_txbuf_pct: 20.0,
+        }
+    }
+
+    #[test]
+    fn heartbeat_loss_and_lost_frames_trip() {
+        let mut m = SafetyMonitor::new(envelope());
+        let t = Instant::now();
+        m.heard_heartbeat(t);
+        assert_eq!(m.check_link(t + Duration::from_millis(250)), None);
+        assert!(matches!(
+            m.check_link(t + Duration::from_millis(350)),
+            Some(AbortReason::HeartbeatLost { .. })
+        ));
+        // 10 % lost is fine, 30 % over the window trips; old losses leave the window.
+        assert_eq!(m.check_loss(t, 0, 0), None);
+        assert_eq!(m.check_loss(t + Duration::from_millis(500), 90, 10), None);
+        let a = m.check_loss(t + Duration::from_millis(1000), 150, 50);
+        assert!(
+            matches!(a, Some(AbortReason::LinkQuality { loss_pct, .. }) if (loss_pct - 25.0).abs() < 1e-9),
+            "{a:?}"
+        );
+        let later = t + Duration::from_secs(4);
+        assert_eq!(m.check_loss(later, 400, 40), None);
+        assert_eq!(
+            m.check_loss(later + Duration::from_millis(500), 500, 41),
+            None
+        );
+    }
+
+    #[test]
+    fn a_weak_or_congested_radio_trips() {
+        let m = SafetyMonitor::new(envelope());
+        let mut r = RadioStatus {
+            rssi: 120,
+            remrssi: 110,
+            txbuf: 90,
+            noise: 40,
+            remnoise: 45,
+            rxerrors: 0,
+            fixed: 0,
+        };
+        assert_eq!(m.check_radio(&r), None);
+        r.remrssi = 50; // margin 5 at the far end
+        assert!(matches!(
+            m.check_radio(&r),
+            Some(AbortReason::RadioMargin { margin, .. }) if margin == 5.0
+        ));
+        r.remrssi = 110;
+        r.txbuf = 10;
+        assert!(matches!(
+            m.check_radio(&r),
+            Some(AbortReason::RadioCongested { .. })
+        ));
+    }
+
+    #[test]
+    fn limits_trip_and_nan_is_unsafe() {
+        let mut m = SafetyMonitor::new(envelope());
         let t = Instant::now();
         assert_eq!(m.check_attitude(&sample(0.4, 2.0), t), None);
         assert!(matches!(

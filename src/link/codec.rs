@@ -1,4 +1,5 @@
-//! Frame-level MAVLink encoding and decoding on byte buffers (one UDP datagram at a time), so
+//! Frame-level MAVLink encoding and decoding on byte buffers (one UDP datagram at a time, or a
+//! byte stream from TCP or a serial port through [`StreamDecoder`]), so
 //! every frame mavid sends or receives is available byte-exact for the tlog, and every bad
 //! frame is counted instead of vanishing.
 //!
@@ -76,6 +77,11 @@ pub enum Decoded {
     },
     /// The datagram ended in the middle of a frame, or held bytes that are not a frame.
     Truncated,
+    /// Bytes of a byte stream skipped while looking for the next start byte.
+    Skipped {
+        /// How many.
+        bytes: usize,
+    },
 }
 
 fn known(id: u32) -> bool {
@@ -141,6 +147,96 @@ pub fn decode_datagram(data: &[u8], verify: Option<&SigningData>) -> Vec<Decoded
         }
     }
     out
+}
+
+/// Frames cut out of a byte stream (TCP, serial), which has no datagram boundaries: bytes are
+/// buffered until a whole frame is there; bytes before a start byte are skipped (counted in
+/// [`Decoded::Skipped`]); after a frame with a bad checksum only its start byte is skipped, so
+/// a real frame that began inside the corrupt one is found again (as pymavlink does).
+#[derive(Debug, Default)]
+pub struct StreamDecoder {
+    buf: Vec<u8>,
+}
+
+/// Length of the frame starting at `d[0]` (a start byte), `Some(None)` while more bytes are
+/// needed to know, `None` when the header cannot be a frame's.
+fn frame_len(d: &[u8]) -> Option<Option<usize>> {
+    match d[0] {
+        STX_V2 => {
+            if d.len() < 3 {
+                return Some(None);
+            }
+            if d[2] & !IFLAG_SIGNED != 0 {
+                return None;
+            }
+            let signed = if d[2] & IFLAG_SIGNED != 0 { 13 } else { 0 };
+            Some(Some(10 + d[1] as usize + 2 + signed))
+        }
+        STX_V1 => match d.get(1) {
+            None => Some(None),
+            Some(len) => Some(Some(6 + *len as usize + 2)),
+        },
+        _ => None,
+    }
+}
+
+impl StreamDecoder {
+    /// A decoder with nothing buffered.
+    pub fn new() -> StreamDecoder {
+        StreamDecoder::default()
+    }
+
+    /// Bytes waiting for the rest of their frame.
+    pub fn pending(&self) -> usize {
+        self.buf.len()
+    }
+
+    /// Add `bytes` and decode every whole frame now buffered (`verify` as in
+    /// [`decode_datagram`]).
+    pub fn push(&mut self, bytes: &[u8], verify: Option<&SigningData>) -> Vec<Decoded> {
+        self.buf.extend_from_slice(bytes);
+        let mut out = Vec::new();
+        let mut i = 0;
+        let mut skipped = 0;
+        while i < self.buf.len() {
+            let d = &self.buf[i..];
+            let len = match frame_len(d) {
+                None => {
+                    skipped += 1;
+                    i += 1;
+                    continue;
+                }
+                Some(None) => break,
+                Some(Some(n)) if d.len() < n => break,
+                Some(Some(n)) => n,
+            };
+            if skipped > 0 {
+                out.push(Decoded::Skipped { bytes: skipped });
+                skipped = 0;
+            }
+            let frame = &d[..len];
+            let decoded = if frame[0] == STX_V2 {
+                decode_v2(frame, verify)
+            } else {
+                decode_v1(frame, verify)
+            };
+            if matches!(decoded, Decoded::BadCrc { .. }) {
+                // The length byte may be the corrupt one: look for a frame inside this one.
+                i += 1;
+                skipped = 1;
+                // The start byte is counted with the bytes skipped after it.
+                out.push(decoded);
+                continue;
+            }
+            out.push(decoded);
+            i += len;
+        }
+        if skipped > 0 {
+            out.push(Decoded::Skipped { bytes: skipped });
+        }
+        self.buf.drain(..i);
+        out
+    }
 }
 
 fn decode_v2(frame: &[u8], verify: Option<&SigningData>) -> Decoded {
@@ -270,6 +366,59 @@ mod tests {
             decode_datagram(&bad[..bad.len() - 3], None)[0],
             Decoded::Truncated
         ));
+    }
+
+    #[test]
+    fn a_byte_stream_resynchronises_after_garbage_and_a_corrupt_frame() {
+        let mut stream = vec![0x00, 0x42, 0xFD]; // garbage, then a stray start byte
+        stream.push(0x01); // (a length byte that cannot complete: the next frame follows)
+        let good: Vec<Vec<u8>> = (0..3)
+            .map(|s| encode(header(s), &attitude(), None))
+            .collect();
+        let mut corrupt = good[1].clone();
+        corrupt[14] ^= 0x55;
+        stream.extend(&good[0]);
+        stream.extend(&corrupt);
+        stream.extend(&good[2]);
+        // Fed in awkward pieces: frames split anywhere still come out whole.
+        let mut dec = StreamDecoder::new();
+        let mut seqs = Vec::new();
+        let (mut crc, mut skipped) = (0, 0);
+        for piece in stream.chunks(7) {
+            for d in dec.push(piece, None) {
+                match d {
+                    Decoded::Message { header, bytes, .. } => {
+                        assert_eq!(bytes, good[header.sequence as usize]);
+                        seqs.push(header.sequence);
+                    }
+                    Decoded::BadCrc { .. } => crc += 1,
+                    Decoded::Skipped { bytes } => skipped += bytes,
+                    other => panic!("{other:?}"),
+                }
+            }
+        }
+        assert_eq!(dec.pending(), 0);
+        // The stray 0xFD is followed by frame 0's start byte as its flags: not a header, skipped.
+        assert_eq!(seqs, [0, 2]);
+        assert!(
+            crc >= 1 && skipped >= 4 + corrupt.len() - 1,
+            "{crc} {skipped}"
+        );
+    }
+
+    #[test]
+    fn a_stream_of_whole_frames_decodes_every_one() {
+        let mut dec = StreamDecoder::new();
+        let mut stream = vec![0x55; 5];
+        for s in 0..50 {
+            stream.extend(encode(header(s), &attitude(), None));
+        }
+        let n = stream
+            .chunks(33)
+            .flat_map(|c| dec.push(c, None))
+            .filter(|d| matches!(d, Decoded::Message { .. }))
+            .count();
+        assert_eq!(n, 50);
     }
 
     #[test]

@@ -1,8 +1,9 @@
-//! The UDP connection to one vehicle: our own tokio socket, the `mavlink` crate's frame
-//! serialisation, and everything that crosses the wire logged byte-exact into the run's tlog as
-//! it happens.
+//! The connection to one vehicle: our own tokio UDP socket, TCP connection or serial port
+//! ([`super::transport`]), the `mavlink` crate's frame serialisation, and everything that
+//! crosses the wire logged byte-exact into the run's tlog as it happens.
 //!
-//! - [`Link::open`] binds the socket and spawns the receiver task, which decodes every datagram
+//! - [`Link::open`] binds the socket (or connects, listens, opens the port) and spawns the
+//!   receiver task, which decodes every datagram, or cuts the byte stream into frames
 //!   ([`super::codec`]), counts sequence gaps, CRC errors and rejected signatures, writes each
 //!   good frame to the tlog, keeps only traffic from the chosen vehicle, and forwards it as
 //!   [`Received`] on an unbounded channel (nothing is dropped between socket and flight).
@@ -28,18 +29,21 @@ use serde::Serialize;
 use tokio::net::UdpSocket;
 use tokio::sync::{broadcast, mpsc};
 
-use super::codec::{decode_datagram, encode, Decoded};
+use super::codec::{decode_datagram, encode, Decoded, StreamDecoder};
 use super::telemetry::{decode, Telemetry};
+pub use super::transport::Address;
+use super::transport::{AddressError, OpenError, Opener};
 use crate::data::tlog::TlogWriter;
 
 /// Errors of the MAVLink link.
 #[derive(Debug, thiserror::Error)]
 pub enum LinkError {
     /// The `--connect` string is not one mavid understands.
-    #[error(
-        "cannot use connection {0:?}: give udpin:HOST:PORT (listen, e.g. udpin:0.0.0.0:14550) or udpout:HOST:PORT (send to a vehicle)"
-    )]
-    BadAddress(String),
+    #[error(transparent)]
+    BadAddress(#[from] AddressError),
+    /// The TCP connection or serial port could not be opened.
+    #[error(transparent)]
+    Open(#[from] OpenError),
     /// Binding or sending on the socket failed.
     #[error("UDP socket error on {what}: {source}")]
     Socket {
@@ -48,9 +52,10 @@ pub enum LinkError {
         /// The OS error.
         source: std::io::Error,
     },
-    /// Nothing to send to yet (udpin before any datagram arrived).
+    /// Nothing to send to yet (udpin before any datagram arrived, tcpin before a client
+    /// connected, a TCP or serial stream that is down).
     #[error(
-        "no vehicle address yet: nothing has been received on the udpin socket; check the vehicle sends to this port"
+        "no vehicle to send to yet: nothing has been received on the udpin socket, no client is connected to tcpin, or the stream is down; check the vehicle sends to this port"
     )]
     NoPeer,
     /// The signing key file is unusable.
@@ -87,47 +92,6 @@ pub enum LinkError {
     /// The receiver task stopped (socket closed).
     #[error("the link's receiver stopped")]
     Closed,
-}
-
-/// Where the vehicle is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Address {
-    /// Listen on this address; send to whoever sent the last datagram (`udpin:`).
-    UdpIn(SocketAddr),
-    /// Bind an ephemeral port and send to this address (`udpout:`).
-    UdpOut(SocketAddr),
-}
-
-impl Address {
-    /// Parse `udpin:HOST:PORT` or `udpout:HOST:PORT` (also `udp:` = `udpin:`).
-    pub fn parse(s: &str) -> Result<Address, LinkError> {
-        let bad = || LinkError::BadAddress(s.to_string());
-        let (kind, rest) = s.split_once(':').ok_or_else(bad)?;
-        let addr: SocketAddr = match rest.parse() {
-            Ok(a) => a,
-            Err(_) => {
-                use std::net::ToSocketAddrs;
-                rest.to_socket_addrs()
-                    .ok()
-                    .and_then(|mut a| a.next())
-                    .ok_or_else(bad)?
-            }
-        };
-        match kind {
-            "udpin" | "udp" => Ok(Address::UdpIn(addr)),
-            "udpout" => Ok(Address::UdpOut(addr)),
-            _ => Err(bad()),
-        }
-    }
-}
-
-impl std::fmt::Display for Address {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            Address::UdpIn(a) => write!(f, "udpin:{a}"),
-            Address::UdpOut(a) => write!(f, "udpout:{a}"),
-        }
-    }
 }
 
 /// A MAVLink 2 signing key (32 bytes) and our link id.
@@ -235,6 +199,14 @@ pub struct LinkStats {
     pub before_target_ignored: u64,
     /// Sends that failed at the socket.
     pub send_errors: u64,
+    /// Bytes received (every datagram or read, whatever it held).
+    pub bytes_received: u64,
+    /// Bytes of the frames sent.
+    pub bytes_sent: u64,
+    /// Bytes of a TCP or serial stream skipped while resynchronising on a start byte.
+    pub garbage_bytes: u64,
+    /// RADIO_STATUS frames accepted from a telemetry radio (any system id).
+    pub radio_status_received: u64,
 }
 
 impl LinkStats {
@@ -254,6 +226,10 @@ impl LinkStats {
             other_systems_ignored: self.other_systems_ignored - before.other_systems_ignored,
             before_target_ignored: self.before_target_ignored - before.before_target_ignored,
             send_errors: self.send_errors - before.send_errors,
+            bytes_received: self.bytes_received - before.bytes_received,
+            bytes_sent: self.bytes_sent - before.bytes_sent,
+            garbage_bytes: self.garbage_bytes - before.garbage_bytes,
+            radio_status_received: self.radio_status_received - before.radio_status_received,
         }
     }
 }
@@ -274,9 +250,21 @@ pub struct Received {
     pub index: u64,
 }
 
+/// The wire under a link: datagrams, or a byte stream written by its own task.
+enum Wire {
+    Udp {
+        socket: UdpSocket,
+        peer: Mutex<Option<SocketAddr>>,
+    },
+    Stream {
+        out: mpsc::UnboundedSender<Vec<u8>>,
+        connected: AtomicBool,
+        local: Option<SocketAddr>,
+    },
+}
+
 struct Shared {
-    socket: UdpSocket,
-    peer: Mutex<Option<SocketAddr>>,
+    wire: Wire,
     config: LinkConfig,
     sign: Option<SigningData>,
     verify: Option<SigningData>,
@@ -327,26 +315,13 @@ pub fn mav_result_name(result: u32) -> &'static str {
 }
 
 impl Link {
-    /// Bind the socket and start the receiver task. Returns the link and the channel of
-    /// messages from the target vehicle.
+    /// Bind the socket (connect over TCP, listen on TCP, open the serial port) and start the
+    /// receiver task. Returns the link and the channel of messages from the target vehicle. A
+    /// refused TCP connection or a serial port that cannot be opened is an error now.
     pub async fn open(
         config: LinkConfig,
     ) -> Result<(Link, mpsc::UnboundedReceiver<Received>), LinkError> {
-        let (bind, peer) = match config.address {
-            Address::UdpIn(a) => (a, None),
-            Address::UdpOut(a) => {
-                let any: SocketAddr = if a.is_ipv4() {
-                    SocketAddr::from(([0, 0, 0, 0], 0))
-                } else {
-                    SocketAddr::from(([0u16; 8], 0))
-                };
-                (any, Some(a))
-            }
-        };
-        let socket = UdpSocket::bind(bind).await.map_err(|e| LinkError::Socket {
-            what: format!("bind {bind}"),
-            source: e,
-        })?;
+        let (wire, stream) = open_wire(&config.address).await?;
         let sign = config
             .signing
             .as_ref()
@@ -358,8 +333,7 @@ impl Link {
         let target = config.target_system.map(|s| (s, 0));
         let (acks, _) = broadcast::channel(64);
         let shared = Arc::new(Shared {
-            socket,
-            peer: Mutex::new(peer),
+            wire,
             config,
             sign,
             verify,
@@ -376,19 +350,27 @@ impl Link {
         let (tx, rx) = mpsc::unbounded_channel();
         let link = Link { shared };
         let rl = link.clone();
-        tokio::spawn(async move { rl.receive_loop(tx).await });
+        match stream {
+            None => tokio::spawn(async move { rl.receive_loop(tx).await }),
+            Some(s) => tokio::spawn(async move { rl.stream_loop(s, tx).await }),
+        };
         Ok((link, rx))
     }
 
-    /// Local address of the socket (useful with port 0).
+    /// Local address of the socket (useful with port 0): the UDP socket, the TCP listener of
+    /// `tcpin:`, or our end of a `tcp:` connection. An error for a serial port.
     pub fn local_addr(&self) -> Result<SocketAddr, LinkError> {
-        self.shared
-            .socket
-            .local_addr()
-            .map_err(|e| LinkError::Socket {
+        let none = || LinkError::Socket {
+            what: "local_addr".into(),
+            source: std::io::Error::other("a serial link has no socket address"),
+        };
+        match &self.shared.wire {
+            Wire::Udp { socket, .. } => socket.local_addr().map_err(|e| LinkError::Socket {
                 what: "local_addr".into(),
                 source: e,
-            })
+            }),
+            Wire::Stream { local, .. } => local.ok_or_else(none),
+        }
     }
 
     /// Start logging every frame sent and received into `tlog` (from now on). Returns the
@@ -424,6 +406,11 @@ impl Link {
         lock(&self.shared.stats).clone()
     }
 
+    /// Whether what mavid sends is signed.
+    pub fn is_signed(&self) -> bool {
+        self.shared.sign.is_some()
+    }
+
     /// The chosen vehicle (system, component), once known.
     pub fn target(&self) -> Option<(u8, u8)> {
         *lock(&self.shared.target)
@@ -457,7 +444,15 @@ impl Link {
     /// Send one message to the vehicle (non-blocking; usable from any thread). Fails with
     /// [`LinkError::NoPeer`] on a udpin link before anything was heard.
     pub fn send(&self, msg: &MavMessage) -> Result<(), LinkError> {
-        let peer = (*lock(&self.shared.peer)).ok_or(LinkError::NoPeer)?;
+        let peer = match &self.shared.wire {
+            Wire::Udp { peer, .. } => Some((*lock(peer)).ok_or(LinkError::NoPeer)?),
+            Wire::Stream { connected, .. } => {
+                if !connected.load(Ordering::SeqCst) {
+                    return Err(LinkError::NoPeer);
+                }
+                None
+            }
+        };
         let bytes = {
             let mut seq = lock(&self.shared.send_state);
             let header = MavHeader {
@@ -467,19 +462,26 @@ impl Link {
             };
             *seq = seq.wrapping_add(1);
             let bytes = encode(header, msg, self.shared.sign.as_ref());
-            self.log_frame(&bytes, |st| st.frames_sent += 1);
+            self.log_frame(&bytes, |st| {
+                st.frames_sent += 1;
+                st.bytes_sent += bytes.len() as u64;
+            });
             bytes
         };
-        match self.shared.socket.try_send_to(&bytes, peer) {
-            Ok(_) => Ok(()),
-            Err(e) => {
-                lock(&self.shared.stats).send_errors += 1;
-                Err(LinkError::Socket {
-                    what: format!("send to {peer}"),
-                    source: e,
-                })
-            }
-        }
+        let sent = match (&self.shared.wire, peer) {
+            (Wire::Udp { socket, .. }, Some(peer)) => socket
+                .try_send_to(&bytes, peer)
+                .map(|_| ())
+                .map_err(|e| (format!("send to {peer}"), e)),
+            (Wire::Stream { out, .. }, _) => out
+                .send(bytes)
+                .map_err(|_| ("stream writer".to_string(), std::io::Error::other("closed"))),
+            (Wire::Udp { .. }, None) => Err(("send".into(), std::io::Error::other("no peer"))),
+        };
+        sent.map_err(|(what, source)| {
+            lock(&self.shared.stats).send_errors += 1;
+            LinkError::Socket { what, source }
+        })
     }
 
     /// The GCS HEARTBEAT mavid sends at 1 Hz (MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID).
@@ -577,16 +579,16 @@ impl Link {
     }
 
     async fn receive_loop(self, tx: mpsc::UnboundedSender<Received>) {
+        let Wire::Udp { socket, peer } = &self.shared.wire else {
+            return;
+        };
         let mut buf = vec![0u8; 65536];
         loop {
             if self.shared.closed.load(Ordering::SeqCst) {
                 break;
             }
-            let r = tokio::time::timeout(
-                Duration::from_millis(200),
-                self.shared.socket.recv_from(&mut buf),
-            )
-            .await;
+            let r =
+                tokio::time::timeout(Duration::from_millis(200), socket.recv_from(&mut buf)).await;
             let (n, from) = match r {
                 Err(_) => continue,
                 Ok(Ok(v)) => v,
@@ -598,9 +600,13 @@ impl Link {
                 }
             };
             let at = Instant::now();
-            lock(&self.shared.stats).datagrams_received += 1;
+            {
+                let mut st = lock(&self.shared.stats);
+                st.datagrams_received += 1;
+                st.bytes_received += n as u64;
+            }
             if matches!(self.shared.config.address, Address::UdpIn(_)) {
-                *lock(&self.shared.peer) = Some(from);
+                *lock(peer) = Some(from);
             }
             for d in decode_datagram(&buf[..n], self.shared.verify.as_ref()) {
                 if let Some(r) = self.accept(d, at) {
@@ -609,6 +615,76 @@ impl Link {
                     }
                 }
             }
+        }
+    }
+
+    /// RADIO_STATUS from a telemetry radio (a SiK radio sends it as system 51, component 68),
+    /// whatever the target: logged, counted in `radio_status_received`, forwarded.
+    fn accept_radio(
+        &self,
+        header: MavHeader,
+        msg: MavMessage,
+        bytes: &[u8],
+        at: Instant,
+    ) -> Received {
+        let mut index = 0;
+        self.log_frame(bytes, |st| {
+            st.radio_status_received += 1;
+            index = st.frames_received;
+        });
+        let sys = header.system_id.min(255) as u8;
+        let telemetry = decode(sys, header.component_id, &msg);
+        Received {
+            at,
+            header,
+            msg,
+            telemetry,
+            index,
+        }
+    }
+
+    /// The receiver of a byte stream (TCP, serial): cut into frames, resynchronising after
+    /// garbage; after a disconnect, reconnect (`tcp:`), accept the next client (`tcpin:`) or
+    /// reopen the port, until the link is closed.
+    async fn stream_loop(self, first: StreamStart, tx: mpsc::UnboundedSender<Received>) {
+        let Wire::Stream { connected, .. } = &self.shared.wire else {
+            return;
+        };
+        let StreamStart {
+            mut opener,
+            mut stream,
+            out,
+        } = first;
+        let closed = || self.shared.closed.load(Ordering::SeqCst);
+        loop {
+            let s = match stream.take() {
+                Some(s) => s,
+                None => match opener.reopen(&closed).await {
+                    Some(s) => s,
+                    None => break,
+                },
+            };
+            let mut decoder = StreamDecoder::new();
+            connected.store(true, Ordering::SeqCst);
+            super::transport::pump_stream(s, out.clone(), &closed, |bytes| {
+                let at = Instant::now();
+                {
+                    let mut st = lock(&self.shared.stats);
+                    st.datagrams_received += 1;
+                    st.bytes_received += bytes.len() as u64;
+                }
+                for d in decoder.push(bytes, self.shared.verify.as_ref()) {
+                    if let Some(r) = self.accept(d, at) {
+                        let _ = tx.send(r);
+                    }
+                }
+            })
+            .await;
+            connected.store(false, Ordering::SeqCst);
+            if closed() {
+                break;
+            }
+            tracing::warn!("link {} down; reconnecting", self.shared.config.address);
         }
     }
 
@@ -644,8 +720,15 @@ impl Link {
                     st.truncated += 1;
                     return None;
                 }
+                Decoded::Skipped { bytes } => {
+                    st.garbage_bytes += bytes as u64;
+                    return None;
+                }
             }
         };
+        if let MavMessage::RADIO_STATUS(_) = &msg {
+            return Some(self.accept_radio(header, msg, &bytes, at));
+        }
         let sys = header.system_id.min(255) as u8;
         let comp = header.component_id;
         // Choose the target: the first autopilot heartbeat (not a GCS, not INVALID).
@@ -713,26 +796,59 @@ impl Link {
     }
 }
 
+/// What the stream receiver starts from.
+struct StreamStart {
+    opener: Opener,
+    stream: Option<Box<dyn super::transport::ByteStream>>,
+    out: Arc<tokio::sync::Mutex<mpsc::UnboundedReceiver<Vec<u8>>>>,
+}
+
+/// The wire of `address`, and for a byte stream what its receiver starts from.
+async fn open_wire(address: &Address) -> Result<(Wire, Option<StreamStart>), LinkError> {
+    let udp = |bind: SocketAddr, peer: Option<SocketAddr>| async move {
+        let socket = UdpSocket::bind(bind).await.map_err(|e| LinkError::Socket {
+            what: format!("bind {bind}"),
+            source: e,
+        })?;
+        Ok::<_, LinkError>((
+            Wire::Udp {
+                socket,
+                peer: Mutex::new(peer),
+            },
+            None,
+        ))
+    };
+    match address {
+        Address::UdpIn(a) => udp(*a, None).await,
+        Address::UdpOut(a) => {
+            let any: SocketAddr = if a.is_ipv4() {
+                SocketAddr::from(([0, 0, 0, 0], 0))
+            } else {
+                SocketAddr::from(([0u16; 8], 0))
+            };
+            udp(any, Some(*a)).await
+        }
+        _ => {
+            let (opener, stream, local) = super::transport::open_first(address).await?;
+            let (out_tx, out_rx) = mpsc::unbounded_channel();
+            let wire = Wire::Stream {
+                out: out_tx,
+                connected: AtomicBool::new(false),
+                local,
+            };
+            let start = StreamStart {
+                opener,
+                stream,
+                out: Arc::new(tokio::sync::Mutex::new(out_rx)),
+            };
+            Ok((wire, Some(start)))
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn addresses_parse_or_say_what_is_accepted() {
-        assert_eq!(
-            Address::parse("udpin:0.0.0.0:14550").unwrap(),
-            Address::UdpIn("0.0.0.0:14550".parse().unwrap())
-        );
-        assert_eq!(
-            Address::parse("udpout:127.0.0.1:14551").unwrap(),
-            Address::UdpOut("127.0.0.1:14551".parse().unwrap())
-        );
-        let e = Address::parse("tcp:127.0.0.1:5760")
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("udpin:HOST:PORT"), "{e}");
-        assert!(Address::parse("udpin:nonsense").is_err());
-    }
 
     #[test]
     fn signing_key_files() {

@@ -56,6 +56,35 @@ pub struct VehicleStatus {
     pub mode: String,
 }
 
+/// RADIO_STATUS (#109) from a telemetry radio (SiK: every second or so), in the radio's own
+/// units: `rssi`/`remrssi` and `noise`/`remnoise` on SiK's 0..255 scale (about 1.9 per dB),
+/// `txbuf` the free space of the radio's transmit buffer in percent.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct RadioStatus {
+    /// Local signal strength.
+    pub rssi: u8,
+    /// Remote signal strength.
+    pub remrssi: u8,
+    /// Free transmit buffer, %.
+    pub txbuf: u8,
+    /// Local background noise.
+    pub noise: u8,
+    /// Remote background noise.
+    pub remnoise: u8,
+    /// Receive errors (the radio's count).
+    pub rxerrors: u16,
+    /// Packets the radio's error correction fixed.
+    pub fixed: u16,
+}
+
+impl RadioStatus {
+    /// The smaller fade margin of the two ends, `rssi − noise` (radio units).
+    pub fn margin(&self) -> i32 {
+        (i32::from(self.rssi) - i32::from(self.noise))
+            .min(i32::from(self.remrssi) - i32::from(self.remnoise))
+    }
+}
+
 /// Telemetry mavid acts on.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Telemetry {
@@ -83,6 +112,8 @@ pub enum Telemetry {
     },
     /// STATUSTEXT text.
     StatusText(String),
+    /// A telemetry radio's RADIO_STATUS.
+    Radio(RadioStatus),
 }
 
 /// Convert `[w, x, y, z]` to ZYX Euler angles (roll, pitch, yaw) in rad.
@@ -201,6 +232,15 @@ pub fn decode(system_id: u8, component_id: u8, msg: &MavMessage) -> Option<Telem
             command: a.command as u32,
             result: a.result as u32,
         }),
+        MavMessage::RADIO_STATUS(r) => Some(Telemetry::Radio(RadioStatus {
+            rssi: r.rssi,
+            remrssi: r.remrssi,
+            txbuf: r.txbuf,
+            noise: r.noise,
+            remnoise: r.remnoise,
+            rxerrors: r.rxerrors,
+            fixed: r.fixed,
+        })),
         MavMessage::STATUSTEXT(s) => Some(Telemetry::StatusText(
             s.text.to_str().unwrap_or("").to_string(),
         )),

@@ -1,5 +1,6 @@
-//! Everything before the schedule: stream rates, mode and arming (with the PX4 OFFBOARD
-//! pre-stream), take-off, the state check and the trim capture.
+//! Everything before the schedule: stream rates, the link measurement (telemetry budget, in
+//! `measure`), mode and arming (with the PX4 OFFBOARD pre-stream), take-off, the state check
+//! and the trim capture.
 
 use std::time::Duration;
 
@@ -19,28 +20,52 @@ impl Flight<'_> {
     /// Everything before the schedule: stream rates, mode/arming, state check, trim.
     pub(super) async fn prepare(&mut self) -> Result<(), AbortReason> {
         self.request_streams().await?;
+        self.measure_link().await?;
         self.configure().await?;
         self.check_state().await?;
         self.capture_trim().await
     }
 
-    /// MAV_CMD_SET_MESSAGE_INTERVAL for ATTITUDE and ATTITUDE_TARGET; a vehicle that refuses
-    /// is noted and flown at its own rate.
+    /// MAV_CMD_SET_MESSAGE_INTERVAL for ATTITUDE and ATTITUDE_TARGET at the plan's rates (an
+    /// ATTITUDE_TARGET rate of 0 turns it off), and LOCAL_POSITION_NED at 10 Hz when a take-off
+    /// will need it (so the link measurement sees every stream of the flight); a vehicle that
+    /// refuses is noted and flown at its own rate.
     async fn request_streams(&mut self) -> Result<(), AbortReason> {
         self.enter(Phase::RequestStreams);
-        let interval_us = 1e6 / self.opts.telemetry_rate_hz;
-        for (id, name) in [(30.0, "ATTITUDE"), (83.0, "ATTITUDE_TARGET")] {
+        let interval = |hz: f64| if hz > 0.0 { 1e6 / hz } else { -1.0 };
+        let requests = [
+            (30.0, "ATTITUDE", interval(self.opts.telemetry_rate_hz)),
+            (
+                83.0,
+                "ATTITUDE_TARGET",
+                interval(self.opts.attitude_target_rate_hz),
+            ),
+        ];
+        for (k, (id, name, interval_us)) in requests.into_iter().enumerate() {
             let r = self
                 .command(
                     MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
                     [id, interval_us as f32, 0.0, 0.0, 0.0, 0.0, 0.0],
                 )
                 .await?;
+            self.rates_accepted[k] = r.is_ok();
             if let Err(e) = r {
                 let note =
                     format!("{name} rate request: {e}; continuing with the vehicle's own rate");
                 tracing::warn!("{note}");
                 self.notes.push(note);
+            }
+        }
+        if self.opts.takeoff_alt_m.is_some() {
+            let r = self
+                .command(
+                    MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+                    [32.0, 1e5, 0.0, 0.0, 0.0, 0.0, 0.0],
+                )
+                .await?;
+            if let Err(e) = r {
+                self.notes
+                    .push(format!("LOCAL_POSITION_NED rate request: {e}"));
             }
         }
         Ok(())
@@ -190,17 +215,6 @@ impl Flight<'_> {
     /// and the climb rate below 0.2 m/s for 1 s.
     async fn takeoff(&mut self, alt: f64) -> Result<(), AbortReason> {
         self.enter(Phase::Takeoff);
-        let interval = 1e6 / 10.0;
-        if let Err(e) = self
-            .command(
-                MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
-                [32.0, interval as f32, 0.0, 0.0, 0.0, 0.0, 0.0],
-            )
-            .await?
-        {
-            self.notes
-                .push(format!("LOCAL_POSITION_NED rate request: {e}"));
-        }
         if let Err(e) = self
             .command(
                 MavCmd::MAV_CMD_NAV_TAKEOFF,

@@ -32,6 +32,7 @@ impl Flight<'_> {
                 None
             }
             Telemetry::Heartbeat(h) => {
+                self.monitor.heard_heartbeat(r.at);
                 let check = if self.schedule_start.is_some() {
                     let ap = &self.opts.plan.raw.autopilot;
                     self.monitor.check_heartbeat(&h, &ap.mode, ap.require_armed)
@@ -52,6 +53,14 @@ impl Flight<'_> {
             } => {
                 self.height = Some((time_boot_s, height, climb_rate));
                 None
+            }
+            Telemetry::Radio(radio) => {
+                self.radio.observe(&radio);
+                if self.schedule_start.is_some() {
+                    self.monitor.check_radio(&radio)
+                } else {
+                    None
+                }
             }
             Telemetry::CommandAck { .. } => None,
         }
@@ -83,7 +92,12 @@ impl Flight<'_> {
                 },
                 _ = tick.tick() => {
                     if check_link {
-                        if let Some(a) = self.monitor.check_link(Instant::now()) { return Err(a); }
+                        let now = Instant::now();
+                        if let Some(a) = self.monitor.check_link(now) { return Err(a); }
+                        let st = self.link.stats();
+                        if let Some(a) = self.monitor.check_loss(now, st.frames_received, st.packets_lost) {
+                            return Err(a);
+                        }
                     }
                     if let Some(e) = self.link.tlog_error() {
                         return Err(AbortReason::GroundStation { message: format!("run.tlog: {e}") });
