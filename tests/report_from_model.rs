@@ -102,8 +102,14 @@ fn report_of_the_narendra_model_has_every_figure_and_the_cores_numbers() {
     assert!((t.vaf_pct - model.training.one_step[0].vaf_pct).abs() < 1e-9);
 
     let figs = render_figures(&input).unwrap();
-    // 2 memberships + 2 activations + Hankel + 2×2 outputs + 2×2 residuals + eigenvalues.
-    assert_eq!(figs.len(), 14);
+    // 2 memberships + 2 activations + Hankel + 2×2 outputs + 2×2 residuals + eigenvalues, and
+    // the frequency section's (its own tests: tests/freq_analyze.rs).
+    let freq = figs
+        .iter()
+        .filter(|f| f.section == Section::Frequency)
+        .count();
+    assert!(freq >= 1);
+    assert_eq!(figs.len() - freq, 14);
     let html = render_html(&input).unwrap();
     for s in Section::ALL {
         assert!(html.contains(&format!("<section id=\"{}\">", s.id())));
@@ -151,7 +157,11 @@ fn mavid_report_command_writes_the_page_svgs_and_json() {
     let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(j["html_path"], html.display().to_string());
     let figures = j["figures"].as_array().unwrap();
-    assert_eq!(figures.len(), 14);
+    let freq = figures
+        .iter()
+        .filter(|f| f["section"] == "frequency")
+        .count();
+    assert_eq!(figures.len() - freq, 14);
     for f in figures {
         let p = f["svg_path"].as_str().unwrap();
         assert!(std::path::Path::new(p).is_file(), "{p}");

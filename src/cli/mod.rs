@@ -5,6 +5,7 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod analyze;
 pub mod bench;
 pub mod data_args;
 pub mod fly;
@@ -54,6 +55,8 @@ pub enum Command {
     Bench(bench::Args),
     /// Write the HTML report of a model.
     Report(report::Args),
+    /// Frequency response, coherence and tuning figures of a dataset or log (and a model's).
+    Analyze(Box<analyze::Args>),
 }
 
 /// Set up tracing on stderr. `RUST_LOG` wins over the flags.
@@ -85,5 +88,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Sim(a) => sim::run(a, global),
         Command::Bench(a) => bench::run(a, global),
         Command::Report(a) => report::run(a, global),
+        Command::Analyze(a) => analyze::run(*a, global),
     }
 }

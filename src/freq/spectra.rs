@@ -243,7 +243,8 @@ pub struct MeasuredResponse {
 /// Settings of [`composite`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct CompositeSettings {
-    /// Window lengths, samples (each ≥ 16 and ≤ the data).
+    /// Window lengths, samples (each ≥ 16; those longer than half the data are skipped, since a
+    /// coherence needs at least two segments).
     pub windows: Vec<usize>,
     /// Overlap of consecutive windows, fraction in [0, 0.95].
     pub overlap: f64,
@@ -260,9 +261,6 @@ impl CompositeSettings {
         while w >= 32 && windows.len() < 5 {
             windows.push(w);
             w /= 2;
-        }
-        if windows.is_empty() && n >= 16 {
-            windows.push(n);
         }
         Self {
             windows,
@@ -296,7 +294,7 @@ pub fn composite(
 ) -> Result<MeasuredResponse, FreqError> {
     if s.windows.is_empty() {
         return Err(FreqError::TooFewSamples {
-            what: "a composite frequency response (windows of at least 32 samples)".into(),
+            what: "a composite frequency response (two windows of at least 32 samples)".into(),
             need: 64,
             got: x.len(),
         });
@@ -309,7 +307,8 @@ pub fn composite(
         });
     }
     let mut est = Vec::with_capacity(s.windows.len());
-    for &l in &s.windows {
+    // A window needs at least two segments: the coherence of one segment is 1 whatever the data.
+    for &l in s.windows.iter().filter(|&&l| l >= 16 && 2 * l <= x.len()) {
         let overlap = ((l as f64 * s.overlap).round() as usize).min(l - 1);
         est.push(welch(
             x,
@@ -321,7 +320,15 @@ pub fn composite(
             },
         )?);
     }
-    let longest = s.windows.iter().copied().max().unwrap_or(16);
+    if est.is_empty() {
+        let shortest = s.windows.iter().copied().min().unwrap_or(32).max(16);
+        return Err(FreqError::TooFewSamples {
+            what: format!("two Welch windows of {shortest} samples"),
+            need: 2 * shortest,
+            got: x.len(),
+        });
+    }
+    let longest = est.iter().map(|e| e.segment_len).max().unwrap_or(16);
     let grid = log_grid(
         2.0 * fs / longest as f64,
         0.999 * fs / 2.0,

@@ -381,6 +381,7 @@ pub fn from_model(
     };
     let rules = rule_summaries(model, &rule_labels);
     model_notes(model, &rules, &mut notes);
+    let frequency = frequency_section(model, datasets);
     Ok(ReportInput {
         title: report_title(model, ctx),
         generated_at: ctx.generated_at.clone(),
@@ -401,7 +402,36 @@ pub fn from_model(
         run_summary: ctx.run_summary.clone(),
         notes,
         baselines: Vec::new(),
+        frequency,
     })
+}
+
+/// The frequency-domain section ([`super::frequency`]) on the longest dataset: the model's
+/// inputs → outputs (without the affine pseudo-input), measured and model responses. When the
+/// data cannot be analysed (too short, non-finite), the section says why.
+fn frequency_section(
+    model: &FuzzyModel,
+    datasets: &[ReportDataset],
+) -> Option<super::frequency::FrequencySection> {
+    let ds = datasets.iter().max_by_key(|d| d.data.len())?;
+    let inputs: Vec<String> = model
+        .inputs
+        .iter()
+        .map(|c| c.name.clone())
+        .filter(|n| n != crate::ident::AFFINE_INPUT)
+        .collect();
+    let outputs: Vec<String> = model.outputs.iter().map(|c| c.name.clone()).collect();
+    let settings = crate::freq::AnalyzeSettings::default();
+    Some(
+        match crate::freq::analyze(ds.data, &inputs, &outputs, Some(model), &settings) {
+            Ok(a) => super::frequency::from_analysis(&a, ds.name),
+            Err(e) => super::frequency::FrequencySection {
+                dataset: ds.name.to_string(),
+                notes: vec![format!("No frequency response: {e}")],
+                ..Default::default()
+            },
+        },
+    )
 }
 
 /// The first provenance rows: model file, sample time, FCM seed, mavid version.

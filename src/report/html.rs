@@ -604,6 +604,29 @@ pub(crate) fn page(input: &ReportInput, figs: &[Figure]) -> String {
     out
 }
 
+/// A page of the frequency-domain section alone (`mavid analyze`): the report's head and style,
+/// `title`, then the section with its numbered figures.
+pub(crate) fn frequency_page(
+    title: &str,
+    section: &super::frequency::FrequencySection,
+    figs: &[Figure],
+) -> String {
+    let mut out = String::with_capacity(figs.iter().map(|f| f.svg.len()).sum::<usize>() + 16_000);
+    let _ = write!(
+        out,
+        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n\
+         <meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">\n\
+         <meta name=\"generator\" content=\"mavid {ver}\">\n<title>{t}</title>\n<style>{CSS}</style>\n</head>\n<body>\n<main>\n\
+         <header>\n<h1>{t}</h1>\n<div class=\"meta\">Frequency-domain analysis · mavid {ver}</div>\n</header>\n",
+        ver = env!("CARGO_PKG_VERSION"),
+        t = escape(title),
+    );
+    let ordered: Vec<(usize, &Figure)> = figs.iter().enumerate().map(|(i, f)| (i + 1, f)).collect();
+    super::frequency::section_html(&mut out, Some(section), &ordered, figure_html);
+    out.push_str("</main>\n</body>\n</html>\n");
+    out
+}
+
 /// The document head, the page header and the table of contents.
 fn page_head(out: &mut String, input: &ReportInput) {
     let _ = write!(
@@ -684,6 +707,7 @@ fn figure_sections(out: &mut String, input: &ReportInput, ordered: &[(usize, &Fi
         );
         out.push_str("</section>\n");
     }
+    super::frequency::section_html(out, input.frequency.as_ref(), ordered, figure_html);
     figures_section(
         out,
         Section::Eigenvalues,

@@ -328,6 +328,10 @@ pub struct ReportInput {
     /// computed.
     #[serde(default)]
     pub baselines: Vec<BaselineRow>,
+    /// The frequency-domain section (measured and model responses, coherence, verdicts), when
+    /// an analysis was made.
+    #[serde(default)]
+    pub frequency: Option<super::frequency::FrequencySection>,
 }
 
 /// One row of the baselines table: a trivial model of one output, scored like the model's free

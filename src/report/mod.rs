@@ -26,6 +26,7 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 pub mod error;
+pub mod frequency;
 pub mod from_model;
 mod html;
 pub mod input;
@@ -60,6 +61,8 @@ pub enum Section {
     Outputs,
     /// Residuals of the predictions.
     Residuals,
+    /// Measured and model frequency responses, coherence, step responses.
+    Frequency,
     /// Eigenvalues of each rule's A.
     Eigenvalues,
     /// Identification settings.
@@ -72,7 +75,7 @@ pub enum Section {
 
 impl Section {
     /// All sections in page order.
-    pub const ALL: [Section; 11] = [
+    pub const ALL: [Section; 12] = [
         Section::Summary,
         Section::Metrics,
         Section::Memberships,
@@ -80,6 +83,7 @@ impl Section {
         Section::Hankel,
         Section::Outputs,
         Section::Residuals,
+        Section::Frequency,
         Section::Eigenvalues,
         Section::Settings,
         Section::Provenance,
@@ -96,6 +100,7 @@ impl Section {
             Section::Hankel => "hankel",
             Section::Outputs => "outputs",
             Section::Residuals => "residuals",
+            Section::Frequency => "frequency",
             Section::Eigenvalues => "eigenvalues",
             Section::Settings => "settings",
             Section::Provenance => "provenance",
@@ -113,6 +118,7 @@ impl Section {
             Section::Hankel => "Hankel singular values",
             Section::Outputs => "Measured vs. model",
             Section::Residuals => "Residuals",
+            Section::Frequency => "Frequency response",
             Section::Eigenvalues => "Eigenvalues of A",
             Section::Settings => "Settings",
             Section::Provenance => "Data provenance",
@@ -163,6 +169,9 @@ pub fn render_figures(input: &ReportInput) -> Result<Vec<Figure>, ReportError> {
         }
     }
     figs.extend(residuals);
+    if let Some(f) = &input.frequency {
+        figs.extend(frequency::figures(f)?);
+    }
     if input.rules.iter().any(|r| !r.eigenvalues.is_empty()) {
         figs.push(plots::eigenvalue_figure(&input.rules, &mut ids)?);
     }
@@ -239,11 +248,20 @@ pub fn write_report(
 ) -> Result<ReportOutput, ReportError> {
     let figs = render_figures(input)?;
     let page = html::page(input, &figs);
+    write_files(&page, &figs, options)
+}
+
+/// Write `page` and, with `options.svg_dir`, each of `figs` as its own SVG.
+fn write_files(
+    page: &str,
+    figs: &[Figure],
+    options: &ReportOptions,
+) -> Result<ReportOutput, ReportError> {
     let mut written = Vec::with_capacity(figs.len());
     if let Some(dir) = &options.svg_dir {
         std::fs::create_dir_all(dir).map_err(io_error(dir))?;
     }
-    for f in &figs {
+    for f in figs {
         let svg_path = match &options.svg_dir {
             Some(dir) => {
                 let p = dir.join(format!("{}.svg", f.id));
@@ -259,7 +277,7 @@ pub fn write_report(
             svg_path,
         });
     }
-    write_atomically(&options.html_path, &page)?;
+    write_atomically(&options.html_path, page)?;
     Ok(ReportOutput {
         html_path: options.html_path.clone(),
         html_bytes: page.len() as u64,

@@ -225,5 +225,6 @@ pub fn sample_input(diverge: bool) -> ReportInput {
         })),
         notes: vec!["Synthetic data made by the report tests, not an identified model.".into()],
         baselines: Vec::new(),
+        frequency: None,
     }
 }
