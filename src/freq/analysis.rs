@@ -215,7 +215,11 @@ pub fn analyze(
                 input: ic.clone(),
                 output: oc.clone(),
                 on_axis: false,
-                figures: response_figures(&measured.freq_hz, &measured.h, &trusted),
+                figures: response_figures(
+                    &measured.freq_hz,
+                    &smoothed(&measured.h, &trusted),
+                    &trusted,
+                ),
                 measured,
                 estimator,
                 coherent_band_hz: band,
@@ -243,6 +247,27 @@ pub fn analyze(
         coupling,
         notes,
     })
+}
+
+/// The measured response smoothed for reading figures off it: gain (dB) and unwrapped phase
+/// averaged over ±3 neighbouring trusted points (±0.075 decade on the default 40-per-decade
+/// grid), so the −3 dB and phase crossings do not follow the estimate's ripple.
+fn smoothed(h: &[Complex64], trusted: &[bool]) -> Vec<Complex64> {
+    let idx: Vec<usize> = (0..h.len())
+        .filter(|&k| trusted[k] && h[k].norm().is_finite() && h[k].norm() > 0.0)
+        .collect();
+    let sub: Vec<Complex64> = idx.iter().map(|&k| h[k]).collect();
+    let mag: Vec<f64> = sub.iter().map(|v| super::figures::db(*v)).collect();
+    let ph = super::figures::unwrapped_phase_deg(&sub);
+    let mut out = h.to_vec();
+    for (i, &k) in idx.iter().enumerate() {
+        let (a, b) = (i.saturating_sub(3), (i + 4).min(idx.len()));
+        let n = (b - a) as f64;
+        let m = mag[a..b].iter().sum::<f64>() / n;
+        let p = ph[a..b].iter().sum::<f64>() / n;
+        out[k] = Complex64::from_polar(10f64.powf(m / 20.0), p.to_radians());
+    }
+    out
 }
 
 fn mean_coherence(p: &PairAnalysis) -> f64 {

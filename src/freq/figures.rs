@@ -1,7 +1,7 @@
 //! The figures a tuner reads off a frequency response and a step response.
 //!
-//! On a response H(f) over the frequencies where it is trusted (measured: coherence γ² ≥ 0.6;
-//! model: the whole grid):
+//! On a response H(f) over the frequencies where it is trusted (measured: coherence γ² ≥ 0.6,
+//! gain and phase smoothed over ±0.075 decade first; model: the whole grid):
 //! - reference gain |H| at the lowest such frequency (≈ the DC gain of a tracking loop);
 //! - −3 dB bandwidth: the first frequency where |H| falls 3 dB below the reference
 //!   (interpolated on log f), with the phase there;
