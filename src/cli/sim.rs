@@ -1,4 +1,5 @@
-//! `mavid sim`: run the bundled quadrotor as a MAVLink vehicle over UDP (see docs/sim.md).
+//! `mavid sim`: run the bundled quadrotor as a MAVLink vehicle over UDP, TCP or a serial port
+//! (see docs/sim.md).
 
 use crate::cli::out::say;
 use std::net::SocketAddr;
@@ -6,8 +7,11 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::Context;
+use mavid::link::Address;
 use mavid_sim::airframe::Airframe;
-use mavid_sim::endpoint::{self, FaultSchedule, LinkFaults, Personality, Signing, SimConfig};
+use mavid_sim::endpoint::{
+    self, FaultSchedule, LinkFaults, Personality, SharedStream, Signing, SimConfig, SimTransport,
+};
 
 use super::Global;
 
@@ -30,6 +34,19 @@ pub struct Args {
     /// Address to bind; port 0 picks a free port (printed at start).
     #[arg(long, default_value = "127.0.0.1:0")]
     pub listen: SocketAddr,
+    /// Listen for a TCP ground station here instead of UDP, one client at a time (as ArduPilot
+    /// SITL's port 5760), e.g. 127.0.0.1:5760.
+    #[arg(long, conflicts_with_all = ["tcp_connect", "serial"])]
+    pub tcp: Option<SocketAddr>,
+    /// Connect to a TCP ground station (or router) here instead of UDP, reconnecting every
+    /// second until it answers (as SITL's `--serial0 tcpclient:`).
+    #[arg(long, conflicts_with = "serial")]
+    pub tcp_connect: Option<SocketAddr>,
+    /// Talk over a serial port instead of UDP: DEVICE:BAUD (also serial:DEVICE:BAUD). At most
+    /// baud/10 bytes per second are sent (the rest dropped, as an autopilot's UART does) and a
+    /// simulated SiK radio reports RADIO_STATUS once a second.
+    #[arg(long)]
+    pub serial: Option<String>,
     /// Autopilot personality.
     #[arg(long, value_enum, default_value = "ardupilot")]
     pub autopilot: AutopilotArg,
@@ -142,9 +159,15 @@ pub fn config_from_args(args: &Args) -> anyhow::Result<SimConfig> {
             "--duration {d} must be a positive number of simulated seconds"
         );
     }
+    let (listen, transport) = match (args.tcp, args.tcp_connect) {
+        (Some(a), _) => (a, SimTransport::TcpServer),
+        (None, Some(to)) => (args.listen, SimTransport::TcpClient(to)),
+        (None, None) => (args.listen, SimTransport::Udp),
+    };
     let cfg = SimConfig {
         out,
-        listen: args.listen,
+        listen,
+        transport,
         personality: match args.autopilot {
             AutopilotArg::Ardupilot => Personality::ArduPilot,
             AutopilotArg::Px4 => Personality::Px4,
@@ -172,9 +195,29 @@ pub fn config_from_args(args: &Args) -> anyhow::Result<SimConfig> {
     Ok(cfg)
 }
 
+/// Open `--serial DEVICE:BAUD` (in the runtime: the port registers with its reactor).
+fn open_serial(spec: &str) -> anyhow::Result<SimTransport> {
+    let with_kind = if spec.starts_with("serial:") {
+        spec.to_string()
+    } else {
+        format!("serial:{spec}")
+    };
+    let Address::Serial { device, baud } = Address::parse(&with_kind)? else {
+        anyhow::bail!("--serial {spec:?} is not DEVICE:BAUD (e.g. /dev/ttyUSB0:57600)");
+    };
+    let builder = tokio_serial::new(&device, baud);
+    let port = tokio_serial::SerialStream::open(&builder).with_context(|| {
+        format!("cannot open serial port {device} at {baud} baud (check it exists and you may open it: the dialout group)")
+    })?;
+    Ok(SimTransport::Stream {
+        stream: SharedStream::new(port),
+        baud: Some(baud),
+    })
+}
+
 /// Run `mavid sim`.
 pub fn run(args: Args, global: Global) -> anyhow::Result<()> {
-    let cfg = config_from_args(&args)?;
+    let mut cfg = config_from_args(&args)?;
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -184,14 +227,32 @@ pub fn run(args: Args, global: Global) -> anyhow::Result<()> {
         .map(|d| Duration::from_secs_f64(d / cfg.speed));
     let json = args.json;
     let quiet = global.quiet;
+    let transport = match (&args.serial, args.tcp, args.tcp_connect) {
+        (Some(s), ..) => format!("serial:{}", s.trim_start_matches("serial:")),
+        (None, Some(a), _) => format!("tcpin:{a}"),
+        (None, None, Some(a)) => format!("tcp:{a}"),
+        (None, None, None) => "udp".to_string(),
+    };
     let describe = (
         format!("{:?}", cfg.personality),
         cfg.airframe.name.clone(),
-        cfg.out,
+        if cfg.transport.baud().is_some()
+            || args.serial.is_some()
+            || args.tcp.is_some()
+            || args.tcp_connect.is_some()
+        {
+            None
+        } else {
+            cfg.out
+        },
         cfg.speed,
         cfg.seed,
     );
+    let serial = args.serial.clone();
     let stats = rt.block_on(async move {
+        if let Some(spec) = &serial {
+            cfg.transport = open_serial(spec)?;
+        }
         let shutdown = async move {
             match wall_limit {
                 Some(d) => {
@@ -214,6 +275,7 @@ pub fn run(args: Args, global: Global) -> anyhow::Result<()> {
                     serde_json::json!({
                         "event": "listening",
                         "listen": addr.to_string(),
+                        "transport": transport,
                         "out": out_s,
                         "autopilot": pers.to_lowercase(),
                         "airframe": af,
@@ -223,11 +285,12 @@ pub fn run(args: Args, global: Global) -> anyhow::Result<()> {
                 );
             } else if !quiet {
                 say!(
-                    "mavid sim: {pers} {af} listening on {addr}, sending to {out_s}, speed {speed}x, seed {seed}"
+                    "mavid sim: {pers} {af} on {transport} ({addr}), sending to {out_s}, speed {speed}x, seed {seed}"
                 );
             }
         })
         .await
+        .map_err(anyhow::Error::from)
     })?;
     if json {
         say!(

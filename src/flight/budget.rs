@@ -23,6 +23,8 @@ pub const DOWNLINK_WARN: f64 = 0.8;
 pub const UPLINK_REFUSE: f64 = 0.9;
 /// The setpoint uplink needs more than this share: a warning.
 pub const UPLINK_WARN: f64 = 0.7;
+/// ATTITUDE gaps (99th percentile) shorter than this are never called uneven, ms.
+pub const UNEVEN_GAP_MS: f64 = 25.0;
 /// Bytes per wall second of mavid's 1 Hz HEARTBEAT (a 9-byte payload in a MAVLink 2 frame).
 pub const HEARTBEAT_BYTES_PER_S: f64 = 21.0;
 
@@ -117,11 +119,27 @@ pub struct LinkBudget {
 }
 
 impl LinkBudget {
-    /// The refusal's text: the problems and what to change.
+    /// The measured link in one clause: bytes per second each way (of the capacity), loss.
+    pub fn summary(&self) -> String {
+        let of = |v: f64, pct: Option<f64>| match (self.capacity_bytes_per_s, pct) {
+            (Some(c), Some(p)) => format!("{v:.0} of {c:.0} B/s ({p:.0} %)"),
+            _ => format!("{v:.0} B/s"),
+        };
+        format!(
+            "measured over {:.1} s: {} down, {} up needed, {:.1} % lost",
+            self.measured_s,
+            of(self.downlink_bytes_per_s, self.downlink_use_pct),
+            of(self.uplink_bytes_per_s, self.uplink_use_pct),
+            self.loss_pct
+        )
+    }
+
+    /// The refusal's text: the problems, the measured link, and what to change.
     pub fn refusal(&self) -> String {
         format!(
-            "{}; lower the plan's [telemetry] attitude_hz / attitude_target_hz (--attitude-hz, --attitude-target-hz), its setpoint rate, or the autopilot's other streams (ArduPilot SRn_* parameters), or use a faster link; --ignore-link-budget flies anyway",
-            self.problems.join("; ")
+            "{} ({}); lower the plan's [telemetry] attitude_hz / attitude_target_hz (--attitude-hz, --attitude-target-hz), its setpoint rate, or the autopilot's other streams (ArduPilot SRn_* parameters), or use a faster link; --ignore-link-budget flies anyway",
+            self.problems.join("; "),
+            self.summary()
         )
     }
 }
@@ -203,7 +221,7 @@ fn check_quality(req: &BudgetRequest, b: &mut LinkBudget) {
     }
     if let Some(att) = b.requested.attitude_hz.filter(|r| *r > 0.0) {
         let nominal_ms = 1e3 / (att * req.time_scale);
-        if b.attitude_gap_p99_ms > 3.0 * nominal_ms.max(1.0) {
+        if b.attitude_gap_p99_ms > (3.0 * nominal_ms).max(UNEVEN_GAP_MS) {
             b.warnings.push(format!(
                 "ATTITUDE arrives unevenly: 99 % of gaps within {:.0} ms, nominal {nominal_ms:.0} ms",
                 b.attitude_gap_p99_ms

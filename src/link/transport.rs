@@ -175,20 +175,20 @@ pub(crate) enum Opener {
 #[derive(Debug, thiserror::Error)]
 pub enum OpenError {
     /// The TCP server refused or did not answer.
-    #[error("cannot connect to tcp:{addr}: {source} (is the vehicle, SITL or router listening there? SITL listens on 5760, MAVProxy's --out=tcpin:HOST:PORT makes a port)")]
+    #[error("cannot connect to tcp:{addr}: {error} (is the vehicle, SITL or router listening there? SITL listens on 5760, MAVProxy's --out=tcpin:HOST:PORT makes a port)")]
     Connect {
         /// Server address.
         addr: SocketAddr,
         /// The OS error.
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// The TCP listen address could not be bound.
-    #[error("cannot listen on tcpin:{addr}: {source} (is the address local and the port free?)")]
+    #[error("cannot listen on tcpin:{addr}: {error} (is the address local and the port free?)")]
     Listen {
         /// The address.
         addr: SocketAddr,
         /// The OS error.
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// A UDP address was given where a byte stream was expected.
     #[error("{0} is not a byte stream")]
@@ -231,10 +231,7 @@ pub(crate) async fn open_first(
         Address::TcpClient(addr) => {
             let s = TcpStream::connect(addr)
                 .await
-                .map_err(|source| OpenError::Connect {
-                    addr: *addr,
-                    source,
-                })?;
+                .map_err(|error| OpenError::Connect { addr: *addr, error })?;
             let _ = s.set_nodelay(true);
             let local = s.local_addr().ok();
             Ok((Opener::Client(*addr), Some(Box::new(s)), local))
@@ -242,10 +239,7 @@ pub(crate) async fn open_first(
         Address::TcpServer(addr) => {
             let l = TcpListener::bind(addr)
                 .await
-                .map_err(|source| OpenError::Listen {
-                    addr: *addr,
-                    source,
-                })?;
+                .map_err(|error| OpenError::Listen { addr: *addr, error })?;
             let local = l.local_addr().ok();
             Ok((Opener::Server(l), None, local))
         }

@@ -1,4 +1,5 @@
-//! The MAVLink vehicle: a [`FlightStack`] driven in simulated time over a real UDP socket.
+//! The MAVLink vehicle: a [`FlightStack`] driven in simulated time over a real UDP socket, a
+//! TCP connection or a serial port.
 //!
 //! Start it in-process with [`spawn`] (returns a [`SimHandle`] with the bound address) or
 //! run it to completion with [`run`] and a shutdown future. `mavid sim` is a thin wrapper.
@@ -8,11 +9,19 @@
 //! loss) and link delay is in simulated time. Received messages take effect at the simulated
 //! time at which they are read (the loop runs in ticks of 1 ms of wall time).
 //!
-//! Where it sends: to `out` (default 127.0.0.1:14550) and to every address a valid MAVLink
-//! frame arrived from (like a SITL serial port with `--out`, plus `udpin` reply semantics).
+//! Where it sends: over UDP (the default) to `out` (default 127.0.0.1:14550) and to every
+//! address a valid MAVLink frame arrived from (like a SITL serial port with `--out`, plus
+//! `udpin` reply semantics); or over a byte stream ([`SimTransport`]): a TCP server on
+//! `listen` (as ArduPilot SITL's port 5760), a TCP client, or a serial port / pty handed in. A
+//! stream with a baud rate is sent no more than baud / 10 bytes per wall second: what does not
+//! fit a 1 KiB transmit buffer is dropped, as an autopilot's UART does, and a SiK-like radio
+//! (system 51, component 68) reports RADIO_STATUS every wall second.
 
 pub mod stack;
+mod stream;
 pub mod wire;
+
+pub use stream::{SharedStream, SimTransport};
 
 use std::collections::VecDeque;
 use std::future::Future;
@@ -115,6 +124,8 @@ pub struct SimConfig {
     pub system_id: u8,
     /// MAVLink component id (default 1, MAV_COMP_ID_AUTOPILOT1).
     pub component_id: u8,
+    /// UDP (default) or a byte stream.
+    pub transport: SimTransport,
 }
 
 impl Default for SimConfig {
@@ -133,6 +144,7 @@ impl Default for SimConfig {
             airframe: Airframe::default(),
             system_id: 1,
             component_id: 1,
+            transport: SimTransport::Udp,
         }
     }
 }
@@ -195,6 +207,10 @@ pub struct LinkStats {
     pub duplicated: u64,
     /// Send errors (socket buffer full, unreachable).
     pub send_errors: u64,
+    /// Bytes sent.
+    pub bytes_sent: u64,
+    /// Frames dropped because a baud-limited stream's transmit buffer was full.
+    pub tx_overflow: u64,
     /// Decoding counters.
     pub decode: DecodeStats,
     /// Flight-stack counters.
@@ -245,10 +261,10 @@ impl SimHandle {
 /// Bind the socket and start the endpoint on the current tokio runtime.
 pub async fn spawn(config: SimConfig) -> Result<SimHandle, EndpointError> {
     config.validate()?;
-    let socket = bind(config.listen).await?;
-    let local_addr = socket.local_addr()?;
+    let io = Io::open(&config).await?;
+    let local_addr = io.local_addr()?;
     let (stop_tx, stop_rx) = oneshot::channel();
-    let sim = Sim::new(config, socket)?;
+    let sim = Sim::new(config, io)?;
     let snapshot = sim.snapshot_rx.clone();
     let task = tokio::spawn(async move {
         sim.run_loop(async {
@@ -271,10 +287,53 @@ pub async fn run<F: Future<Output = ()>>(
     on_bound: impl FnOnce(SocketAddr),
 ) -> Result<LinkStats, EndpointError> {
     config.validate()?;
-    let socket = bind(config.listen).await?;
-    on_bound(socket.local_addr()?);
-    let sim = Sim::new(config, socket)?;
+    let io = Io::open(&config).await?;
+    on_bound(io.local_addr()?);
+    let sim = Sim::new(config, io)?;
     sim.run_loop(shutdown).await
+}
+
+/// The simulator's side of the link.
+enum Io {
+    Udp(Arc<UdpSocket>),
+    Stream(stream::StreamIo),
+}
+
+impl Io {
+    async fn open(cfg: &SimConfig) -> Result<Io, EndpointError> {
+        Ok(match cfg.transport {
+            SimTransport::Udp => Io::Udp(Arc::new(bind(cfg.listen).await?)),
+            _ => Io::Stream(stream::StreamIo::start(&cfg.transport, cfg.listen).await?),
+        })
+    }
+
+    fn local_addr(&self) -> Result<SocketAddr, EndpointError> {
+        match self {
+            Io::Udp(s) => Ok(s.local_addr()?),
+            Io::Stream(s) => Ok(s.local_addr),
+        }
+    }
+}
+
+/// A datagram from the UDP socket, or never (a stream transport).
+async fn recv_udp(
+    socket: Option<Arc<UdpSocket>>,
+    buf: &mut [u8],
+) -> std::io::Result<(usize, SocketAddr)> {
+    match socket {
+        Some(s) => s.recv_from(buf).await,
+        None => std::future::pending().await,
+    }
+}
+
+/// Bytes from the stream transport, or never (UDP). `None`: the stream has ended for good.
+async fn recv_stream(
+    rx: &mut Option<tokio::sync::mpsc::UnboundedReceiver<Vec<u8>>>,
+) -> Option<Vec<u8>> {
+    match rx {
+        Some(r) => r.recv().await,
+        None => std::future::pending().await,
+    }
 }
 
 async fn bind(addr: SocketAddr) -> Result<UdpSocket, EndpointError> {
@@ -282,6 +341,11 @@ async fn bind(addr: SocketAddr) -> Result<UdpSocket, EndpointError> {
         .await
         .map_err(|source| EndpointError::Bind { addr, source })
 }
+
+/// System id of the simulated telemetry radio (SiK radios use 51, '3').
+pub const RADIO_SYSTEM_ID: u8 = 51;
+/// Component id of the simulated telemetry radio (SiK: 68, 'D').
+pub const RADIO_COMPONENT_ID: u8 = 68;
 
 struct Delayed {
     due: f64,
@@ -291,7 +355,10 @@ struct Delayed {
 
 struct Sim {
     cfg: SimConfig,
-    socket: Arc<UdpSocket>,
+    io: Io,
+    framer: stream::Framer,
+    radio: wire::Codec,
+    last_radio: Instant,
     stack: FlightStack,
     codec: wire::Codec,
     rng: Rng,
@@ -307,7 +374,7 @@ struct Sim {
 }
 
 impl Sim {
-    fn new(cfg: SimConfig, socket: UdpSocket) -> Result<Self, EndpointError> {
+    fn new(cfg: SimConfig, io: Io) -> Result<Self, EndpointError> {
         let env = Environment {
             seed: cfg.seed,
             noise: cfg.noise,
@@ -337,7 +404,10 @@ impl Sim {
             rng: Rng::new(cfg.seed ^ 0x5EED_11AC),
             peers: cfg.out.into_iter().collect(),
             cfg,
-            socket: Arc::new(socket),
+            io,
+            framer: stream::Framer::default(),
+            radio: wire::Codec::new(RADIO_SYSTEM_ID, RADIO_COMPONENT_ID, None, true),
+            last_radio: Instant::now(),
             stack,
             codec,
             out_q: VecDeque::new(),
@@ -371,7 +441,14 @@ impl Sim {
         let mut tick = tokio::time::interval(Duration::from_millis(1));
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
         let mut buf = vec![0u8; 65_536];
-        let socket = self.socket.clone();
+        let socket = match &self.io {
+            Io::Udp(s) => Some(s.clone()),
+            Io::Stream(_) => None,
+        };
+        let mut incoming = match &mut self.io {
+            Io::Stream(s) => s.incoming.take(),
+            Io::Udp(_) => None,
+        };
         tokio::pin!(shutdown);
         // Send the first heartbeat at boot.
         self.emit_due_now();
@@ -383,8 +460,13 @@ impl Sim {
                 _ = tick.tick() => {
                     let target = start.elapsed().as_secs_f64() * self.cfg.speed;
                     self.advance_to(target);
+                    self.radio_status();
                 }
-                r = socket.recv_from(&mut buf) => {
+                bytes = recv_stream(&mut incoming) => match bytes {
+                    Some(b) => self.on_stream_bytes(&b),
+                    None => incoming = None,
+                },
+                r = recv_udp(socket.clone(), &mut buf) => {
                     match r {
                         Ok((n, from)) => self.on_datagram(&buf[..n], from),
                         // ICMP port unreachable from a peer that is not listening (yet).
@@ -405,6 +487,38 @@ impl Sim {
     fn emit_due_now(&mut self) {
         if let Some(hb) = self.stack.telemetry(0) {
             self.send(&hb);
+        }
+    }
+
+    /// Bytes from a stream transport: each whole frame is handled as a datagram would be.
+    fn on_stream_bytes(&mut self, bytes: &[u8]) {
+        let from = self.cfg.listen;
+        for frame in self.framer.push(bytes) {
+            self.on_datagram(&frame, from);
+        }
+    }
+
+    /// Once a wall second on a baud-limited stream: the radio's RADIO_STATUS (as a SiK radio
+    /// reports it, system 51 component 68), `txbuf` the free share of the transmit buffer.
+    fn radio_status(&mut self) {
+        let Io::Stream(s) = &mut self.io else { return };
+        if !s.has_baud() || self.last_radio.elapsed() < Duration::from_secs(1) {
+            return;
+        }
+        self.last_radio = Instant::now();
+        let msg = MavMessage::RADIO_STATUS(mavlink::dialects::ardupilotmega::RADIO_STATUS_DATA {
+            rxerrors: 0,
+            fixed: 0,
+            rssi: 200,
+            remrssi: 190,
+            txbuf: s.txbuf_pct(),
+            noise: 40,
+            remnoise: 42,
+        });
+        let bytes = self.radio.encode(&msg);
+        if s.send_direct(&bytes) {
+            self.stats.sent += 1;
+            self.stats.bytes_sent += bytes.len() as u64;
         }
     }
 
@@ -458,6 +572,15 @@ impl Sim {
 
     fn send(&mut self, msg: &MavMessage) {
         let bytes = self.codec.encode(msg);
+        if let Io::Stream(s) = &mut self.io {
+            // As an autopilot checks its UART's free space before sending a message: a message
+            // that does not fit is not sent and uses no sequence number.
+            if !s.has_room(bytes.len()) {
+                self.codec.unsend();
+                self.stats.tx_overflow += 1;
+                return;
+            }
+        }
         self.queue_bytes(bytes);
     }
 
@@ -485,10 +608,25 @@ impl Sim {
             1
         };
         for _ in 0..copies {
-            for i in 0..self.peers.len() {
-                match self.socket.try_send_to(bytes, self.peers[i]) {
-                    Ok(_) => self.stats.sent += 1,
-                    Err(_) => self.stats.send_errors += 1,
+            match &mut self.io {
+                Io::Udp(socket) => {
+                    for peer in &self.peers {
+                        match socket.try_send_to(bytes, *peer) {
+                            Ok(_) => {
+                                self.stats.sent += 1;
+                                self.stats.bytes_sent += bytes.len() as u64;
+                            }
+                            Err(_) => self.stats.send_errors += 1,
+                        }
+                    }
+                }
+                Io::Stream(s) => {
+                    if s.send(bytes) {
+                        self.stats.sent += 1;
+                        self.stats.bytes_sent += bytes.len() as u64;
+                    } else {
+                        self.stats.tx_overflow += 1;
+                    }
                 }
             }
         }

@@ -89,6 +89,11 @@ impl Codec {
         raw.raw_bytes().to_vec()
     }
 
+    /// Take back the sequence number of the frame just encoded (it was not sent).
+    pub fn unsend(&mut self) {
+        self.header.sequence = self.header.sequence.wrapping_sub(1);
+    }
+
     /// Encode a COMMAND_ACK for a command number the dialect lacks: `ack` is serialised and
     /// its `command` field (payload bytes 0..2) patched to `command`, the CRC recomputed, then
     /// signed if signing is on.
