@@ -217,7 +217,7 @@ pub fn analyze(
                 on_axis: false,
                 figures: response_figures(
                     &measured.freq_hz,
-                    &smoothed(&measured.h, &trusted),
+                    &for_figures(&measured, &measured.h, &trusted),
                     &trusted,
                 ),
                 measured,
@@ -268,6 +268,15 @@ fn smoothed(h: &[Complex64], trusted: &[bool]) -> Vec<Complex64> {
         out[k] = Complex64::from_polar(10f64.powf(m / 20.0), p.to_radians());
     }
     out
+}
+
+/// `h` (of the measured response `m`) as figures are read off it: smoothed for a Welch
+/// estimate; as it is for lines, which are exact at their frequencies and may lie far apart.
+fn for_figures(m: &MeasuredResponse, h: &[Complex64], trusted: &[bool]) -> Vec<Complex64> {
+    match m.method {
+        super::spectra::Method::Lines { .. } => h.to_vec(),
+        _ => smoothed(h, trusted),
+    }
 }
 
 fn mean_coherence(p: &PairAnalysis) -> f64 {
@@ -330,6 +339,28 @@ fn verdicts(
         .collect()
 }
 
+/// True when the band of good coherence reaches the axis's dynamics: over it the measured gain
+/// falls 3 dB below its low-frequency value or the phase lags by 45° or more. A band where the
+/// output just follows its setpoint (a pilot's slow stick inputs) says nothing about them.
+fn shows_dynamics(p: &PairAnalysis, band: (f64, f64)) -> bool {
+    let m = &p.measured;
+    let idx: Vec<usize> = (0..m.freq_hz.len())
+        .filter(|&k| (band.0..=band.1).contains(&m.freq_hz[k]) && m.h[k].norm() > 0.0)
+        .collect();
+    let h = for_figures(
+        m,
+        &idx.iter().map(|&k| m.h[k]).collect::<Vec<_>>(),
+        &vec![true; idx.len()],
+    );
+    let (Some(first), true) = (h.first(), h.len() >= 3) else {
+        return false;
+    };
+    let ref_db = super::figures::db(*first);
+    let ph = super::figures::unwrapped_phase_deg(&h);
+    h.iter().any(|v| super::figures::db(*v) <= ref_db - 3.0)
+        || ph.iter().any(|p| *p - ph[0] <= -45.0)
+}
+
 fn verdict(p: &PairAnalysis, x: &[f64], intended: Option<(f64, f64)>) -> AxisVerdict {
     let axis = axis_name(p);
     let (lo, hi) = x
@@ -352,6 +383,15 @@ fn verdict(p: &PairAnalysis, x: &[f64], intended: Option<(f64, f64)>) -> AxisVer
                 false,
                 format!(
                     "{axis}: not informative — coherent only from {} to {} Hz",
+                    hz(a),
+                    hz(b)
+                ),
+            ),
+            Some((a, b)) if !shows_dynamics(p, (a, b)) => (
+                false,
+                format!(
+                    "{axis}: not informative — coherent from {} to {} Hz, where it only follows its setpoint \
+                     (less than 3 dB and 45° lost): excite up to its bandwidth",
                     hz(a),
                     hz(b)
                 ),
