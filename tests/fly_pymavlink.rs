@@ -1,5 +1,8 @@
 //! Loopback flights against an independent MAVLink vehicle written with pymavlink
-//! (`scripts/checks/fly_pymavlink_vehicle.py`), over real UDP sockets on 127.0.0.1.
+//! (`scripts/checks/fly_pymavlink_vehicle.py`), over real UDP sockets on 127.0.0.1, a TCP
+//! connection (pymavlink's `tcpin:` server, mavid's `tcp:` client, as with SITL's port 5760)
+//! and a serial link (two pty pairs the test opens, relayed into each other: pymavlink's
+//! pyserial on one slave, mavid's `serial:` on the other).
 //!
 //! Needs a Python with pymavlink: `MAVID_PYTHON`, else `.venv/bin/python`, else
 //! `/tmp/pv/bin/python`. Each test skips when none is found (`common/skip.rs`: logged to
@@ -14,6 +17,8 @@ use mavid::link::{Address, Link, LinkConfig, SigningKey};
 use mavid_excitation::Plan;
 use tokio::sync::watch;
 
+#[path = "common/pty.rs"]
+mod pty;
 #[path = "common/skip.rs"]
 mod skip;
 
@@ -60,13 +65,18 @@ fn log_dir(name: &str) -> PathBuf {
 }
 
 fn vehicle(py: &Path, port: u16, extra: &[&str], duration_s: f64) -> Child {
+    vehicle_at(py, &format!("udpout:127.0.0.1:{port}"), extra, duration_s)
+}
+
+/// The pymavlink vehicle on any pymavlink address (`tcpin:…`, a serial device).
+fn vehicle_at(py: &Path, connect: &str, extra: &[&str], duration_s: f64) -> Child {
     let script = concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/scripts/checks/fly_pymavlink_vehicle.py"
     );
     Command::new(py)
         .arg(script)
-        .args(["--connect", &format!("udpout:127.0.0.1:{port}")])
+        .args(["--connect", connect])
         .args([
             "--speed",
             &SPEED.to_string(),
@@ -198,8 +208,9 @@ async fn completes_records_and_tracks_the_commands() {
 async fn link_cut_aborts_within_the_timeout_and_keeps_the_data() {
     let py = need_python!("link_cut_aborts_within_the_timeout_and_keeps_the_data");
     let mut s = open(None).await;
-    // Trim capture and checks take about 1 s of vehicle time; cut 5 s into the excitation.
-    let child = vehicle(&py, s.port, &["--silence-at", "9"], 15.0);
+    // The link measurement (3 s), trim capture and checks take about 4 s of vehicle time; cut
+    // 5 s into the excitation.
+    let child = vehicle(&py, s.port, &["--silence-at", "12"], 15.0);
     let (_tx, stop) = watch::channel(false);
     let p = plan(20.0);
     let timeout = p.raw.safety.link_timeout_s;
@@ -221,7 +232,7 @@ async fn link_cut_aborts_within_the_timeout_and_keeps_the_data() {
         other => panic!("expected link loss, got {other:?}"),
     }
     assert!(t0.elapsed() < Duration::from_secs(10));
-    // Data up to the cut is kept: about (9 − 1) s of vehicle time at 50 Hz.
+    // Data up to the cut is kept: about (12 − 4) s of vehicle time at 50 Hz.
     let d = r.dataset.expect("dataset kept");
     assert!(d.len() > 300, "only {} rows kept", d.len());
     assert!(r.run_dir.join("dataset.csv").exists() && r.run_dir.join("run.tlog").exists());
@@ -359,6 +370,96 @@ async fn signing_interoperates_and_rejects_a_wrong_key() {
         stats.bad_signatures > 0 && stats.frames_received == 0,
         "{stats:?}"
     );
+}
+
+/// Fly the short plan over `link` against the vehicle `child`; check it completed with every
+/// setpoint delivered and nothing lost.
+async fn fly_and_check(
+    link: Link,
+    mut rx: tokio::sync::mpsc::UnboundedReceiver<mavid::link::Received>,
+    child: Child,
+    name: &str,
+    capacity: Option<f64>,
+) {
+    let (_tx, stop) = watch::channel(false);
+    let mut o = options(plan(4.0), name);
+    o.capacity_bytes_per_s = capacity;
+    let r = fly(o, link.clone(), &mut rx, None, stop).await.unwrap();
+    link.close();
+    let v = vehicle_report(child);
+    assert_eq!(r.outcome, Outcome::Completed, "{:?}", r.abort_reason);
+    assert_eq!(
+        (r.link.packets_lost, r.link.crc_errors),
+        (0, 0),
+        "{:?}",
+        r.link
+    );
+    assert_eq!(
+        v["setpoints"].as_u64(),
+        Some(r.stream.sent),
+        "vehicle saw {v}"
+    );
+    let rows = r.dataset.expect("dataset").len() as f64;
+    assert!((rows - 9.0 * 50.0).abs() <= 3.0, "rows {rows}");
+    let j = run_json(&r.run_dir);
+    assert!(j["telemetry"]["attitude_rate_hz"].as_f64().unwrap() > 45.0);
+    assert!(
+        j["link_budget"]["verdict"] != "refused",
+        "{}",
+        j["link_budget"]
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn tcp_client_to_a_pymavlink_tcp_server() {
+    let py = need_python!("tcp_client_to_a_pymavlink_tcp_server");
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let child = vehicle_at(&py, &format!("tcpin:127.0.0.1:{port}"), &[], 20.0);
+    let address = Address::TcpClient(format!("127.0.0.1:{port}").parse().unwrap());
+    // pymavlink takes a moment to listen: connect as a user would retry.
+    let t0 = Instant::now();
+    let (link, rx) = loop {
+        match Link::open(LinkConfig::new(address.clone())).await {
+            Ok(l) => break l,
+            Err(e) if t0.elapsed() < Duration::from_secs(10) => {
+                let _ = e;
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+            Err(e) => panic!("{e}"),
+        }
+    };
+    fly_and_check(link, rx, child, "tcp", None).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn serial_link_to_a_pymavlink_vehicle_through_ptys() {
+    let py = need_python!("serial_link_to_a_pymavlink_vehicle_through_ptys");
+    let (ours, theirs) = (pty::open().unwrap(), pty::open().unwrap());
+    let pty::Pty {
+        master: a,
+        path: our_path,
+        slave: our_slave,
+    } = ours;
+    let pty::Pty {
+        master: b,
+        path: their_path,
+        slave: their_slave,
+    } = theirs;
+    pty::relay(a, b, None);
+    // At speed 5 the vehicle's 50 Hz streams need about 20 kB/s: 921,600 baud carries them.
+    let child = vehicle_at(&py, &their_path, &["--baud", "921600"], 20.0);
+    let address = Address::Serial {
+        device: our_path,
+        baud: 921600,
+    };
+    let capacity = address.capacity_bytes_per_s();
+    let (link, rx) = Link::open(LinkConfig::new(address)).await.unwrap();
+    fly_and_check(link, rx, child, "serial", capacity).await;
+    drop((our_slave, their_slave));
 }
 
 /// The run's `run.json` as written to its folder.

@@ -47,9 +47,10 @@ async fn ten_percent_loss_and_50_ms_delay_completes_with_losses_counted() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn link_cut_aborts_within_the_timeout_keeping_the_data() {
-    // Takeoff (~3 s) and checks take about 5 s of simulated time; cut 10 s in.
+    // Takeoff (~3 s), the link measurement (3 s) and checks take about 8 s of simulated time;
+    // cut 12 s in.
     let schedule = FaultSchedule {
-        cut_link_at: Some(15.0),
+        cut_link_at: Some(20.0),
         ..FaultSchedule::default()
     };
     let (r, _) = fly_sim(
@@ -71,7 +72,7 @@ async fn link_cut_aborts_within_the_timeout_keeping_the_data() {
     let d = r.dataset.expect("data kept");
     let last_t_boot = d.values[(d.len() - 1, d.index_of("t_boot").unwrap())];
     assert!(
-        (last_t_boot - 15.0).abs() < 0.5,
+        (last_t_boot - 20.0).abs() < 0.5,
         "data ends at {last_t_boot} s"
     );
     assert!(r.run_dir.join("dataset.csv").exists());
@@ -79,8 +80,9 @@ async fn link_cut_aborts_within_the_timeout_keeping_the_data() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn simulated_pilot_mode_change_stops_the_setpoints() {
+    // In the excitation (the schedule starts about 8 s in, see the link cut above).
     let schedule = FaultSchedule {
-        pilot_mode_change_at: Some(15.0),
+        pilot_mode_change_at: Some(20.0),
         ..FaultSchedule::default()
     };
     let (r, sim) = fly_sim(
@@ -111,7 +113,7 @@ async fn simulated_pilot_mode_change_stops_the_setpoints() {
         .as_f64()
         .unwrap();
     assert!(
-        (15.0..16.3).contains(&abort_at),
+        (20.0..21.3).contains(&abort_at),
         "takeover seen at {abort_at} s"
     );
 }

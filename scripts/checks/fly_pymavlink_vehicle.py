@@ -15,7 +15,9 @@ It behaves like an ArduCopter in GUIDED_NOGPS as far as mavid cares:
 - --mode-change-at T switches to LOITER at vehicle time T (a simulated pilot takeover) and
   sends a HEARTBEAT at once;
 - --signing-key-hex K signs what it sends and accepts only frames signed with K;
-- --silence-at T stops sending anything at vehicle time T (a link cut).
+- --silence-at T stops sending anything at vehicle time T (a link cut);
+- --connect takes any pymavlink address: udpout:HOST:PORT, tcpin:HOST:PORT (a TCP server, as
+  SITL's port 5760), or a serial device (a pty) with --baud.
 
 Prints one JSON line with what it saw when it exits (after --duration wall seconds, or
 --exit-when-idle seconds after the ground station went quiet).
@@ -59,7 +61,9 @@ def main():
               "nothing to check on its own (run it with --connect ADDRESS)")
         return 0
     ap = argparse.ArgumentParser()
-    ap.add_argument("--connect", required=True, help="pymavlink address, e.g. udpout:127.0.0.1:14550")
+    ap.add_argument("--connect", required=True,
+                    help="pymavlink address, e.g. udpout:127.0.0.1:14550, tcpin:127.0.0.1:5760, /dev/pts/3")
+    ap.add_argument("--baud", type=int, default=57600, help="baud rate of a serial --connect")
     ap.add_argument("--speed", type=float, default=1.0)
     ap.add_argument("--duration", type=float, default=60.0, help="wall seconds before exiting")
     ap.add_argument("--mode", type=int, default=20, help="custom mode at start (20 GUIDED_NOGPS)")
@@ -73,7 +77,7 @@ def main():
     ap.add_argument("--yaw0", type=float, default=2.9, help="initial yaw, rad (near +pi tests unwrapping)")
     a = ap.parse_args()
 
-    m = mavutil.mavlink_connection(a.connect, source_system=1, source_component=1)
+    m = mavutil.mavlink_connection(a.connect, baud=a.baud, source_system=1, source_component=1)
     mav = m.mav
     if a.signing_key_hex:
         m.setup_signing(bytes.fromhex(a.signing_key_hex), sign_outgoing=True)
