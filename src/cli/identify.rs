@@ -18,6 +18,7 @@ use mavid::ident::{
     OutputMetrics, SimulationMode,
 };
 use mavid::job::{AutoSearch, Identified, Job, Loaded, Search, Source};
+use mavid::report::progress::Progress;
 
 /// Flags of `mavid identify`.
 #[derive(Debug, clap::Args)]
@@ -110,21 +111,41 @@ pub struct Args {
     /// Do not write the HTML report.
     #[arg(long)]
     pub no_report: bool,
-    /// Choose rules, s, alpha = beta, order and blending automatically by free-run error on the
-    /// last 25 % of the training data (time-ordered); prints the table of what was tried.
+    /// Choose the structure automatically by time-blocked cross-validation of the free run on
+    /// the training data (docs/identification.md); prints the table of what was tried.
     #[arg(long)]
     pub auto: bool,
+    /// Folds of the --auto cross-validation: the last --auto-holdout of the training data in
+    /// this many contiguous blocks, each scored by models fitted on the data before it.
+    #[arg(long, default_value_t = 3, requires = "auto")]
+    pub auto_folds: usize,
+    /// Fraction of the training data the --auto folds score (at its end).
+    #[arg(long, default_value_t = 0.45, requires = "auto")]
+    pub auto_holdout: f64,
+    /// How --auto picks the winner: `one-se` (the fewest parameters within one standard error
+    /// of the best mean fold error) or `best` (the best mean).
+    #[arg(long, default_value = "one-se", requires = "auto")]
+    pub auto_choice: ident::auto::Choice,
+    /// Signal structures --auto tries: `plain` (setpoints to attitudes), `error` (setpoints to
+    /// tracking errors), `increments` (setpoint increments to tracking errors: unity DC gain);
+    /// the tracking ones only where every output has its setpoint among the inputs.
+    #[arg(long, value_delimiter = ',', default_values_t = ident::tracking::Signals::ALL.to_vec(), requires = "auto")]
+    pub auto_signals: Vec<ident::tracking::Signals>,
+    /// Keep the identified model on every output even where the trivial model (its setpoint,
+    /// delayed) does as well on the --auto folds.
+    #[arg(long, requires = "auto")]
+    pub no_trivial_fallback: bool,
     /// Rule counts tried by --auto (1 = linear).
-    #[arg(long, value_delimiter = ',', default_values_t = vec![1usize, 2, 3])]
+    #[arg(long, value_delimiter = ',', default_values_t = ident::auto::AutoSettings::default().rules)]
     pub auto_rules: Vec<usize>,
     /// Observer horizons s tried by --auto.
-    #[arg(long, value_delimiter = ',', default_values_t = vec![2usize, 5, 10, 15])]
+    #[arg(long, value_delimiter = ',', default_values_t = ident::auto::AutoSettings::default().s)]
     pub auto_s: Vec<usize>,
     /// Hankel sizes alpha = beta tried by --auto.
-    #[arg(long, value_delimiter = ',', default_values_t = vec![15usize])]
+    #[arg(long, value_delimiter = ',', default_values_t = ident::auto::AutoSettings::default().hankel)]
     pub auto_hankel: Vec<usize>,
     /// Orders tried by --auto.
-    #[arg(long, value_delimiter = ',', default_values_t = vec![1usize, 2, 3, 4, 5, 6, 7, 8, 9, 10])]
+    #[arg(long, value_delimiter = ',', default_values_t = ident::auto::AutoSettings::default().orders)]
     pub auto_orders: Vec<usize>,
     /// FCM fuzziness values eta tried by --auto for 2 or more rules (replaces --eta there).
     #[arg(long, value_delimiter = ',', default_values_t = ident::auto::DEFAULT_FUZZINESS.to_vec())]
@@ -448,6 +469,11 @@ fn auto_search(
             orders: args.auto_orders.clone(),
             fuzziness: args.auto_eta.clone(),
             antecedents,
+            folds: args.auto_folds,
+            holdout: args.auto_holdout,
+            choice: args.auto_choice,
+            signals: args.auto_signals.clone(),
+            trivial_fallback: !args.no_trivial_fallback,
             base: settings.clone(),
             ..Default::default()
         },
@@ -481,7 +507,7 @@ fn split_or_load_held_out(
 }
 
 /// Run `mavid identify`.
-pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
+pub fn run(args: Args, global: Global) -> anyhow::Result<()> {
     let t0 = Instant::now();
     let settings = settings_from(&args)?;
     let source = Source::new(&args.data, args.data_args.options());
@@ -511,7 +537,21 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         search,
         x0: args.x0,
     };
-    let result = job.run(&train, held.as_ref())?;
+    let bar = if args.auto {
+        Progress::bar(0, "--auto", global.quiet || args.json)
+    } else {
+        Progress::hidden()
+    };
+    let sink = |p: ident::auto::ProgressState| {
+        bar.set_length(p.total as u64);
+        bar.set_position(p.done as u64);
+        if let Some(b) = p.best_pct {
+            bar.set_message(format!("best {b:.2} %"));
+        }
+    };
+    let result = job.run_with(&train, held.as_ref(), &ident::auto::Progress::to(&sink));
+    bar.clear();
+    let result = result?;
     let t_ident = t0.elapsed().as_secs_f64() - t_load;
     if let (Some(p), false) = (result.holdout_input_period, args.json) {
         eprintln!(
@@ -588,6 +628,9 @@ fn identify_json(
             None => "holdout".to_string(),
         }),
         "auto_holdout_input_period": result.holdout_input_period,
+        "trivial_outputs": result.trivial_outputs().into_iter().map(|(o, i, d)| json!({
+            "output": o, "setpoint": i, "delay_samples": d,
+        })).collect::<Vec<_>>(),
         "baselines": result.baselines.to_json(),
     })
 }
@@ -611,6 +654,12 @@ fn print_identified(args: &Args, result: &Identified, report_file: Option<&Path>
     print_structure(model);
     if let Some(t) = &result.trials {
         print_trials(t);
+    }
+    for (o, i, d) in result.trivial_outputs() {
+        say!(
+            "  {o}: no identified structure beats the trivial model on the selection folds; \
+             the model is {o} = {i} delayed {d} sample(s) there"
+        );
     }
     let x0 = format!("free runs from x0 = {}", result.training.x0.as_str());
     print_metrics(
@@ -696,7 +745,7 @@ fn print_structure(model: &ident::FuzzyModel) {
 
 /// The best ten structures `--auto` tried.
 fn print_trials(t: &[ident::auto::Trial]) {
-    say!("  --auto tried {} structures (free-run error % on the last 25 % of the training data), best first:", t.len());
+    say!("  --auto tried {} structures (mean free-run relative error % over the time-blocked folds), best first:", t.len());
     for tr in t.iter().take(10) {
         say!(
             "    {:<72} {}",

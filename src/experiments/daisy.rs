@@ -332,7 +332,13 @@ fn validation_part_error(
 
 /// Read a set's CSV (sample time 1 s), drop its `k` index column and remove the means.
 fn load_set(dir: &std::path::Path, set: &DaisySet) -> Result<Dataset> {
-    let path = dir.join(set.file);
+    load_file(dir, set.file)
+}
+
+/// A DaISy file of folder `dir`: sample time 1, the `k` column dropped, each channel's mean
+/// over the whole file removed.
+pub fn load_file(dir: &std::path::Path, file: &str) -> Result<Dataset> {
+    let path = dir.join(file);
     let mut data = crate::data::csv::read_csv(&path, Some(1.0))
         .during(format!("reading {}", path.display()))?;
     if let Some(k) = data.index_of("k") {

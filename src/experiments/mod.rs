@@ -7,10 +7,13 @@
 //!   training data checked on inputs it never saw).
 //! - [`daisy`]: the DaISy benchmark protocol (Favoreel et al. 1998, Table 4) on the sets
 //!   under `../shared/data/daisy`.
+//! - [`generalise`]: the default `--auto` on every DaISy set and on real ArduCopter flight
+//!   logs, against the best published errors and the trivial model.
 //! - [`simulator`]: a plan flown against an in-process bundled simulator on loopback UDP, and
 //!   the simulator flight pairs (trained on one flight, validated on another).
 
 pub mod daisy;
+pub mod generalise;
 pub mod narendra;
 pub mod simulator;
 

@@ -303,6 +303,9 @@ pub fn auto_settings() -> auto::AutoSettings {
         base,
         refine_fuzzy_top: 4,
         refine_ridges: vec![0.0, 1e-3, 1e-2, 1e-1],
+        // The paper's fuzzy structures at every s, as the figures were measured.
+        fuzzy_at_linear_s: false,
+        refine_linear_top: 4,
         ..Default::default()
     }
 }

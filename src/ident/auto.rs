@@ -1,17 +1,30 @@
-//! Automatic structure selection by held-out validation in time (beyond the paper): rules c,
-//! s, α = β, order n and the free-run blending are chosen by the free-run error on the last
-//! part of the training data (a time-ordered split — never shuffled samples). Candidates run in
+//! Automatic structure selection (beyond the paper): the signal structure (plain, or the
+//! closed-loop tracking structures of [`super::tracking`]), rules c, s, α = β, order n, the
+//! free-run blending and the refinements are chosen by time-blocked cross-validation
+//! ([`folds`]): every candidate is identified once per fold on the data before a contiguous
+//! block and scored by its free run on that block (never shuffled samples). Candidates run in
 //! parallel (rayon).
 //!
-//! The score of a candidate is the mean over outputs of the DaISy relative error (percent) of
-//! the free-run simulation on the hold-out part; the simulation runs from the inputs alone over
-//! the whole training range, so the hold-out part starts from the state the inputs before it
-//! produced (no measured outputs are used).
+//! The score of a candidate on a fold is the mean over outputs of the relative error
+//! 100 · sqrt(Σ (y − ŷ)² / Σ (y − ȳ)²) of the free run on the block; the simulation runs from
+//! the inputs alone from the training start, so the block starts from the state the inputs
+//! before it produced (no measured outputs are used). The winner is the simplest candidate
+//! within one standard error of the best mean ([`folds::choose`]), and per output the trivial
+//! model replaces it where it does not beat that model on the folds
+//! ([`folds::trivial_outputs`]).
+
+pub mod folds;
+
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
 
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+pub use self::folds::Choice;
+use self::folds::Fold;
 use super::refine::{RefineSettings, RefineStart};
+use super::tracking::{self, Signals, Tracking};
 use super::{
     error::Result, metrics, AntecedentSpec, AntecedentStructure, FuzzyModel, IdentError,
     IdentifySettings, IoData, SimulationMode,
@@ -40,8 +53,29 @@ pub struct AutoSettings {
     /// unrefined fuzzy trial.
     #[serde(default)]
     pub fuzziness: Vec<f64>,
-    /// Fraction of the training samples (at its end) held out for scoring.
+    /// Fraction of the training samples (at its end) scored, over all folds.
     pub holdout: f64,
+    /// Time-blocked folds the hold-out is cut into (1: one hold-out block).
+    #[serde(default = "default_folds")]
+    pub folds: usize,
+    /// How the winner is chosen from the fold scores.
+    #[serde(default)]
+    pub choice: Choice,
+    /// Signal structures tried ([`super::tracking`]; the tracking ones only where every output
+    /// has its setpoint among the inputs).
+    #[serde(default = "default_signals")]
+    pub signals: Vec<Signals>,
+    /// Replace the model by the trivial one on each output where it does not beat it on the
+    /// folds ([`folds::trivial_outputs`]).
+    #[serde(default = "default_true")]
+    pub trivial_fallback: bool,
+    /// Refined linear structures (the best distinct orders of the plain search).
+    #[serde(default = "default_refine_linear_top")]
+    pub refine_linear_top: usize,
+    /// Fuzzy candidates only at the s and α = β of the best linear trial (false: every s and
+    /// α = β of the grid).
+    #[serde(default = "default_true")]
+    pub fuzzy_at_linear_s: bool,
     /// Everything else (fuzziness, antecedent, seed, ...).
     pub base: IdentifySettings,
     /// Output-error refinement ([`super::refine`]) tried on the most promising structures
@@ -63,27 +97,46 @@ pub struct AutoSettings {
     pub refine_budget: f64,
 }
 
+fn default_folds() -> usize {
+    3
+}
+fn default_signals() -> Vec<Signals> {
+    Signals::ALL.to_vec()
+}
+fn default_true() -> bool {
+    true
+}
+fn default_refine_linear_top() -> usize {
+    3
+}
+
 /// The fuzziness values η `--auto` tries by default: the paper's 1.25 (crisp sets), 1.5 and 2
 /// (the usual FCM choice, smooth blending).
-pub const DEFAULT_FUZZINESS: [f64; 3] = [1.25, 1.5, 2.0];
+pub const DEFAULT_FUZZINESS: [f64; 2] = [1.25, 2.0];
 
 impl Default for AutoSettings {
     fn default() -> Self {
         Self {
             rules: vec![1, 2, 3],
-            s: vec![2, 5, 10, 15],
+            s: vec![2, 5, 10],
             hankel: vec![15],
-            orders: (1..=10).collect(),
+            orders: (1..=8).collect(),
             simulation: vec![SimulationMode::SharedState, SimulationMode::ParallelStates],
             antecedents: Vec::new(),
             fuzziness: DEFAULT_FUZZINESS.to_vec(),
-            holdout: 0.25,
+            holdout: 0.45,
+            folds: default_folds(),
+            choice: Choice::default(),
+            signals: default_signals(),
+            trivial_fallback: true,
+            refine_linear_top: 2,
+            fuzzy_at_linear_s: true,
             base: IdentifySettings::default(),
             refine: Some(RefineSettings::default()),
-            refine_fuzzy_top: 2,
-            refine_ridges: vec![0.0, 0.01],
-            local_ridges: vec![1e-4, 1e-2],
-            refine_budget: 2.5e8,
+            refine_fuzzy_top: 1,
+            refine_ridges: vec![0.01],
+            local_ridges: vec![1e-2],
+            refine_budget: 1e8,
         }
     }
 }
@@ -119,8 +172,15 @@ pub struct Trial {
     /// Affine consequents: the inputs include [`super::AFFINE_INPUT`].
     #[serde(default)]
     pub affine: bool,
-    /// Mean DaISy relative error of the free run on the hold-out, percent (None: failed).
+    /// Signal structure of the state-space core ([`super::tracking`]).
+    #[serde(default)]
+    pub signals: Signals,
+    /// Mean over the folds of the mean over outputs of the free run's relative error, percent
+    /// (None: failed on a fold, or skipped).
     pub holdout_error_pct: Option<f64>,
+    /// Relative error per fold and output, percent ([`folds::relative_errors`]).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub fold_errors_pct: Vec<Vec<f64>>,
     /// Why it failed or was skipped, if it was.
     pub error: Option<String>,
 }
@@ -163,7 +223,50 @@ impl Trial {
                 _ => String::new(),
             },
             if self.affine { ", affine" } else { "" }
-        )
+        ) + match self.signals {
+            Signals::Plain => "",
+            Signals::Error => ", tracking error",
+            Signals::Increments => ", tracking error from increments",
+        }
+    }
+
+    /// The mean over outputs of each fold's errors.
+    pub fn fold_means(&self) -> Vec<f64> {
+        self.fold_errors_pct
+            .iter()
+            .map(|e| e.iter().sum::<f64>() / e.len().max(1) as f64)
+            .collect()
+    }
+
+    /// A grid point: no refinement, no ridge, not scored yet.
+    fn at(rules: usize, s: usize, hankel: usize, order: usize, simulation: SimulationMode) -> Self {
+        Self {
+            rules,
+            s,
+            hankel,
+            order,
+            simulation,
+            antecedent: 0,
+            refined: None,
+            ridge: 0.0,
+            local_ridge: None,
+            fuzziness: None,
+            affine: false,
+            signals: Signals::Plain,
+            holdout_error_pct: None,
+            fold_errors_pct: Vec::new(),
+            error: None,
+        }
+    }
+
+    /// This trial again, unscored.
+    fn unscored(&self) -> Self {
+        Self {
+            holdout_error_pct: None,
+            fold_errors_pct: Vec::new(),
+            error: None,
+            ..self.clone()
+        }
     }
 }
 
@@ -226,36 +329,121 @@ fn daisy_error(
     Ok(metrics::daisy_error_pct(&ms))
 }
 
-/// The structure search, in three stages, each scored on the hold-out (identified on the first
-/// 1 − holdout of `data`):
-/// 1. every grid point as OKID/ERA gives it (rules × antecedents × s × α=β × n × blending);
-/// 2. for every order n, the best linear (s, α=β) of stage 1, refined (output error);
+/// Progress of a search: trials scored on a fold so far, the total known so far (it grows when
+/// a stage's candidates are known) and the best mean fold error of a finished trial.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ProgressState {
+    /// Trial × fold identifications done.
+    pub done: usize,
+    /// Trial × fold identifications known so far.
+    pub total: usize,
+    /// Best mean fold error of a trial scored on every fold, percent.
+    pub best_pct: Option<f64>,
+}
+
+/// Where a search reports its progress (thread-safe; called from the worker threads).
+pub struct Progress<'a> {
+    done: AtomicUsize,
+    total: AtomicUsize,
+    best: Mutex<Option<f64>>,
+    sink: Option<&'a (dyn Fn(ProgressState) + Sync)>,
+}
+
+impl<'a> Progress<'a> {
+    /// Report to `sink`.
+    pub fn to(sink: &'a (dyn Fn(ProgressState) + Sync)) -> Self {
+        Self {
+            sink: Some(sink),
+            ..Self::none()
+        }
+    }
+
+    /// Report nowhere.
+    pub fn none() -> Self {
+        Self {
+            done: AtomicUsize::new(0),
+            total: AtomicUsize::new(0),
+            best: Mutex::new(None),
+            sink: None,
+        }
+    }
+
+    fn state(&self) -> ProgressState {
+        ProgressState {
+            done: self.done.load(Ordering::Relaxed),
+            total: self.total.load(Ordering::Relaxed),
+            best_pct: *self.best.lock().unwrap_or_else(|e| e.into_inner()),
+        }
+    }
+
+    fn emit(&self) {
+        if let Some(sink) = self.sink {
+            sink(self.state());
+        }
+    }
+
+    fn add_total(&self, n: usize) {
+        self.total.fetch_add(n, Ordering::Relaxed);
+        self.emit();
+    }
+
+    fn step(&self) {
+        self.done.fetch_add(1, Ordering::Relaxed);
+        self.emit();
+    }
+
+    fn best_of(&self, trials: &[Trial]) {
+        let b = trials
+            .iter()
+            .filter_map(|t| t.holdout_error_pct)
+            .reduce(f64::min);
+        let mut best = self.best.lock().unwrap_or_else(|e| e.into_inner());
+        *best = match (*best, b) {
+            (Some(x), Some(y)) => Some(x.min(y)),
+            (x, y) => x.or(y),
+        };
+        drop(best);
+        self.emit();
+    }
+}
+
+/// The structure search scored on time-blocked folds of `data` ([`folds::training_folds`]), in
+/// stages:
+/// 1. every linear grid point under every offered signal structure, then every fuzzy grid
+///    point (rules ≥ 2 × antecedents × η × s × α=β × n × blending × least squares) under the
+///    signal structure of the best linear trial;
+/// 2. the best `refine_linear_top` linear structures (distinct orders), refined (output error);
 /// 3. for every rule count ≥ 2 and antecedent, fuzzy models refined from the best
 ///    `refine_fuzzy_top` refined linear structures (within `refine_budget`).
 ///
-/// The best trial is re-identified on all of `data`. Returns the model and every trial (best
-/// first; failed and skipped ones last).
+/// The winner ([`folds::choose`]) is identified on all of `data` ([`finalise`]), with the
+/// trivial model on the outputs where it does as well ([`folds::trivial_outputs`]). Returns
+/// the model and every trial (best first; failed and skipped ones last).
 pub fn auto_identify(
     data: &Dataset,
     inputs: &[&str],
     outputs: &[&str],
     auto: &AutoSettings,
 ) -> Result<(FuzzyModel, Vec<Trial>)> {
-    let (fit_part, _) = super::split_dataset(data, 1.0 - auto.holdout)?;
-    let scoring = Scoring::HoldOut {
-        from: fit_part.len(),
-        io: IoData {
-            u: super::select_columns(data, inputs, "inputs")?,
-            y: super::select_columns(data, outputs, "outputs")?,
-        },
-    };
-    let trials = search(&fit_part, inputs, outputs, auto, &scoring)?;
-    let best = first_finished(&trials)?;
-    let model = finalise(data, inputs, outputs, auto, &best)?;
+    auto_identify_with(data, inputs, outputs, auto, &Progress::none())
+}
+
+/// [`auto_identify`] reporting to `progress`.
+pub fn auto_identify_with(
+    data: &Dataset,
+    inputs: &[&str],
+    outputs: &[&str],
+    auto: &AutoSettings,
+    progress: &Progress,
+) -> Result<(FuzzyModel, Vec<Trial>)> {
+    let signals = folds::offered(&auto.signals, inputs, outputs);
+    let f = folds::training_folds(data, inputs, outputs, auto.folds, auto.holdout, &signals)?;
+    let trials = search(&f, inputs, outputs, auto, progress)?;
+    let model = chosen_model(data, inputs, outputs, auto, &trials, &f, true)?;
     Ok((model, trials))
 }
 
-/// [`auto_identify`] with a separate selection data set instead of the hold-out: every
+/// [`auto_identify`] with a separate selection data set instead of the training folds: every
 /// candidate is identified on all of `data` and scored by its free run on `selection` (from the
 /// inputs alone, from a zero state; the error counts from the first sample). Use it when a second
 /// experiment exists, or when the training input is periodic — then the last part of the
@@ -268,16 +456,85 @@ pub fn auto_identify_selected(
     outputs: &[&str],
     auto: &AutoSettings,
 ) -> Result<(FuzzyModel, Vec<Trial>)> {
-    let scoring = Scoring::Separate {
-        io: IoData {
-            u: super::select_columns(selection, inputs, "inputs of the selection data")?,
-            y: super::select_columns(selection, outputs, "outputs of the selection data")?,
-        },
-    };
-    let trials = search(data, inputs, outputs, auto, &scoring)?;
-    let best = first_finished(&trials)?;
-    let model = super::identify(data, inputs, outputs, &candidate_settings(auto, &best))?;
+    auto_identify_selected_with(data, selection, inputs, outputs, auto, &Progress::none())
+}
+
+/// [`auto_identify_selected`] reporting to `progress`.
+pub fn auto_identify_selected_with(
+    data: &Dataset,
+    selection: &Dataset,
+    inputs: &[&str],
+    outputs: &[&str],
+    auto: &AutoSettings,
+    progress: &Progress,
+) -> Result<(FuzzyModel, Vec<Trial>)> {
+    let signals = folds::offered(&auto.signals, inputs, outputs);
+    let f = folds::separate_fold(data, selection, inputs, outputs, &signals)?;
+    let trials = search(&f, inputs, outputs, auto, progress)?;
+    let model = chosen_model(data, inputs, outputs, auto, &trials, &f, false)?;
     Ok((model, trials))
+}
+
+/// The winner of `trials` identified on all of `data` (`warm`: [`finalise`]'s warm start from
+/// the last fold; else identified from scratch), with the trivial model on the outputs where
+/// it does as well on the folds (when [`AutoSettings::trivial_fallback`]).
+fn chosen_model(
+    data: &Dataset,
+    inputs: &[&str],
+    outputs: &[&str],
+    auto: &AutoSettings,
+    trials: &[Trial],
+    f: &[Fold],
+    warm: bool,
+) -> Result<FuzzyModel> {
+    let best = folds::choose(trials, auto.choice, inputs.len(), outputs.len())
+        .map_or_else(|| first_finished(trials), Ok)?;
+    let mut model = if warm {
+        finalise(data, inputs, outputs, auto, &best)?
+    } else {
+        let (tr, core) = tracking_of(data, inputs, outputs, best.signals)?;
+        let mut m = super::identify(&core, inputs, outputs, &candidate_settings(auto, &best))?;
+        m.tracking = (!tr.is_identity()).then_some(tr);
+        m
+    };
+    if auto.trivial_fallback {
+        let flags = folds::trivial_outputs(&best, f);
+        if flags.iter().any(|&t| t) {
+            let mut tr = match model.tracking.take() {
+                Some(t) => t,
+                None => tracking_of(data, inputs, outputs, Signals::Plain)?.0,
+            };
+            for (o, flag) in tr.outputs.iter_mut().zip(flags) {
+                if let Some(o) = o {
+                    o.trivial |= flag;
+                }
+            }
+            model.tracking = Some(tr);
+        }
+    }
+    Ok(model)
+}
+
+/// The tracking transform of `signals` fitted on all of `data`, and `data` in the core's
+/// signals.
+pub fn tracking_of(
+    data: &Dataset,
+    inputs: &[&str],
+    outputs: &[&str],
+    signals: Signals,
+) -> Result<(Tracking, Dataset)> {
+    let io = IoData {
+        u: super::select_columns(data, inputs, "inputs")?,
+        y: super::select_columns(data, outputs, "outputs")?,
+    };
+    let pairing = tracking::pairing(inputs, outputs);
+    let tr = Tracking::fit(signals, &pairing, &io, data.sample_time)?;
+    let core = if signals == Signals::Plain {
+        data.clone()
+    } else {
+        tr.core_dataset(data, inputs, outputs)?
+    };
+    Ok((tr, core))
 }
 
 /// Run a structure search (`run`: [`auto_identify`] or [`auto_identify_selected`] on the
@@ -408,38 +665,20 @@ impl AntecedentCache {
     }
 }
 
-/// How trials are scored.
-enum Scoring {
-    /// Identified on the first part; free run over `io` (all of the data) from the training
-    /// start, error on rows `from..`.
-    HoldOut { from: usize, io: IoData },
-    /// Identified on all the data; free run on a separate data set from a zero state.
-    Separate { io: IoData },
-}
-
-impl Scoring {
-    fn error(&self, model: &FuzzyModel) -> Result<f64> {
-        match self {
-            Scoring::HoldOut { from, io } => free_run_error_from(model, io, *from),
-            Scoring::Separate { io } => daisy_error(model, &io.y, &model.simulate(&io.u)?, 0),
-        }
-    }
-}
-
 /// Identify every trial of `trials` on `data` and score it with `score`; the results are in the
 /// order of `trials`. Unrefined trials that differ only in order, α = β and blending have the
 /// same observer Markov parameters, so each such group shares one antecedent, activation and
 /// OKID solve ([`super::prepare`], [`super::realize`]; the training metrics are skipped);
 /// refined trials are identified one by one. `cache` holds the antecedents of `trials` on `data`.
-pub fn identify_each(
+pub fn identify_each<T: Send>(
     data: &Dataset,
     inputs: &[&str],
     outputs: &[&str],
     auto: &AutoSettings,
     trials: &[Trial],
     cache: &AntecedentCache,
-    score: impl Fn(&FuzzyModel) -> Result<f64> + Sync,
-) -> Vec<Result<f64>> {
+    score: impl Fn(&FuzzyModel) -> Result<T> + Sync,
+) -> Vec<Result<T>> {
     let mut groups: Vec<(Option<OkidKey>, Vec<usize>)> = Vec::new();
     for (i, t) in trials.iter().enumerate() {
         let key = t.refined.is_none().then(|| okid_key(t));
@@ -448,7 +687,7 @@ pub fn identify_each(
             None => groups.push((key, vec![i])),
         }
     }
-    let mut indexed: Vec<(usize, Result<f64>)> = groups
+    let mut indexed: Vec<(usize, Result<T>)> = groups
         .into_par_iter()
         .flat_map_iter(|(key, group)| {
             let head = &trials[group[0]];
@@ -461,7 +700,7 @@ pub fn identify_each(
                     cache.get(head),
                 )
             });
-            let done: Vec<(usize, Result<f64>)> = group
+            let done: Vec<(usize, Result<T>)> = group
                 .into_par_iter()
                 .map(|i| {
                     let t = &trials[i];
@@ -483,16 +722,6 @@ pub fn identify_each(
     indexed.into_iter().map(|(_, r)| r).collect()
 }
 
-/// `t` with its score or why it has none.
-fn record(mut t: Trial, r: Result<f64>) -> Trial {
-    match r {
-        Ok(e) if e.is_finite() => t.holdout_error_pct = Some(e),
-        Ok(e) => t.error = Some(format!("non-finite error {e}")),
-        Err(e) => t.error = Some(e.to_string()),
-    }
-    t
-}
-
 fn first_finished(trials: &[Trial]) -> Result<Trial> {
     trials
         .iter()
@@ -509,14 +738,72 @@ fn first_finished(trials: &[Trial]) -> Result<Trial> {
         })
 }
 
-/// The three stages of [`auto_identify`]: candidates identified on `fit_part`, scored by
-/// `scoring`; every trial, best first.
-fn search(
-    fit_part: &Dataset,
+/// Score `trials` on every fold of `f`: each is identified on the fold's fitting part in the
+/// signals of its structure and scored by [`Fold::score`]; a trial that fails on one fold
+/// fails. Folds run one after the other, the trials of a fold in parallel. Trials that come
+/// with an error (skipped) are passed through.
+fn score_on_folds(
+    f: &[Fold],
     inputs: &[&str],
     outputs: &[&str],
     auto: &AutoSettings,
-    scoring: &Scoring,
+    mut trials: Vec<Trial>,
+    progress: &Progress,
+) -> Vec<Trial> {
+    let live = trials.iter().filter(|t| t.error.is_none()).count();
+    progress.add_total(live * f.len());
+    for fold in f {
+        let mut structures: Vec<Signals> = Vec::new();
+        for t in &trials {
+            if !structures.contains(&t.signals) {
+                structures.push(t.signals);
+            }
+        }
+        for sig in structures {
+            let idx: Vec<usize> = (0..trials.len())
+                .filter(|&i| trials[i].signals == sig && trials[i].error.is_none())
+                .collect();
+            let Some(core) = fold.core(sig) else {
+                for i in idx {
+                    trials[i].error = Some(format!(
+                        "the {} structure is not offered for these channels",
+                        sig.as_str()
+                    ));
+                }
+                continue;
+            };
+            let batch: Vec<Trial> = idx.iter().map(|&i| trials[i].clone()).collect();
+            let cache = AntecedentCache::new(&core.data, inputs, outputs, auto, &batch);
+            let results = identify_each(&core.data, inputs, outputs, auto, &batch, &cache, |m| {
+                let r = fold.score(m, core);
+                progress.step();
+                r
+            });
+            for (i, r) in idx.into_iter().zip(results) {
+                match r {
+                    Ok(e) if e.iter().all(|v| v.is_finite()) => trials[i].fold_errors_pct.push(e),
+                    Ok(_) => trials[i].error = Some("non-finite fold error".into()),
+                    Err(e) => trials[i].error = Some(e.to_string()),
+                }
+            }
+        }
+    }
+    for t in &mut trials {
+        if t.error.is_none() && t.fold_errors_pct.len() == f.len() && !f.is_empty() {
+            let means = t.fold_means();
+            t.holdout_error_pct = Some(means.iter().sum::<f64>() / means.len() as f64);
+        }
+    }
+    trials
+}
+
+/// The stages of [`auto_identify`] on the folds `f`: every trial, best first.
+fn search(
+    f: &[Fold],
+    inputs: &[&str],
+    outputs: &[&str],
+    auto: &AutoSettings,
+    progress: &Progress,
 ) -> Result<Vec<Trial>> {
     if let Some(&eta) = auto
         .fuzziness
@@ -527,42 +814,61 @@ fn search(
     }
     let affine = inputs.contains(&super::AFFINE_INPUT);
     let grid = structure_grid(auto, affine);
-    if grid.is_empty() {
+    let Some(first) = f.first().filter(|_| !grid.is_empty()) else {
         return Err(IdentError::InvalidSetting(
             "the --auto grid is empty".into(),
         ));
-    }
-    let cache = AntecedentCache::new(fit_part, inputs, outputs, auto, &grid);
-    let score = |t: Trial| {
-        let s = candidate_settings(auto, &t);
-        let r = super::identify_with_antecedent(fit_part, inputs, outputs, &s, cache.get(&t))
-            .and_then(|m| scoring.error(&m));
-        record(t, r)
     };
-    let scores = identify_each(fit_part, inputs, outputs, auto, &grid, &cache, |m| {
-        scoring.error(m)
-    });
-    let mut trials: Vec<Trial> = grid
-        .into_iter()
-        .zip(scores)
-        .map(|(t, r)| record(t, r))
+    let structures: Vec<Signals> = first.cores.iter().map(|c| c.signals).collect();
+    let (linear, fuzzy): (Vec<Trial>, Vec<Trial>) = grid.into_iter().partition(|t| t.rules == 1);
+    // Stage 1: the linear grid under every structure, then the fuzzy grid under the structure
+    // of the best linear trial.
+    let linear: Vec<Trial> = structures
+        .iter()
+        .flat_map(|&sig| {
+            linear.iter().map(move |t| Trial {
+                signals: sig,
+                ..t.clone()
+            })
+        })
         .collect();
+    let mut trials = score_on_folds(f, inputs, outputs, auto, linear, progress);
     sort_trials(&mut trials);
+    progress.best_of(&trials);
+    let lead = trials
+        .iter()
+        .find(|t| t.holdout_error_pct.is_some())
+        .cloned();
+    let signals = lead.as_ref().map_or(structures[0], |t| t.signals);
+    let fuzzy: Vec<Trial> = fuzzy
+        .into_iter()
+        .filter(|t| match &lead {
+            Some(l) if auto.fuzzy_at_linear_s => t.s == l.s && t.hankel == l.hankel,
+            _ => true,
+        })
+        .map(|t| Trial { signals, ..t })
+        .collect();
+    trials.extend(score_on_folds(f, inputs, outputs, auto, fuzzy, progress));
+    sort_trials(&mut trials);
+    progress.best_of(&trials);
     if auto.refine.is_some() {
-        // Stage 2: the best linear (s, α=β) per order, refined.
-        let picks = refined_linear_picks(&trials);
-        let mut linear: Vec<Trial> = picks.into_par_iter().map(score).collect();
+        // Stage 2: the best linear structures, refined.
+        let picks = refined_linear_picks(&trials, auto.refine_linear_top);
+        let mut linear = score_on_folds(f, inputs, outputs, auto, picks, progress);
         sort_trials(&mut linear);
+        progress.best_of(&linear);
         // Stage 3: fuzzy models started from the best refined linear ones.
-        let sizes = (fit_part.len(), inputs.len(), outputs.len());
+        let fit_len = f
+            .last()
+            .and_then(|x| x.cores.first())
+            .map_or(0, |c| c.data.len());
+        let sizes = (fit_len, inputs.len(), outputs.len());
         let fuzzy = refined_fuzzy_trials(auto, &trials, &linear, sizes);
-        let fuzzy: Vec<Trial> = fuzzy
-            .into_par_iter()
-            .map(|t| if t.error.is_some() { t } else { score(t) })
-            .collect();
+        let fuzzy = score_on_folds(f, inputs, outputs, auto, fuzzy, progress);
         trials.extend(linear);
         trials.extend(fuzzy);
         sort_trials(&mut trials);
+        progress.best_of(&trials);
     }
     Ok(trials)
 }
@@ -589,19 +895,10 @@ fn structure_grid(auto: &AutoSettings, affine: bool) -> Vec<Trial> {
                                     continue; // identical to shared state with one rule
                                 }
                                 grid.push(Trial {
-                                    rules,
-                                    s,
-                                    hankel,
-                                    order,
-                                    simulation,
                                     antecedent,
-                                    refined: None,
-                                    ridge: 0.0,
-                                    local_ridge: None,
                                     fuzziness,
                                     affine,
-                                    holdout_error_pct: None,
-                                    error: None,
+                                    ..Trial::at(rules, s, hankel, order, simulation)
                                 });
                             }
                         }
@@ -624,20 +921,24 @@ fn structure_grid(auto: &AutoSettings, affine: bool) -> Vec<Trial> {
     grid
 }
 
-/// Stage 2's candidates: the best scored linear trial of each order (`trials` sorted best
-/// first), to be refined from the linear start.
-fn refined_linear_picks(trials: &[Trial]) -> Vec<Trial> {
+/// Stage 2's candidates: the best `top` scored linear trials of distinct (order, structure)
+/// (`trials` sorted best first), to be refined from the linear start.
+fn refined_linear_picks(trials: &[Trial], top: usize) -> Vec<Trial> {
     let mut picks: Vec<Trial> = Vec::new();
     for t in trials
         .iter()
-        .filter(|t| t.rules == 1 && t.holdout_error_pct.is_some())
+        .filter(|t| t.rules == 1 && t.refined.is_none() && t.holdout_error_pct.is_some())
     {
-        if !picks.iter().any(|p| p.order == t.order) {
+        if picks.len() >= top {
+            break;
+        }
+        if !picks
+            .iter()
+            .any(|p| p.order == t.order && p.signals == t.signals)
+        {
             picks.push(Trial {
                 refined: Some(RefineStart::Linear),
-                holdout_error_pct: None,
-                error: None,
-                ..t.clone()
+                ..t.unscored()
             });
         }
     }
@@ -688,9 +989,7 @@ fn refined_fuzzy_trials(
                         fuzziness,
                         simulation: SimulationMode::SharedState,
                         ridge,
-                        holdout_error_pct: None,
-                        error: None,
-                        ..base.clone()
+                        ..base.unscored()
                     };
                     if p * p * samples > auto.refine_budget {
                         t.error = Some(format!(
@@ -730,11 +1029,27 @@ pub fn finalise(
     auto: &AutoSettings,
     trial: &Trial,
 ) -> Result<FuzzyModel> {
+    let (tr, core) = tracking_of(data, inputs, outputs, trial.signals)?;
+    let mut m = finalise_core(&core, inputs, outputs, auto, trial)?;
+    m.tracking = (!tr.is_identity()).then_some(tr);
+    Ok(m)
+}
+
+/// [`finalise`] on data already in the core's signals.
+fn finalise_core(
+    data: &Dataset,
+    inputs: &[&str],
+    outputs: &[&str],
+    auto: &AutoSettings,
+    trial: &Trial,
+) -> Result<FuzzyModel> {
     let settings = candidate_settings(auto, trial);
     let Some(rs) = &settings.refine else {
         return super::identify(data, inputs, outputs, &settings);
     };
-    let (fit_part, _) = super::split_dataset(data, 1.0 - auto.holdout)?;
+    // The warm start is the model of the last fold: fitted on all but the last block.
+    let last_block = auto.holdout / auto.folds.max(1) as f64;
+    let (fit_part, _) = super::split_dataset(data, 1.0 - last_block)?;
     let full_io = IoData {
         u: super::select_columns(data, inputs, "inputs")?,
         y: super::select_columns(data, outputs, "outputs")?,

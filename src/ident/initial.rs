@@ -711,6 +711,7 @@ mod tests {
             settings,
             training: TrainingSummary::default(),
             initial_state: Vec::new(),
+            tracking: None,
         }
     }
 

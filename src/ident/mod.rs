@@ -34,6 +34,7 @@ pub mod refine;
 pub mod serde_rowmajor;
 pub mod stability;
 pub mod subspace;
+pub mod tracking;
 
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
@@ -456,6 +457,7 @@ pub fn prepare(
             ..TrainingSummary::default()
         },
         initial_state: Vec::new(),
+        tracking: None,
     };
     model.training.fcm_iterations = model
         .antecedent
@@ -657,7 +659,7 @@ pub fn annotate_stability(model: &mut FuzzyModel, data: &Dataset) -> Result<()> 
     model.training.blended = if model.rules.len() > 1 {
         // Activations depend on each sample alone (measured outputs): about 2000 evenly spaced
         // samples are enough for the frozen-time check.
-        let io = model.io_data(data)?;
+        let io = model.core_io_data(data)?;
         let step = (io.u.nrows() / 2000).max(1);
         let rows: Vec<usize> = (0..io.u.nrows()).step_by(step).collect();
         let sub = IoData {
@@ -744,15 +746,34 @@ pub fn evaluate_with(
     io: &IoData,
     x0: initial::InitialState,
 ) -> Result<Validation> {
-    let s = model.s();
-    let n = io.u.nrows();
-    if n < s + 2 {
-        return Err(IdentError::TooFewSamples {
-            what: format!("validation with s = {s}"),
-            needed: s + 2,
-            got: n,
-        });
+    let Some(t) = model.tracking.as_ref().filter(|t| !t.is_identity()) else {
+        return evaluate_core(model, io, x0);
+    };
+    check_io_shape(model, io)?;
+    let mut v = evaluate_core(model, &t.core_io(io), x0)?;
+    let s = v.first_sample;
+    v.one_step_prediction = t.measured_from_core(&io.u, &v.one_step_prediction);
+    v.one_step = metrics_of(model, &io.y, &v.one_step_prediction, s)?;
+    if let Some(p) = v.free_run_prediction.take() {
+        let p = t.measured_from_core(&io.u, &p);
+        if v.free_run_error.is_none() {
+            match metrics_of(model, &io.y, &p, s) {
+                Ok(m) => v.free_run = m,
+                Err(e) => {
+                    v.free_run.clear();
+                    v.free_run_error = Some(e.to_string());
+                }
+            }
+        }
+        v.free_run_prediction = Some(p);
     }
+    v.measured = io.y.clone();
+    Ok(v)
+}
+
+/// Inputs and outputs of `io` match the model's counts.
+fn check_io_shape(model: &FuzzyModel, io: &IoData) -> Result<()> {
+    let n = io.u.nrows();
     if io.u.ncols() != model.r() || io.y.ncols() != model.m() || io.y.nrows() != n {
         return Err(IdentError::DimensionMismatch(format!(
             "the model has {} inputs and {} outputs, the data {} and {}",
@@ -762,6 +783,21 @@ pub fn evaluate_with(
             io.y.ncols()
         )));
     }
+    Ok(())
+}
+
+/// [`evaluate_with`] on the state-space core's own signals (no tracking transform).
+fn evaluate_core(model: &FuzzyModel, io: &IoData, x0: initial::InitialState) -> Result<Validation> {
+    let s = model.s();
+    let n = io.u.nrows();
+    if n < s + 2 {
+        return Err(IdentError::TooFewSamples {
+            what: format!("validation with s = {s}"),
+            needed: s + 2,
+            got: n,
+        });
+    }
+    check_io_shape(model, io)?;
     // The two predictions are independent: compute them on both cores.
     let (one, simulated) = rayon::join(
         || model.predict_one_step(io),

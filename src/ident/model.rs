@@ -235,6 +235,11 @@ pub struct FuzzyModel {
     /// runs over other data start from zero.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub initial_state: Vec<f64>,
+    /// The closed-loop tracking transform ([`super::tracking`]): the state-space core maps
+    /// transformed signals, every prediction is of the measured outputs. `None`: the plain
+    /// structure.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tracking: Option<super::tracking::Tracking>,
 }
 
 /// Inputs and outputs of a dataset arranged for a model (samples are rows).
@@ -291,6 +296,9 @@ impl FuzzyModel {
     /// Check that all sizes agree (after loading a file someone may have edited).
     pub fn check(&self) -> Result<()> {
         let (r, m, n) = (self.r(), self.m(), self.order);
+        if let Some(t) = &self.tracking {
+            t.check(r, m)?;
+        }
         let l = super::okid::regressor_len(r, m, self.s());
         if self.rules.len() != self.antecedent.rules || self.rules.is_empty() {
             return Err(IdentError::ModelFormat(format!(
@@ -364,6 +372,16 @@ impl FuzzyModel {
         let names: Vec<&str> = self.outputs.iter().map(|c| c.name.as_str()).collect();
         let y = super::select_columns(data, &names, "outputs")?;
         Ok(IoData { u, y })
+    }
+
+    /// [`Self::io_data`] transformed to the signals of the state-space core
+    /// ([`super::tracking::Tracking::core_io`]; the same data for a plain model).
+    pub fn core_io_data(&self, data: &crate::data::Dataset) -> Result<IoData> {
+        let io = self.io_data(data)?;
+        Ok(match &self.tracking {
+            Some(t) => t.core_io(&io),
+            None => io,
+        })
     }
 
     /// Normalised activations Γ_k (R × N, column k) from measured data (eq. 2–3).

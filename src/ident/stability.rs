@@ -560,6 +560,7 @@ mod tests {
             },
             training: TrainingSummary::default(),
             initial_state: Vec::new(),
+            tracking: None,
         }
     }
 

@@ -90,12 +90,22 @@ pub fn evaluate(model: &FuzzyModel, data: &Dataset, x0: InitialState) -> ident::
 impl Job {
     /// Identify on `train`; evaluate on `train` and on `held_out`.
     pub fn run(&self, train: &Dataset, held_out: Option<&Dataset>) -> ident::Result<Identified> {
+        self.run_with(train, held_out, &auto::Progress::none())
+    }
+
+    /// [`Self::run`] reporting the search's progress to `progress`.
+    pub fn run_with(
+        &self,
+        train: &Dataset,
+        held_out: Option<&Dataset>,
+        progress: &auto::Progress,
+    ) -> ident::Result<Identified> {
         let inputs: Vec<&str> = self.inputs.iter().map(String::as_str).collect();
         let outputs: Vec<&str> = self.outputs.iter().map(String::as_str).collect();
         let (mut model, trials, holdout_input_period) = match &self.search {
             Search::Fixed(s) => (ident::identify(train, &inputs, &outputs, s)?, None, None),
             Search::Auto(a) => {
-                let (m, t, p) = search(train, &inputs, &outputs, a)?;
+                let (m, t, p) = search(train, &inputs, &outputs, a, progress)?;
                 (m, Some(t), p)
             }
         };
@@ -133,18 +143,21 @@ fn search(
     inputs: &[&str],
     outputs: &[&str],
     a: &AutoSearch,
+    progress: &auto::Progress,
 ) -> ident::Result<(FuzzyModel, Vec<Trial>, Option<usize>)> {
     let (result, period) = match &a.select {
         Some(sel) => {
             let run = |i: &[&str], s: &AutoSettings| {
-                auto::auto_identify_selected(train, sel, i, outputs, s)
+                auto::auto_identify_selected_with(train, sel, i, outputs, s, progress)
             };
             (either(inputs, a, run)?, None)
         }
         None => {
             let u = ident::select_columns(train, inputs, "inputs")?;
             let period = auto::periodic_input_period(&u, a.settings.holdout);
-            let run = |i: &[&str], s: &AutoSettings| auto::auto_identify(train, i, outputs, s);
+            let run = |i: &[&str], s: &AutoSettings| {
+                auto::auto_identify_with(train, i, outputs, s, progress)
+            };
             (either(inputs, a, run)?, period)
         }
     };
@@ -161,6 +174,28 @@ fn either(
         auto::with_and_without_affine(inputs, &a.settings, run)
     } else {
         run(inputs, &a.settings)
+    }
+}
+
+impl Identified {
+    /// Per output on which the model is the trivial one (its setpoint, delayed) because no
+    /// identified structure beat it on the selection folds: (output, setpoint, delay samples).
+    pub fn trivial_outputs(&self) -> Vec<(String, String, usize)> {
+        let Some(t) = &self.model.tracking else {
+            return Vec::new();
+        };
+        t.outputs
+            .iter()
+            .enumerate()
+            .filter_map(|(j, o)| {
+                let o = o.as_ref().filter(|o| o.trivial)?;
+                Some((
+                    self.model.outputs[j].name.clone(),
+                    self.model.inputs[o.input].name.clone(),
+                    o.delay,
+                ))
+            })
+            .collect()
     }
 }
 

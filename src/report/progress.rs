@@ -105,6 +105,11 @@ impl Progress {
         self.bar.set_position(pos);
     }
 
+    /// Set the length of a bar whose total grows while it runs.
+    pub fn set_length(&self, total: u64) {
+        self.bar.set_length(total);
+    }
+
     /// Current position in steps (milliseconds for [`Progress::timed`]).
     pub fn position(&self) -> u64 {
         self.bar.position()

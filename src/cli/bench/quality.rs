@@ -10,7 +10,7 @@ use serde_json::json;
 use crate::cli::out::say;
 use crate::cli::Global;
 use mavid::experiments::narendra::{self, FreeRunRows, RichRows};
-use mavid::experiments::{daisy, simulator};
+use mavid::experiments::{daisy, generalise, simulator};
 use mavid::ident::initial::InitialState;
 
 /// Flags of `mavid bench quality`.
@@ -32,10 +32,133 @@ pub struct Args {
     /// Speed of the simulator flights (times real time).
     #[arg(long, default_value_t = 10.0)]
     pub sim_speed: f64,
+    /// Folder with the ArduCopter DataFlash logs of the generalisation table (default:
+    /// $MAVID_SHARED_DATA/flight-logs or ../shared/data/flight-logs).
+    #[arg(long)]
+    pub logs: Option<PathBuf>,
+    /// Only the generalisation table (every DaISy set and the flight logs with the default
+    /// `identify --auto`).
+    #[arg(long)]
+    pub generalise_only: bool,
+}
+
+/// The flight-log folder: `given`, `$MAVID_SHARED_DATA/flight-logs`, `../shared/data/flight-logs`.
+fn logs_dir(given: Option<&PathBuf>) -> Option<PathBuf> {
+    let mut c: Vec<PathBuf> = given.into_iter().cloned().collect();
+    if let Ok(s) = std::env::var("MAVID_SHARED_DATA") {
+        c.push(PathBuf::from(s).join("flight-logs"));
+    }
+    c.push(PathBuf::from("../shared/data/flight-logs"));
+    c.into_iter()
+        .find(|p| !generalise::flight_logs(p).is_empty())
+}
+
+/// The generalisation table's rows: DaISy (None: no folder) and flight logs (None: no folder).
+type GeneraliseRows = (
+    Option<Vec<generalise::DaisyRow>>,
+    Option<Vec<generalise::LogRow>>,
+);
+
+fn generalise_rows(args: &Args) -> anyhow::Result<GeneraliseRows> {
+    let daisy = match daisy::daisy_dir(args.daisy.as_ref()) {
+        Some(dir) => Some(generalise::daisy_rows(&dir)?),
+        None => None,
+    };
+    let logs = logs_dir(args.logs.as_ref()).map(|d| generalise::log_rows(&d));
+    Ok((daisy, logs))
+}
+
+fn opt(v: Option<f64>) -> String {
+    v.map_or_else(|| "diverged".to_string(), |v| format!("{v:.2}"))
+}
+
+/// The one table: set, mavid, best linear, trivial, published.
+fn print_generalise((daisy, logs): &GeneraliseRows) {
+    say!("Generalisation: default `identify --auto` on data it was not developed on");
+    say!("  DaISy, free-run error % on the validation part, x0 estimated there (lower is better)");
+    say!(
+        "  {:<22} {:>9} {:>12} {:>8} {:>10}  structure",
+        "set",
+        "mavid",
+        "best linear",
+        "trivial",
+        "published"
+    );
+    match daisy {
+        None => say!("  skipped (no ../shared/data/daisy; set MAVID_SHARED_DATA or --daisy)"),
+        Some(rows) => {
+            for r in rows {
+                let below = r.mavid_error_pct.is_some_and(|e| e < r.published_error_pct);
+                say!(
+                    "  {:<22} {:>9} {:>12} {:>8} {:>10.2}  {}{}",
+                    r.set.trim_end_matches(".csv"),
+                    opt(r.mavid_error_pct),
+                    opt(r.best_linear_error_pct),
+                    "-",
+                    r.published_error_pct,
+                    r.structure,
+                    if below { "" } else { "  (not below published)" }
+                );
+            }
+        }
+    }
+    say!("  ArduCopter logs (--preset attitude --rate 20), free-run VAF % on the last 30 %, x0 estimated there (higher is better); ratio = residual variance / trivial's");
+    say!(
+        "  {:<22} {:<10} {:>9} {:>12} {:>8} {:>6}  chosen",
+        "log",
+        "axis",
+        "mavid",
+        "best linear",
+        "trivial",
+        "ratio"
+    );
+    match logs {
+        None => say!("  skipped (no ../shared/data/flight-logs; set MAVID_SHARED_DATA or --logs)"),
+        Some(rows) => {
+            for r in rows {
+                let name = r.log.trim_end_matches(".BIN");
+                if let Some(e) = &r.error {
+                    say!("  {:<22} no figures: {e}", name);
+                    continue;
+                }
+                for a in &r.axes {
+                    say!(
+                        "  {:<22} {:<10} {:>9} {:>12} {:>8} {:>6}  {}",
+                        name,
+                        a.output.trim_start_matches("ATT."),
+                        opt(a.mavid_vaf_pct),
+                        opt(a.best_linear_vaf_pct),
+                        opt(a.trivial_vaf_pct),
+                        a.residual_ratio
+                            .map_or_else(|| "-".into(), |x| format!("{x:.2}")),
+                        if a.trivial_chosen {
+                            "trivial"
+                        } else {
+                            r.structure.as_str()
+                        }
+                    );
+                }
+            }
+        }
+    }
 }
 
 /// Run `mavid bench quality`.
 pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
+    let general = generalise_rows(&args)?;
+    if args.generalise_only {
+        if args.json {
+            say!(
+                "{}",
+                serde_json::to_string_pretty(&json!({
+                    "generalise": { "daisy": general.0, "logs": general.1 },
+                }))?
+            );
+        } else {
+            print_generalise(&general);
+        }
+        return Ok(());
+    }
     let narendra = narendra::free_run_rows()?;
     let narendra_rich = narendra::rich_training_rows(args.narendra_seeds)?;
     let simulator = if args.sim_pairs > 0 {
@@ -67,6 +190,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
                 "simulator": simulator,
                 "simulator_target_free_run_vaf_pct": simulator::TARGET_VAF_PCT,
                 "simulator_paper_ardrone_vaf_pct": simulator::PAPER_ARDRONE_VAF_PCT,
+                "generalise": { "daisy": general.0, "logs": general.1 },
             }))?
         );
         return Ok(());
@@ -75,6 +199,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
     print_narendra_rich(&narendra_rich, args.narendra_seeds);
     print_daisy(daisy.as_deref());
     print_simulator(simulator.as_deref());
+    print_generalise(&general);
     Ok(())
 }
 

@@ -1,0 +1,394 @@
+//! Time-blocked selection folds and the rules that pick a winner from them.
+//!
+//! The last `holdout` fraction of the training data is cut into `folds` contiguous blocks (in
+//! time, never shuffled). For fold f every candidate is identified on everything before block
+//! f and scored by its free run — from the inputs alone, from the training start — on block f:
+//! a rolling origin, so no candidate ever sees the future of the block it is scored on. The
+//! score of an output is its relative error 100 · sqrt(Σ (y − ŷ)² / Σ (y − ȳ)²) over the block
+//! (ȳ the block mean; 100 is the error of the constant ȳ). A free run that is non-finite or
+//! leaves the envelope of the measured output (its range over the fitted and scored samples,
+//! widened by that range on each side) disqualifies the candidate.
+//!
+//! [`choose`] takes the simplest candidate within one standard error of the best mean
+//! (the one-standard-error rule of Breiman et al.; `--auto-choice best` takes the best mean).
+//! [`trivial_outputs`] then keeps the identified model on an output only where it beats the
+//! trivial model "output = its setpoint, delayed" on the folds by more than one standard
+//! error of the paired difference; elsewhere the result is the trivial model.
+
+use nalgebra::DMatrix;
+use serde::{Deserialize, Serialize};
+
+use super::super::tracking::{self, Signals, Tracking};
+use super::super::{error::Result, stability, FuzzyModel, IdentError, IoData};
+use super::Trial;
+use crate::data::Dataset;
+
+/// How the winner is chosen among the scored trials.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Choice {
+    /// The lowest mean fold error.
+    Best,
+    /// The fewest parameters within one standard error of the lowest mean fold error.
+    #[default]
+    OneSe,
+}
+
+impl std::str::FromStr for Choice {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "best" => Ok(Choice::Best),
+            "one-se" | "one_se" | "1se" => Ok(Choice::OneSe),
+            _ => Err(format!("unknown choice {s:?} (one-se or best)")),
+        }
+    }
+}
+
+/// The state-space core's data of one signal structure on one fold.
+pub struct Core {
+    /// The signal structure.
+    pub signals: Signals,
+    /// Its transform, fitted on the fold's fitting part.
+    pub tracking: Tracking,
+    /// The fitting part in the core's signals.
+    pub data: Dataset,
+}
+
+/// One selection fold.
+pub struct Fold {
+    /// Measured inputs and outputs the free run covers (rows 0.. of the scored data).
+    pub score: IoData,
+    /// First scored row of `score`.
+    pub from: usize,
+    /// The scored data starts where the fitting part starts (free run from the training start);
+    /// else it is a separate experiment (free run from zero).
+    pub from_training_start: bool,
+    /// One core per offered signal structure.
+    pub cores: Vec<Core>,
+    /// Error of the trivial model per output on the scored rows (`None`: no setpoint).
+    pub trivial: Vec<Option<f64>>,
+    /// Envelope (low, high) of each output's free run.
+    pub envelope: Vec<(f64, f64)>,
+}
+
+/// Inputs and outputs of `data` by name.
+fn io_of(data: &Dataset, inputs: &[&str], outputs: &[&str]) -> Result<IoData> {
+    Ok(IoData {
+        u: super::super::select_columns(data, inputs, "inputs")?,
+        y: super::super::select_columns(data, outputs, "outputs")?,
+    })
+}
+
+/// The signal structures offered for these channels: always the plain one; the tracking
+/// structures when every output has its setpoint among the inputs (and there is no affine
+/// pseudo-input).
+pub fn offered(signals: &[Signals], inputs: &[&str], outputs: &[&str]) -> Vec<Signals> {
+    let paired = tracking::pairing(inputs, outputs)
+        .iter()
+        .all(Option::is_some)
+        && !inputs.contains(&super::super::AFFINE_INPUT);
+    let mut out: Vec<Signals> = signals
+        .iter()
+        .copied()
+        .filter(|s| *s == Signals::Plain || paired)
+        .collect();
+    out.dedup();
+    if out.is_empty() {
+        out.push(Signals::Plain);
+    }
+    out
+}
+
+impl Fold {
+    /// A fold fitted on `fit` and scored on rows `from..` of `score` (raw data).
+    fn new(
+        fit: &Dataset,
+        score: IoData,
+        from: usize,
+        from_training_start: bool,
+        inputs: &[&str],
+        outputs: &[&str],
+        signals: &[Signals],
+    ) -> Result<Self> {
+        let fit_io = io_of(fit, inputs, outputs)?;
+        let pairing = tracking::pairing(inputs, outputs);
+        let cores = signals
+            .iter()
+            .map(|&s| {
+                let tracking = Tracking::fit(s, &pairing, &fit_io, fit.sample_time)?;
+                let data = if s == Signals::Plain {
+                    fit.clone()
+                } else {
+                    tracking.core_dataset(fit, inputs, outputs)?
+                };
+                Ok(Core {
+                    signals: s,
+                    tracking,
+                    data,
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let plain = Tracking::fit(Signals::Plain, &pairing, &fit_io, fit.sample_time)?;
+        let mut trivial_model = plain.clone();
+        trivial_model
+            .outputs
+            .iter_mut()
+            .flatten()
+            .for_each(|t| t.trivial = true);
+        let zeros = DMatrix::zeros(score.u.nrows(), score.y.ncols());
+        let yhat = trivial_model.measured_from_core(&score.u, &zeros);
+        let errs = relative_errors(&score.y, &yhat, from);
+        let trivial = (0..score.y.ncols())
+            .map(|j| plain.outputs[j].as_ref().map(|_| errs[j]))
+            .collect();
+        let envelope = (0..score.y.ncols())
+            .map(|j| {
+                let (fit_col, score_col) = (fit_io.y.column(j), score.y.column(j));
+                let all = fit_col.iter().chain(score_col.iter().skip(from));
+                let (lo, hi) = all.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+                    (a.min(v), b.max(v))
+                });
+                let w = (hi - lo).max(1e-9 * hi.abs().max(lo.abs()).max(1.0));
+                (lo - w, hi + w)
+            })
+            .collect();
+        Ok(Self {
+            score,
+            from,
+            from_training_start,
+            cores,
+            trivial,
+            envelope,
+        })
+    }
+
+    /// The core of signal structure `s`.
+    pub fn core(&self, s: Signals) -> Option<&Core> {
+        self.cores.iter().find(|c| c.signals == s)
+    }
+
+    /// Per-output relative errors (percent) of `model` (identified on `core`'s data) on the
+    /// scored rows; an error when its free run is not finite or leaves the envelope.
+    pub fn score(&self, model: &FuzzyModel, core: &Core) -> Result<Vec<f64>> {
+        let core_io = core.tracking.core_io(&self.score);
+        let sim = if self.from_training_start {
+            model.simulate_from_training_start(&core_io.u)?
+        } else {
+            model.simulate(&core_io.u)?
+        };
+        let yhat = core.tracking.measured_from_core(&self.score.u, &sim);
+        for j in 0..yhat.ncols() {
+            let (lo, hi) = self.envelope[j];
+            if let Some(k) =
+                (self.from..yhat.nrows()).find(|&k| !(yhat[(k, j)] >= lo && yhat[(k, j)] <= hi))
+            {
+                return Err(IdentError::Diverged {
+                    what: format!(
+                        "free run of output `{}` on a selection fold (it left the envelope \
+                         {lo:.4} .. {hi:.4} of the measured output)",
+                        model.outputs[j].name
+                    ),
+                    sample: k,
+                    spectral_radius: stability::max_spectral_radius(model),
+                });
+            }
+        }
+        Ok(relative_errors(&self.score.y, &yhat, self.from))
+    }
+}
+
+/// 100 · sqrt(Σ (y − ŷ)² / Σ (y − ȳ)²) per output over rows `from..` (ȳ the mean over those
+/// rows); a constant output scores 0 when matched exactly and 100 otherwise.
+pub fn relative_errors(y: &DMatrix<f64>, yhat: &DMatrix<f64>, from: usize) -> Vec<f64> {
+    (0..y.ncols())
+        .map(|j| {
+            let rows = from..y.nrows();
+            let n = rows.len().max(1) as f64;
+            let mean = rows.clone().map(|k| y[(k, j)]).sum::<f64>() / n;
+            let sse: f64 = rows
+                .clone()
+                .map(|k| (y[(k, j)] - yhat[(k, j)]).powi(2))
+                .sum();
+            let sst: f64 = rows.map(|k| (y[(k, j)] - mean).powi(2)).sum();
+            if sst > 0.0 {
+                100.0 * (sse / sst).sqrt()
+            } else if sse == 0.0 {
+                0.0
+            } else {
+                100.0
+            }
+        })
+        .collect()
+}
+
+/// The folds of a training set: the last `holdout` of `data` in `folds` contiguous blocks,
+/// fold f fitted on everything before block f.
+pub fn training_folds(
+    data: &Dataset,
+    inputs: &[&str],
+    outputs: &[&str],
+    folds: usize,
+    holdout: f64,
+    signals: &[Signals],
+) -> Result<Vec<Fold>> {
+    if folds == 0 || !(holdout > 0.0 && holdout < 1.0) {
+        return Err(IdentError::InvalidSetting(format!(
+            "--auto needs at least one fold and a hold-out fraction strictly between 0 and 1 \
+             (got {folds} folds, {holdout})"
+        )));
+    }
+    let n = data.len();
+    let start = ((n as f64) * (1.0 - holdout)).round() as usize;
+    let block = (n - start.min(n)) / folds;
+    if start < 2 || block < 2 {
+        return Err(IdentError::TooFewSamples {
+            what: format!("{folds} selection folds over the last {holdout} of the data"),
+            needed: 4 * folds.max(1) + 2,
+            got: n,
+        });
+    }
+    let io = io_of(data, inputs, outputs)?;
+    (0..folds)
+        .map(|f| {
+            let from = start + f * block;
+            let to = if f + 1 == folds { n } else { from + block };
+            let fit = rows(data, 0, from);
+            let score = IoData {
+                u: io.u.rows(0, to).into_owned(),
+                y: io.y.rows(0, to).into_owned(),
+            };
+            Fold::new(&fit, score, from, true, inputs, outputs, signals)
+        })
+        .collect()
+}
+
+/// One fold: candidates fitted on all of `data`, scored on all of `selection` (a separate
+/// experiment, free run from zero).
+pub fn separate_fold(
+    data: &Dataset,
+    selection: &Dataset,
+    inputs: &[&str],
+    outputs: &[&str],
+    signals: &[Signals],
+) -> Result<Vec<Fold>> {
+    let score = IoData {
+        u: super::super::select_columns(selection, inputs, "inputs of the selection data")?,
+        y: super::super::select_columns(selection, outputs, "outputs of the selection data")?,
+    };
+    Ok(vec![Fold::new(
+        data, score, 0, false, inputs, outputs, signals,
+    )?])
+}
+
+/// Rows `r0..r0 + len` of `data`.
+pub fn rows(data: &Dataset, r0: usize, len: usize) -> Dataset {
+    Dataset {
+        sample_time: data.sample_time,
+        start_time: data.start_time + r0 as f64 * data.sample_time,
+        channels: data.channels.clone(),
+        values: data.values.rows(r0, len).into_owned(),
+        provenance: format!("{} [samples {r0}..{}]", data.provenance, r0 + len),
+    }
+}
+
+/// Mean and standard error of the mean of `x`.
+pub fn mean_se(x: &[f64]) -> (f64, f64) {
+    let k = x.len().max(1) as f64;
+    let mean = x.iter().sum::<f64>() / k;
+    if x.len() < 2 {
+        return (mean, 0.0);
+    }
+    let var = x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (k - 1.0);
+    (mean, (var / k).sqrt())
+}
+
+/// Free parameters of a trial's consequents with `r` inputs and `m` outputs:
+/// rules · (n² + n·r + m·n + m·r); the simplicity order of [`choose`].
+pub fn parameters(t: &Trial, r: usize, m: usize) -> usize {
+    let n = t.order;
+    t.rules * (n * n + n * r + m * n + m * r)
+}
+
+/// The winner among finished `trials` (`r`, `m`: inputs and outputs of the core).
+pub fn choose(trials: &[Trial], choice: Choice, r: usize, m: usize) -> Option<Trial> {
+    let done: Vec<&Trial> = trials
+        .iter()
+        .filter(|t| t.holdout_error_pct.is_some())
+        .collect();
+    let best = done.iter().min_by(|a, b| {
+        a.holdout_error_pct
+            .unwrap()
+            .total_cmp(&b.holdout_error_pct.unwrap())
+    })?;
+    if choice == Choice::Best {
+        return Some((*best).clone());
+    }
+    let (mean, se) = mean_se(&best.fold_means());
+    let within = mean + se;
+    done.into_iter()
+        .filter(|t| t.holdout_error_pct.unwrap() <= within)
+        .min_by(|a, b| {
+            parameters(a, r, m).cmp(&parameters(b, r, m)).then(
+                a.holdout_error_pct
+                    .unwrap()
+                    .total_cmp(&b.holdout_error_pct.unwrap()),
+            )
+        })
+        .cloned()
+}
+
+/// Per output: true when `trial` (scored on every fold) does not beat the trivial model on the
+/// folds by more than one standard error of the paired difference (with one fold: when it
+/// does not beat it at all). Outputs without a setpoint are never trivial.
+pub fn trivial_outputs(trial: &Trial, folds: &[Fold]) -> Vec<bool> {
+    let m = folds.first().map_or(0, |f| f.trivial.len());
+    (0..m)
+        .map(|j| {
+            let d: Option<Vec<f64>> = folds
+                .iter()
+                .zip(&trial.fold_errors_pct)
+                .map(|(f, e)| Some(f.trivial[j]? - e.get(j)?))
+                .collect();
+            match d {
+                Some(d) if d.len() == folds.len() => {
+                    let (mean, se) = mean_se(&d);
+                    mean <= se
+                }
+                _ => false,
+            }
+        })
+        .collect()
+}
+
+/// The trivial model's mean fold error per output (`None`: no setpoint).
+pub fn trivial_means(folds: &[Fold]) -> Vec<Option<f64>> {
+    let m = folds.first().map_or(0, |f| f.trivial.len());
+    (0..m)
+        .map(|j| {
+            let v: Option<Vec<f64>> = folds.iter().map(|f| f.trivial[j]).collect();
+            v.map(|v| mean_se(&v).0)
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn relative_error_of_the_mean_is_100() {
+        let y = DMatrix::from_column_slice(4, 1, &[1.0, 2.0, 3.0, 4.0]);
+        let mean = DMatrix::from_element(4, 1, 2.5);
+        assert!((relative_errors(&y, &mean, 0)[0] - 100.0).abs() < 1e-12);
+        assert_eq!(relative_errors(&y, &y, 0)[0], 0.0);
+    }
+
+    #[test]
+    fn mean_and_standard_error() {
+        let (m, se) = mean_se(&[1.0, 2.0, 3.0]);
+        assert!((m - 2.0).abs() < 1e-12);
+        assert!((se - (1.0f64 / 3.0).sqrt()).abs() < 1e-12);
+        assert_eq!(mean_se(&[5.0]), (5.0, 0.0));
+    }
+}

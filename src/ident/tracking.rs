@@ -1,0 +1,447 @@
+//! Closed attitude loops: which input is an output's setpoint, the trivial model
+//! "output = its setpoint, delayed", and the tracking structures that build on it.
+//!
+//! A flying multirotor's attitude follows its setpoint with unity steady-state gain (the
+//! controller integrates), and a heading wanders over hundreds of degrees, so a model whose DC
+//! gain is a few percent off is many degrees wrong. Besides the plain structure (the model maps
+//! the setpoints to the attitudes), [`Tracking`] offers two that respect the loop:
+//!
+//! - [`Signals::Error`]: the model maps the setpoints u to the tracking errors
+//!   e_j = y_j − u_{p(j), k−d_j} − ē_j (p(j) the output's setpoint, d_j its delay, ē_j the
+//!   training mean); ŷ_j = u_{p(j), k−d_j} + ē_j + ê_j. The DC gain is estimated, but starts
+//!   from one instead of zero.
+//! - [`Signals::Increments`]: the same errors from the setpoint increments Δu_k = u_k − u_{k−1}.
+//!   A constant setpoint gives Δu = 0, so a stable model's ê decays to zero: the DC gain from
+//!   setpoint to attitude is exactly one, whatever the identified matrices.
+//!
+//! Any output can also be replaced by the trivial model ŷ_j = u_{p(j), k−d_j}
+//! ([`TrackedOutput::trivial`]) when no identified structure beats it on the selection folds.
+//! The transform is part of the model ([`super::FuzzyModel::tracking`]): the state-space core
+//! is identified and simulated on the transformed signals, every figure is computed on the
+//! measured ones.
+
+use nalgebra::DMatrix;
+use serde::{Deserialize, Serialize};
+
+use super::{error::Result, IdentError, IoData};
+use crate::data::Dataset;
+
+/// Largest delay of the trivial model, samples (also at most 1 s of samples).
+pub const MAX_DELAY: usize = 50;
+
+/// Suffixes that mark a setpoint field (`roll_cmd`, `roll_body`, `q_d`), longest first.
+const FIELD_SUFFIXES: [&str; 7] = ["_setpoint", "_target", "_body", "_cmd", "_ref", "_sp", "_d"];
+/// Prefixes that mark a setpoint field, matched without regard to case (`des_roll`).
+const FIELD_PREFIXES: [&str; 2] = ["des_", "target_"];
+/// Suffixes that mark a setpoint topic (`vehicle_attitude_setpoint`, `ATTITUDE_TARGET`).
+const TOPIC_SUFFIXES: [&str; 5] = ["_setpoint", "_target", "_cmd", "_ref", "_sp"];
+/// (setpoint topic, measured topic, [(setpoint field, measured field)]).
+type TopicForm = (
+    &'static str,
+    &'static str,
+    &'static [(&'static str, &'static str)],
+);
+
+/// Topic forms the generic markers do not cover, as the attitude preset pairs them:
+/// (setpoint topic, measured topic, [(setpoint field, measured field)]), lower case.
+const TOPIC_FORMS: [TopicForm; 1] = [(
+    "nav_controller_output",
+    "attitude",
+    &[
+        ("nav_roll", "roll"),
+        ("nav_pitch", "pitch"),
+        ("nav_bearing", "yaw"),
+    ],
+)];
+
+/// `text` without one of `suffixes` (case-insensitive), if it ends in one and something is left.
+fn strip_suffix<'a>(text: &'a str, suffixes: &[&str]) -> Option<&'a str> {
+    let lower = text.to_ascii_lowercase();
+    suffixes.iter().find_map(|s| {
+        (lower.len() > s.len() && lower.ends_with(s)).then(|| &text[..text.len() - s.len()])
+    })
+}
+
+/// `field` without a setpoint prefix: `des_`/`target_` in any case, or `Des` followed by an
+/// upper-case letter (`DesRoll`; not `design`).
+fn strip_prefix(field: &str) -> Option<&str> {
+    let lower = field.to_ascii_lowercase();
+    if let Some(p) = FIELD_PREFIXES
+        .iter()
+        .find(|p| lower.len() > p.len() && lower.starts_with(*p))
+    {
+        return Some(&field[p.len()..]);
+    }
+    let rest = field.strip_prefix("Des")?;
+    rest.starts_with(|c: char| c.is_ascii_uppercase())
+        .then_some(rest)
+}
+
+/// `field` with every setpoint marker removed; `None` when it carries none.
+fn strip_field(field: &str) -> Option<&str> {
+    let mut f = field;
+    let mut stripped = false;
+    while let Some(next) = strip_prefix(f).or_else(|| strip_suffix(f, &FIELD_SUFFIXES)) {
+        f = next;
+        stripped = true;
+    }
+    stripped.then_some(f)
+}
+
+/// The name (lower case) of the quantity the channel `input` is the setpoint of, or `None`
+/// when its name carries no setpoint marker. The rule, applied to the topic (before the first
+/// `.`) and the field (after it, or the whole name without a topic):
+///
+/// - a topic loses one suffix `_setpoint`, `_target`, `_cmd`, `_ref` or `_sp`
+///   (`vehicle_attitude_setpoint` → `vehicle_attitude`, `ATTITUDE_TARGET` → `ATTITUDE`);
+/// - a field loses every prefix `des_`, `target_` (any case) or `Des` before an upper-case
+///   letter (`DesRoll` → `Roll`), and every suffix `_setpoint`, `_target`, `_body`, `_cmd`,
+///   `_ref`, `_sp`, `_d` (`roll_body` → `roll`, `roll_cmd` → `roll`);
+/// - the topic forms of [`TOPIC_FORMS`]: `NAV_CONTROLLER_OUTPUT.nav_roll`/`nav_pitch`/
+///   `nav_bearing` → `attitude.roll`/`pitch`/`yaw` (the tlog preset's fallback pairs);
+/// - at least one marker must go; the affine pseudo-input [`super::AFFINE_INPUT`] never pairs.
+pub fn setpoint_of(input: &str) -> Option<String> {
+    if input == super::AFFINE_INPUT || input.is_empty() {
+        return None;
+    }
+    let (topic, field) = match crate::data::log::split_channel(input) {
+        Some((t, f)) => (Some(t), f),
+        None => (None, input),
+    };
+    if let Some(t) = topic {
+        let (lt, lf) = (t.to_ascii_lowercase(), field.to_ascii_lowercase());
+        for (from, to, fields) in TOPIC_FORMS {
+            if lt == from {
+                if let Some((_, f)) = fields.iter().find(|(a, _)| *a == lf) {
+                    return Some(format!("{to}.{f}"));
+                }
+            }
+        }
+    }
+    let new_topic = topic.map(|t| strip_suffix(t, &TOPIC_SUFFIXES).ok_or(t));
+    let new_field = strip_field(field);
+    let topic_marked = matches!(new_topic, Some(Ok(_)));
+    if !topic_marked && new_field.is_none() {
+        return None;
+    }
+    let field = new_field.unwrap_or(field).to_ascii_lowercase();
+    Some(match new_topic {
+        Some(t) => format!("{}.{field}", t.unwrap_or_else(|t| t).to_ascii_lowercase()),
+        None => field,
+    })
+}
+
+/// True when channel `input` is the setpoint of channel `output`: [`setpoint_of`]`(input)`
+/// equals `output`, ignoring case.
+pub fn pairs(input: &str, output: &str) -> bool {
+    setpoint_of(input).is_some_and(|s| s == output.to_ascii_lowercase())
+}
+
+/// The first of `inputs` that [`pairs`] with `output`.
+pub fn paired_input<'a>(output: &str, inputs: &[&'a str]) -> Option<&'a str> {
+    inputs.iter().copied().find(|i| pairs(i, output))
+}
+
+/// The largest delay the trivial baseline tries at sample time `dt`: 1 s of samples, at most
+/// [`MAX_DELAY`].
+pub fn max_delay(dt: f64) -> usize {
+    if !(dt.is_finite() && dt > 0.0) {
+        return 0;
+    }
+    ((1.0 / dt).round() as usize).min(MAX_DELAY)
+}
+
+/// `u` delayed by `d` samples: u_{k−d}, and u_0 for k < d.
+pub fn delayed(u: &[f64], d: usize) -> Vec<f64> {
+    (0..u.len()).map(|k| u[k.saturating_sub(d)]).collect()
+}
+
+/// The delay d ∈ 0..=`max` of the lowest Σ (y_k − u_{k−d})² over the samples every delay
+/// reaches (k ≥ max, with `max` capped at half the data); the smallest d on a tie.
+pub fn choose_delay(u: &[f64], y: &[f64], max: usize) -> usize {
+    let n = u.len().min(y.len());
+    let max = max.min(n / 2);
+    let mut best = (0, f64::INFINITY);
+    for d in 0..=max {
+        let sse: f64 = (max..n).map(|k| (y[k] - u[k - d]).powi(2)).sum();
+        if sse < best.1 {
+            best = (d, sse);
+        }
+    }
+    best.0
+}
+
+/// The signals the state-space core is identified on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Signals {
+    /// Inputs to outputs as measured (the paper's structure).
+    #[default]
+    Plain,
+    /// Setpoints to tracking errors y − u_{k−d} − ē.
+    Error,
+    /// Setpoint increments to tracking errors: unity DC gain.
+    Increments,
+}
+
+impl Signals {
+    /// `plain`, `error` or `increments` (the JSON and command-line names).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Signals::Plain => "plain",
+            Signals::Error => "error",
+            Signals::Increments => "increments",
+        }
+    }
+
+    /// Every structure, simplest first.
+    pub const ALL: [Signals; 3] = [Signals::Plain, Signals::Error, Signals::Increments];
+}
+
+impl std::fmt::Display for Signals {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for Signals {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        Self::ALL
+            .into_iter()
+            .find(|v| v.as_str() == s)
+            .ok_or_else(|| format!("unknown signal structure {s:?} (plain, error or increments)"))
+    }
+}
+
+/// How one output relates to its setpoint.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrackedOutput {
+    /// Index of the output's setpoint among the model's inputs.
+    pub input: usize,
+    /// Delay d, samples.
+    pub delay: usize,
+    /// Training mean ē of y − u_{k−d} (used by the error structures; 0 for a plain model).
+    pub offset: f64,
+    /// The output is the trivial model u_{k−d} (no offset), not the identified one.
+    #[serde(default)]
+    pub trivial: bool,
+}
+
+/// The tracking transform of a model (see the module documentation).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Tracking {
+    /// The signals of the state-space core.
+    pub signals: Signals,
+    /// Per model output: its setpoint pairing (`None`: a plain output without a setpoint).
+    pub outputs: Vec<Option<TrackedOutput>>,
+}
+
+/// Index of each output's setpoint among `inputs` (by name, [`paired_input`]).
+pub fn pairing(inputs: &[&str], outputs: &[&str]) -> Vec<Option<usize>> {
+    outputs
+        .iter()
+        .map(|o| paired_input(o, inputs).and_then(|i| inputs.iter().position(|x| *x == i)))
+        .collect()
+}
+
+impl Tracking {
+    /// The transform with `signals` fitted on training data `io` (sample time `dt`): per output
+    /// its setpoint from `pairing`, the delay of the lowest squared error ([`choose_delay`]) and
+    /// the mean offset. The error structures need a setpoint for every output.
+    pub fn fit(signals: Signals, pairing: &[Option<usize>], io: &IoData, dt: f64) -> Result<Self> {
+        if signals != Signals::Plain && pairing.iter().any(Option::is_none) {
+            return Err(IdentError::InvalidSetting(format!(
+                "the {} structure needs a setpoint input for every output",
+                signals.as_str()
+            )));
+        }
+        let max = max_delay(dt);
+        let outputs = pairing
+            .iter()
+            .enumerate()
+            .map(|(j, p)| {
+                p.map(|i| {
+                    let u: Vec<f64> = io.u.column(i).iter().copied().collect();
+                    let y: Vec<f64> = io.y.column(j).iter().copied().collect();
+                    let delay = choose_delay(&u, &y, max);
+                    let offset = if signals == Signals::Plain {
+                        0.0
+                    } else {
+                        let n = y.len().max(1) as f64;
+                        (0..y.len())
+                            .map(|k| y[k] - u[k.saturating_sub(delay)])
+                            .sum::<f64>()
+                            / n
+                    };
+                    TrackedOutput {
+                        input: i,
+                        delay,
+                        offset,
+                        trivial: false,
+                    }
+                })
+            })
+            .collect();
+        Ok(Self { signals, outputs })
+    }
+
+    /// Check the transform against a model with `r` inputs and `m` outputs.
+    pub fn check(&self, r: usize, m: usize) -> Result<()> {
+        if self.outputs.len() != m {
+            return Err(IdentError::ModelFormat(format!(
+                "the tracking transform describes {} outputs, the model has {m}",
+                self.outputs.len()
+            )));
+        }
+        for (j, t) in self.outputs.iter().enumerate() {
+            match t {
+                Some(t) if t.input >= r => {
+                    return Err(IdentError::ModelFormat(format!(
+                        "output {j}'s setpoint is input {} of {r}",
+                        t.input
+                    )))
+                }
+                Some(t) if !t.offset.is_finite() => {
+                    return Err(IdentError::ModelFormat(format!(
+                        "output {j}'s tracking offset is not finite"
+                    )))
+                }
+                None if self.signals != Signals::Plain => {
+                    return Err(IdentError::ModelFormat(format!(
+                        "output {j} has no setpoint in a {} structure",
+                        self.signals.as_str()
+                    )))
+                }
+                _ => {}
+            }
+        }
+        Ok(())
+    }
+
+    /// True when the transform changes nothing (a plain structure with no trivial output).
+    pub fn is_identity(&self) -> bool {
+        self.signals == Signals::Plain && self.outputs.iter().flatten().all(|t| !t.trivial)
+    }
+
+    /// The core's signals of measured data `io` (inputs and outputs in the model's order).
+    pub fn core_io(&self, io: &IoData) -> IoData {
+        let mut u = io.u.clone();
+        if self.signals == Signals::Increments {
+            for k in (1..u.nrows()).rev() {
+                for i in 0..u.ncols() {
+                    u[(k, i)] -= u[(k - 1, i)];
+                }
+            }
+            u.row_mut(0).fill(0.0);
+        }
+        let mut y = io.y.clone();
+        if self.signals != Signals::Plain {
+            for (j, t) in self.outputs.iter().enumerate() {
+                if let Some(t) = t {
+                    for k in 0..y.nrows() {
+                        y[(k, j)] -= io.u[(k.saturating_sub(t.delay), t.input)] + t.offset;
+                    }
+                }
+            }
+        }
+        IoData { u, y }
+    }
+
+    /// Predictions of the measured outputs from the core's predictions `core` (N × m) over the
+    /// measured inputs `u` (N × r): the setpoint and offset added back, trivial outputs replaced.
+    pub fn measured_from_core(&self, u: &DMatrix<f64>, core: &DMatrix<f64>) -> DMatrix<f64> {
+        let mut out = core.clone();
+        for (j, t) in self.outputs.iter().enumerate() {
+            let Some(t) = t else { continue };
+            for k in 0..out.nrows() {
+                let ud = u[(k.saturating_sub(t.delay), t.input)];
+                if t.trivial {
+                    out[(k, j)] = ud;
+                } else if self.signals != Signals::Plain {
+                    out[(k, j)] += ud + t.offset;
+                }
+            }
+        }
+        out
+    }
+
+    /// `data` with the core's signals in the columns `inputs` and `outputs` (the model's
+    /// channel names), everything else as it is: what the core is identified on.
+    pub fn core_dataset(
+        &self,
+        data: &Dataset,
+        inputs: &[&str],
+        outputs: &[&str],
+    ) -> Result<Dataset> {
+        let io = IoData {
+            u: super::select_columns(data, inputs, "inputs")?,
+            y: super::select_columns(data, outputs, "outputs")?,
+        };
+        let core = self.core_io(&io);
+        let mut out = data.clone();
+        for (names, m) in [(inputs, &core.u), (outputs, &core.y)] {
+            for (c, name) in names.iter().enumerate() {
+                if let Some(j) = data.index_of(name) {
+                    out.values.column_mut(j).copy_from(&m.column(c));
+                }
+            }
+        }
+        out.provenance = format!(
+            "{} [{} tracking signals]",
+            data.provenance,
+            self.signals.as_str()
+        );
+        Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn io() -> IoData {
+        // u: a step at k = 5; y follows it two samples later with an offset 0.1.
+        let n = 20;
+        let u = DMatrix::from_fn(n, 1, |k, _| if k >= 5 { 1.0 } else { 0.0 });
+        let y = DMatrix::from_fn(n, 1, |k, _| if k >= 7 { 1.1 } else { 0.1 });
+        IoData { u, y }
+    }
+
+    #[test]
+    fn fit_finds_delay_and_offset() {
+        let t = Tracking::fit(Signals::Error, &[Some(0)], &io(), 0.02).unwrap();
+        let o = t.outputs[0].as_ref().unwrap();
+        assert_eq!(o.delay, 2);
+        assert!((o.offset - 0.1).abs() < 1e-12, "{}", o.offset);
+        let core = t.core_io(&io());
+        assert!(core.y.iter().all(|v| v.abs() < 1e-12), "{core:?}");
+        // A zero core prediction gives back the measured outputs exactly.
+        let back = t.measured_from_core(&io().u, &DMatrix::zeros(20, 1));
+        assert!((back - io().y).abs().max() < 1e-12);
+    }
+
+    #[test]
+    fn increments_of_a_constant_are_zero() {
+        let t = Tracking::fit(Signals::Increments, &[Some(0)], &io(), 0.02).unwrap();
+        let core = t.core_io(&io());
+        let nonzero: Vec<usize> = (0..20).filter(|&k| core.u[(k, 0)] != 0.0).collect();
+        assert_eq!(nonzero, vec![5]);
+    }
+
+    #[test]
+    fn trivial_output_is_the_delayed_setpoint() {
+        let mut t = Tracking::fit(Signals::Plain, &[Some(0)], &io(), 0.02).unwrap();
+        t.outputs[0].as_mut().unwrap().trivial = true;
+        let y = t.measured_from_core(&io().u, &DMatrix::from_element(20, 1, 5.0));
+        assert_eq!(y[(6, 0)], 1.0);
+        assert_eq!(y[(4, 0)], 0.0);
+        assert!(!t.is_identity());
+    }
+
+    #[test]
+    fn error_structure_needs_every_setpoint() {
+        assert!(Tracking::fit(Signals::Error, &[None], &io(), 0.02).is_err());
+        assert!(Tracking::fit(Signals::Plain, &[None], &io(), 0.02).is_ok());
+    }
+}
