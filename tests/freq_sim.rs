@@ -272,6 +272,14 @@ async fn roll_chirp_flown_over_udp_matches_the_simulators_linearised_closed_loop
     )
     .await;
     assert_eq!(r.outcome, Outcome::Completed, "{:?}", r.abort_reason);
+    // The live gauge read at least once per second of the excitation and its verdict is there.
+    let q = &r.record.end.as_ref().unwrap().quality;
+    assert!(q.updates >= 40, "{} readings in 40 s", q.updates);
+    assert!(q.max_interval_s <= 1.0, "{q:?}");
+    assert!(
+        q.verdicts[0].informative && q.verdicts[0].text.starts_with("roll: coherent from"),
+        "{q:?}"
+    );
     let data = r.dataset.expect("a dataset");
     let hold = (1.0 / (rate * CONTROL_DT)).round() as usize;
     assert_eq!(PHYSICS_SUBSTEPS, 2);

@@ -391,6 +391,12 @@ async fn run_async(
         Some(s) => Some(s.shutdown().await),
         None => None,
     };
+    if show {
+        // The verdict on the excitation before identification starts (also in run.json).
+        for v in runs[0].record.end.iter().flat_map(|e| &e.quality.verdicts) {
+            eprintln!("data quality: {}", v.text);
+        }
+    }
     let ident = if identify && runs[0].outcome == Outcome::Completed {
         Some(glue::identify_runs(&runs))
     } else {
@@ -522,8 +528,13 @@ async fn fly_with_progress(
                 };
                 bar.set_position((frac * 1000.0) as u64);
                 bar.set_prefix(p.phase.clone());
+                let quality = if p.quality.is_empty() {
+                    String::new()
+                } else {
+                    format!(" · {}", p.quality.join(" · "))
+                };
                 bar.set_message(format!(
-                    "{:.0} s left · {} ATTITUDE · {} lost · {} CRC",
+                    "{:.0} s left · {} ATTITUDE · {} lost · {} CRC{quality}",
                     (p.total_s - p.elapsed_s).max(0.0),
                     p.attitude_samples,
                     p.packets_lost,
@@ -556,6 +567,7 @@ struct RunSummary<'a> {
     telemetry: Option<&'a TelemetryRecord>,
     link_budget: Option<&'a mavid::flight::budget::LinkBudget>,
     radio: Option<&'a mavid::flight::budget::RadioRecord>,
+    quality: Option<&'a mavid::flight::gauge::QualityRecord>,
 }
 
 fn run_summary(r: &FlightResult) -> RunSummary<'_> {
@@ -570,6 +582,7 @@ fn run_summary(r: &FlightResult) -> RunSummary<'_> {
         telemetry: end.map(|e| &e.telemetry),
         link_budget: end.and_then(|e| e.link_budget.as_ref()),
         radio: end.and_then(|e| e.radio.as_ref()),
+        quality: end.map(|e| &e.quality),
     }
 }
 
@@ -667,6 +680,9 @@ fn print_run(i: usize, r: &FlightResult) {
     }
     if let Some(d) = &r.dataset {
         say!("  dataset.csv: {} rows at {:.3} s", d.len(), d.sample_time);
+    }
+    for v in r.record.end.iter().flat_map(|e| &e.quality.verdicts) {
+        say!("  data quality: {}", v.text);
     }
 }
 

@@ -20,6 +20,7 @@
 pub mod budget;
 pub mod clock;
 pub mod dataset;
+pub mod gauge;
 pub mod identify;
 pub mod record;
 pub mod recorder;

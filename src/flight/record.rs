@@ -240,6 +240,8 @@ pub struct RunEnd {
     pub radio: Option<RadioRecord>,
     /// `tlog`.
     pub tlog: TlogRecord,
+    /// `quality`: the live data-quality gauge and the verdict per excited axis.
+    pub quality: crate::flight::gauge::QualityRecord,
 }
 
 /// `abort_reason`: the reason's `kind` and fields, and `message`, the reason as text (for
@@ -422,7 +424,7 @@ mod tests {
     use mavlink::dialects::ardupilotmega::{MavAutopilot, MavType};
 
     /// The top-level keys of run.json as listed in docs/fly.md.
-    const DOCUMENTED: [&str; 23] = [
+    const DOCUMENTED: [&str; 24] = [
         "schema_version",
         "mavid_version",
         "started_utc",
@@ -446,9 +448,10 @@ mod tests {
         "link_budget",
         "radio",
         "tlog",
+        "quality",
     ];
     /// The keys docs/fly.md lists only for the end of the flight.
-    const END_ONLY: [&str; 13] = [
+    const END_ONLY: [&str; 14] = [
         "ended_utc",
         "abort_reason",
         "trim",
@@ -462,6 +465,7 @@ mod tests {
         "link_budget",
         "radio",
         "tlog",
+        "quality",
     ];
 
     fn keys(v: &serde_json::Value) -> BTreeSet<String> {
@@ -531,6 +535,7 @@ mod tests {
                 file: "run.tlog".into(),
                 error: None,
             },
+            quality: Default::default(),
         }
     }
 

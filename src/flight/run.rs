@@ -188,6 +188,9 @@ pub struct Progress {
     pub crc_errors: u64,
     /// ATTITUDE messages received so far.
     pub attitude_samples: u64,
+    /// The data-quality gauge, one short reading per excited axis (e.g. `roll γ² 0.20–3.1 Hz
+    /// (64 %)`), updated every half second of vehicle time during the excitation.
+    pub quality: Vec<String>,
 }
 
 /// How a flight ended.
@@ -282,6 +285,8 @@ struct Flight<'a> {
     link_budget: Option<LinkBudget>,
     /// Whether the vehicle accepted the ATTITUDE and ATTITUDE_TARGET rate requests.
     rates_accepted: [bool; 2],
+    /// The live data-quality gauge.
+    gauge: crate::flight::gauge::LiveGauge,
 }
 
 /// Fly `opts.plan` on an open `link` (with its message channel, which can be reused for a
@@ -338,6 +343,7 @@ pub async fn fly(
         radio: RadioSummary::default(),
         link_budget: None,
         rates_accepted: [false; 2],
+        gauge: Default::default(),
     };
     let result = f.execute(&run_dir, started_us).await;
     let _ = hb_stop_tx.send(true);
@@ -363,6 +369,31 @@ impl Flight<'_> {
         self.report_progress();
     }
 
+    /// Feed the data-quality gauge: copy the setpoints sent since the last time (one short
+    /// lock of the setpoint record) and, when half a second of vehicle time has passed, read
+    /// the coherence so far (off the setpoint thread).
+    fn update_gauge(&mut self) {
+        let now = self.vehicle_now();
+        if self.schedule_start.is_none() || !self.gauge.due(now) {
+            return;
+        }
+        let from = self.gauge.known();
+        let new: Vec<_> = {
+            let s = lock(&self.shared);
+            if s.commands.is_empty() && !self.recording.commands.is_empty() {
+                self.recording
+                    .commands
+                    .get(from..)
+                    .unwrap_or_default()
+                    .to_vec()
+            } else {
+                s.commands.get(from..).unwrap_or_default().to_vec()
+            }
+        };
+        self.gauge
+            .update(&new, &self.recording.attitude, &self.opts.plan, now);
+    }
+
     fn report_progress(&self) {
         if let Some(p) = &self.progress {
             let st = self.link.stats().since(&self.stats_at_start);
@@ -381,6 +412,7 @@ impl Flight<'_> {
                 packets_lost: st.packets_lost,
                 crc_errors: st.crc_errors,
                 attitude_samples: self.recording.attitude.len() as u64,
+                quality: self.gauge.short(),
             });
         }
     }
@@ -577,6 +609,11 @@ impl Flight<'_> {
             None => None,
         };
         let (dataset, dataset_record) = written.unzip();
+        self.update_gauge();
+        let mut quality = self.gauge.record.clone();
+        if let Some(d) = &dataset {
+            quality.verdicts = crate::flight::gauge::verdicts(d, &self.opts.plan);
+        }
         let end = RunEnd {
             ended_utc: recorder::utc_iso(crate::link::connection::unix_time_us()),
             abort_reason: abort.as_ref().map(AbortRecord::from),
@@ -594,6 +631,7 @@ impl Flight<'_> {
                 file: RUN_TLOG.into(),
                 error: self.link.tlog_error(),
             },
+            quality,
         };
         let record = RunRecord::finished(self.header(started_us), &outcome, end);
         record

@@ -67,7 +67,6 @@ pub fn reading(
     if in_band.is_empty() {
         return None;
     }
-    let good = in_band.iter().filter(|&&k| g[k] >= GOOD_COHERENCE).count();
     // Bins are uniform in f; weight each by its share of log f (≈ df/f).
     let w = |k: usize| 1.0 / s.freq_hz[k];
     let total: f64 = in_band.iter().map(|&k| w(k)).sum();
@@ -76,12 +75,12 @@ pub fn reading(
         .filter(|&&k| g[k] >= GOOD_COHERENCE)
         .map(|&k| w(k))
         .sum();
-    let _ = good;
     Some(GaugeReading {
         axis: axis.to_string(),
         seconds: n as f64 / fs,
         band_fraction: good_w / total,
-        coherent_band_hz: coherent_band(&s.freq_hz, &g, GOOD_COHERENCE),
+        // Without the 0 Hz bin: each segment's mean is removed, so its coherence means nothing.
+        coherent_band_hz: coherent_band(&s.freq_hz[1..], &g[1..], GOOD_COHERENCE),
         mean_coherence: in_band.iter().map(|&k| g[k]).sum::<f64>() / in_band.len() as f64,
     })
 }

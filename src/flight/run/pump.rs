@@ -102,6 +102,9 @@ impl Flight<'_> {
                     if let Some(e) = self.link.tlog_error() {
                         return Err(AbortReason::GroundStation { message: format!("run.tlog: {e}") });
                     }
+                    // Due every half second of vehicle time: checked on every tick, so a
+                    // simulator at 10× real time still gets a reading per second of its flight.
+                    self.update_gauge();
                     if last_progress.elapsed() > Duration::from_millis(100) {
                         last_progress = Instant::now();
                         self.report_progress();
