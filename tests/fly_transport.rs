@@ -366,3 +366,42 @@ async fn a_57600_baud_link_flies_the_budgeted_rates_to_the_end() {
         d.len()
     );
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_lossy_link_is_refused_before_arming() {
+    let _one = SERIAL.lock().await;
+    // 35 % of the datagrams lost each way: more than the plan's max_loss_pct (20 %).
+    let faults = mavid_sim::endpoint::LinkFaults {
+        loss: 0.35,
+        delay_ms: 0.0,
+        duplicate: 0.0,
+    };
+    let (r, sim) = common::fly_sim(
+        common::plan("attitude-multisine", None, Some(8.0)),
+        "lossy-refused",
+        5,
+        faults,
+        mavid_sim::endpoint::FaultSchedule::default(),
+    )
+    .await;
+    assert_eq!(r.outcome, Outcome::Refused, "{:?}", r.abort_reason);
+    let Some(AbortReason::LinkBudget { message }) = &r.abort_reason else {
+        panic!("expected a link_budget refusal, got {:?}", r.abort_reason);
+    };
+    assert!(
+        message.contains("of the vehicle's frames were lost"),
+        "{message}"
+    );
+    let budget = r.record.end.as_ref().unwrap().link_budget.clone().unwrap();
+    assert!((25.0..45.0).contains(&budget.loss_pct), "{budget:?}");
+    // Nothing was armed: no setpoint ever reached the vehicle, and no configure phase ran.
+    assert_eq!(sim.stack.setpoints_accepted, 0);
+    assert!(!r
+        .record
+        .end
+        .as_ref()
+        .unwrap()
+        .phases
+        .iter()
+        .any(|p| p.phase == mavid::flight::Phase::Configure));
+}

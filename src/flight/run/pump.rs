@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 use mavlink::dialects::ardupilotmega::MavCmd;
 
 use super::setpoints::lock;
-use super::Flight;
+use super::{Flight, Phase};
 use crate::flight::safety::AbortReason;
 use crate::link::{LinkError, Received, Telemetry};
 
@@ -94,8 +94,11 @@ impl Flight<'_> {
                     if check_link {
                         let now = Instant::now();
                         if let Some(a) = self.monitor.check_link(now) { return Err(a); }
+                        // Before the link measurement has judged the loss, it is the budget's to
+                        // refuse, with the numbers (nothing is armed until then).
+                        let judged = !matches!(self.phase, Phase::WaitVehicle | Phase::RequestStreams | Phase::MeasureLink);
                         let st = self.link.stats();
-                        if let Some(a) = self.monitor.check_loss(now, st.frames_received, st.packets_lost) {
+                        if let Some(a) = self.monitor.check_loss(now, st.frames_received, st.packets_lost).filter(|_| judged) {
                             return Err(a);
                         }
                     }
