@@ -227,3 +227,128 @@ fn bad_data_gets_a_clear_message() {
     assert!(!ok && err.contains("nope"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+fn fmt_msg(ty: u8, len: u8, name: &str, format: &str, labels: &str) -> Vec<u8> {
+    let mut m = vec![0xA3, 0x95, 0x80, ty, len];
+    for (s, n) in [(name, 4), (format, 16), (labels, 64)] {
+        let mut b = s.as_bytes().to_vec();
+        b.resize(n, 0);
+        m.extend_from_slice(&b);
+    }
+    m
+}
+
+fn msg(out: &mut Vec<u8>, ty: u8, time_us: u64, fields: &[f32]) {
+    out.extend_from_slice(&[0xA3, 0x95, ty]);
+    out.extend_from_slice(&time_us.to_le_bytes());
+    for f in fields {
+        out.extend_from_slice(&f.to_le_bytes());
+    }
+}
+
+/// A DataFlash log of an ArduCopter SYSTEMID run on roll (SIDS.Ax = 1): a 5° chirp from 0.5 to
+/// 8 Hz in SIDD.Targ (degrees) at 100 Hz, and ATT.Roll (degrees) a first-order lag
+/// y⁺ = a y + (1 − a) u of it, also in SIDD.Gx as a rate (deg/s).
+fn sysid_bin(a: f64) -> Vec<u8> {
+    let mut f = fmt_msg(128, 89, "FMT", "BBnNZ", "Type,Length,Name,Format,Columns");
+    f.extend(fmt_msg(
+        1,
+        40,
+        "SIDS",
+        "QBfffffff",
+        "TimeUS,Ax,Mag,FSt,FSp,TFin,TC,TR,TFout",
+    ));
+    f.extend(fmt_msg(
+        2,
+        47,
+        "SIDD",
+        "Qfffffffff",
+        "TimeUS,Time,Targ,F,Gx,Gy,Gz,Ax,Ay,Az",
+    ));
+    f.extend(fmt_msg(3, 19, "ATT", "Qff", "TimeUS,DesRoll,Roll"));
+    let t0 = 10_000_000u64;
+    f.extend_from_slice(&[0xA3, 0x95, 1]);
+    f.extend_from_slice(&t0.to_le_bytes());
+    f.push(1);
+    for v in [5.0f32, 0.5, 8.0, 2.0, 1.0, 40.0, 1.0] {
+        f.extend_from_slice(&v.to_le_bytes());
+    }
+    let (mut y, mut prev) = (0.0f64, 0.0f64);
+    let (f0, f1, dur) = (0.5f64, 8.0f64, 40.0f64);
+    for k in 0..4000u64 {
+        let t = k as f64 / 100.0;
+        let phase = 2.0 * std::f64::consts::PI * f0 * dur / (f1 / f0).ln()
+            * ((f1 / f0).powf(t / dur) - 1.0);
+        let u = 5.0 * phase.sin();
+        let us = t0 + 10_000 * k;
+        let rate = (y - prev) * 100.0;
+        msg(
+            &mut f,
+            2,
+            us,
+            &[
+                t as f32,
+                u as f32,
+                0.0,
+                rate as f32,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                -9.8,
+            ],
+        );
+        msg(&mut f, 3, us, &[u as f32, y as f32]);
+        prev = y;
+        y = a * y + (1.0 - a) * u;
+    }
+    f
+}
+
+#[test]
+fn an_ardupilot_sysid_log_is_read_by_the_sysid_preset() {
+    let dir = temp_dir("sysid");
+    let a = 0.8;
+    let log = dir.join("sysid.bin");
+    std::fs::write(&log, sysid_bin(a)).unwrap();
+    let (ok, j, err) = analyze(
+        &[log.to_str().unwrap(), "--preset", "sysid", "--rate", "100"],
+        &dir,
+    );
+    assert!(ok, "{err}");
+    assert_eq!(j["inputs"], serde_json::json!(["SIDD.Targ"]));
+    assert_eq!(j["outputs"], serde_json::json!(["ATT.Roll"]));
+    let p = &j["pairs"][0];
+    assert_eq!(
+        p["input"]["unit"], "rad",
+        "SIDD.Targ of an attitude axis is in degrees, read as rad"
+    );
+    assert!(
+        j["axes"][0]["informative"].as_bool().unwrap(),
+        "{}",
+        j["axes"]
+    );
+    // The lag's −3 dB bandwidth, 3 dB below its value at the lowest coherent frequency.
+    let f_lo = p["coherent_band_hz"][0].as_f64().unwrap();
+    let dt = 0.01;
+    let w = |f: f64| 2.0 * std::f64::consts::PI * f * dt;
+    let h2 = |f: f64| (1.0 - a).powi(2) / (1.0 + a * a - 2.0 * a * w(f).cos());
+    let g = h2(p["figures"]["range_hz"][0].as_f64().unwrap()) * 10f64.powf(-0.3);
+    let want = ((1.0 + a * a - (1.0 - a).powi(2) / g) / (2.0 * a)).acos() / w(1.0);
+    let bw = p["figures"]["bandwidth_hz"].as_f64().unwrap();
+    assert!(
+        (bw / want - 1.0).abs() < 0.10,
+        "{bw} vs {want} (band from {f_lo} Hz)"
+    );
+    // A log without a SYSTEMID run: a clear error naming what is missing.
+    let plain = dir.join("plain.bin");
+    let mut f = fmt_msg(128, 89, "FMT", "BBnNZ", "Type,Length,Name,Format,Columns");
+    f.extend(fmt_msg(3, 19, "ATT", "Qff", "TimeUS,DesRoll,Roll"));
+    for k in 0..200u64 {
+        msg(&mut f, 3, 1_000_000 + 10_000 * k, &[0.0, 0.0]);
+    }
+    std::fs::write(&plain, f).unwrap();
+    let (ok, _, err) = analyze(&[plain.to_str().unwrap(), "--preset", "sysid"], &dir);
+    assert!(!ok && err.contains("SIDD"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

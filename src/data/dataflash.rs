@@ -183,6 +183,8 @@ fn table_unit(msg: &str, field: &str) -> Option<(f64, &'static str)> {
         ("RATE", "RDes" | "R" | "PDes" | "P" | "YDes" | "Y") => Some((DEG, "rad/s")),
         ("IMU" | "IMU2" | "IMU3", "GyrX" | "GyrY" | "GyrZ") => Some((1.0, "rad/s")),
         ("IMU" | "IMU2" | "IMU3", "AccX" | "AccY" | "AccZ") => Some((1.0, "m/s/s")),
+        ("SIDD", "Gx" | "Gy" | "Gz") => Some((DEG, "rad/s")),
+        ("SIDD", "Ax" | "Ay" | "Az") => Some((1.0, "m/s/s")),
         _ => None,
     }
 }

@@ -369,7 +369,9 @@ pub fn open(path: &Path, opts: &OpenOptions) -> Result<Opened, DataError> {
     // topics to load
     let mut wanted: Vec<String> = Vec::new();
     if let Some(p) = &opts.preset {
-        if p != "attitude" {
+        if p == "sysid" {
+            wanted.extend(crate::data::sysid::TOPICS.iter().map(|t| t.to_string()));
+        } else if p != "attitude" {
             return Err(DataError::UnknownPreset(p.clone()));
         }
         for (i, o) in attitude_preset(format) {
@@ -406,6 +408,9 @@ pub fn dataset_from_log(
     check_grid_options(opts)?;
     let mut notes = Vec::new();
     let (inputs, outputs) = choose_channels(log, opts)?;
+    if opts.preset.as_deref() == Some("sysid") {
+        notes.extend(crate::data::sysid::channels(log)?.2);
+    }
     let sels = gather_selected(log, &inputs, &outputs, opts, &mut notes)?;
     let log_start = log.start_time();
     let (lo, hi) = common_window(log, &sels, opts, &mut notes)?;
@@ -479,6 +484,10 @@ fn choose_channels(log: &Log, opts: &OpenOptions) -> Result<(Vec<String>, Vec<St
 /// The first candidate of preset `p` whose channels are all in the log; the error names the
 /// channels of the first candidate that are missing.
 fn preset_channels(log: &Log, p: &str) -> Result<(Vec<String>, Vec<String>), DataError> {
+    if p == "sysid" {
+        let (i, o, _) = crate::data::sysid::channels(log)?;
+        return Ok((i, o));
+    }
     if p != "attitude" {
         return Err(DataError::UnknownPreset(p.to_string()));
     }
@@ -584,6 +593,16 @@ fn gather_channel(
     }
     let times: Vec<f64> = dedup.iter().map(|p| p.0).collect();
     let mut values: Vec<f64> = dedup.iter().map(|p| p.1).collect();
+    // The sysid preset's waveform is logged in the unit of the axis excited.
+    let (scale, u) =
+        if opts.preset.as_deref() == Some("sysid") && name == crate::data::sysid::TARGET {
+            crate::data::sysid::target_scale(log)
+        } else {
+            (1.0, u)
+        };
+    if scale != 1.0 {
+        values.iter_mut().for_each(|v| *v *= scale);
+    }
     if opts.unwrap_yaw && u == "rad" && is_yaw_like(name) {
         unwrap_angle(&mut values);
         notes.push(format!("{name}: unwrapped (continuous across ±π)"));
