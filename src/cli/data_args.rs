@@ -7,8 +7,9 @@ use mavid::data::open::{GapPolicy, OpenOptions, Window};
 /// `mavid import`, `identify`, `validate` and `report`, mapped to [`OpenOptions`] in one place.
 #[derive(Debug, Clone, clap::Args)]
 pub struct DataArgs {
-    /// Log channel preset: `attitude` (reference → attitude for roll, pitch, yaw; --inputs and
-    /// --outputs are added after the preset's channels).
+    /// Log channel preset: `attitude` (reference → attitude for roll, pitch, yaw) or `sysid`
+    /// (ArduPilot SYSTEMID mode: injected chirp SIDD.Targ → the excited axis); --inputs and
+    /// --outputs are added after the preset's channels.
     #[arg(long)]
     pub preset: Option<String>,
     /// Input channels u, comma-separated: columns of a dataset CSV, or `TOPIC.FIELD` of a log
