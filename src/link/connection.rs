@@ -925,4 +925,89 @@ mod tests {
         assert_eq!(link.target(), Some((1, 1)));
         link.close();
     }
+
+    #[tokio::test]
+    async fn a_tcp_stream_counts_and_logs_as_udp_does() {
+        use mavlink::dialects::ardupilotmega::ATTITUDE_DATA;
+        use std::io::Write;
+        let (link, mut rx) = Link::open(LinkConfig::new(Address::TcpServer(
+            "127.0.0.1:0".parse().unwrap(),
+        )))
+        .await
+        .unwrap();
+        let dir = std::env::temp_dir().join(format!("mavid-tcp-tlog-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("run.tlog");
+        link.attach_tlog(TlogWriter::create(&path).unwrap());
+        let to = link.local_addr().unwrap();
+        let h = |seq| MavHeader {
+            system_id: 1,
+            component_id: 1,
+            sequence: seq,
+        };
+        let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 20,
+            mavtype: MavType::MAV_TYPE_QUADROTOR,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+            base_mode: MavModeFlag::empty(),
+            system_status: MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        });
+        let att = MavMessage::ATTITUDE(ATTITUDE_DATA::default());
+        // Garbage first, a gap of two, another system, a corrupt frame, garbage between frames.
+        let mut good = vec![encode(h(0), &hb, None)];
+        let mut stream = vec![0x11, 0x22, 0x33];
+        stream.extend(&good[0]);
+        for seq in [1u8, 2, 5, 6] {
+            let f = encode(h(seq), &att, None);
+            stream.extend(&f);
+            good.push(f);
+            stream.push(0x00);
+        }
+        let other = MavHeader {
+            system_id: 7,
+            component_id: 1,
+            sequence: 0,
+        };
+        stream.extend(encode(other, &att, None));
+        let mut bad = encode(h(7), &att, None);
+        bad[12] ^= 1;
+        stream.extend(&bad);
+        let last = encode(h(8), &att, None);
+        stream.extend(&last);
+        good.push(last);
+        let mut tcp = std::net::TcpStream::connect(to).unwrap();
+        for piece in stream.chunks(5) {
+            tcp.write_all(piece).unwrap();
+        }
+        for _ in 0..6 {
+            tokio::time::timeout(Duration::from_secs(5), rx.recv())
+                .await
+                .unwrap()
+                .unwrap();
+        }
+        let (tlog, s) = link.detach_tlog();
+        drop(tlog);
+        assert_eq!(s.frames_received, 6);
+        assert_eq!(s.packets_lost, 2 + 1); // 2..5, and 6..8 around the corrupt 7
+        assert_eq!(s.other_systems_ignored, 1);
+        assert_eq!(s.crc_errors, 1);
+        assert!(s.garbage_bytes >= 3 + 4, "{s:?}");
+        assert_eq!(s.bytes_received, stream.len() as u64);
+        // The tlog holds the frames byte-exact: 8-byte time, then the frame.
+        let bytes = std::fs::read(&path).unwrap();
+        let mut at = 0;
+        let mut logged = Vec::new();
+        while at < bytes.len() {
+            let len = match bytes[at + 8] {
+                0xFD => 12 + bytes[at + 9] as usize,
+                _ => 8 + bytes[at + 9] as usize,
+            };
+            logged.push(bytes[at + 8..at + 8 + len].to_vec());
+            at += 8 + len;
+        }
+        let from_target: Vec<_> = logged.into_iter().filter(|f| f[5] == 1).collect();
+        assert_eq!(from_target, good);
+        link.close();
+    }
 }
