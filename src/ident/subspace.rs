@@ -48,6 +48,7 @@ use std::fmt;
 use std::str::FromStr;
 
 use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::era::numerical_rank;
@@ -55,8 +56,9 @@ use super::error::{IdentError, Result};
 use super::model::StateSpace;
 
 /// Smallest equilibrated Cholesky pivot (distance of a normalised row of H from the span of the
-/// rows before it) below which one Cholesky-QR2 pass refines the LQ factor.
-pub const REFINE_PIVOT: f64 = 1e-2;
+/// rows before it) below which one Cholesky-QR2 pass refines the LQ factor. Above it the
+/// Gram route's relative error in L, about ε/(2·pivot²), is below 10⁻⁹.
+pub const REFINE_PIVOT: f64 = 1e-3;
 /// Smallest equilibrated Cholesky pivot accepted at all: below it Householder QR is used.
 pub const MIN_PIVOT: f64 = 1e-7;
 /// Relative tolerance of the pseudo-inverse of L_22 (N4SID's oblique projection).
@@ -69,7 +71,11 @@ pub const INPUT_RCOND_LIMIT: f64 = 1e-10;
 /// Rows of H per Householder QR block (the fallback factorisation).
 const QR_CHUNK: usize = 1024;
 /// Samples per block of the regressor of B, D, x₀.
-const REGRESSOR_CHUNK: usize = 256;
+const REGRESSOR_BLOCK: usize = 1024;
+/// Smallest equilibrated Cholesky pivot of the normal equations of B, D, x₀ accepted (one
+/// refinement step above 10⁻⁴, three below); below it the least squares is solved by
+/// Householder QR.
+pub const NORMAL_PIVOT: f64 = 1e-6;
 
 /// The subspace method: how the oblique projection is weighted before its SVD.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -228,6 +234,15 @@ impl SubspaceDecomposition {
     /// the simulated output of the identification data (module documentation).
     pub fn realize(&self, order: usize) -> Result<StateSpace> {
         Ok(self.realize_with_initial_state(order)?.0)
+    }
+
+    /// [`Self::realize`] for every order in `orders` (in parallel, rayon), in order.
+    pub fn realize_orders(
+        &self,
+        orders: std::ops::RangeInclusive<usize>,
+    ) -> Vec<Result<StateSpace>> {
+        let orders: Vec<usize> = orders.collect();
+        orders.par_iter().map(|&n| self.realize(n)).collect()
     }
 
     /// [`Self::realize`] and the initial state x₀ fitted with B and D: the state at the first
@@ -546,7 +561,13 @@ fn sorted_left_svd(mat: DMatrix<f64>) -> Result<(DMatrix<f64>, Vec<f64>)> {
 }
 
 /// B (n × r), D (m × r) and x₀ (n) minimising Σ_k ‖y_k − ŷ_k‖² with
-/// ŷ_k = C A^k x₀ + Σ_{t<k} C A^{k−1−t} B u_t + D u_k: linear least squares in (x₀, vec B, vec D).
+/// ŷ_k = C A^k x₀ + Σ_{t<k} C A^{k−1−t} B u_t + D u_k: linear least squares in
+/// θ = (x₀, vec B, vec D) with regressor Φ (one row per sample and output). The normal equations
+/// Φᵀ[Φ y] are accumulated block by block ([`regressor_blocks`]), equilibrated and solved by
+/// Cholesky, then refined from the residual of the simulated output (corrected semi-normal
+/// equations; Φᵀr by the adjoint recursion, [`adjoint_gradient`]; each step shrinks the error by
+/// about κ(Φ)²ε, so it converges to QR's accuracy while κ(Φ) ≪ 10⁸). When a pivot of the equilibrated factor is below [`NORMAL_PIVOT`] the
+/// problem is solved by block Householder QR of [Φ y] instead (minimum norm).
 fn fit_input_matrices(
     a: &DMatrix<f64>,
     c: &DMatrix<f64>,
@@ -554,64 +575,157 @@ fn fit_input_matrices(
     y: &DMatrix<f64>,
 ) -> Result<(DMatrix<f64>, DMatrix<f64>, DVector<f64>)> {
     let (n, r, m) = (a.nrows(), u.ncols(), c.nrows());
-    let phi = regressor(a, c, u)?;
-    let target = DVector::from_column_slice(y.transpose().as_slice());
-    let theta = least_squares(&phi, &target)?;
+    let p = n + n * r + m * r;
+    let mut gram = DMatrix::zeros(p + 1, p + 1);
+    regressor_blocks(a, c, u, y, &mut |block| {
+        gram.gemm(1.0, &block.transpose(), block, 1.0);
+        Ok(())
+    })?;
+    let d: Vec<f64> = (0..p)
+        .map(|k| positive_or_one(gram[(k, k)].sqrt()))
+        .collect();
+    let gs = DMatrix::from_fn(p, p, |i, j| gram[(i, j)] / (d[i] * d[j]));
+    let chol = gs
+        .cholesky()
+        .filter(|ch| ch.l_dirty().diagonal().min() >= NORMAL_PIVOT);
+    let theta = match chol {
+        Some(ch) => {
+            let pivot = ch.l_dirty().diagonal().min();
+            let steps = if pivot >= 1e-4 { 1 } else { 3 };
+            let mut ts = ch.solve(&DVector::from_fn(p, |k, _| gram[(k, p)] / d[k]));
+            for _ in 0..steps {
+                let theta = DVector::from_fn(p, |k, _| ts[k] / d[k]);
+                let (b, dd, x0) = unpack(&theta, n, r, m);
+                let ss = StateSpace {
+                    a: a.clone(),
+                    b,
+                    c: c.clone(),
+                    d: dd,
+                };
+                let residual = y - simulate(&ss, &x0, u)?;
+                let g = adjoint_gradient(a, c, u, &residual);
+                ts += ch.solve(&DVector::from_fn(p, |k, _| g[k] / d[k]));
+            }
+            DVector::from_fn(p, |k, _| ts[k] / d[k])
+        }
+        None => least_squares_qr(a, c, u, y, &d)?,
+    };
+    Ok(unpack(&theta, n, r, m))
+}
+
+/// (B, D, x₀) from θ = (x₀, vec B, vec D) (column-major vec).
+fn unpack(
+    theta: &DVector<f64>,
+    n: usize,
+    r: usize,
+    m: usize,
+) -> (DMatrix<f64>, DMatrix<f64>, DVector<f64>) {
     let x0 = theta.rows(0, n).into_owned();
     let b = DMatrix::from_column_slice(n, r, theta.rows(n, n * r).as_slice());
     let d = DMatrix::from_column_slice(m, r, theta.rows(n + n * r, m * r).as_slice());
-    Ok((b, d, x0))
+    (b, d, x0)
 }
 
-/// The regressor Φ (N·m × (n + nr + mr), row k·m + l for output l at sample k) of
-/// (x₀, vec B, vec D): the free responses C A^k e_p, the responses C Σ_t A^{k−1−t} e_p u_q(t),
-/// and u_q(k) e_l. The state responses Z_k = [A^k, S_1(k), …, S_r(k)] follow
-/// Z_{k+1} = A Z_k + [0, u_1(k) I, …, u_r(k) I]; each block of samples is laid out so that one
-/// product C·Z gives Φ's columns directly.
-fn regressor(a: &DMatrix<f64>, c: &DMatrix<f64>, u: &DMatrix<f64>) -> Result<DMatrix<f64>> {
+/// Φᵀ r for the residual r (N × m) by the adjoint recursion λ_N = 0,
+/// λ_k = Aᵀ λ_{k+1} + Cᵀ r_k: x₀ part λ_0, B part Σ_t λ_{t+1} u_tᵀ, D part Σ_k r_k u_kᵀ.
+fn adjoint_gradient(
+    a: &DMatrix<f64>,
+    c: &DMatrix<f64>,
+    u: &DMatrix<f64>,
+    residual: &DMatrix<f64>,
+) -> DVector<f64> {
+    let (n, m, (samples, r)) = (a.nrows(), c.nrows(), u.shape());
+    let (a_t, c_t) = (a.transpose(), c.transpose());
+    let mut lambda = DVector::zeros(n);
+    let mut next = DVector::zeros(n);
+    let mut gb = DMatrix::zeros(n, r);
+    for k in (0..samples).rev() {
+        // here `lambda` is λ_{k+1}
+        let uk = u.row(k).transpose();
+        gb.ger(1.0, &lambda, &uk, 1.0);
+        next.gemv(1.0, &a_t, &lambda, 0.0);
+        next.gemv(1.0, &c_t, &residual.row(k).transpose(), 1.0);
+        std::mem::swap(&mut lambda, &mut next);
+    }
+    let gd = residual.transpose() * u;
+    let mut g = DVector::zeros(n + n * r + m * r);
+    g.rows_mut(0, n).copy_from(&lambda);
+    g.rows_mut(n, n * r).copy_from_slice(gb.as_slice());
+    g.rows_mut(n + n * r, m * r).copy_from_slice(gd.as_slice());
+    g
+}
+
+/// Hand `f` the rows of [Φ y] block by block ([`REGRESSOR_BLOCK`] samples, row t·m + l for
+/// output l at the block's sample t; p + 1 columns, p = n + nr + mr): the free responses
+/// C A^k e_p, the responses C Σ_{t<k} A^{k−1−t} e_p u_q(t), u_q(k) e_l, and y. The state
+/// responses Zᵀ_k = [A^k, S_1(k), …, S_r(k)]ᵀ follow Zᵀ_{k+1} = Zᵀ_k Aᵀ + [0, u_1(k) I, …]ᵀ; a
+/// row of Φ is (Z_k)ᵀ c_l, computed as it is made.
+fn regressor_blocks(
+    a: &DMatrix<f64>,
+    c: &DMatrix<f64>,
+    u: &DMatrix<f64>,
+    y: &DMatrix<f64>,
+    f: &mut dyn FnMut(&DMatrix<f64>) -> Result<()>,
+) -> Result<()> {
     let (n, m, (samples, r)) = (a.nrows(), c.nrows(), u.shape());
     let w = n + n * r;
-    let mut phi = DMatrix::zeros(samples * m, w + m * r);
-    let mut z = DMatrix::zeros(n, w);
-    z.view_mut((0, 0), (n, n)).fill_with_identity();
-    let mut next = DMatrix::zeros(n, w);
-    let mut buf = DMatrix::zeros(n, w * REGRESSOR_CHUNK);
+    let p = w + m * r;
+    let (a_t, c_t) = (a.transpose(), c.transpose());
+    let mut zt = DMatrix::zeros(w, n);
+    zt.view_mut((0, 0), (n, n)).fill_with_identity();
+    let mut next = DMatrix::zeros(w, n);
     let mut k0 = 0;
     while k0 < samples {
-        let len = REGRESSOR_CHUNK.min(samples - k0);
+        let len = REGRESSOR_BLOCK.min(samples - k0);
+        let mut block_t = DMatrix::zeros(p + 1, len * m);
         for t in 0..len {
-            for col in 0..w {
-                buf.column_mut(col * len + t).copy_from(&z.column(col));
+            let k = k0 + t;
+            // rows 0..w of column t·m + l: (Z_k)ᵀ c_l
+            for l in 0..m {
+                let col = t * m + l;
+                let out = &mut block_t.as_mut_slice()[col * (p + 1)..];
+                combine_columns(&zt, c_t.column(l).as_slice(), out);
+                for q in 0..r {
+                    block_t[(w + q * m + l, col)] = u[(k, q)];
+                }
+                block_t[(p, col)] = y[(k, l)];
             }
-            next.gemm(1.0, a, &z, 0.0);
-            for q in 0..r {
-                let uq = u[(k0 + t, q)];
-                for p in 0..n {
-                    next[(p, n + q * n + p)] += uq;
+            // Zᵀ_{k+1} = Zᵀ_k Aᵀ + [0, u_1(k) I, …]ᵀ, column j of Zᵀ_k Aᵀ = Σ_q a_jq (Zᵀ_k)_{:,q}
+            for j in 0..n {
+                combine_columns(
+                    &zt,
+                    a_t.column(j).as_slice(),
+                    &mut next.as_mut_slice()[j * w..],
+                );
+                for q in 0..r {
+                    next[(n + q * n + j, j)] += u[(k, q)];
                 }
             }
-            std::mem::swap(&mut z, &mut next);
+            std::mem::swap(&mut zt, &mut next);
         }
-        let out = c * buf.columns(0, w * len);
-        if out.iter().any(|v| !v.is_finite()) {
-            return Err(diverged("state response behind the fit of B, D and x0", k0, a));
+        if block_t.iter().any(|v| !v.is_finite()) {
+            return Err(diverged(
+                "state response behind the fit of B, D and x0",
+                k0,
+                a,
+            ));
         }
-        let slice = out.as_slice();
-        for col in 0..w {
-            phi.view_mut((k0 * m, col), (len * m, 1))
-                .copy_from_slice(&slice[col * len * m..(col + 1) * len * m]);
-        }
+        f(&block_t.transpose())?;
         k0 += len;
     }
-    for q in 0..r {
-        for l in 0..m {
-            let col = w + q * m + l;
-            for k in 0..samples {
-                phi[(k * m + l, col)] = u[(k, q)];
-            }
+    Ok(())
+}
+
+/// out[..rows] = Σ_q coef[q] · mat[:, q] (mat column-major, rows × coef.len()).
+fn combine_columns(mat: &DMatrix<f64>, coef: &[f64], out: &mut [f64]) {
+    let rows = mat.nrows();
+    let out = &mut out[..rows];
+    out.fill(0.0);
+    for (col, &k) in mat.as_slice().chunks_exact(rows).zip(coef) {
+        for (o, z) in out.iter_mut().zip(col) {
+            *o += k * z;
         }
     }
-    Ok(phi)
 }
 
 fn diverged(what: &str, sample: usize, a: &DMatrix<f64>) -> IdentError {
@@ -630,45 +744,54 @@ fn diverged(what: &str, sample: usize, a: &DMatrix<f64>) -> IdentError {
     }
 }
 
-/// min ‖Φθ − y‖: columns equilibrated, Cholesky of the normal matrix with one corrected
-/// semi-normal refinement step (as accurate as QR while κ(Φ) ≪ 10⁸), SVD (minimum norm) when a
-/// pivot of the equilibrated factor is below [`MIN_PIVOT`].
-fn least_squares(phi: &DMatrix<f64>, y: &DVector<f64>) -> Result<DVector<f64>> {
-    let p = phi.ncols();
-    let norms: Vec<f64> = phi
-        .column_iter()
-        .map(|c| {
-            let v = c.norm();
-            if v > 0.0 {
-                v
-            } else {
-                1.0
-            }
-        })
-        .collect();
-    let mut scaled = phi.clone();
-    for (c, s) in norms.iter().enumerate() {
-        scaled.column_mut(c).unscale_mut(*s);
+fn positive_or_one(v: f64) -> f64 {
+    if v > 0.0 {
+        v
+    } else {
+        1.0
     }
-    let st = scaled.transpose();
-    let chol = (&st * &scaled)
-        .cholesky()
-        .filter(|ch| ch.l_dirty().diagonal().min() >= MIN_PIVOT);
-    let theta = match chol {
-        Some(ch) => {
-            let mut th = ch.solve(&(&st * y));
-            let residual = y - &scaled * &th;
-            th += ch.solve(&(&st * residual));
-            th
+}
+
+/// The fallback of [`fit_input_matrices`]: R of [Φ D⁻¹ y] (columns of Φ scaled by 1/`d`) by
+/// Householder QR, block by block (each block stacked under the R of the blocks before it),
+/// then the minimum-norm solution of R_11 θ_s = r_12 (singular values below
+/// max(rows, p)·ε·σ_max treated as zero) and θ = D⁻¹ θ_s.
+fn least_squares_qr(
+    a: &DMatrix<f64>,
+    c: &DMatrix<f64>,
+    u: &DMatrix<f64>,
+    y: &DMatrix<f64>,
+    d: &[f64],
+) -> Result<DVector<f64>> {
+    let p = d.len();
+    let mut r = DMatrix::<f64>::zeros(0, p + 1);
+    regressor_blocks(a, c, u, y, &mut |block| {
+        let rows = r.nrows();
+        let mut stacked = DMatrix::zeros(rows + block.nrows(), p + 1);
+        stacked.view_mut((0, 0), (rows, p + 1)).copy_from(&r);
+        let mut scaled = stacked.view_mut((rows, 0), (block.nrows(), p + 1));
+        scaled.copy_from(block);
+        for (k, s) in d.iter().enumerate() {
+            scaled.column_mut(k).unscale_mut(*s);
         }
-        None => {
-            let svd = scaled.svd(true, true);
-            let tol = svd.singular_values.max() * f64::EPSILON * phi.nrows().max(p) as f64;
-            svd.solve(y, tol)
-                .map_err(|e| IdentError::InvalidSetting(format!("least squares of B, D: {e}")))?
-        }
-    };
-    Ok(DVector::from_fn(p, |c, _| theta[c] / norms[c]))
+        r = stacked.qr().r();
+        Ok(())
+    })?;
+    if r.nrows() < p + 1 {
+        return Err(IdentError::TooFewSamples {
+            what: format!("the least squares of B, D and x0 ({p} unknowns)"),
+            needed: p + 1,
+            got: u.nrows() * c.nrows(),
+        });
+    }
+    let r11 = r.view((0, 0), (p, p)).into_owned();
+    let r12 = r.view((0, p), (p, 1)).into_owned();
+    let svd = r11.svd(true, true);
+    let tol = svd.singular_values.max() * f64::EPSILON * (u.nrows() * c.nrows()).max(p) as f64;
+    let th = svd
+        .solve(&r12, tol)
+        .map_err(|e| IdentError::InvalidSetting(format!("least squares of B, D: {e}")))?;
+    Ok(DVector::from_fn(p, |k, _| th[k] / d[k]))
 }
 
 /// Free run of `ss` from the state `x0` driven by `u` (N × r): x_{k+1} = A x_k + B u_k,
@@ -761,7 +884,11 @@ pub fn estimate_x0(ss: &StateSpace, u: &DMatrix<f64>, y: &DMatrix<f64>) -> Resul
         }
         ca = &ca * &ss.a;
         if ca.iter().any(|v| !v.is_finite()) {
-            return Err(diverged("free response C A^k of the initial state", k, &ss.a));
+            return Err(diverged(
+                "free response C A^k of the initial state",
+                k,
+                &ss.a,
+            ));
         }
     }
     let norms: Vec<f64> = obs
@@ -841,14 +968,20 @@ mod tests {
                 );
             }
             let dc = dc_gain(&ss)[(0, 0)];
-            assert!((dc - dc_true).abs() < 1e-6 * dc_true.abs(), "{method}: DC {dc}");
+            assert!(
+                (dc - dc_true).abs() < 1e-6 * dc_true.abs(),
+                "{method}: DC {dc}"
+            );
             assert!((ss.d[(0, 0)] - 0.1).abs() < 1e-8, "{method}: D {}", ss.d);
             let yhat = simulate(&ss, &x0_hat, &u).unwrap();
             assert!((&yhat - &y).norm() < 1e-8 * y.norm(), "{method}: free run");
             // The initial state estimated on the data alone gives the same free run.
             let x0_est = estimate_x0(&ss, &u, &y).unwrap();
             let again = simulate(&ss, &x0_est, &u).unwrap();
-            assert!((&again - &y).norm() < 1e-8 * y.norm(), "{method}: estimate_x0");
+            assert!(
+                (&again - &y).norm() < 1e-8 * y.norm(),
+                "{method}: estimate_x0"
+            );
         }
     }
 
@@ -864,7 +997,11 @@ mod tests {
         let truth = StateSpace {
             a,
             b: DMatrix::from_row_slice(4, 2, &[1.0, 0.0, 0.0, 1.0, 0.5, 0.5, 1.0, -1.0]),
-            c: DMatrix::from_row_slice(3, 4, &[1.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 1.0, 1.0, 1.0, 0.0, 0.0]),
+            c: DMatrix::from_row_slice(
+                3,
+                4,
+                &[1.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 1.0, 1.0, 1.0, 0.0, 0.0],
+            ),
             d: DMatrix::zeros(3, 2),
         };
         let mut rng = Rng(11);
@@ -966,9 +1103,15 @@ mod tests {
             assert_eq!(method.as_str().parse::<SubspaceMethod>().unwrap(), method);
             let json = serde_json::to_string(&method).unwrap();
             assert_eq!(json, format!("\"{}\"", method.as_str()));
-            assert_eq!(serde_json::from_str::<SubspaceMethod>(&json).unwrap(), method);
+            assert_eq!(
+                serde_json::from_str::<SubspaceMethod>(&json).unwrap(),
+                method
+            );
         }
-        assert_eq!(" MOESP ".parse::<SubspaceMethod>().unwrap(), SubspaceMethod::Moesp);
+        assert_eq!(
+            " MOESP ".parse::<SubspaceMethod>().unwrap(),
+            SubspaceMethod::Moesp
+        );
         assert!("okid".parse::<SubspaceMethod>().is_err());
     }
 }
