@@ -405,3 +405,44 @@ async fn a_lossy_link_is_refused_before_arming() {
         .iter()
         .any(|p| p.phase == mavid::flight::Phase::Configure));
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_serial_link_at_the_wrong_baud_says_so() {
+    use tokio::io::AsyncWriteExt;
+    // What a port at the wrong baud rate delivers: bytes, none of them a frame.
+    let pty::Pty {
+        mut master,
+        path,
+        slave,
+    } = pty::open().unwrap();
+    let noise = tokio::spawn(async move {
+        for k in 0..300u32 {
+            let bytes: Vec<u8> = (0..64).map(|i| (k * 31 + i * 7) as u8 & 0x7F).collect();
+            if master.write_all(&bytes).await.is_err() {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+    });
+    let address = Address::Serial {
+        device: path,
+        baud: 57600,
+    };
+    let (link, mut rx) = Link::open(LinkConfig::new(address.clone())).await.unwrap();
+    let mut o = options(
+        common::plan("attitude-prbs", None, Some(4.0)),
+        "wrong-baud",
+        1.0,
+        &address,
+    );
+    o.vehicle_timeout = Duration::from_secs(2);
+    let (_tx, stop) = watch::channel(false);
+    let e = fly(o, link.clone(), &mut rx, None, stop).await.unwrap_err();
+    link.close();
+    noise.abort();
+    drop(slave);
+    let text = e.to_string();
+    assert!(text.contains("no vehicle heard on serial:"), "{text}");
+    assert!(text.contains("the baud rate is likely wrong"), "{text}");
+    assert!(link.stats().garbage_bytes > 1000, "{:?}", link.stats());
+}

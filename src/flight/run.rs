@@ -237,17 +237,21 @@ pub enum FlightError {
     },
     /// No vehicle answered.
     #[error(
-        "no vehicle heard on {connection} within {waited_s:.1} s ({datagrams} datagrams, {frames} frames from the target): check the address/port, that the vehicle sends HEARTBEAT and ATTITUDE, and the signing key"
+        "no vehicle heard on {connection} within {waited_s:.1} s ({datagrams} datagrams or reads, {frames} frames from the target, {garbage_bytes} bytes that were no frame): check the address/port, that the vehicle sends HEARTBEAT and ATTITUDE, and the signing key{hint}"
     )]
     NoVehicle {
         /// Connection description.
         connection: String,
         /// How long we waited, s.
         waited_s: f64,
-        /// Datagrams received at all.
+        /// Datagrams (or byte-stream reads) received at all.
         datagrams: u64,
         /// Frames accepted from a target.
         frames: u64,
+        /// Bytes of a TCP or serial stream that were not frames.
+        garbage_bytes: u64,
+        /// A hint for a byte stream of garbage (a serial port at the wrong baud rate).
+        hint: &'static str,
     },
     /// A link failure.
     #[error(transparent)]
@@ -501,6 +505,12 @@ impl Flight<'_> {
             waited_s: t0.elapsed().as_secs_f64(),
             datagrams: st.datagrams_received,
             frames: st.frames_received,
+            garbage_bytes: st.garbage_bytes,
+            hint: if st.garbage_bytes > 0 && st.frames_received == 0 {
+                "; bytes arrive but none is a MAVLink frame: on a serial link the baud rate is likely wrong (a SiK radio's default is 57600; an autopilot's USB port accepts any), or the port speaks another protocol (SERIALn_PROTOCOL)"
+            } else {
+                ""
+            },
         }))
     }
 
