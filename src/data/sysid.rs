@@ -46,8 +46,11 @@ fn axis(log: &Log) -> Result<u8, DataError> {
     Ok(a as u8)
 }
 
+/// Channel names chosen by the preset and notes on the choice.
+pub type Choice = (Vec<String>, Vec<String>, Vec<String>);
+
 /// (inputs, outputs, notes) of the preset on `log`.
-pub fn channels(log: &Log) -> Result<(Vec<String>, Vec<String>, Vec<String>), DataError> {
+pub fn channels(log: &Log) -> Result<Choice, DataError> {
     let a = axis(log)?;
     let output = match a {
         1 | 4 => "ATT.Roll",

@@ -139,6 +139,11 @@ impl LiveGauge {
     }
 }
 
+/// A setpoint's value on one axis.
+type CommandField = fn(&CommandRecord) -> f64;
+/// A measurement's value on one axis.
+type AttitudeField = fn(&AttitudeSample) -> f64;
+
 /// One axis's reading on the excitation so far.
 fn axis_reading(
     ax: &AxisExcitation,
@@ -148,7 +153,7 @@ fn axis_reading(
 ) -> Option<GaugeReading> {
     let name = axis_name(ax.axis)?;
     let band = signal_band(&ax.signal, rate)?;
-    let (cmd_f, meas_f): (fn(&CommandRecord) -> f64, fn(&AttitudeSample) -> f64) = match ax.axis {
+    let (cmd_f, meas_f): (CommandField, AttitudeField) = match ax.axis {
         Axis::Roll => (|c| c.roll, |a| a.roll),
         Axis::Pitch => (|c| c.pitch, |a| a.pitch),
         _ => (|c| c.yaw, |a| a.yaw),

@@ -110,7 +110,7 @@ pub struct AxisVerdict {
 }
 
 /// Cross-axis coupling: an input's response on another axis.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct Coupling {
     /// The input.
     pub input: String,
@@ -366,7 +366,7 @@ fn verdict(p: &PairAnalysis, x: &[f64], intended: Option<(f64, f64)>) -> AxisVer
     let (lo, hi) = x
         .iter()
         .fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(*v), b.max(*v)));
-    let constant = !(hi - lo > 1e-9 * (1.0 + hi.abs().max(lo.abs())));
+    let constant = hi - lo <= 1e-9 * (1.0 + hi.abs().max(lo.abs())) || hi < lo;
     let band = p.coherent_band_hz;
     let (informative, text) = if constant {
         (

@@ -12,7 +12,7 @@
 //! - [`analysis`]: one dataset's analysis ([`analyze`]): every pair, verdicts per axis, coupling,
 //!   the model overlaid.
 //! - [`gauge`]: the running coherence of a flight in progress and its verdict.
-//! - [`error`]: [`FreqError`].
+//! - [`error`] — the error type, [`FreqError`].
 //!
 //! Pure like `ident`: no tokio, no files, no clock. FFTs by `realfft` (on `rustfft`).
 

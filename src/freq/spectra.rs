@@ -180,7 +180,7 @@ pub fn welch(x: &[f64], y: &[f64], fs: f64, s: &WelchSettings) -> Result<CrossSp
     }
     let norm = scale / segments as f64;
     for k in 0..bins {
-        let c = if k == 0 || (l % 2 == 0 && k == l / 2) {
+        let c = if k == 0 || (l.is_multiple_of(2) && k == l / 2) {
             1.0
         } else {
             2.0

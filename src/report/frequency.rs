@@ -73,8 +73,8 @@ pub struct FrequencySection {
     pub verdicts: Vec<(bool, String)>,
     /// The on-axis pairs.
     pub pairs: Vec<FrequencyPair>,
-    /// Cross-axis coupling rows: input, output, peak dB, at Hz, relative dB.
-    pub coupling: Vec<(String, String, Option<f64>, Option<f64>, Option<f64>)>,
+    /// Cross-axis coupling rows.
+    pub coupling: Vec<crate::freq::analysis::Coupling>,
     /// Why there is no analysis, or remarks on it.
     pub notes: Vec<String>,
 }
@@ -173,19 +173,7 @@ pub fn from_analysis(a: &Analysis, dataset: &str) -> FrequencySection {
             .map(|v| (v.informative, v.text.clone()))
             .collect(),
         pairs,
-        coupling: a
-            .coupling
-            .iter()
-            .map(|c| {
-                (
-                    c.input.clone(),
-                    c.output.clone(),
-                    c.peak_db,
-                    c.at_hz,
-                    c.relative_db,
-                )
-            })
-            .collect(),
+        coupling: a.coupling.clone(),
         notes: a.notes.clone(),
     }
 }
@@ -238,16 +226,26 @@ struct Curve<'a> {
 }
 
 /// A log-frequency chart with the coherent band shaded and a legend above it.
+/// A chart's id, title and y-axis label.
+struct Labels<'a> {
+    id: &'a str,
+    title: &'a str,
+    y: &'a str,
+}
+
 fn bode_chart(
-    id: &str,
-    title: &str,
-    y_label: &str,
+    labels: Labels,
     f: &[f64],
     band: Option<(f64, f64)>,
     curves: &[Curve],
     y_fixed: Option<(f64, f64)>,
     hline: Option<f64>,
 ) -> Result<String, ReportError> {
+    let Labels {
+        id,
+        title,
+        y: y_label,
+    } = labels;
     let fl = f.first().copied().unwrap_or(0.1).max(1e-4);
     let fh = f.last().copied().unwrap_or(10.0).max(fl * 1.01);
     let all = curves
@@ -326,8 +324,11 @@ fn bode_chart(
     })
 }
 
+/// A model's step response with its index (colour) and curve.
+type StepRef<'a> = (usize, &'a ModelCurve, &'a (Vec<f64>, Vec<f64>));
+
 fn step_chart(id: &str, title: &str, p: &FrequencyPair) -> Result<Option<String>, ReportError> {
-    let steps: Vec<(usize, &ModelCurve, &(Vec<f64>, Vec<f64>))> = p
+    let steps: Vec<StepRef> = p
         .models
         .iter()
         .enumerate()
@@ -468,9 +469,11 @@ pub fn figures(s: &FrequencySection) -> Result<Vec<Figure>, ReportError> {
             );
             let t = format!("Bode magnitude of {what}");
             let svg = bode_chart(
-                &format!("{base}-magnitude"),
-                &t,
-                &unit,
+                Labels {
+                    id: &format!("{base}-magnitude"),
+                    title: &t,
+                    y: &unit,
+                },
                 &p.freq_hz,
                 band,
                 &mag,
@@ -480,9 +483,11 @@ pub fn figures(s: &FrequencySection) -> Result<Vec<Figure>, ReportError> {
             fig("magnitude", t, format!("Measured frequency response |H(f)| ({}) of {what} on {} data, with the model's responses; the shaded band is where the coherence γ² ≥ 0.6.", p.estimator, s.dataset), svg);
             let t = format!("Bode phase of {what}");
             let svg = bode_chart(
-                &format!("{base}-phase"),
-                &t,
-                "phase [deg]",
+                Labels {
+                    id: &format!("{base}-phase"),
+                    title: &t,
+                    y: "phase [deg]",
+                },
                 &p.freq_hz,
                 band,
                 &ph,
@@ -506,9 +511,11 @@ pub fn figures(s: &FrequencySection) -> Result<Vec<Figure>, ReportError> {
             y: &coh,
         }];
         let svg = bode_chart(
-            &format!("{base}-coherence"),
-            &t,
-            "coherence γ² [-]",
+            Labels {
+                id: &format!("{base}-coherence"),
+                title: &t,
+                y: "coherence γ² [-]",
+            },
             &p.freq_hz,
             band,
             &curves,
@@ -588,8 +595,8 @@ pub(crate) fn section_html(
     if !s.coupling.is_empty() {
         out.push_str("<h3>Cross-axis coupling</h3>\n<table>\n<tr><th>input</th><th>output</th><th class=\"num\">peak |H| [dB]</th><th class=\"num\">at [Hz]</th><th class=\"num\">re on-axis [dB]</th></tr>\n");
         let o = |v: Option<f64>| v.map_or("—".to_string(), num);
-        for (i, j, p, f, r) in &s.coupling {
-            let _ = writeln!(out, "<tr><td>{}</td><td>{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td></tr>", escape(i), escape(j), o(*p), o(*f), o(*r));
+        for c in &s.coupling {
+            let _ = writeln!(out, "<tr><td>{}</td><td>{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td></tr>", escape(&c.input), escape(&c.output), o(c.peak_db), o(c.at_hz), o(c.relative_db));
         }
         out.push_str("</table>\n");
     }
