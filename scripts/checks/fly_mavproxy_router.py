@@ -11,7 +11,8 @@ link MAVProxy owns while other ground stations share it.
 2. The simulator's own count of setpoints it used must be close to mavid's count of setpoints
    sent (MAVProxy forwarded the stream).
 3. pymavlink reads the recorded run.tlog: ATTITUDE from the vehicle (system 1) and
-   SET_ATTITUDE_TARGET from mavid (255/190), as many as run.json counts.
+   SET_ATTITUDE_TARGET from mavid (255/190), as many as run.json counts (the tlog also holds
+   the frames heard before the vehicle's first HEARTBEAT, which are not recorded).
 
 Skips (scripts/checks/_skip.py) when MAVProxy is not installed (scripts/setup-python installs
 it). Exit 0 on pass, 1 on failure.
@@ -123,8 +124,11 @@ def check_tlog(run_dir):
     att = [m for m in msgs if m.get_type() == "ATTITUDE" and m.get_srcSystem() == 1]
     sp = [m for m in msgs if m.get_type() == "SET_ATTITUDE_TARGET"
           and (m.get_srcSystem(), m.get_srcComponent()) == (255, 190)]
-    check(len(att) == record["telemetry"]["attitude_samples"],
-          f"run.tlog holds the {record['telemetry']['attitude_samples']} ATTITUDE of run.json ({len(att)})")
+    # MAVProxy forwards whatever the vehicle sent last: frames before its next HEARTBEAT are in
+    # the tlog but not recorded (counted in link.before_target_ignored).
+    recorded, early = record["telemetry"]["attitude_samples"], record["link"]["before_target_ignored"]
+    check(len(att) - early <= recorded <= len(att),
+          f"run.tlog holds the {recorded} ATTITUDE of run.json ({len(att)}, {early} frames before the vehicle's HEARTBEAT)")
     check(len(sp) == record["stream"]["sent"],
           f"run.tlog holds the {record['stream']['sent']} setpoints sent ({len(sp)})")
 
