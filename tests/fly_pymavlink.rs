@@ -438,6 +438,17 @@ async fn tcp_client_to_a_pymavlink_tcp_server() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn serial_link_to_a_pymavlink_vehicle_through_ptys() {
     let py = need_python!("serial_link_to_a_pymavlink_vehicle_through_ptys");
+    let has_pyserial = Command::new(&py)
+        .args(["-c", "import serial"])
+        .status()
+        .is_ok_and(|s| s.success());
+    if !has_pyserial {
+        skip::skip(
+            "fly_pymavlink/serial_link_to_a_pymavlink_vehicle_through_ptys",
+            "the Python with pymavlink has no pyserial (run scripts/setup-python)",
+        );
+        return;
+    }
     let (ours, theirs) = (pty::open().unwrap(), pty::open().unwrap());
     let pty::Pty {
         master: a,
