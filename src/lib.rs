@@ -13,9 +13,11 @@
 //!   metrics). No tokio, no mavlink, no files, no clock.
 //! - [`data`]: [`data::Dataset`] (uniform sample time, named channels with units) and its
 //!   readers/writers: CSV, tlog, PX4 ULog, ArduPilot DataFlash; resampling and alignment.
-//! - [`link`]: the MAVLink edge: connection, heartbeat, commands with ack and retry, setpoint
-//!   stream, telemetry decoding. f32→f64 and unit conversion happen only here.
-//! - [`flight`]: the experiment: phase state machine, safety envelope, recorder.
+//! - [`link`]: the MAVLink edge: connection over UDP, TCP or a serial port, heartbeat, commands
+//!   with ack and retry, setpoint stream, telemetry decoding. f32→f64 and unit conversion
+//!   happen only here.
+//! - [`flight`]: the experiment: phase state machine, safety envelope, telemetry budget,
+//!   recorder.
 //! - [`freq`]: frequency-domain analysis: Welch H1 and coherence, multisine lines, model
 //!   frequency responses, bandwidth/phase/delay figures, the flight's data-quality gauge. Pure.
 //! - [`report`]: SVG plots and the self-contained HTML report.
