@@ -240,6 +240,43 @@ async fn link_cut_aborts_within_the_timeout_and_keeps_the_data() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn heartbeat_loss_aborts_within_the_timeout_and_keeps_the_data() {
+    let py = need_python!("heartbeat_loss_aborts_within_the_timeout_and_keeps_the_data");
+    let mut s = open(None).await;
+    // ATTITUDE goes on; only the HEARTBEAT stops, 5 s into the excitation.
+    let child = vehicle(&py, s.port, &["--heartbeat-stop-at", "12"], 20.0);
+    let (_tx, stop) = watch::channel(false);
+    let p = plan(20.0);
+    let timeout = p.raw.safety.heartbeat_timeout_s;
+    let r = fly(
+        options(p, "heartbeat"),
+        s.link.clone(),
+        &mut s.rx,
+        None,
+        stop,
+    )
+    .await
+    .unwrap();
+    s.link.close();
+    let _ = vehicle_report(child);
+    match &r.abort_reason {
+        Some(AbortReason::HeartbeatLost {
+            silent_s,
+            timeout_s,
+        }) => {
+            assert_eq!(*timeout_s, timeout);
+            assert!(*silent_s <= timeout + 0.1, "noticed after {silent_s} s");
+        }
+        other => panic!("expected heartbeat loss, got {other:?}"),
+    }
+    assert!(r.dataset.expect("dataset kept").len() > 300);
+    assert_eq!(
+        run_json(&r.run_dir)["abort_reason"]["kind"],
+        "heartbeat_lost"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn pilot_mode_change_stops_the_setpoints() {
     let py = need_python!("pilot_mode_change_stops_the_setpoints");
     let mut s = open(None).await;

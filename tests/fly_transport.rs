@@ -446,3 +446,51 @@ async fn a_serial_link_at_the_wrong_baud_says_so() {
     assert!(text.contains("the baud rate is likely wrong"), "{text}");
     assert!(link.stats().garbage_bytes > 1000, "{:?}", link.stats());
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_congested_radio_aborts_on_its_radio_status() {
+    let _one = SERIAL.lock().await;
+    // The default rates over 57,600 baud fill the radio's buffer (RADIO_STATUS txbuf near 0);
+    // flown anyway, the plan's min_radio_txbuf_pct stops the excitation at the next report.
+    let mut raw = radio_plan(50.0, None, None).raw;
+    raw.safety.min_radio_txbuf_pct = 30.0;
+    let plan = Plan::from_raw(raw).unwrap();
+    let p = pty::open().unwrap();
+    let (sim_end, relay_end) = tokio::io::duplex(1024);
+    pty::relay(relay_end, p.master, Some(RADIO_BYTES_PER_S));
+    let transport = SimTransport::Stream {
+        stream: SharedStream::new(sim_end),
+        baud: Some(57600),
+    };
+    let sim = endpoint::spawn(sim_config(THROTTLED_SPEED, transport, None))
+        .await
+        .unwrap();
+    let address = Address::Serial {
+        device: p.path.clone(),
+        baud: 57600,
+    };
+    let (link, rx) = Link::open(LinkConfig::new(address.clone())).await.unwrap();
+    let mut opts = options(plan, "radio-congested", THROTTLED_SPEED, &address);
+    opts.ignore_link_budget = true;
+    let (r, _) = fly_with(opts, link, rx, sim).await;
+    drop(p.slave);
+    let end = r.record.end.as_ref().unwrap();
+    assert_eq!(end.link_budget.as_ref().unwrap().verdict, "overridden");
+    assert!(
+        end.notes.iter().any(|n| n.contains("--ignore-link-budget")),
+        "{:?}",
+        end.notes
+    );
+    match &r.abort_reason {
+        Some(AbortReason::RadioCongested {
+            txbuf_pct,
+            limit_pct,
+        }) => assert!(txbuf_pct < limit_pct),
+        other => panic!("expected radio_congested, got {other:?}"),
+    }
+    assert_eq!(r.outcome, Outcome::Aborted);
+    assert_eq!(
+        common::run_json(&r)["abort_reason"]["kind"],
+        "radio_congested"
+    );
+}

@@ -16,6 +16,7 @@ It behaves like an ArduCopter in GUIDED_NOGPS as far as mavid cares:
   sends a HEARTBEAT at once;
 - --signing-key-hex K signs what it sends and accepts only frames signed with K;
 - --silence-at T stops sending anything at vehicle time T (a link cut);
+- --heartbeat-stop-at T stops only its HEARTBEAT at vehicle time T (ATTITUDE goes on);
 - --connect takes any pymavlink address: udpout:HOST:PORT, tcpin:HOST:PORT (a TCP server, as
   SITL's port 5760), or a serial device (a pty) with --baud.
 
@@ -70,6 +71,7 @@ def main():
     ap.add_argument("--disarmed", action="store_true")
     ap.add_argument("--mode-change-at", type=float, default=None)
     ap.add_argument("--silence-at", type=float, default=None)
+    ap.add_argument("--heartbeat-stop-at", type=float, default=None)
     ap.add_argument("--rate", type=float, default=50.0, help="default ATTITUDE rate, Hz")
     ap.add_argument("--exit-when-idle", type=float, default=2.5,
                     help="exit after this many wall seconds without GCS traffic, once some was seen (0: never)")
@@ -124,7 +126,8 @@ def main():
             target.update(roll=0.0, pitch=0.0)
         boot_ms = int(t_v * 1000) & 0xFFFFFFFF
         if not silent:
-            if t_v >= next_hb:
+            heartbeats_on = a.heartbeat_stop_at is None or t_v < a.heartbeat_stop_at
+            if heartbeats_on and t_v >= next_hb:
                 next_hb = t_v + 1.0
                 base = mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavutil.mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
                 if armed:
