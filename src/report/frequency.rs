@@ -418,6 +418,85 @@ fn slug(s: &str) -> String {
         .join("-")
 }
 
+/// (kind, title, caption, SVG) of one figure.
+type Drawn = (&'static str, String, String, String);
+
+/// The Bode magnitude and phase figures of an informative pair.
+fn bode_figures(
+    p: &FrequencyPair,
+    dataset: &str,
+    base: &str,
+    what: &str,
+) -> Result<Vec<Drawn>, ReportError> {
+    let band = p.band_hz;
+    let mut out = Vec::new();
+    let mut mag = vec![Curve {
+        label: "measured".into(),
+        color: MEASURED,
+        width: 2,
+        y: &p.magnitude_db,
+    }];
+    let mut ph = vec![Curve {
+        label: "measured".into(),
+        color: MEASURED,
+        width: 2,
+        y: &p.phase_deg,
+    }];
+    for (i, m) in p.models.iter().enumerate() {
+        mag.push(Curve {
+            label: m.label.clone(),
+            color: series_color(i),
+            width: 2,
+            y: &m.magnitude_db,
+        });
+        ph.push(Curve {
+            label: m.label.clone(),
+            color: series_color(i),
+            width: 2,
+            y: &m.phase_deg,
+        });
+    }
+    let unit = format!(
+        "|H| [dB re 1 {}/{}]",
+        blank(&p.output.unit),
+        blank(&p.input.unit)
+    );
+    let t = format!("Bode magnitude of {what}");
+    let svg = bode_chart(
+        Labels {
+            id: &format!("{base}-magnitude"),
+            title: &t,
+            y: &unit,
+        },
+        &p.freq_hz,
+        band,
+        &mag,
+        None,
+        None,
+    )?;
+    out.push(("magnitude", t, format!("Measured frequency response |H(f)| ({}) of {what} on {} data, with the model's responses; the shaded band is where the coherence γ² ≥ 0.6.", p.estimator, dataset), svg));
+    let t = format!("Bode phase of {what}");
+    let svg = bode_chart(
+        Labels {
+            id: &format!("{base}-phase"),
+            title: &t,
+            y: "phase [deg]",
+        },
+        &p.freq_hz,
+        band,
+        &ph,
+        None,
+        Some(-180.0),
+    )?;
+    out.push((
+        "phase",
+        t,
+        "Phase of H(f), unwrapped from the lowest frequency; the grey line is −180°.".into(),
+        svg,
+    ));
+    Ok(out)
+}
+
 /// The section's figures: per pair Bode magnitude, phase and coherence (magnitude and phase only
 /// when informative) and the step response when a model is there.
 pub fn figures(s: &FrequencySection) -> Result<Vec<Figure>, ReportError> {
@@ -436,71 +515,9 @@ pub fn figures(s: &FrequencySection) -> Result<Vec<Figure>, ReportError> {
             });
         };
         if p.informative {
-            let mut mag = vec![Curve {
-                label: "measured".into(),
-                color: MEASURED,
-                width: 2,
-                y: &p.magnitude_db,
-            }];
-            let mut ph = vec![Curve {
-                label: "measured".into(),
-                color: MEASURED,
-                width: 2,
-                y: &p.phase_deg,
-            }];
-            for (i, m) in p.models.iter().enumerate() {
-                mag.push(Curve {
-                    label: m.label.clone(),
-                    color: series_color(i),
-                    width: 2,
-                    y: &m.magnitude_db,
-                });
-                ph.push(Curve {
-                    label: m.label.clone(),
-                    color: series_color(i),
-                    width: 2,
-                    y: &m.phase_deg,
-                });
+            for (kind, title, caption, svg) in bode_figures(p, &s.dataset, &base, &what)? {
+                fig(kind, title, caption, svg);
             }
-            let unit = format!(
-                "|H| [dB re 1 {}/{}]",
-                blank(&p.output.unit),
-                blank(&p.input.unit)
-            );
-            let t = format!("Bode magnitude of {what}");
-            let svg = bode_chart(
-                Labels {
-                    id: &format!("{base}-magnitude"),
-                    title: &t,
-                    y: &unit,
-                },
-                &p.freq_hz,
-                band,
-                &mag,
-                None,
-                None,
-            )?;
-            fig("magnitude", t, format!("Measured frequency response |H(f)| ({}) of {what} on {} data, with the model's responses; the shaded band is where the coherence γ² ≥ 0.6.", p.estimator, s.dataset), svg);
-            let t = format!("Bode phase of {what}");
-            let svg = bode_chart(
-                Labels {
-                    id: &format!("{base}-phase"),
-                    title: &t,
-                    y: "phase [deg]",
-                },
-                &p.freq_hz,
-                band,
-                &ph,
-                None,
-                Some(-180.0),
-            )?;
-            fig(
-                "phase",
-                t,
-                "Phase of H(f), unwrapped from the lowest frequency; the grey line is −180°."
-                    .into(),
-                svg,
-            );
         }
         let coh: Vec<Option<f64>> = p.coherence.iter().map(|g| Some(*g)).collect();
         let t = format!("Coherence of {what}");
