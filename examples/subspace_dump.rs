@@ -34,8 +34,9 @@ fn error_pct(y: &DMatrix<f64>, yhat: &DMatrix<f64>) -> f64 {
 
 fn run(args: &[String]) -> Result<Value, String> {
     let [file, r, n_id, from, n_val, method, block_rows, order] = args else {
-        return Err("usage: subspace_dump FILE.csv INPUTS N_ID FROM N_VAL METHOD BLOCK_ROWS ORDER"
-            .into());
+        return Err(
+            "usage: subspace_dump FILE.csv INPUTS N_ID FROM N_VAL METHOD BLOCK_ROWS ORDER".into(),
+        );
     };
     let num = |s: &String| s.parse::<usize>().map_err(|e| format!("{s}: {e}"));
     let (r, n_id, from, n_val) = (num(r)?, num(n_id)?, num(from)?, num(n_val)?);
@@ -50,14 +51,28 @@ fn run(args: &[String]) -> Result<Value, String> {
     mavid::experiments::daisy::remove_means(&mut data);
     let v = &data.values;
     if r == 0 || r >= v.ncols() || n_id > v.nrows() || from + n_val > v.nrows() {
-        return Err(format!("{file} has {} rows and {} channels", v.nrows(), v.ncols()));
+        return Err(format!(
+            "{file} has {} rows and {} channels",
+            v.nrows(),
+            v.ncols()
+        ));
     }
     let u = v.columns(0, r).into_owned();
     let y = v.columns(r, v.ncols() - r).into_owned();
-    let dec = subspace::decompose(&u.rows(0, n_id).into_owned(), &y.rows(0, n_id).into_owned(), method, block_rows)
+    let dec = subspace::decompose(
+        &u.rows(0, n_id).into_owned(),
+        &y.rows(0, n_id).into_owned(),
+        method,
+        block_rows,
+    )
+    .map_err(|e| e.to_string())?;
+    let (ss, x0_id) = dec
+        .realize_with_initial_state(order)
         .map_err(|e| e.to_string())?;
-    let (ss, x0_id) = dec.realize_with_initial_state(order).map_err(|e| e.to_string())?;
-    let (u_val, y_val) = (u.rows(from, n_val).into_owned(), y.rows(from, n_val).into_owned());
+    let (u_val, y_val) = (
+        u.rows(from, n_val).into_owned(),
+        y.rows(from, n_val).into_owned(),
+    );
     let mut runs = serde_json::Map::new();
     let estimated = subspace::estimate_x0(&ss, &u_val, &y_val).map_err(|e| e.to_string())?;
     for (name, x0) in [("zero", DVector::zeros(order)), ("estimated", estimated)] {
