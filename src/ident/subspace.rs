@@ -463,7 +463,8 @@ fn check_input_excitation(lq: &DMatrix<f64>, i: usize, r: usize) -> Result<()> {
     });
     let sv = scaled.singular_values();
     let rcond = sv.min() / sv.max();
-    if !(rcond >= INPUT_RCOND_LIMIT) {
+    // NaN (a non-finite factor) is rank-deficient too
+    if rcond.is_nan() || rcond < INPUT_RCOND_LIMIT {
         return Err(IdentError::RankDeficient {
             what: format!(
                 "the input block Hankel matrix of the subspace identification ({} block rows of \
@@ -524,7 +525,7 @@ fn pseudo_inverse(mat: DMatrix<f64>, rtol: f64) -> Result<DMatrix<f64>> {
 fn inverse_square_root(s: DMatrix<f64>) -> Result<(DMatrix<f64>, DMatrix<f64>)> {
     let eig = s.symmetric_eigen();
     let lmax = eig.eigenvalues.max();
-    if !(lmax > 0.0) {
+    if lmax.is_nan() || lmax <= 0.0 {
         return Err(IdentError::InvalidSetting(
             "CVA: the future outputs have no part orthogonal to the future inputs".into(),
         ));
