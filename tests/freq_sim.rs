@@ -5,6 +5,7 @@
 //! against both. docs/analyze.md, "Checks".
 
 #[path = "common/mod.rs"]
+#[allow(dead_code)] // the helpers other flight tests use (run_json)
 mod common;
 
 use mavid::data::Dataset;
