@@ -239,10 +239,9 @@ async fn every_transport_flies_the_plan_with_the_dataset_of_udp() {
         // The same setpoints (a pure function of vehicle time) and the same response to them:
         // what differs is only when each setpoint landed in the simulator's time.
         // Each setpoint is the schedule at the vehicle time it is sent, so the jitter of the
-        // sends shows in the commands (15–40 % of their RMS at speed 10, mostly their 3 Hz
-        // content, the more the busier the machine); the vehicle's response to them differs
-        // less (7–15 %). A transport that lost, reordered or delayed data would differ by
-        // about 100 %.
+        // sends shows in the commands (mostly their 3 Hz content, the more the busier the
+        // machine); the vehicle's response to them differs less. A transport that lost,
+        // reordered or delayed data would differ by about 100 % of the RMS.
         let diffs: Vec<(&str, f64, f64, f64)> = [
             ("roll_cmd", 0.6),
             ("pitch_cmd", 0.6),
