@@ -1099,6 +1099,32 @@ mod tests {
     }
 
     #[test]
+    fn an_unidentifiable_initial_state_and_input_split_fall_back_to_the_minimum_norm_fit() {
+        // Two identical modes seen through C = [1 1]: only x0_1 + x0_2 and b_1 + b_2 matter,
+        // so the normal equations are singular and the QR fallback must still fit the data.
+        let a = DMatrix::from_row_slice(2, 2, &[0.6, 0.0, 0.0, 0.6]);
+        let c = DMatrix::from_row_slice(1, 2, &[1.0, 1.0]);
+        let truth = StateSpace {
+            a: a.clone(),
+            b: DMatrix::from_row_slice(2, 1, &[0.7, 0.3]),
+            c: c.clone(),
+            d: DMatrix::from_row_slice(1, 1, &[0.2]),
+        };
+        let u = Rng(3).matrix(300, 1);
+        let y = simulate(&truth, &DVector::from_vec(vec![1.0, 0.5]), &u).unwrap();
+        let (b, d, x0) = fit_input_matrices(&a, &c, &u, &y).unwrap();
+        assert!(
+            (b.sum() - 1.0).abs() < 1e-9 && (b[0] - b[1]).abs() < 1e-9,
+            "B {b}"
+        );
+        assert!(
+            (x0.sum() - 1.5).abs() < 1e-9 && (x0[0] - x0[1]).abs() < 1e-9,
+            "x0 {x0}"
+        );
+        assert!((d[(0, 0)] - 0.2).abs() < 1e-9, "D {d}");
+    }
+
+    #[test]
     fn method_names_round_trip() {
         for method in SubspaceMethod::ALL {
             assert_eq!(method.as_str().parse::<SubspaceMethod>().unwrap(), method);
