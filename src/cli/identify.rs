@@ -80,6 +80,14 @@ pub struct Args {
     /// Realize all rules in one common state basis (joint SVD of the rules' Hankel matrices).
     #[arg(long)]
     pub common_basis: bool,
+    /// How a linear model's matrices are found: `okid` (OKID/ERA, the paper), or a subspace
+    /// method `n4sid`, `moesp`, `cva` with --alpha block rows. With several rules it is the
+    /// linear start of --refine-from-linear.
+    #[arg(long, default_value = "okid")]
+    pub method: ident::Method,
+    /// Methods of the --auto linear candidates.
+    #[arg(long, value_delimiter = ',', default_values_t = ident::auto::AutoSettings::default().methods, requires = "auto")]
+    pub auto_methods: Vec<ident::Method>,
     /// After ERA, refine every consequent matrix and the initial state by Levenberg-Marquardt
     /// on the free-run (simulation) error of the training data (shared-state simulation).
     #[arg(long)]
@@ -122,9 +130,10 @@ pub struct Args {
     /// Fraction of the training data the --auto folds score (at its end).
     #[arg(long, default_value_t = 0.45, requires = "auto")]
     pub auto_holdout: f64,
-    /// How --auto picks the winner: `one-se` (the fewest parameters within one standard error
-    /// of the best mean fold error) or `best` (the best mean).
-    #[arg(long, default_value = "one-se", requires = "auto")]
+    /// How --auto picks the winner: `best` (the lowest mean fold error; a fuzzy model only
+    /// where it beats the best linear one by more than one standard error of the paired fold
+    /// differences) or `one-se` (the fewest parameters within one standard error of the best).
+    #[arg(long, default_value = "best", requires = "auto")]
     pub auto_choice: ident::auto::Choice,
     /// Signal structures --auto tries: `plain` (setpoints to attitudes), `error` (setpoints to
     /// tracking errors), `increments` (setpoint increments to tracking errors: unity DC gain);
@@ -294,6 +303,7 @@ pub fn settings_from(a: &Args) -> anyhow::Result<IdentifySettings> {
             ..Default::default()
         }),
         local_ridge: a.local_ls,
+        method: a.method,
     };
     s.validate()?;
     Ok(s)
@@ -470,6 +480,7 @@ fn auto_search(
             fuzziness: args.auto_eta.clone(),
             antecedents,
             folds: args.auto_folds,
+            methods: args.auto_methods.clone(),
             holdout: args.auto_holdout,
             choice: args.auto_choice,
             signals: args.auto_signals.clone(),

@@ -113,6 +113,7 @@ pub fn paper_settings(structure: AntecedentStructure, seed: u64) -> IdentifySett
         common_basis: false,
         refine: None,
         local_ridge: None,
+        method: ident::Method::Okid,
     }
 }
 

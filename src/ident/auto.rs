@@ -8,9 +8,10 @@
 //! The score of a candidate on a fold is the mean over outputs of the relative error
 //! 100 · sqrt(Σ (y − ŷ)² / Σ (y − ȳ)²) of the free run on the block; the simulation runs from
 //! the inputs alone from the training start, so the block starts from the state the inputs
-//! before it produced (no measured outputs are used). The winner is the simplest candidate
-//! within one standard error of the best mean ([`folds::choose`]), and per output the trivial
-//! model replaces it where it does not beat that model on the folds
+//! before it produced (no measured outputs are used). The winner has the lowest mean fold
+//! error, a fuzzy one only where it beats the best linear one by more than one standard error
+//! of the paired fold differences ([`folds::choose`]); per output the trivial model replaces
+//! it where it does not beat that model on the folds by a margin
 //! ([`folds::trivial_outputs`]).
 
 pub mod folds;
@@ -72,6 +73,17 @@ pub struct AutoSettings {
     /// Refined linear structures (the best distinct orders of the plain search).
     #[serde(default = "default_refine_linear_top")]
     pub refine_linear_top: usize,
+    /// Methods of the linear candidates (OKID/ERA and subspace methods, [`super::Method`]);
+    /// a subspace candidate uses the first s (only its one-step predictor depends on s) and
+    /// α = β as its block rows.
+    #[serde(default = "default_methods")]
+    pub methods: Vec<super::Method>,
+    /// Block rows i of the subspace candidates (empty: the grid's α = β values).
+    #[serde(default = "default_block_rows")]
+    pub block_rows: Vec<usize>,
+    /// Orders of the subspace candidates (empty: the grid's orders).
+    #[serde(default = "default_subspace_orders")]
+    pub subspace_orders: Vec<usize>,
     /// Fuzzy candidates only at the s and α = β of the best linear trial (false: every s and
     /// α = β of the grid).
     #[serde(default = "default_true")]
@@ -103,6 +115,15 @@ fn default_folds() -> usize {
 fn default_signals() -> Vec<Signals> {
     Signals::ALL.to_vec()
 }
+fn default_methods() -> Vec<super::Method> {
+    super::Method::ALL.to_vec()
+}
+fn default_block_rows() -> Vec<usize> {
+    vec![10, 20]
+}
+fn default_subspace_orders() -> Vec<usize> {
+    Vec::new()
+}
 fn default_true() -> bool {
     true
 }
@@ -131,6 +152,9 @@ impl Default for AutoSettings {
             trivial_fallback: true,
             refine_linear_top: 2,
             fuzzy_at_linear_s: true,
+            methods: default_methods(),
+            block_rows: default_block_rows(),
+            subspace_orders: default_subspace_orders(),
             base: IdentifySettings::default(),
             refine: Some(RefineSettings::default()),
             refine_fuzzy_top: 1,
@@ -175,6 +199,9 @@ pub struct Trial {
     /// Signal structure of the state-space core ([`super::tracking`]).
     #[serde(default)]
     pub signals: Signals,
+    /// How the linear model (or the linear start of a refinement) is found.
+    #[serde(default)]
+    pub method: super::Method,
     /// Mean over the folds of the mean over outputs of the free run's relative error, percent
     /// (None: failed on a fold, or skipped).
     pub holdout_error_pct: Option<f64>,
@@ -223,7 +250,12 @@ impl Trial {
                 _ => String::new(),
             },
             if self.affine { ", affine" } else { "" }
-        ) + match self.signals {
+        ) + match self.method {
+            super::Method::Okid => "",
+            super::Method::N4sid => ", N4SID",
+            super::Method::Moesp => ", MOESP",
+            super::Method::Cva => ", CVA",
+        } + match self.signals {
             Signals::Plain => "",
             Signals::Error => ", tracking error",
             Signals::Increments => ", tracking error from increments",
@@ -253,6 +285,7 @@ impl Trial {
             fuzziness: None,
             affine: false,
             signals: Signals::Plain,
+            method: super::Method::Okid,
             holdout_error_pct: None,
             fold_errors_pct: Vec::new(),
             error: None,
@@ -293,6 +326,7 @@ pub fn candidate_settings(auto: &AutoSettings, t: &Trial) -> IdentifySettings {
     s.order = Some(t.order);
     s.simulation = t.simulation;
     s.local_ridge = if t.rules > 1 { t.local_ridge } else { None };
+    s.method = t.method;
     s.refine = match (t.refined, &auto.refine) {
         (Some(start), Some(r)) => Some(RefineSettings {
             start,
@@ -500,13 +534,13 @@ fn chosen_model(
     if auto.trivial_fallback {
         let flags = folds::trivial_outputs(&best, f);
         if flags.iter().any(|&t| t) {
-            let mut tr = match model.tracking.take() {
-                Some(t) => t,
-                None => tracking_of(data, inputs, outputs, Signals::Plain)?.0,
-            };
-            for (o, flag) in tr.outputs.iter_mut().zip(flags) {
-                if let Some(o) = o {
-                    o.trivial |= flag;
+            // The trivial model's delay is the best fit on the training data (the plain fit).
+            let plain = tracking_of(data, inputs, outputs, Signals::Plain)?.0;
+            let mut tr = model.tracking.take().unwrap_or_else(|| plain.clone());
+            for ((o, p), flag) in tr.outputs.iter_mut().zip(&plain.outputs).zip(flags) {
+                if let (Some(o), Some(p), true) = (o.as_mut(), p, flag) {
+                    o.trivial = true;
+                    o.delay = p.delay;
                 }
             }
             model.tracking = Some(tr);
@@ -611,7 +645,8 @@ fn cache_key(t: &Trial) -> CacheKey {
 
 /// What the OKID solve of an unrefined trial depends on: the antecedent (rules, candidate, η),
 /// s and the least squares (global, or local with its ridge).
-type OkidKey = (CacheKey, usize, Option<u64>);
+/// A linear subspace trial also depends on its method and block rows (α).
+type OkidKey = (CacheKey, usize, Option<u64>, super::Method, usize);
 
 fn okid_key(t: &Trial) -> OkidKey {
     let local = if t.rules > 1 {
@@ -619,7 +654,12 @@ fn okid_key(t: &Trial) -> OkidKey {
     } else {
         None
     };
-    (cache_key(t), t.s, local)
+    let (method, rows) = match t.method {
+        super::Method::Okid => (super::Method::Okid, 0),
+        m if t.rules == 1 => (m, t.hankel),
+        _ => (super::Method::Okid, 0),
+    };
+    (cache_key(t), t.s, local, method, rows)
 }
 
 impl AntecedentCache {
@@ -907,6 +947,40 @@ fn structure_grid(auto: &AutoSettings, affine: bool) -> Vec<Trial> {
             }
         }
     }
+    // Linear subspace candidates: every method at the first s (the free run does not depend
+    // on s).
+    let rows = if auto.block_rows.is_empty() {
+        &auto.hankel
+    } else {
+        &auto.block_rows
+    };
+    let orders = if auto.subspace_orders.is_empty() {
+        &auto.orders
+    } else {
+        &auto.subspace_orders
+    };
+    let s0 = auto.s.first().copied().unwrap_or(1);
+    let mut subspace = Vec::new();
+    let linear = auto.rules.contains(&1);
+    for &method in auto
+        .methods
+        .iter()
+        .filter(|m| **m != super::Method::Okid && linear)
+    {
+        for &i in rows {
+            for &n in orders {
+                subspace.push(Trial {
+                    method,
+                    affine,
+                    ..Trial::at(1, s0, i, n, SimulationMode::SharedState)
+                });
+            }
+        }
+    }
+    if !auto.methods.contains(&super::Method::Okid) {
+        grid.retain(|t| t.rules > 1);
+    }
+    grid.extend(subspace);
     let local: Vec<Trial> = grid
         .iter()
         .filter(|t| t.rules > 1)

@@ -109,6 +109,25 @@ pub enum IdentError {
     ModelFormat(String),
     /// A free-run simulation (or the free response behind an initial-state estimate) became
     /// non-finite on finite data: the model diverged, not the data.
+    /// A candidate's free run on a selection fold left the bounded envelope of the measured
+    /// output (its range widened by that range on each side): `--auto` never picks it.
+    #[error(
+        "the free run of output `{output}` left the envelope {low:.4} .. {high:.4} of the \
+         measured output at sample {sample} of a selection fold (value {value:.4e}): the \
+         candidate is drifting or diverging"
+    )]
+    LeftEnvelope {
+        /// The output.
+        output: String,
+        /// Row of the fold's data.
+        sample: usize,
+        /// The predicted value.
+        value: f64,
+        /// Lower edge of the envelope.
+        low: f64,
+        /// Upper edge of the envelope.
+        high: f64,
+    },
     #[error(
         "the model diverged (the data are fine): its {what} is no longer finite at sample \
          {sample}; the largest spectral radius of a rule's A is {radius}{hint}. Identify again \

@@ -79,6 +79,68 @@ impl Default for AntecedentSpec {
     }
 }
 
+/// How the state-space matrices of a linear model are found: OKID/ERA (the paper's method)
+/// or a subspace method ([`subspace`]; block rows i = α). Fuzzy models use it for the linear
+/// start of their refinement ([`refine::RefineStart::Linear`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// Observer/Kalman filter identification and the eigensystem realization algorithm.
+    #[default]
+    Okid,
+    /// N4SID (unweighted oblique projection).
+    N4sid,
+    /// PO-MOESP.
+    Moesp,
+    /// Canonical variate analysis weighting.
+    Cva,
+}
+
+impl Method {
+    /// Every method.
+    pub const ALL: [Method; 4] = [Method::Okid, Method::N4sid, Method::Moesp, Method::Cva];
+
+    /// `okid`, `n4sid`, `moesp` or `cva`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Method::Okid => "okid",
+            Method::N4sid => "n4sid",
+            Method::Moesp => "moesp",
+            Method::Cva => "cva",
+        }
+    }
+
+    /// The subspace method, `None` for OKID/ERA.
+    pub fn subspace(self) -> Option<subspace::SubspaceMethod> {
+        match self {
+            Method::Okid => None,
+            Method::N4sid => Some(subspace::SubspaceMethod::N4sid),
+            Method::Moesp => Some(subspace::SubspaceMethod::Moesp),
+            Method::Cva => Some(subspace::SubspaceMethod::Cva),
+        }
+    }
+
+    fn is_okid(&self) -> bool {
+        *self == Method::Okid
+    }
+}
+
+impl std::fmt::Display for Method {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for Method {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        Self::ALL
+            .into_iter()
+            .find(|m| m.as_str() == s)
+            .ok_or_else(|| format!("unknown method {s:?} (okid, n4sid, moesp or cva)"))
+    }
+}
+
 /// Settings of [`identify`]. Defaults: 2 rules, η = 1.25, ξ = 0.001, 300 FCM iterations, seed 0,
 /// s = 1, α = β = 5, order chosen automatically, joint antecedent on the outputs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -121,6 +183,10 @@ pub struct IdentifySettings {
     /// (eq. 21–22, `None`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub local_ridge: Option<f64>,
+    /// How a linear model's matrices are found (OKID/ERA or a subspace method with α block
+    /// rows); the linear start of a fuzzy refinement uses it too.
+    #[serde(default, skip_serializing_if = "Method::is_okid")]
+    pub method: Method,
 }
 
 impl Default for IdentifySettings {
@@ -141,6 +207,7 @@ impl Default for IdentifySettings {
             common_basis: false,
             refine: None,
             local_ridge: None,
+            method: Method::Okid,
         }
     }
 }
@@ -394,6 +461,8 @@ pub struct Prepared {
     io: IoData,
     skeleton: FuzzyModel,
     okid: okid::OkidResult,
+    /// The subspace decomposition of a linear subspace identification (method, block rows).
+    subspace: Option<subspace::SubspaceDecomposition>,
 }
 
 /// The shared part of [`identify_with_antecedent`]: checks, antecedent (`None`: fitted here),
@@ -478,10 +547,15 @@ pub fn prepare(
             settings.least_squares,
         )?,
     };
+    let subspace = match (rules, settings.method.subspace()) {
+        (1, Some(method)) => Some(subspace::decompose(&io.u, &io.y, method, settings.alpha)?),
+        _ => None,
+    };
     Ok(Prepared {
         io,
         skeleton: model,
         okid: ok,
+        subspace,
     })
 }
 
@@ -531,7 +605,20 @@ pub fn realize(
     model.order_auto = settings.order.is_none();
     model.simulation = settings.simulation;
     model.settings = settings.clone();
-    let (order, realized) = realize_rules(ok, r, m, settings)?;
+    let (order, realized) = match (rules, settings.method.subspace()) {
+        (1, Some(method)) => {
+            // The rule's observer Markov parameters (its one-step predictor) come from OKID;
+            // its matrices from the subspace method (the ERA of order 1 is only a placeholder).
+            let placeholder = IdentifySettings {
+                order: Some(1),
+                ..settings.clone()
+            };
+            let (_, mut realized) = realize_rules(ok, r, m, &placeholder)?;
+            let order = realize_subspace(prepared, settings, method, &mut realized[0], &mut model)?;
+            (order, realized)
+        }
+        _ => realize_rules(ok, r, m, settings)?,
+    };
     model.rules.extend(realized);
     model.order = order;
     model.training.regression_rows = ok.rows;
@@ -551,6 +638,38 @@ pub fn realize(
         summarise_training(&mut model, io)?;
     }
     Ok(model)
+}
+
+/// Replace a linear rule's OKID/ERA matrices by the subspace model of the same data (block rows
+/// α; the order given, else the largest gap of the subspace singular values), and take its
+/// initial state; the observer Markov parameters stay (the one-step predictor). The order.
+fn realize_subspace(
+    prepared: &Prepared,
+    settings: &IdentifySettings,
+    method: subspace::SubspaceMethod,
+    rule: &mut Rule,
+    model: &mut FuzzyModel,
+) -> Result<usize> {
+    let fresh;
+    let dec = match &prepared.subspace {
+        Some(d) if d.method() == method && d.block_rows() == settings.alpha => d,
+        _ => {
+            fresh = subspace::decompose(&prepared.io.u, &prepared.io.y, method, settings.alpha)?;
+            &fresh
+        }
+    };
+    let sv = dec.singular_values().to_vec();
+    let max = dec.max_order();
+    let order = match settings.order {
+        Some(n) => n,
+        None => era::choose_order(std::slice::from_ref(&sv), &[max], max),
+    };
+    let (ss, x0) = dec.realize_with_initial_state(order)?;
+    rule.state_space = ss;
+    rule.hankel_singular_values = sv;
+    rule.hankel_rank = max;
+    model.initial_state = x0.iter().copied().collect();
+    Ok(order)
 }
 
 /// Refuse settings that disagree with the prepared identification in the rules, s, the local

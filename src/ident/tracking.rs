@@ -7,12 +7,16 @@
 //! the setpoints to the attitudes), [`Tracking`] offers two that respect the loop:
 //!
 //! - [`Signals::Error`]: the model maps the setpoints u to the tracking errors
-//!   e_j = y_j − u_{p(j), k−d_j} − ē_j (p(j) the output's setpoint, d_j its delay, ē_j the
-//!   training mean); ŷ_j = u_{p(j), k−d_j} + ē_j + ê_j. The DC gain is estimated, but starts
-//!   from one instead of zero.
-//! - [`Signals::Increments`]: the same errors from the setpoint increments Δu_k = u_k − u_{k−1}.
-//!   A constant setpoint gives Δu = 0, so a stable model's ê decays to zero: the DC gain from
-//!   setpoint to attitude is exactly one, whatever the identified matrices.
+//!   e_j = y_j − u_{p(j), k} − ē_j (p(j) the output's setpoint, ē_j the training mean);
+//!   ŷ_j = u_{p(j), k} + ē_j + ê_j. The DC gain is estimated, but starts from one instead of
+//!   zero.
+//!
+//! The structures track the undelayed setpoint: the core models the delay and the lag (a
+//! best-fit delay longer than the transport delay would have to be undone by the core).
+//! - [`Signals::Increments`]: the errors e_j = y_j − u_{p(j), k} (no offset) from the setpoint
+//!   increments Δu_k = u_k − u_{k−1}. A constant setpoint gives Δu = 0, so a stable model's ê
+//!   decays to zero: the DC gain from setpoint to attitude is exactly one, whatever the
+//!   identified matrices.
 //!
 //! Any output can also be replaced by the trivial model ŷ_j = u_{p(j), k−d_j}
 //! ([`TrackedOutput::trivial`]) when no identified structure beats it on the selection folds.
@@ -221,7 +225,7 @@ pub struct TrackedOutput {
     pub input: usize,
     /// Delay d, samples.
     pub delay: usize,
-    /// Training mean ē of y − u_{k−d} (used by the error structures; 0 for a plain model).
+    /// Training mean ē of y − u_{k−d} (the error structure; 0 for the others).
     pub offset: f64,
     /// The output is the trivial model u_{k−d} (no offset), not the identified one.
     #[serde(default)]
@@ -264,8 +268,18 @@ impl Tracking {
                 p.map(|i| {
                     let u: Vec<f64> = io.u.column(i).iter().copied().collect();
                     let y: Vec<f64> = io.y.column(j).iter().copied().collect();
-                    let delay = choose_delay(&u, &y, max);
-                    let offset = if signals == Signals::Plain {
+                    // The trivial model takes the delay of the best fit; the tracking
+                    // structures the undelayed setpoint (the core models delay and lag: a
+                    // best-fit delay longer than the transport delay would have to be undone
+                    // by the core, which costs states).
+                    let delay = if signals == Signals::Plain {
+                        choose_delay(&u, &y, max)
+                    } else {
+                        0
+                    };
+                    // The increments structure has no offset: its steady state is the
+                    // setpoint exactly (the attitude controller integrates).
+                    let offset = if signals != Signals::Error {
                         0.0
                     } else {
                         let n = y.len().max(1) as f64;

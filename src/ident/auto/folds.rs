@@ -19,7 +19,7 @@ use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
 use super::super::tracking::{self, Signals, Tracking};
-use super::super::{error::Result, stability, FuzzyModel, IdentError, IoData};
+use super::super::{error::Result, FuzzyModel, IdentError, IoData};
 use super::Trial;
 use crate::data::Dataset;
 
@@ -27,11 +27,30 @@ use crate::data::Dataset;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Choice {
-    /// The lowest mean fold error.
+    /// The lowest mean fold error — but a fuzzy trial only where it beats the best linear one
+    /// by more than one standard error of their paired fold differences ([`beats`]).
+    #[default]
     Best,
     /// The fewest parameters within one standard error of the lowest mean fold error.
-    #[default]
     OneSe,
+}
+
+/// How much lower than the trivial model's an output's mean fold error must be for the
+/// identified model to replace it there: 5 % of the trivial model's error (about 10 % less
+/// residual variance), and more than one standard error of the paired differences.
+pub const TRIVIAL_MARGIN: f64 = 0.05;
+
+/// True when `a` beats `b` on the folds: the mean of the paired differences of their fold
+/// errors (mean over outputs) is positive and above its standard error.
+pub fn beats(a: &Trial, b: &Trial) -> bool {
+    let d: Vec<f64> = b
+        .fold_means()
+        .iter()
+        .zip(a.fold_means())
+        .map(|(x, y)| x - y)
+        .collect();
+    let (mean, se) = mean_se(&d);
+    !d.is_empty() && mean > 0.0 && mean > se
 }
 
 impl std::str::FromStr for Choice {
@@ -183,14 +202,12 @@ impl Fold {
             if let Some(k) =
                 (self.from..yhat.nrows()).find(|&k| !(yhat[(k, j)] >= lo && yhat[(k, j)] <= hi))
             {
-                return Err(IdentError::Diverged {
-                    what: format!(
-                        "free run of output `{}` on a selection fold (it left the envelope \
-                         {lo:.4} .. {hi:.4} of the measured output)",
-                        model.outputs[j].name
-                    ),
+                return Err(IdentError::LeftEnvelope {
+                    output: model.outputs[j].name.clone(),
                     sample: k,
-                    spectral_radius: stability::max_spectral_radius(model),
+                    value: yhat[(k, j)],
+                    low: lo,
+                    high: hi,
                 });
             }
         }
@@ -322,7 +339,19 @@ pub fn choose(trials: &[Trial], choice: Choice, r: usize, m: usize) -> Option<Tr
             .total_cmp(&b.holdout_error_pct.unwrap())
     })?;
     if choice == Choice::Best {
-        return Some((*best).clone());
+        let best_of = |fuzzy: bool| {
+            done.iter()
+                .filter(|t| (t.rules > 1) == fuzzy)
+                .min_by(|a, b| {
+                    a.holdout_error_pct
+                        .unwrap()
+                        .total_cmp(&b.holdout_error_pct.unwrap())
+                })
+        };
+        return match (best_of(false), best_of(true)) {
+            (Some(l), Some(f)) if !beats(f, l) => Some((*l).clone()),
+            _ => Some((*best).clone()),
+        };
     }
     let (mean, se) = mean_se(&best.fold_means());
     let within = mean + se;
@@ -339,8 +368,9 @@ pub fn choose(trials: &[Trial], choice: Choice, r: usize, m: usize) -> Option<Tr
 }
 
 /// Per output: true when `trial` (scored on every fold) does not beat the trivial model on the
-/// folds by more than one standard error of the paired difference (with one fold: when it
-/// does not beat it at all). Outputs without a setpoint are never trivial.
+/// folds by more than one standard error of the paired difference and by
+/// [`TRIVIAL_MARGIN`] of the trivial model's mean error (with one fold: by the margin).
+/// Outputs without a setpoint are never trivial.
 pub fn trivial_outputs(trial: &Trial, folds: &[Fold]) -> Vec<bool> {
     let m = folds.first().map_or(0, |f| f.trivial.len());
     (0..m)
@@ -350,10 +380,11 @@ pub fn trivial_outputs(trial: &Trial, folds: &[Fold]) -> Vec<bool> {
                 .zip(&trial.fold_errors_pct)
                 .map(|(f, e)| Some(f.trivial[j]? - e.get(j)?))
                 .collect();
-            match d {
-                Some(d) if d.len() == folds.len() => {
+            let t: Option<Vec<f64>> = folds.iter().map(|f| f.trivial[j]).collect();
+            match (d, t) {
+                (Some(d), Some(t)) if d.len() == folds.len() => {
                     let (mean, se) = mean_se(&d);
-                    mean <= se
+                    mean <= se || mean <= TRIVIAL_MARGIN * mean_se(&t).0
                 }
                 _ => false,
             }
