@@ -837,6 +837,24 @@ fn score_on_folds(
     trials
 }
 
+/// A subspace trial whose block Hankel matrix would have fewer than twice as many columns as
+/// rows on the shortest fitting part (`samples`; `channels` = r + m), marked skipped: with
+/// j = N − 2i + 1 columns and 2i(r + m) rows, j < 4i(r + m) leaves the projections poorly
+/// averaged (high variance), so it is not a candidate.
+fn skip_short_subspace(mut t: Trial, samples: usize, channels: usize) -> Trial {
+    if t.method != super::Method::Okid {
+        let i = t.hankel;
+        let need = 4 * i * channels + 2 * i - 1;
+        if samples < need {
+            t.error = Some(format!(
+                "skipped: {i} block rows need at least {need} samples in every fold's fitting \
+                 part (the shortest has {samples})"
+            ));
+        }
+    }
+    t
+}
+
 /// The stages of [`auto_identify`] on the folds `f`: every trial, best first.
 fn search(
     f: &[Fold],
@@ -860,6 +878,11 @@ fn search(
         ));
     };
     let structures: Vec<Signals> = first.cores.iter().map(|c| c.signals).collect();
+    let shortest = first.cores.first().map_or(0, |c| c.data.len());
+    let grid: Vec<Trial> = grid
+        .into_iter()
+        .map(|t| skip_short_subspace(t, shortest, inputs.len() + outputs.len()))
+        .collect();
     let (linear, fuzzy): (Vec<Trial>, Vec<Trial>) = grid.into_iter().partition(|t| t.rules == 1);
     // Stage 1: the linear grid under every structure, then the fuzzy grid under the structure
     // of the best linear trial.

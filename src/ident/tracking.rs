@@ -415,23 +415,31 @@ mod tests {
     use super::*;
 
     fn io() -> IoData {
-        // u: a step at k = 5; y follows it two samples later with an offset 0.1.
-        let n = 20;
-        let u = DMatrix::from_fn(n, 1, |k, _| if k >= 5 { 1.0 } else { 0.0 });
-        let y = DMatrix::from_fn(n, 1, |k, _| if k >= 7 { 1.1 } else { 0.1 });
+        // u: a step at k = 25; y follows it two samples later with an offset 0.1.
+        let n = 40;
+        let u = DMatrix::from_fn(n, 1, |k, _| if k >= 25 { 1.0 } else { 0.0 });
+        let y = DMatrix::from_fn(n, 1, |k, _| if k >= 27 { 1.1 } else { 0.1 });
         IoData { u, y }
     }
 
     #[test]
     fn fit_finds_delay_and_offset() {
+        // The trivial model (plain fit) takes the best-fit delay.
+        let t = Tracking::fit(Signals::Plain, &[Some(0)], &io(), 0.02).unwrap();
+        assert_eq!(t.outputs[0].as_ref().unwrap().delay, 2);
+        // The error structure tracks the undelayed setpoint with the mean offset.
         let t = Tracking::fit(Signals::Error, &[Some(0)], &io(), 0.02).unwrap();
         let o = t.outputs[0].as_ref().unwrap();
-        assert_eq!(o.delay, 2);
-        assert!((o.offset - 0.1).abs() < 1e-12, "{}", o.offset);
+        assert_eq!(o.delay, 0);
+        let mean: f64 = (0..40)
+            .map(|k| io().y[(k, 0)] - io().u[(k, 0)])
+            .sum::<f64>()
+            / 40.0;
+        assert!((o.offset - mean).abs() < 1e-12, "{}", o.offset);
+        // A zero core prediction gives back the setpoint plus the offset, and the core's own
+        // signals give back the measured outputs exactly.
         let core = t.core_io(&io());
-        assert!(core.y.iter().all(|v| v.abs() < 1e-12), "{core:?}");
-        // A zero core prediction gives back the measured outputs exactly.
-        let back = t.measured_from_core(&io().u, &DMatrix::zeros(20, 1));
+        let back = t.measured_from_core(&io().u, &core.y);
         assert!((back - io().y).abs().max() < 1e-12);
     }
 
@@ -439,17 +447,17 @@ mod tests {
     fn increments_of_a_constant_are_zero() {
         let t = Tracking::fit(Signals::Increments, &[Some(0)], &io(), 0.02).unwrap();
         let core = t.core_io(&io());
-        let nonzero: Vec<usize> = (0..20).filter(|&k| core.u[(k, 0)] != 0.0).collect();
-        assert_eq!(nonzero, vec![5]);
+        let nonzero: Vec<usize> = (0..40).filter(|&k| core.u[(k, 0)] != 0.0).collect();
+        assert_eq!(nonzero, vec![25]);
     }
 
     #[test]
     fn trivial_output_is_the_delayed_setpoint() {
         let mut t = Tracking::fit(Signals::Plain, &[Some(0)], &io(), 0.02).unwrap();
         t.outputs[0].as_mut().unwrap().trivial = true;
-        let y = t.measured_from_core(&io().u, &DMatrix::from_element(20, 1, 5.0));
-        assert_eq!(y[(6, 0)], 1.0);
-        assert_eq!(y[(4, 0)], 0.0);
+        let y = t.measured_from_core(&io().u, &DMatrix::from_element(40, 1, 5.0));
+        assert_eq!(y[(27, 0)], 1.0);
+        assert_eq!(y[(26, 0)], 0.0);
         assert!(!t.is_identity());
     }
 
