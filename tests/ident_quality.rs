@@ -1,10 +1,7 @@
-//! The model-quality figures as checks: the Narendra free run with 2–3 rules and the DaISy
-//! dryer2 set (skipped when ../shared/data/daisy is absent: `common/skip.rs`).
+//! The model-quality figures as checks: the Narendra free run with 2–3 rules (the DaISy and
+//! flight-log figures are in `ident_generalise.rs`).
 
-use mavid::experiments::{daisy, narendra};
-
-#[path = "common/skip.rs"]
-mod skip;
+use mavid::experiments::narendra;
 
 #[test]
 fn narendra_free_run_with_fuzzy_refinement_reaches_the_papers_table() {
@@ -15,21 +12,6 @@ fn narendra_free_run_with_fuzzy_refinement_reaches_the_papers_table() {
     // diverges in free run (bench narendra).
     assert!(train[0] >= 91.02 && train[1] >= 71.28, "{train:?}");
     assert!(r.auto.structure.starts_with(['2', '3']));
-}
-
-#[test]
-fn dryer2_simulation_error_is_below_the_best_published_subspace_result() {
-    let Some(dir) = daisy::daisy_dir(None) else {
-        skip::skip(
-            "ident_quality/dryer2_simulation_error_is_below_the_best_published_subspace_result",
-            "no ../shared/data/daisy (set MAVID_SHARED_DATA)",
-        );
-        return;
-    };
-    let set = daisy::SETS.iter().find(|s| s.file == "dryer2.csv").unwrap();
-    let row = daisy::daisy_row(&dir, set).unwrap();
-    println!("{row:?}");
-    assert!(row.auto_error_pct < 49.23, "{}", row.auto_error_pct);
 }
 
 #[test]
