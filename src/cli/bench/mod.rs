@@ -67,6 +67,8 @@ impl Which {
             Which::Sim(_) => "sim",
             Which::Stream(_) => "stream",
             Which::Read(_) => "read",
+            // The generalisation table alone keeps its own block on the results page.
+            Which::Quality(q) if q.generalise_only => "quality-generalise",
             Which::Quality(_) => "quality",
         }
     }
