@@ -135,6 +135,12 @@ pub struct Args {
     /// differences) or `one-se` (the fewest parameters within one standard error of the best).
     #[arg(long, default_value = "best", requires = "auto")]
     pub auto_choice: ident::auto::Choice,
+    /// Where --auto starts each fold's free run: `model` (run on from the training start
+    /// through the fold; no state is fitted on the scored samples), `estimate` (least squares
+    /// on the fold's first samples, scored from sample s on, as the reported figures) or
+    /// `zero` (at rest at the fold's start, scored from sample s on).
+    #[arg(long, default_value = "model", requires = "auto")]
+    pub auto_x0: InitialState,
     /// Signal structures --auto tries: `plain` (setpoints to attitudes), `error` (setpoints to
     /// tracking errors), `increments` (setpoint increments to tracking errors: unity DC gain);
     /// the tracking ones only where every output has its setpoint among the inputs.
@@ -483,6 +489,7 @@ fn auto_search(
             methods: args.auto_methods.clone(),
             holdout: args.auto_holdout,
             choice: args.auto_choice,
+            x0: args.auto_x0,
             signals: args.auto_signals.clone(),
             trivial_fallback: !args.no_trivial_fallback,
             base: settings.clone(),

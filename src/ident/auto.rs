@@ -24,6 +24,7 @@ use serde::{Deserialize, Serialize};
 
 pub use self::folds::Choice;
 use self::folds::Fold;
+use super::initial::InitialState;
 use super::refine::{RefineSettings, RefineStart};
 use super::tracking::{self, Signals, Tracking};
 use super::{
@@ -62,6 +63,12 @@ pub struct AutoSettings {
     /// How the winner is chosen from the fold scores.
     #[serde(default)]
     pub choice: Choice,
+    /// Where each fold's free run starts ([`folds::Fold::score`]): `model` (run on from the
+    /// training start through the fold, the default: no state is fitted on the scored rows),
+    /// `estimate` (least squares on the fold's first samples, as the reported figures) or
+    /// `zero` (at rest at the fold's start).
+    #[serde(default = "default_fold_x0")]
+    pub x0: InitialState,
     /// Signal structures tried ([`super::tracking`]; the tracking ones only where every output
     /// has its setpoint among the inputs).
     #[serde(default = "default_signals")]
@@ -112,6 +119,9 @@ pub struct AutoSettings {
 fn default_folds() -> usize {
     3
 }
+fn default_fold_x0() -> InitialState {
+    InitialState::Model
+}
 fn default_signals() -> Vec<Signals> {
     Signals::ALL.to_vec()
 }
@@ -148,6 +158,7 @@ impl Default for AutoSettings {
             holdout: 0.45,
             folds: default_folds(),
             choice: Choice::default(),
+            x0: default_fold_x0(),
             signals: default_signals(),
             trivial_fallback: true,
             refine_linear_top: 2,
@@ -471,7 +482,15 @@ pub fn auto_identify_with(
     progress: &Progress,
 ) -> Result<(FuzzyModel, Vec<Trial>)> {
     let signals = folds::offered(&auto.signals, inputs, outputs);
-    let f = folds::training_folds(data, inputs, outputs, auto.folds, auto.holdout, &signals)?;
+    let f = folds::training_folds(
+        data,
+        inputs,
+        outputs,
+        auto.folds,
+        auto.holdout,
+        auto.x0,
+        &signals,
+    )?;
     let trials = search(&f, inputs, outputs, auto, progress)?;
     let model = chosen_model(data, inputs, outputs, auto, &trials, &f, true)?;
     Ok((model, trials))
@@ -503,7 +522,7 @@ pub fn auto_identify_selected_with(
     progress: &Progress,
 ) -> Result<(FuzzyModel, Vec<Trial>)> {
     let signals = folds::offered(&auto.signals, inputs, outputs);
-    let f = folds::separate_fold(data, selection, inputs, outputs, &signals)?;
+    let f = folds::separate_fold(data, selection, inputs, outputs, auto.x0, &signals)?;
     let trials = search(&f, inputs, outputs, auto, progress)?;
     let model = chosen_model(data, inputs, outputs, auto, &trials, &f, false)?;
     Ok((model, trials))
@@ -898,11 +917,16 @@ fn search(
     let mut trials = score_on_folds(f, inputs, outputs, auto, linear, progress);
     sort_trials(&mut trials);
     progress.best_of(&trials);
+    // The fuzzy candidates are OKID/ERA ones: they take the s and α = β of the best OKID/ERA
+    // linear trial (a subspace trial's α = β are block rows), and the signal structure of the
+    // best linear trial of any method.
+    let scored = |t: &&Trial| t.holdout_error_pct.is_some();
+    let signals = trials.iter().find(scored).map_or(structures[0], |t| t.signals);
     let lead = trials
         .iter()
-        .find(|t| t.holdout_error_pct.is_some())
+        .filter(|t| t.method == super::Method::Okid)
+        .find(scored)
         .cloned();
-    let signals = lead.as_ref().map_or(structures[0], |t| t.signals);
     let fuzzy: Vec<Trial> = fuzzy
         .into_iter()
         .filter(|t| match &lead {

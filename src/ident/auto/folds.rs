@@ -18,6 +18,7 @@
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
+use super::super::initial::{self, InitialState};
 use super::super::tracking::{self, Signals, Tracking};
 use super::super::{error::Result, FuzzyModel, IdentError, IoData};
 use super::Trial;
@@ -80,9 +81,11 @@ pub struct Fold {
     pub score: IoData,
     /// First scored row of `score`.
     pub from: usize,
-    /// The scored data starts where the fitting part starts (free run from the training start);
-    /// else it is a separate experiment (free run from zero).
+    /// The scored data starts where the fitting part starts (it can run on from the training
+    /// start); else it is a separate experiment.
     pub from_training_start: bool,
+    /// Where the scored free run starts ([`Fold::score`]).
+    pub x0: InitialState,
     /// One core per offered signal structure.
     pub cores: Vec<Core>,
     /// Error of the trivial model per output on the scored rows (`None`: no setpoint).
@@ -126,6 +129,7 @@ impl Fold {
         score: IoData,
         from: usize,
         from_training_start: bool,
+        x0: InitialState,
         inputs: &[&str],
         outputs: &[&str],
         signals: &[Signals],
@@ -176,6 +180,7 @@ impl Fold {
             score,
             from,
             from_training_start,
+            x0,
             cores,
             trivial,
             envelope,
@@ -188,19 +193,44 @@ impl Fold {
     }
 
     /// Per-output relative errors (percent) of `model` (identified on `core`'s data) on the
-    /// scored rows; an error when its free run is not finite or leaves the envelope.
+    /// scored rows; an error when its free run is not finite or leaves the envelope. The free
+    /// run starts as [`Fold::x0`] says: [`InitialState::Estimate`] fits the initial state on
+    /// the scored rows' first samples ([`initial::estimate`], as the reported figures do);
+    /// [`InitialState::Model`] runs on from the training start through the fold (from zero on
+    /// a separate experiment); [`InitialState::Zero`] starts at rest on the first scored row.
     pub fn score(&self, model: &FuzzyModel, core: &Core) -> Result<Vec<f64>> {
         let core_io = core.tracking.core_io(&self.score);
-        let sim = if self.from_training_start {
-            model.simulate_from_training_start(&core_io.u)?
-        } else {
-            model.simulate(&core_io.u)?
+        let rows = core_io.u.nrows() - self.from;
+        let from_scored_rows = |which: InitialState| -> Result<DMatrix<f64>> {
+            let u = core_io.u.rows(self.from, rows).into_owned();
+            let y = core_io.y.rows(self.from, rows).into_owned();
+            let (x, _) = initial::initial_states(model, &u, &y, which)?;
+            let block = model.simulate_from(&u, &x)?;
+            let mut sim = DMatrix::zeros(core_io.u.nrows(), block.ncols());
+            sim.rows_mut(self.from, rows).copy_from(&block);
+            Ok(sim)
+        };
+        // A run started on the scored rows is scored from their sample s on, as every reported
+        // figure is (the initial-state estimate fits from there).
+        let (sim, first) = match self.x0 {
+            InitialState::Model if self.from_training_start => {
+                (model.simulate_from_training_start(&core_io.u)?, self.from)
+            }
+            InitialState::Model if self.from == 0 => (model.simulate(&core_io.u)?, 0),
+            InitialState::Model | InitialState::Zero => (
+                from_scored_rows(InitialState::Zero)?,
+                self.from + model.s().min(rows.saturating_sub(2)),
+            ),
+            InitialState::Estimate => (
+                from_scored_rows(InitialState::Estimate)?,
+                self.from + model.s().min(rows.saturating_sub(2)),
+            ),
         };
         let yhat = core.tracking.measured_from_core(&self.score.u, &sim);
         for j in 0..yhat.ncols() {
             let (lo, hi) = self.envelope[j];
             if let Some(k) =
-                (self.from..yhat.nrows()).find(|&k| !(yhat[(k, j)] >= lo && yhat[(k, j)] <= hi))
+                (first..yhat.nrows()).find(|&k| !(yhat[(k, j)] >= lo && yhat[(k, j)] <= hi))
             {
                 return Err(IdentError::LeftEnvelope {
                     output: model.outputs[j].name.clone(),
@@ -211,7 +241,7 @@ impl Fold {
                 });
             }
         }
-        Ok(relative_errors(&self.score.y, &yhat, self.from))
+        Ok(relative_errors(&self.score.y, &yhat, first))
     }
 }
 
@@ -247,6 +277,7 @@ pub fn training_folds(
     outputs: &[&str],
     folds: usize,
     holdout: f64,
+    x0: InitialState,
     signals: &[Signals],
 ) -> Result<Vec<Fold>> {
     if folds == 0 || !(holdout > 0.0 && holdout < 1.0) {
@@ -275,18 +306,19 @@ pub fn training_folds(
                 u: io.u.rows(0, to).into_owned(),
                 y: io.y.rows(0, to).into_owned(),
             };
-            Fold::new(&fit, score, from, true, inputs, outputs, signals)
+            Fold::new(&fit, score, from, true, x0, inputs, outputs, signals)
         })
         .collect()
 }
 
 /// One fold: candidates fitted on all of `data`, scored on all of `selection` (a separate
-/// experiment, free run from zero).
+/// experiment; its free run starts as `x0` says, from zero for `model`).
 pub fn separate_fold(
     data: &Dataset,
     selection: &Dataset,
     inputs: &[&str],
     outputs: &[&str],
+    x0: InitialState,
     signals: &[Signals],
 ) -> Result<Vec<Fold>> {
     let score = IoData {
@@ -294,7 +326,7 @@ pub fn separate_fold(
         y: super::super::select_columns(selection, outputs, "outputs of the selection data")?,
     };
     Ok(vec![Fold::new(
-        data, score, 0, false, inputs, outputs, signals,
+        data, score, 0, false, x0, inputs, outputs, signals,
     )?])
 }
 
