@@ -921,7 +921,10 @@ fn search(
     // linear trial (a subspace trial's α = β are block rows), and the signal structure of the
     // best linear trial of any method.
     let scored = |t: &&Trial| t.holdout_error_pct.is_some();
-    let signals = trials.iter().find(scored).map_or(structures[0], |t| t.signals);
+    let signals = trials
+        .iter()
+        .find(scored)
+        .map_or(structures[0], |t| t.signals);
     let lead = trials
         .iter()
         .filter(|t| t.method == super::Method::Okid)

@@ -136,6 +136,9 @@ pub struct Estimated {
     pub accepted: bool,
     /// Levenberg–Marquardt iterations made (0 for one rule: solved directly).
     pub iterations: usize,
+    /// The free run over all the given samples from [`Self::states`] (N × m), when the check
+    /// over all samples computed it; `None` otherwise.
+    pub run: Option<DMatrix<f64>>,
 }
 
 /// The window W of [`estimate`] for `model` on `samples` samples (module docs).
@@ -187,6 +190,7 @@ pub fn estimate(model: &FuzzyModel, u: &DMatrix<f64>, y: &DMatrix<f64>) -> Resul
         cost: zero_cost,
         accepted: false,
         iterations,
+        run: None,
     };
     if n == 0 || zero_cost == 0.0 {
         return Ok(zero_result(0));
@@ -201,8 +205,13 @@ pub fn estimate(model: &FuzzyModel, u: &DMatrix<f64>, y: &DMatrix<f64>) -> Resul
         return Ok(zero_result(iterations));
     };
     let states = prob.states_of(&p);
-    if w < u.nrows() && !no_worse_on_all_samples(&prob, u, y, &states, &zero) {
-        return Ok(zero_result(iterations));
+    let mut run = None;
+    if w < u.nrows() {
+        let (better, from_states) = no_worse_on_all_samples(&prob, u, y, &states, &zero);
+        if !better {
+            return Ok(zero_result(iterations));
+        }
+        run = from_states;
     }
     match prob.residuals(&states) {
         Ok(r) if prob.cost(&r) <= zero_cost => Ok(Estimated {
@@ -212,6 +221,7 @@ pub fn estimate(model: &FuzzyModel, u: &DMatrix<f64>, y: &DMatrix<f64>) -> Resul
             zero_cost,
             accepted: true,
             iterations,
+            run,
         }),
         _ => Ok(zero_result(iterations)),
     }
@@ -246,28 +256,38 @@ pub fn initial_states(
 
 /// Whether the free run from `states` has a cost over all the samples no higher than from
 /// `zero`: the window chooses the state, and the whole data confirms it, so an estimated start
-/// is never worse than rest on the data it is scored on.
+/// is never worse than rest on the data it is scored on. Also the free run from `states` when
+/// it is the better one (so that the caller need not repeat it).
 fn no_worse_on_all_samples(
     prob: &Problem,
     u: &DMatrix<f64>,
     y: &DMatrix<f64>,
     states: &[DVector<f64>],
     zero: &[DVector<f64>],
-) -> bool {
-    // The same weights and first sample as the window's cost, over all rows; the two free runs
-    // on both cores, no copy of the data.
-    let cost = |x: &[DVector<f64>]| match prob.model.simulate_from(u, x) {
-        Ok(sim) => (prob.from..y.nrows())
-            .map(|k| {
-                (0..y.ncols())
-                    .map(|j| (prob.weights[j] * (y[(k, j)] - sim[(k, j)])).powi(2))
-                    .sum::<f64>()
-            })
-            .sum::<f64>(),
-        Err(_) => f64::INFINITY,
+) -> (bool, Option<DMatrix<f64>>) {
+    // The same weights and first sample as the window's cost, over all rows, no copy of the
+    // data. One run after the other, the zero one dropped at once: one N × m run alive at a
+    // time (the caller's one-step prediction runs beside this on the other core).
+    let run = |x: &[DVector<f64>]| match prob.model.simulate_from(u, x) {
+        Ok(sim) => {
+            let cost = (prob.from..y.nrows())
+                .map(|k| {
+                    (0..y.ncols())
+                        .map(|j| (prob.weights[j] * (y[(k, j)] - sim[(k, j)])).powi(2))
+                        .sum::<f64>()
+                })
+                .sum::<f64>();
+            (cost, Some(sim))
+        }
+        Err(_) => (f64::INFINITY, None),
     };
-    let (c, c0) = rayon::join(|| cost(states), || cost(zero));
-    c <= c0
+    let (c0, _) = run(zero);
+    let (c, sim) = run(states);
+    if c <= c0 {
+        (true, sim)
+    } else {
+        (false, None)
+    }
 }
 
 fn check_data(model: &FuzzyModel, u: &DMatrix<f64>, y: &DMatrix<f64>) -> Result<()> {

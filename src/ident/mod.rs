@@ -425,6 +425,19 @@ pub fn identify(
     identify_with_antecedent(data, inputs, outputs, settings, None)
 }
 
+/// [`identify`] without the training summary's one-step and free-run metrics (left empty), for
+/// a caller that evaluates the model on its training data itself (`job::identify`): two
+/// predictions over all the training data fewer.
+pub fn identify_unsummarised(
+    data: &Dataset,
+    inputs: &[&str],
+    outputs: &[&str],
+    settings: &IdentifySettings,
+) -> Result<FuzzyModel> {
+    let prepared = prepare(data, inputs, outputs, settings, None)?;
+    realize(&prepared, data, inputs, outputs, settings, false)
+}
+
 /// The antecedent [`identify`] would fit on `data` with `settings` (FCM or Gustafson–Kessel on
 /// the antecedent variables). Fitting it once and passing it to [`identify_with_antecedent`]
 /// saves the clustering when many structures share it (`--auto`).
@@ -921,6 +934,7 @@ fn evaluate_core(model: &FuzzyModel, io: &IoData, x0: initial::InitialState) -> 
     let (one, simulated) = rayon::join(
         || model.predict_one_step(io),
         || match initial::initial_states(model, &io.u, &io.y, x0) {
+            Ok((_, Some(initial::Estimated { run: Some(run), .. }))) => Ok(Ok(run)),
             Ok((states, _)) => Ok(model.simulate_from(&io.u, &states)),
             // On finite data a non-finite estimate is the model's free response overflowing.
             Err(IdentError::NonFinite { sample, .. })

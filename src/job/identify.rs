@@ -103,7 +103,12 @@ impl Job {
         let inputs: Vec<&str> = self.inputs.iter().map(String::as_str).collect();
         let outputs: Vec<&str> = self.outputs.iter().map(String::as_str).collect();
         let (mut model, trials, holdout_input_period) = match &self.search {
-            Search::Fixed(s) => (ident::identify(train, &inputs, &outputs, s)?, None, None),
+            Search::Fixed(s) => (
+                // The training figures come from `evaluate` below.
+                ident::identify_unsummarised(train, &inputs, &outputs, s)?,
+                None,
+                None,
+            ),
             Search::Auto(a) => {
                 let (m, t, p) = search(train, &inputs, &outputs, a, progress)?;
                 (m, Some(t), p)
@@ -113,6 +118,7 @@ impl Job {
         let training = evaluate(&model, train, self.x0)?;
         model.training.one_step = training.validation.one_step.clone();
         model.training.free_run = training.validation.free_run.clone();
+        model.training.samples = train.len();
         let held_out_data = held_out;
         let held_out = match held_out {
             Some(h) => Some(evaluate(&model, h, self.x0)?),
