@@ -4,7 +4,8 @@
 //! the trivial model cannot follow is identified and beats it on held-out data (and no axis
 //! ends below the trivial model), and where the
 //! attitude is its setpoint plus unpredictable noise the tool offers the trivial model on every
-//! axis — with exactly the trivial baseline's figures.
+//! axis — with exactly the trivial baseline's figures. Folds scored from an estimated initial
+//! state (`--auto-x0 estimate`) score every candidate from sample s on.
 
 use mavid::data::{Channel, Dataset};
 use mavid::ident::auto::AutoSettings;
@@ -209,4 +210,35 @@ fn model_json_round_trips_the_tracking_transform() {
     let a = evaluate(&r.model, &data, InitialState::Estimate).unwrap();
     let b = evaluate(&back, &data, InitialState::Estimate).unwrap();
     assert_eq!(a.free_run_vaf_pct(), b.free_run_vaf_pct());
+}
+
+#[test]
+fn folds_scored_from_an_estimated_initial_state_score_every_linear_candidate() {
+    // `--auto-x0 estimate`: each fold's free run starts from a state fitted on the fold's first
+    // samples and is scored from its sample s on, as the reported figures are; the samples
+    // before s are outside the estimate's window and must not fail a candidate (envelope).
+    let data = closed_loop(3000, 0.9, 2, 0.002, 7);
+    let (train, held) = split(&data, 2100);
+    let mut j = job(vec![Signals::Increments]);
+    let Search::Auto(a) = &mut j.search else {
+        unreachable!()
+    };
+    a.settings.s = vec![10];
+    a.settings.x0 = InitialState::Estimate;
+    let r = j.run(&train, Some(&held)).unwrap();
+    let trials = r.trials.as_deref().unwrap();
+    assert!(!trials.is_empty());
+    for t in trials {
+        assert!(
+            t.holdout_error_pct.is_some(),
+            "n = {}: {:?}",
+            t.order,
+            t.error
+        );
+        assert!(t.fold_errors_pct.iter().flatten().all(|e| e.is_finite()));
+    }
+    for out in ["roll", "pitch"] {
+        let (m, tr) = (vaf(&r, out), trivial_vaf(&r, out));
+        assert!(m > tr, "{out}: model {m:.2} % vs trivial {tr:.2} %");
+    }
 }

@@ -917,19 +917,9 @@ fn search(
     let mut trials = score_on_folds(f, inputs, outputs, auto, linear, progress);
     sort_trials(&mut trials);
     progress.best_of(&trials);
-    // The fuzzy candidates are OKID/ERA ones: they take the s and α = β of the best OKID/ERA
-    // linear trial (a subspace trial's α = β are block rows), and the signal structure of the
-    // best linear trial of any method.
-    let scored = |t: &&Trial| t.holdout_error_pct.is_some();
-    let signals = trials
-        .iter()
-        .find(scored)
-        .map_or(structures[0], |t| t.signals);
-    let lead = trials
-        .iter()
-        .filter(|t| t.method == super::Method::Okid)
-        .find(scored)
-        .cloned();
+    let (signals, lead) = fuzzy_lead(&trials);
+    let signals = signals.unwrap_or(structures[0]);
+    let lead = lead.cloned();
     let fuzzy: Vec<Trial> = fuzzy
         .into_iter()
         .filter(|t| match &lead {
@@ -961,6 +951,20 @@ fn search(
         progress.best_of(&trials);
     }
     Ok(trials)
+}
+
+/// Where the fuzzy candidates of stage 1 are placed, from the sorted linear trials: the signal
+/// structure of the best scored linear trial of any method, and the best scored OKID/ERA trial,
+/// whose s and α = β they take (the fuzzy models are OKID/ERA ones; a subspace trial's α = β
+/// are block rows, which no fuzzy grid point may share).
+fn fuzzy_lead(sorted: &[Trial]) -> (Option<Signals>, Option<&Trial>) {
+    let scored = |t: &&Trial| t.holdout_error_pct.is_some();
+    let signals = sorted.iter().find(scored).map(|t| t.signals);
+    let lead = sorted
+        .iter()
+        .filter(|t| t.method == super::Method::Okid)
+        .find(scored);
+    (signals, lead)
 }
 
 /// Stage 1's candidates: every combination of rules, antecedent, η, s, α = β, order and
@@ -1239,4 +1243,33 @@ fn sort_trials(trials: &mut [Trial]) {
         (None, Some(_)) => std::cmp::Ordering::Greater,
         (None, None) => std::cmp::Ordering::Equal,
     });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scored(t: Trial, error: f64) -> Trial {
+        Trial {
+            holdout_error_pct: Some(error),
+            ..t
+        }
+    }
+
+    #[test]
+    fn fuzzy_candidates_follow_the_best_okid_trial_when_a_subspace_one_leads() {
+        let subspace = Trial {
+            method: super::super::Method::Moesp,
+            signals: Signals::Error,
+            ..Trial::at(1, 2, 20, 4, SimulationMode::SharedState)
+        };
+        let failed = Trial::at(1, 2, 15, 3, SimulationMode::SharedState);
+        let okid = Trial::at(1, 5, 15, 3, SimulationMode::SharedState);
+        let sorted = vec![scored(subspace, 10.0), scored(okid.clone(), 12.0), failed];
+        let (signals, lead) = fuzzy_lead(&sorted);
+        assert_eq!(signals, Some(Signals::Error));
+        let lead = lead.expect("an OKID/ERA trial was scored");
+        assert_eq!((lead.method, lead.s, lead.hankel), (okid.method, 5, 15));
+        assert_eq!(fuzzy_lead(&sorted[2..]), (None, None));
+    }
 }
