@@ -13,19 +13,6 @@ use mavid::experiments::{daisy, generalise};
 #[path = "common/skip.rs"]
 mod skip;
 
-fn logs_dir() -> Option<std::path::PathBuf> {
-    let mut c = Vec::new();
-    if let Ok(s) = std::env::var("MAVID_SHARED_DATA") {
-        c.push(std::path::PathBuf::from(s).join("flight-logs"));
-    }
-    c.push(std::path::PathBuf::from(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../shared/data/flight-logs"
-    )));
-    c.into_iter()
-        .find(|p| !generalise::flight_logs(p).is_empty())
-}
-
 #[test]
 fn every_daisy_set_gives_a_model_that_does_not_diverge_and_beats_zero() {
     let Some(dir) = daisy::daisy_dir(None) else {
@@ -51,7 +38,7 @@ fn every_daisy_set_gives_a_model_that_does_not_diverge_and_beats_zero() {
 
 #[test]
 fn flight_logs_keep_the_trivial_model_where_nothing_beats_it() {
-    let Some(dir) = logs_dir() else {
+    let Some(dir) = generalise::logs_dir(None) else {
         skip::skip(
             "ident_generalise/flight_logs_keep_the_trivial_model_where_nothing_beats_it",
             "no ../shared/data/flight-logs (set MAVID_SHARED_DATA)",

@@ -18,7 +18,7 @@ use serde::Serialize;
 
 use super::{During, ExperimentError, Result};
 use crate::data::open::OpenOptions;
-use crate::data::Dataset;
+use crate::ident::auto::folds::rows;
 use crate::ident::auto::AutoSettings;
 use crate::ident::initial::InitialState;
 use crate::job::baseline::Baseline;
@@ -138,25 +138,20 @@ fn auto_job(inputs: Vec<String>, outputs: Vec<String>) -> Job {
     }
 }
 
-/// The structure the job chose, one line.
+/// The structure the job chose, one line (the method named where it is a subspace one).
 fn structure(r: &Identified) -> String {
     let m = &r.model;
     let signals = m.tracking.as_ref().map_or("plain", |t| t.signals.as_str());
+    let method = match m.settings.method {
+        crate::ident::Method::Okid => String::new(),
+        other => format!(", {other}"),
+    };
     format!(
-        "{} rule(s), n {}, s {}, {signals}",
+        "{} rule(s), n {}, s {}, {signals}{method}",
         m.rules.len(),
         m.order,
         m.settings.s
     )
-}
-
-fn rows_of(d: &Dataset, r0: usize, r1: usize, tag: &str) -> Dataset {
-    Dataset {
-        values: d.values.rows(r0, r1 - r0).into_owned(),
-        start_time: d.start_time + r0 as f64 * d.sample_time,
-        provenance: format!("{} [{tag}]", d.provenance),
-        ..d.clone()
-    }
 }
 
 /// The DaISy row of `set` from folder `dir`.
@@ -164,8 +159,8 @@ pub fn daisy_row(dir: &Path, set: &Set) -> Result<DaisyRow> {
     let data = super::daisy::load_file(dir, set.file)?;
     let inputs: Vec<String> = (1..=set.inputs).map(|i| format!("u{i}")).collect();
     let outputs: Vec<String> = (1..=set.outputs).map(|i| format!("y{i}")).collect();
-    let ident_part = rows_of(&data, 0, set.ident, "identification");
-    let val = rows_of(&data, set.validation.0, set.validation.1, "validation");
+    let ident_part = rows(&data, 0, set.ident);
+    let val = rows(&data, set.validation.0, set.validation.1 - set.validation.0);
     let t0 = std::time::Instant::now();
     let r = auto_job(inputs, outputs)
         .run(&ident_part, Some(&val))
@@ -201,6 +196,22 @@ pub fn daisy_row(dir: &Path, set: &Set) -> Result<DaisyRow> {
 /// The rows of every DaISy set in `dir`.
 pub fn daisy_rows(dir: &Path) -> Result<Vec<DaisyRow>> {
     ALL_SETS.iter().map(|s| daisy_row(dir, s)).collect()
+}
+
+/// The flight-log folder: `given`, `$MAVID_SHARED_DATA/flight-logs`, `../shared/data/flight-logs`
+/// (from the working directory, then from the crate), the first that holds a log
+/// ([`flight_logs`]).
+pub fn logs_dir(given: Option<&Path>) -> Option<PathBuf> {
+    let mut c: Vec<PathBuf> = given.into_iter().map(Path::to_path_buf).collect();
+    if let Ok(s) = std::env::var("MAVID_SHARED_DATA") {
+        c.push(PathBuf::from(s).join("flight-logs"));
+    }
+    c.push(PathBuf::from("../shared/data/flight-logs"));
+    c.push(PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../shared/data/flight-logs"
+    )));
+    c.into_iter().find(|p| !flight_logs(p).is_empty())
 }
 
 /// The ArduCopter DataFlash logs (`*.BIN`) in `dir`, sorted.

@@ -42,17 +42,6 @@ pub struct Args {
     pub generalise_only: bool,
 }
 
-/// The flight-log folder: `given`, `$MAVID_SHARED_DATA/flight-logs`, `../shared/data/flight-logs`.
-fn logs_dir(given: Option<&PathBuf>) -> Option<PathBuf> {
-    let mut c: Vec<PathBuf> = given.into_iter().cloned().collect();
-    if let Ok(s) = std::env::var("MAVID_SHARED_DATA") {
-        c.push(PathBuf::from(s).join("flight-logs"));
-    }
-    c.push(PathBuf::from("../shared/data/flight-logs"));
-    c.into_iter()
-        .find(|p| !generalise::flight_logs(p).is_empty())
-}
-
 /// The generalisation table's rows: DaISy (None: no folder) and flight logs (None: no folder).
 type GeneraliseRows = (
     Option<Vec<generalise::DaisyRow>>,
@@ -64,7 +53,7 @@ fn generalise_rows(args: &Args) -> anyhow::Result<GeneraliseRows> {
         Some(dir) => Some(generalise::daisy_rows(&dir)?),
         None => None,
     };
-    let logs = logs_dir(args.logs.as_ref()).map(|d| generalise::log_rows(&d));
+    let logs = generalise::logs_dir(args.logs.as_deref()).map(|d| generalise::log_rows(&d));
     Ok((daisy, logs))
 }
 
