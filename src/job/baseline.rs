@@ -384,7 +384,8 @@ pub fn linear_model(
                 "the same settings with one rule: s {}, alpha {}, beta {}",
                 lin.s, lin.alpha, lin.beta
             );
-            Some(ident::identify(train, &inputs, &outputs, &lin).map(|m| {
+            // Only its evaluation on the baselines' data is used: no training summary.
+            Some(ident::identify_unsummarised(train, &inputs, &outputs, &lin).map(|m| {
                 let what = format!("{what}, n {}", m.order);
                 (m, what)
             }))
@@ -408,7 +409,7 @@ pub fn linear_model(
                 }
             }
             let m = match &a.select {
-                Some(_) => ident::identify(
+                Some(_) => ident::identify_unsummarised(
                     train,
                     &ins,
                     &outputs,
