@@ -618,6 +618,11 @@ pub fn realize(
     model.order_auto = settings.order.is_none();
     model.simulation = settings.simulation;
     model.settings = settings.clone();
+    let from_linear = rules > 1
+        && settings
+            .refine
+            .as_ref()
+            .is_some_and(|rs| rs.start == refine::RefineStart::Linear);
     let (order, realized) = match (rules, settings.method.subspace()) {
         (1, Some(method)) => {
             // The rule's observer Markov parameters (its one-step predictor) come from OKID;
@@ -630,6 +635,17 @@ pub fn realize(
             let order = realize_subspace(prepared, settings, method, &mut realized[0], &mut model)?;
             (order, realized)
         }
+        (_, _) if from_linear => {
+            // Every rule's matrices are replaced by the linear model's below
+            // (`start_from_linear`), which has its own order: ERA gives placeholders of order 1
+            // (its Hankel rank must not limit an order the linear start has).
+            let placeholder = IdentifySettings {
+                order: Some(1),
+                ..settings.clone()
+            };
+            let (_, realized) = realize_rules(ok, r, m, &placeholder)?;
+            (0, realized)
+        }
         _ => realize_rules(ok, r, m, settings)?,
     };
     model.rules.extend(realized);
@@ -640,8 +656,8 @@ pub fn realize(
     model.training.refined = ok.refined;
     model.training.residual_rms = ok.residual_rms;
     if let Some(rs) = &settings.refine {
-        if rules > 1 && rs.start == refine::RefineStart::Linear {
-            start_from_linear(&mut model, data, inputs, outputs, settings, order)?;
+        if from_linear {
+            start_from_linear(&mut model, data, inputs, outputs, settings)?;
         }
         let (refined, summary) = refine::refine(&model, io, rs)?;
         model = refined;
@@ -762,23 +778,23 @@ fn realize_rules(
     Ok((order, out))
 }
 
-/// Put every rule of `model` at the refined linear model of the same s, α, β and `order`
-/// (and take its initial state): the start of [`refine::RefineStart::Linear`].
+/// Put every rule of `model` at the refined linear model of the same settings (s, α, β,
+/// method and order; the linear identification's own order where none is given), and take its
+/// order and initial state: the start of [`refine::RefineStart::Linear`].
 fn start_from_linear(
     model: &mut FuzzyModel,
     data: &Dataset,
     inputs: &[&str],
     outputs: &[&str],
     settings: &IdentifySettings,
-    order: usize,
 ) -> Result<()> {
     let mut lin = settings.clone();
     lin.antecedent.structure = AntecedentStructure::Linear;
-    lin.order = Some(order);
-    let linear = identify(data, inputs, outputs, &lin)?;
+    let linear = identify_unsummarised(data, inputs, outputs, &lin)?;
     for rule in &mut model.rules {
         rule.state_space = linear.rules[0].state_space.clone();
     }
+    model.order = linear.order;
     model.initial_state = linear.initial_state.clone();
     Ok(())
 }

@@ -385,10 +385,12 @@ pub fn linear_model(
                 lin.s, lin.alpha, lin.beta
             );
             // Only its evaluation on the baselines' data is used: no training summary.
-            Some(ident::identify_unsummarised(train, &inputs, &outputs, &lin).map(|m| {
-                let what = format!("{what}, n {}", m.order);
-                (m, what)
-            }))
+            Some(
+                ident::identify_unsummarised(train, &inputs, &outputs, &lin).map(|m| {
+                    let what = format!("{what}, n {}", m.order);
+                    (m, what)
+                }),
+            )
         }
         Search::Auto(a) => {
             let best = trials?

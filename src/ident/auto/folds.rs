@@ -124,6 +124,7 @@ pub fn offered(signals: &[Signals], inputs: &[&str], outputs: &[&str]) -> Vec<Si
 
 impl Fold {
     /// A fold fitted on `fit` and scored on rows `from..` of `score` (raw data).
+    #[allow(clippy::too_many_arguments)] // private; the callers name every argument
     fn new(
         fit: &Dataset,
         score: IoData,
