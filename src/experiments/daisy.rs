@@ -192,19 +192,9 @@ pub struct ClusteringRow {
 
 /// The DaISy folder: `given`, `$MAVID_SHARED_DATA/daisy`, `../shared/data/daisy` (None if absent).
 pub fn daisy_dir(given: Option<&PathBuf>) -> Option<PathBuf> {
-    let mut c: Vec<PathBuf> = Vec::new();
-    if let Some(g) = given {
-        c.push(g.clone());
-    }
-    if let Ok(s) = std::env::var("MAVID_SHARED_DATA") {
-        c.push(PathBuf::from(s).join("daisy"));
-    }
-    c.push(PathBuf::from("../shared/data/daisy"));
-    c.push(PathBuf::from(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../shared/data/daisy"
-    )));
-    c.into_iter().find(|p| p.join("dryer2.csv").is_file())
+    super::shared_data_dir("daisy", given.map(PathBuf::as_path), |p| {
+        p.join("dryer2.csv").is_file()
+    })
 }
 
 /// Remove each channel's mean over the whole dataset.

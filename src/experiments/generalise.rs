@@ -202,16 +202,7 @@ pub fn daisy_rows(dir: &Path) -> Result<Vec<DaisyRow>> {
 /// (from the working directory, then from the crate), the first that holds a log
 /// ([`flight_logs`]).
 pub fn logs_dir(given: Option<&Path>) -> Option<PathBuf> {
-    let mut c: Vec<PathBuf> = given.into_iter().map(Path::to_path_buf).collect();
-    if let Ok(s) = std::env::var("MAVID_SHARED_DATA") {
-        c.push(PathBuf::from(s).join("flight-logs"));
-    }
-    c.push(PathBuf::from("../shared/data/flight-logs"));
-    c.push(PathBuf::from(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../shared/data/flight-logs"
-    )));
-    c.into_iter().find(|p| !flight_logs(p).is_empty())
+    super::shared_data_dir("flight-logs", given, |p| !flight_logs(p).is_empty())
 }
 
 /// The ArduCopter DataFlash logs (`*.BIN`) in `dir`, sorted.

@@ -17,6 +17,8 @@ pub mod generalise;
 pub mod narendra;
 pub mod simulator;
 
+use std::path::{Path, PathBuf};
+
 use crate::data::DataError;
 use crate::flight::FlightError;
 use crate::ident::IdentError;
@@ -75,3 +77,20 @@ impl<T, E: Into<ExperimentError>> During<T> for std::result::Result<T, E> {
 
 /// Result of an experiment.
 pub type Result<T> = std::result::Result<T, ExperimentError>;
+
+/// The first folder holding what `holds` looks for among `given`, `$MAVID_SHARED_DATA/<sub>`
+/// and `../shared/data/<sub>` (from the working directory, then from the crate): where the
+/// real data of ../shared is found when it is there.
+pub fn shared_data_dir(
+    sub: &str,
+    given: Option<&Path>,
+    holds: impl Fn(&Path) -> bool,
+) -> Option<PathBuf> {
+    let mut c: Vec<PathBuf> = given.into_iter().map(Path::to_path_buf).collect();
+    if let Ok(s) = std::env::var("MAVID_SHARED_DATA") {
+        c.push(PathBuf::from(s).join(sub));
+    }
+    c.push(PathBuf::from("../shared/data").join(sub));
+    c.push(PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data")).join(sub));
+    c.into_iter().find(|p| holds(p))
+}

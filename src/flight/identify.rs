@@ -144,6 +144,11 @@ pub fn fly_auto_settings(settings: &IdentifySettings) -> ident::auto::AutoSettin
         local_ridges: Vec::new(),
         // 3 rules × n = 8 over a 60 s flight: about 10⁹ multiply-adds per iteration, ~10 s.
         refine_budget: 3e9,
+        // OKID/ERA only: fuzzy models refined from a subspace (CVA) linear start won on the
+        // flight's own hold-out and generalised worse to another flight (tests/fly_e2e.rs).
+        methods: vec![ident::Method::Okid],
+        folds: 1,
+        signals: vec![ident::tracking::Signals::Plain],
         ..Default::default()
     }
 }
