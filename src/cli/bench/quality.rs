@@ -297,7 +297,12 @@ fn print_daisy(daisy: Option<&[daisy::DaisyRow]>) {
                     r.oracle_structure
                 );
             }
-            say!("  auto: structure chosen on the last 25 % of the identification part; oracle: best grid point on the validation part (as the published table).");
+            let d = mavid::ident::auto::AutoSettings::default();
+            say!(
+                "  auto: structure chosen on {} time-blocked folds over the last {:.0} % of the identification part; oracle: best grid point on the validation part (as the published table).",
+                d.folds,
+                100.0 * d.holdout
+            );
             say!("  the auto model on the validation part alone (samples k >= s), free run from x0 estimated there / from rest:");
             let pct = |v: Option<f64>| v.map_or("diverged".to_string(), |v| format!("{v:.2}"));
             for r in rows {
