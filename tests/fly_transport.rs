@@ -229,9 +229,12 @@ async fn every_transport_flies_the_plan_with_the_dataset_of_udp() {
             reference_data.channel_names(),
             "{kind:?}"
         );
+        // The flights are timed on the wall clock: under load their ends differ by a few
+        // samples (3 of 751 seen), so the same flight is within 1 % of its rows (at least 2).
+        let tolerance = (reference_data.len() as i64 / 100).max(2);
         assert!(
-            (d.len() as i64 - reference_data.len() as i64).abs() <= 2,
-            "{kind:?}: {} rows against {}",
+            (d.len() as i64 - reference_data.len() as i64).abs() <= tolerance,
+            "{kind:?}: {} rows against {} (tolerance {tolerance})",
             d.len(),
             reference_data.len()
         );
