@@ -46,15 +46,44 @@ fn report_of_the_narendra_model_has_every_figure_and_the_cores_numbers() {
             name: "training",
             role: DatasetRole::Training,
             data: &train,
+            validation: None,
         },
         ReportDataset {
             name: "held-out",
             role: DatasetRole::HeldOut,
             data: &held,
+            validation: None,
         },
     ];
     let input = from_model(&model, &datasets, &ReportContext::default()).unwrap();
     input.validate().unwrap();
+    // A caller's own evaluation of the same data gives the same page (no second evaluation).
+    let ctx = ReportContext::default();
+    let evaluated: Vec<_> = [&train, &held]
+        .iter()
+        .map(|d| {
+            let io = model.io_data(d).unwrap();
+            mavid::ident::evaluate_with(&model, &io, ctx.x0).unwrap()
+        })
+        .collect();
+    let given: Vec<ReportDataset> = datasets
+        .iter()
+        .zip(&evaluated)
+        .map(|(d, v)| ReportDataset {
+            validation: Some(v),
+            ..*d
+        })
+        .collect();
+    let reused = from_model(&model, &given, &ctx).unwrap();
+    assert_eq!(
+        serde_json::to_value(&reused.metrics).unwrap(),
+        serde_json::to_value(&input.metrics).unwrap()
+    );
+    // (Debug text: the one-step prediction starts with NaN, which equals nothing.)
+    assert_eq!(
+        format!("{:?}", reused.comparisons),
+        format!("{:?}", input.comparisons)
+    );
     // Per-variable antecedent with 2 groups of 3 variables: one plot each, against y1 and y2.
     assert_eq!(input.memberships.len(), 2);
     assert_eq!(input.memberships[0].axis.name, "y1");
@@ -211,6 +240,7 @@ fn joint_and_linear_antecedents_are_reported() {
         name: "training",
         role: DatasetRole::Training,
         data: &train,
+        validation: None,
     }];
     // Joint antecedent on both outputs: one membership plot per component.
     let mut joint = narendra::paper_settings(AntecedentStructure::Joint, 0);

@@ -585,14 +585,7 @@ pub fn run(args: Args, global: Global) -> anyhow::Result<()> {
     }
     let report_file = report_path(&args);
     if let Some(html) = &report_file {
-        write_identify_report(
-            &result.model,
-            &train,
-            held.as_ref(),
-            &args,
-            html,
-            &result.baselines,
-        )?;
+        write_identify_report(&result, &train, held.as_ref(), &args, html)?;
     }
     if args.json {
         let out = identify_json(&args, &result, report_file.as_deref(), (t_load, t_ident));
@@ -796,13 +789,13 @@ fn report_path(args: &Args) -> Option<PathBuf> {
 /// Write the HTML report of a freshly identified model: training data, and held-out data when
 /// there is some.
 fn write_identify_report(
-    model: &ident::FuzzyModel,
+    result: &Identified,
     train: &Dataset,
     held: Option<&Dataset>,
     args: &Args,
     html: &Path,
-    baselines: &mavid::job::Baselines,
 ) -> anyhow::Result<()> {
+    let (model, baselines) = (&result.model, &result.baselines);
     use mavid::report::{
         utc_timestamp_now, DatasetRole, ReportContext, ReportDataset, ReportOptions,
     };
@@ -810,12 +803,14 @@ fn write_identify_report(
         name: "training",
         role: DatasetRole::Training,
         data: train,
+        validation: Some(&result.training.validation),
     }];
     if let Some(h) = held {
         datasets.push(ReportDataset {
             name: "held-out",
             role: DatasetRole::HeldOut,
             data: h,
+            validation: result.held_out.as_ref().map(|e| &e.validation),
         });
     }
     let ctx = ReportContext {

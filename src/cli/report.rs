@@ -195,6 +195,7 @@ fn evaluate(
     let datasets: Vec<ReportDataset> = owned
         .iter()
         .map(|(name, role, data)| ReportDataset {
+            validation: None,
             name,
             role: *role,
             data,

@@ -399,9 +399,11 @@ impl FuzzyModel {
             .for_each(|(b, blk)| {
                 let mut ev = self.antecedent.evaluator();
                 let mut z = vec![0.0; src.len()];
+                let (mut uk, mut yk) = (vec![0.0; io.u.ncols()], vec![0.0; io.y.ncols()]);
                 for (t, g) in blk.chunks_exact_mut(rules).enumerate() {
                     let k = b * BLOCK + t;
-                    let (uk, yk) = (io.u.row(k).transpose(), io.y.row(k).transpose());
+                    row_into(&io.u, k, &mut uk);
+                    row_into(&io.y, k, &mut yk);
                     fill_z(&src, &uk, &yk, &mut z);
                     ev.activations(&z, g);
                 }
@@ -418,9 +420,6 @@ impl FuzzyModel {
         // Activations are computed chunk by chunk beside the regressors (as in
         // [`Self::activations`]), so no R × N matrix is held.
         let src = self.variable_sources()?;
-        let mut ev = self.antecedent.evaluator();
-        let mut z = vec![0.0; src.len()];
-        let mut g = vec![0.0; self.antecedent.rules];
         let l = super::okid::regressor_len(r, m, s);
         let rules = self.rules.len();
         // All rules' θ stacked: (R·m) × L, so a chunk of regressors is one matrix product.
@@ -430,46 +429,53 @@ impl FuzzyModel {
                 .view_mut((i * m, 0), (m, l))
                 .copy_from(&rule.observer_markov);
         }
-        let mut out = DMatrix::from_element(n, m, f64::NAN);
+        // Chunks of samples are independent: all cores, each chunk into its rows of the
+        // transposed prediction (m × N, sample-major), same values for any thread count.
         const CH: usize = 512;
-        let mut phi = DMatrix::zeros(l, CH);
-        let mut gamma = DMatrix::zeros(self.antecedent.rules, CH);
-        let mut k0 = s;
-        while k0 < n {
-            let kc = CH.min(n - k0);
-            for t in 0..kc {
-                let k = k0 + t;
-                let (uk, yk) = (io.u.row(k).transpose(), io.y.row(k).transpose());
-                fill_z(&src, &uk, &yk, &mut z);
-                ev.activations(&z, &mut g);
-                gamma.column_mut(t).copy_from_slice(&g);
-                let mut col = phi.column_mut(t);
-                for i in 0..r {
-                    col[i] = io.u[(k, i)];
-                }
-                for lag in 1..=s {
-                    let base = r + (lag - 1) * (r + m);
+        let mut out_t = DMatrix::from_element(m, n, f64::NAN);
+        out_t.as_mut_slice()[(s * m).min(n * m)..]
+            .par_chunks_mut(CH * m)
+            .enumerate()
+            .for_each(|(c, blk)| {
+                let k0 = s + c * CH;
+                let kc = blk.len() / m;
+                let mut ev = self.antecedent.evaluator();
+                let mut z = vec![0.0; src.len()];
+                let mut g = vec![0.0; self.antecedent.rules];
+                let (mut uk, mut yk) = (vec![0.0; r], vec![0.0; m]);
+                let mut phi = DMatrix::zeros(l, kc);
+                let mut gamma = DMatrix::zeros(self.antecedent.rules, kc);
+                for t in 0..kc {
+                    let k = k0 + t;
+                    row_into(&io.u, k, &mut uk);
+                    row_into(&io.y, k, &mut yk);
+                    fill_z(&src, &uk, &yk, &mut z);
+                    ev.activations(&z, &mut g);
+                    gamma.column_mut(t).copy_from_slice(&g);
+                    let mut col = phi.column_mut(t);
                     for i in 0..r {
-                        col[base + i] = io.u[(k - lag, i)];
+                        col[i] = io.u[(k, i)];
                     }
-                    for i in 0..m {
-                        col[base + r + i] = io.y[(k - lag, i)];
+                    for lag in 1..=s {
+                        let base = r + (lag - 1) * (r + m);
+                        for i in 0..r {
+                            col[base + i] = io.u[(k - lag, i)];
+                        }
+                        for i in 0..m {
+                            col[base + r + i] = io.y[(k - lag, i)];
+                        }
                     }
                 }
-            }
-            let local = &theta * phi.columns(0, kc); // (R·m) × kc
-            for t in 0..kc {
-                for o in 0..m {
-                    let mut v = 0.0;
-                    for i in 0..rules {
-                        v += gamma[(i, t)] * local[(i * m + o, t)];
+                let local = &theta * &phi; // (R·m) × kc
+                for (t, yo) in blk.chunks_exact_mut(m).enumerate() {
+                    for (o, v) in yo.iter_mut().enumerate() {
+                        *v = (0..rules)
+                            .map(|i| gamma[(i, t)] * local[(i * m + o, t)])
+                            .sum();
                     }
-                    out[(k0 + t, o)] = v;
                 }
-            }
-            k0 += kc;
-        }
-        Ok(out)
+            });
+        Ok(out_t.transpose())
     }
 
     /// Free-run simulation of the TS state-space model (eq. 5) from the inputs alone, from a zero
@@ -513,36 +519,76 @@ impl FuzzyModel {
         let mut ev = self.antecedent.evaluator();
         let mut z = vec![0.0; src.len()];
         let mut gamma = vec![1.0 / rules as f64; rules];
-        let mut states: Vec<DVector<f64>> = x0.to_vec();
+        let nx = self.order;
         let shared = self.simulation == SimulationMode::SharedState;
+        // Every rule's [C D; A B] stacked into one column-major (R·h) × (n + r) matrix
+        // (h = m + n): one step of all rules is n + r column updates of R·h contiguous values.
+        let (h, w) = (m + nx, nx + r);
+        let rh = rules * h;
+        let mut stack = vec![0.0; rh * w];
+        for (i, rule) in self.rules.iter().enumerate() {
+            let ss = &rule.state_space;
+            for j in 0..w {
+                let col = &mut stack[j * rh + i * h..j * rh + (i + 1) * h];
+                for (row, v) in col.iter_mut().enumerate() {
+                    *v = match (row < m, j < nx) {
+                        (true, true) => ss.c[(row, j)],
+                        (true, false) => ss.d[(row, j - nx)],
+                        (false, true) => ss.a[(row - m, j)],
+                        (false, false) => ss.b[(row - m, j - nx)],
+                    };
+                }
+            }
+        }
+        // [x^i; u_k] per rule (one shared x in SharedState) and the stacked [y^i; x^i_{k+1}].
+        let nstates = if shared { 1 } else { rules };
+        let mut v = vec![0.0; nstates * w];
+        for (i, x) in x0.iter().take(nstates).enumerate() {
+            v[i * w..i * w + nx].copy_from_slice(x.as_slice());
+        }
+        let mut zz = vec![0.0; rh];
+        let mut uk = vec![0.0; r];
+        let mut pre = vec![0.0; m];
+        let mut yk = vec![0.0; m];
         let mut out = DMatrix::zeros(n, m);
-        let mut local: Vec<DVector<f64>> = vec![DVector::zeros(m); rules];
-        let mut uk = DVector::zeros(r);
-        let mut next = DVector::zeros(self.order);
-        let mut pre = DVector::zeros(m);
-        let mut yk = DVector::zeros(m);
+        let blend = |g: &[f64], zz: &[f64], y: &mut [f64]| {
+            y.iter_mut().for_each(|v| *v = 0.0);
+            for (i, gi) in g.iter().enumerate() {
+                for (yo, zo) in y.iter_mut().zip(&zz[i * h..i * h + m]) {
+                    *yo += gi * zo;
+                }
+            }
+        };
         for k in 0..n {
             for i in 0..r {
                 uk[i] = u[(k, i)];
             }
-            for (i, rule) in self.rules.iter().enumerate() {
-                let x = if shared { &states[0] } else { &states[i] };
-                let ss = &rule.state_space;
-                let yi = &mut local[i];
-                yi.gemv(1.0, &ss.c, x, 0.0);
-                yi.gemv(1.0, &ss.d, &uk, 1.0);
-            }
-            let blend = |g: &[f64], local: &[DVector<f64>], y: &mut DVector<f64>| {
-                y.fill(0.0);
-                for (gi, yi) in g.iter().zip(local) {
-                    y.axpy(*gi, yi, 1.0);
+            zz.iter_mut().for_each(|v| *v = 0.0);
+            if shared {
+                v[nx..w].copy_from_slice(&uk);
+                for (j, vj) in v.iter().enumerate() {
+                    for (o, a) in zz.iter_mut().zip(&stack[j * rh..(j + 1) * rh]) {
+                        *o += a * vj;
+                    }
                 }
-            };
+            } else {
+                for i in 0..rules {
+                    let vi = &mut v[i * w..(i + 1) * w];
+                    vi[nx..].copy_from_slice(&uk);
+                    let zi = &mut zz[i * h..(i + 1) * h];
+                    for (j, vj) in vi.iter().enumerate() {
+                        let col = &stack[j * rh + i * h..j * rh + (i + 1) * h];
+                        for (o, a) in zi.iter_mut().zip(col) {
+                            *o += a * vj;
+                        }
+                    }
+                }
+            }
             // Output with the previous activations, then the activations of this step from it.
-            blend(&gamma, &local, &mut pre);
+            blend(&gamma, &zz, &mut pre);
             fill_z(&src, &uk, &pre, &mut z);
             ev.activations(&z, &mut gamma);
-            blend(&gamma, &local, &mut yk);
+            blend(&gamma, &zz, &mut yk);
             if let Some(j) = yk.iter().position(|v| !v.is_finite()) {
                 // A non-finite input is bad data; anything else is the model diverging.
                 if let Some(i) = uk.iter().position(|v| !v.is_finite()) {
@@ -558,21 +604,20 @@ impl FuzzyModel {
                     spectral_radius: super::stability::max_spectral_radius(self),
                 });
             }
-            out.row_mut(k).copy_from(&yk.transpose());
+            for (j, y) in yk.iter().enumerate() {
+                out[(k, j)] = *y;
+            }
             if shared {
-                next.fill(0.0);
-                for (gi, rule) in gamma.iter().zip(&self.rules) {
-                    let ss = &rule.state_space;
-                    next.gemv(*gi, &ss.a, &states[0], 1.0);
-                    next.gemv(*gi, &ss.b, &uk, 1.0);
+                let x = &mut v[..nx];
+                x.iter_mut().for_each(|v| *v = 0.0);
+                for (i, gi) in gamma.iter().enumerate() {
+                    for (xo, zo) in x.iter_mut().zip(&zz[i * h + m..(i + 1) * h]) {
+                        *xo += gi * zo;
+                    }
                 }
-                std::mem::swap(&mut states[0], &mut next);
             } else {
-                for (x, rule) in states.iter_mut().zip(&self.rules) {
-                    let ss = &rule.state_space;
-                    next.gemv(1.0, &ss.a, x, 0.0);
-                    next.gemv(1.0, &ss.b, &uk, 1.0);
-                    std::mem::swap(x, &mut next);
+                for i in 0..rules {
+                    v[i * w..i * w + nx].copy_from_slice(&zz[i * h + m..(i + 1) * h]);
                 }
             }
         }
@@ -593,9 +638,16 @@ impl FuzzyModel {
     }
 }
 
-fn fill_z(src: &[VariableSource], u: &DVector<f64>, y: &DVector<f64>, z: &mut [f64]) {
+/// Row `k` of `a` into `out`.
+fn row_into(a: &DMatrix<f64>, k: usize, out: &mut [f64]) {
+    for (j, o) in out.iter_mut().enumerate() {
+        *o = a[(k, j)];
+    }
+}
+
+fn fill_z(src: &[VariableSource], u: &[f64], y: &[f64], z: &mut [f64]) {
     for (zi, s) in z.iter_mut().zip(src) {
-        *zi = s.value(u.as_slice(), y.as_slice());
+        *zi = s.value(u, y);
     }
 }
 

@@ -424,15 +424,52 @@ pub fn linear_model(
     }
 }
 
+/// The linear baseline of a job's model, evaluated on the baselines' data (the held-out data
+/// when there is some, else `train`) with the job's initial-state rule: independent of the
+/// model's own evaluation, so [`Job::run`] computes the two side by side.
+pub enum LinearBaseline {
+    /// The model has one rule: it is its own linear baseline.
+    OneRule,
+    /// No linear model: why (a note for the baselines table).
+    Missing(String),
+    /// The linear model's evaluation and what it is.
+    Evaluated(Box<Validation>, String),
+}
+
+impl LinearBaseline {
+    /// Identify the linear model of the same search on `train` and evaluate it.
+    pub fn of_job(
+        job: &Job,
+        train: &Dataset,
+        held_out: Option<&Dataset>,
+        model: &FuzzyModel,
+        trials: Option<&[Trial]>,
+    ) -> Self {
+        let eval_data = held_out.unwrap_or(train);
+        match linear_model(job, train, model, trials) {
+            None if model.rules.len() <= 1 => Self::OneRule,
+            None => {
+                Self::Missing("no linear baseline: the search tried no linear structure".into())
+            }
+            Some(Err(e)) => {
+                Self::Missing(format!("no linear baseline: identifying it failed: {e}"))
+            }
+            Some(Ok((lin, what))) => match evaluate(&lin, eval_data, job.x0) {
+                Ok(ev) => Self::Evaluated(Box::new(ev.validation), what),
+                Err(e) => Self::Missing(format!("no linear baseline: evaluating it failed: {e}")),
+            },
+        }
+    }
+}
+
 /// The baselines of a job's model: scored on `eval` (the model's evaluation on the held-out
-/// data when there is some, else on `train`), delay and mean from `train`, the linear model of
-/// the same search identified on `train` and evaluated with the job's initial-state rule.
+/// data when there is some, else on `train`), delay and mean from `train`, and the `linear`
+/// baseline ([`LinearBaseline::of_job`]).
 pub fn of_job(
     job: &Job,
     train: &Dataset,
     held_out: Option<&Dataset>,
-    model: &FuzzyModel,
-    trials: Option<&[Trial]>,
+    linear: LinearBaseline,
     eval: &Evaluation,
 ) -> Baselines {
     let (data, eval_data) = match held_out {
@@ -443,14 +480,12 @@ pub fn of_job(
     let outputs: Vec<&str> = job.outputs.iter().map(String::as_str).collect();
     let s = eval.validation.first_sample;
     let (mut rows, mut notes) = simple(train, eval_data, &inputs, &outputs, s);
-    match linear_model(job, train, model, trials) {
-        None if model.rules.len() <= 1 => {}
-        None => notes.push("no linear baseline: the search tried no linear structure".into()),
-        Some(Err(e)) => notes.push(format!("no linear baseline: identifying it failed: {e}")),
-        Some(Ok((lin, what))) => match evaluate(&lin, eval_data, job.x0) {
-            Ok(ev) => rows.extend(linear_rows(&ev.validation, s, &what, &mut notes)),
-            Err(e) => notes.push(format!("no linear baseline: evaluating it failed: {e}")),
-        },
+    match linear {
+        LinearBaseline::OneRule => {}
+        LinearBaseline::Missing(note) => notes.push(note),
+        LinearBaseline::Evaluated(v, what) => {
+            rows.extend(linear_rows(&v, s, &what, &mut notes));
+        }
     }
     assemble(data, "training", &eval.validation, &outputs, rows, notes)
 }

@@ -115,23 +115,38 @@ impl Job {
             }
         };
         ident::annotate_stability(&mut model, train)?;
-        let training = evaluate(&model, train, self.x0)?;
+        // The model's evaluations and the linear baseline are independent: side by side.
+        let (evaluations, linear) = rayon::join(
+            || -> ident::Result<_> {
+                let training = evaluate(&model, train, self.x0)?;
+                let held_out = match held_out {
+                    Some(h) => Some(evaluate(&model, h, self.x0)?),
+                    None => None,
+                };
+                Ok((training, held_out))
+            },
+            || {
+                super::baseline::LinearBaseline::of_job(
+                    self,
+                    train,
+                    held_out,
+                    &model,
+                    trials.as_deref(),
+                )
+            },
+        );
+        let (training, held_out_eval) = evaluations?;
         model.training.one_step = training.validation.one_step.clone();
         model.training.free_run = training.validation.free_run.clone();
         model.training.samples = train.len();
-        let held_out_data = held_out;
-        let held_out = match held_out {
-            Some(h) => Some(evaluate(&model, h, self.x0)?),
-            None => None,
-        };
         let baselines = super::baseline::of_job(
             self,
             train,
-            held_out_data,
-            &model,
-            trials.as_deref(),
-            held_out.as_ref().unwrap_or(&training),
+            held_out,
+            linear,
+            held_out_eval.as_ref().unwrap_or(&training),
         );
+        let held_out = held_out_eval;
         Ok(Identified {
             model,
             trials,

@@ -27,6 +27,9 @@ pub struct ReportDataset<'a> {
     pub role: DatasetRole,
     /// The data (must contain the model's input and output channels).
     pub data: &'a Dataset,
+    /// The model's evaluation on `data` with the context's initial-state rule, when the caller
+    /// has it already ([`crate::ident::evaluate_with`]); `None`: the report computes it.
+    pub validation: Option<&'a crate::ident::Validation>,
 }
 
 /// What the report says besides the model and the data.
@@ -278,8 +281,15 @@ fn memberships(model: &FuzzyModel, data: &Dataset) -> Result<Vec<MembershipCurve
             });
             continue;
         }
-        // Memberships of every training sample.
-        let n = data.len();
+        // Memberships of the training samples the scatter plot draws (every stride-th, as
+        // `plots` thins a scatter to at most MAX_SCATTER points): a long log does not hold
+        // rules × samples values per plot.
+        let stride = data.len().div_ceil(super::plots::MAX_SCATTER).max(1);
+        let cols: Vec<Vec<f64>> = cols
+            .into_iter()
+            .map(|c| c.into_iter().step_by(stride).collect())
+            .collect();
+        let n = cols.first().map_or(0, Vec::len);
         let mut per_sample = vec![Vec::with_capacity(n); r];
         let mut z = vec![0.0; cols.len()];
         for k in 0..n {
@@ -474,7 +484,14 @@ fn evaluate_dataset(
     let time_s: Vec<f64> = (0..n)
         .map(|k| ds.data.start_time + k as f64 * ds.data.sample_time)
         .collect();
-    let v = crate::ident::evaluate_with(model, &io, ctx.x0)?;
+    let computed;
+    let v = match ds.validation {
+        Some(v) => v,
+        None => {
+            computed = crate::ident::evaluate_with(model, &io, ctx.x0)?;
+            &computed
+        }
+    };
     let note = v.free_run_error.as_ref().map(|e| {
         format!(
             "Free-run simulation on the {} data gave no metrics: {e}",

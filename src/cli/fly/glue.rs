@@ -174,11 +174,13 @@ fn write_flight_report(
             name: "training flight",
             role: DatasetRole::Training,
             data: &fm.train,
+            validation: Some(&fm.identified.training.validation),
         },
         ReportDataset {
             name: "validation",
             role: DatasetRole::HeldOut,
             data: &fm.validation,
+            validation: fm.identified.held_out.as_ref().map(|e| &e.validation),
         },
     ];
     let html = first.run_dir.join("report.html");
