@@ -546,7 +546,7 @@ fn evaluate_dataset(
         note,
         activations,
         comparison,
-        metrics: metric_rows(model, ds.name, &v),
+        metrics: metric_rows(model, ds.name, v),
         provenance,
     })
 }
