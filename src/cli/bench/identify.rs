@@ -123,6 +123,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         .and_then(|v| v.as_f64())
         .map(|b| b / (1024.0 * 1024.0));
     let ratio = baseline.as_ref().map(|b| b.total / best);
+    let default_rss = default_identify_rss(&data)?;
     let figures = Figures {
         data: &data,
         baseline: baseline.as_ref(),
@@ -130,6 +131,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         last: &timed.last,
         best,
         rss,
+        default_rss,
         ratio,
     };
     if args.json {
@@ -232,6 +234,38 @@ fn time_mavid(data: &Path, runs: usize) -> anyhow::Result<Timed> {
     })
 }
 
+/// Peak memory (MiB) of one `mavid identify` of `data` with its default settings and the HTML
+/// report written (the z-scored antecedent the baseline's settings switch off); `None` where
+/// the system does not report it.
+fn default_identify_rss(data: &Path) -> anyhow::Result<Option<f64>> {
+    let exe = std::env::current_exe().context("locating the mavid executable")?;
+    let stem = std::env::temp_dir().join(format!("mavid-bench-default-{}", std::process::id()));
+    let (model, report) = (stem.with_extension("json"), stem.with_extension("html"));
+    let out = Command::new(&exe)
+        .arg("-q")
+        .arg("identify")
+        .arg(data)
+        .args(["--inputs", "u1,u2,u3", "--outputs", "y1,y2,y3", "--json", "-o"])
+        .arg(&model)
+        .arg("--report")
+        .arg(&report)
+        .output()
+        .context("running the default mavid identify")?;
+    let _ = std::fs::remove_file(&model);
+    let _ = std::fs::remove_file(&report);
+    if !out.status.success() {
+        bail!(
+            "the default mavid identify failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let v: serde_json::Value =
+        serde_json::from_slice(&out.stdout).context("parsing mavid identify --json")?;
+    Ok(v.get("peak_rss_bytes")
+        .and_then(|v| v.as_f64())
+        .map(|b| b / (1024.0 * 1024.0)))
+}
+
 /// What the bench measured, for both renderings.
 struct Figures<'a> {
     data: &'a Path,
@@ -240,6 +274,8 @@ struct Figures<'a> {
     last: &'a serde_json::Value,
     best: f64,
     rss: Option<f64>,
+    /// Peak memory of the default `identify` (z-scored antecedent, report written), MiB.
+    default_rss: Option<f64>,
     ratio: Option<f64>,
 }
 
@@ -252,6 +288,7 @@ fn figures_json(f: &Figures) -> serde_json::Value {
         "settings": "rules 4, eta 1.25, tol 0.001, s 10, alpha 20, beta 20, order 6, joint antecedent on raw y1,y2,y3 (--no-normalise, as the baseline)",
         "baseline": f.baseline.map(|b| json!({"fcm_s": b.fcm, "fcm_iterations": b.iterations, "okid_s": b.okid, "era_s": b.era, "total_s": b.total})),
         "mavid": {"wall_s": f.best, "wall_runs_s": f.walls, "peak_rss_mib": f.rss, "fcm_iterations": last.get("fcm_iterations"), "load_s": last["seconds"]["load"], "identify_s": last["seconds"]["identify"]},
+        "default_identify": {"peak_rss_mib": f.default_rss, "settings": "the defaults of mavid identify (z-scored antecedent, HTML report written)"},
         "speedup": f.ratio,
         "target_speedup": 30.0,
         "peak_rss_limit_mib": 64.0,
@@ -278,6 +315,9 @@ fn print_figures(f: &Figures) {
     match f.rss {
         Some(r) => say!("  mavid peak memory (VmHWM):       {r:.1} MiB (limit 64 MiB)"),
         None => say!("  mavid peak memory:               not available on this system"),
+    }
+    if let Some(r) = f.default_rss {
+        say!("  default identify, report written: {r:.1} MiB peak (limit 64 MiB)");
     }
     if let Some(r) = f.ratio {
         say!("  speed-up: {r:.1}x (target 30x)");
