@@ -342,6 +342,47 @@ mod tests {
     use super::*;
 
     #[test]
+    fn long_files_keep_their_line_numbers() {
+        // Megabytes of rows, blank and CRLF lines among them.
+        let rows = 300_000;
+        let mut text = String::from("t,a\n");
+        for k in 0..rows {
+            text.push_str(&format!("{},{}\r\n", k, k as f64 * 0.5));
+            if k % 1000 == 7 {
+                text.push('\n');
+            }
+        }
+        assert!(text.len() > 3 << 20);
+        let d = read_csv_from(text.as_bytes(), "x", None).unwrap();
+        assert_eq!(d.len(), rows);
+        assert_eq!(d.values[(rows - 1, 0)], (rows - 1) as f64 * 0.5);
+        // A bad field and a short row far into the file: the first one in the file, with its
+        // line number in the file (header = line 1).
+        let lines: Vec<&str> = text.split('\n').collect();
+        let bad = |at: usize, with: &str| -> String {
+            let mut l = lines.clone();
+            l[at] = with;
+            l.join("\n")
+        };
+        match read_csv_from(bad(250_000, "1,nope").as_bytes(), "x", None) {
+            Err(CsvError::NotANumber { line, text, .. }) => {
+                assert_eq!((line, text.as_str()), (250_001, "nope"));
+            }
+            other => panic!("{other:?}"),
+        }
+        let two = {
+            let mut l = lines.clone();
+            l[200_000] = "5";
+            l[290_000] = "1,nope";
+            l.join("\n")
+        };
+        assert!(matches!(
+            read_csv_from(two.as_bytes(), "x", None),
+            Err(CsvError::Ragged { line: 200_001, got: 1, .. })
+        ));
+    }
+
+    #[test]
     fn units_round_trip_through_the_header() {
         let d = Dataset {
             sample_time: 0.02,
