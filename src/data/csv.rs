@@ -378,7 +378,11 @@ mod tests {
         };
         assert!(matches!(
             read_csv_from(two.as_bytes(), "x", None),
-            Err(CsvError::Ragged { line: 200_001, got: 1, .. })
+            Err(CsvError::Ragged {
+                line: 200_001,
+                got: 1,
+                ..
+            })
         ));
     }
 

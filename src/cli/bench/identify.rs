@@ -245,7 +245,14 @@ fn default_identify_rss(data: &Path) -> anyhow::Result<Option<f64>> {
         .arg("-q")
         .arg("identify")
         .arg(data)
-        .args(["--inputs", "u1,u2,u3", "--outputs", "y1,y2,y3", "--json", "-o"])
+        .args([
+            "--inputs",
+            "u1,u2,u3",
+            "--outputs",
+            "y1,y2,y3",
+            "--json",
+            "-o",
+        ])
         .arg(&model)
         .arg("--report")
         .arg(&report)
