@@ -479,7 +479,6 @@ fn evaluate_dataset(
     ctx: &ReportContext,
     rule_labels: &[String],
 ) -> Result<DatasetPart, ReportError> {
-    let io = model.io_data(ds.data)?;
     let n = ds.data.len();
     let time_s: Vec<f64> = (0..n)
         .map(|k| ds.data.start_time + k as f64 * ds.data.sample_time)
@@ -488,7 +487,7 @@ fn evaluate_dataset(
     let v = match ds.validation {
         Some(v) => v,
         None => {
-            computed = crate::ident::evaluate_with(model, &io, ctx.x0)?;
+            computed = crate::ident::evaluate_with(model, &model.io_data(ds.data)?, ctx.x0)?;
             &computed
         }
     };
@@ -499,7 +498,8 @@ fn evaluate_dataset(
         )
     });
     let activations = if model.rules.len() > 1 {
-        let g = model.activations(&io)?;
+        // The data's channels are copied only for as long as the activations need them.
+        let g = model.activations(&model.io_data(ds.data)?)?;
         Some(ActivationSeries {
             dataset: ds.name.to_string(),
             time_s: time_s.clone(),
