@@ -81,6 +81,9 @@ pub struct FcmResult {
     pub converged: bool,
     /// The seed used.
     pub seed: u64,
+    /// Iterations on the subsample before `iterations` on all points (0: no subsample stage,
+    /// fewer than [`WARM_START_MIN_POINTS`] points).
+    pub subsample_iterations: usize,
 }
 
 /// SplitMix64: a tiny, well-mixed seeded generator (enough for initialisation).
@@ -261,6 +264,11 @@ struct PassOut {
     max_change: f64,
 }
 
+/// From this many points on, [`fuzzy_c_means`] starts from the centres of a subsample.
+pub const WARM_START_MIN_POINTS: usize = 40_000;
+/// The subsample's size (about): every ⌈N / this⌉-th point.
+pub const WARM_START_POINTS: usize = 10_000;
+
 /// Fuzzy C-Means (Algorithm 1 of the paper) on the columns of `points` (p × N).
 ///
 /// Initialisation (seeded): c distinct points are drawn by k-means++ (D² sampling) with
@@ -269,8 +277,32 @@ struct PassOut {
 /// Each iteration computes the centres from U (eq. 8), the new memberships (eq. 7) and the
 /// objective (eq. 6), and stops when max|ΔU| < ξ (eq. 9) or |ΔJ| < ξ (eq. 10).
 ///
+/// With [`WARM_START_MIN_POINTS`] points or more, the k-means++ centres are first refined by
+/// the same iteration on a systematic subsample (every k-th point, about
+/// [`WARM_START_POINTS`] of them, spread over the whole record), and the iteration on all
+/// points starts from the subsample's centres. It ends by the same stopping rule on all
+/// points, so the result is a fixed point of the same iteration; only the start differs, and
+/// most iterations run on a tenth of the data or less.
+///
 /// Errors: invalid settings, fewer points than clusters, non-finite values.
 pub fn fuzzy_c_means(points: &DMatrix<f64>, settings: &FcmSettings) -> Result<FcmResult> {
+    check_points(points, settings)?;
+    let (p, n, c) = (points.nrows(), points.ncols(), settings.clusters);
+    if n >= WARM_START_MIN_POINTS {
+        let stride = n.div_ceil(WARM_START_POINTS);
+        let sub = DMatrix::from_fn(p, n.div_ceil(stride), |q, j| points[(q, j * stride)]);
+        // A subsample that cannot be clustered (too few distinct points) starts cold.
+        if let Ok(warm) = fuzzy_c_means_from(&sub, settings, kmeanspp(&sub, c, settings.seed)) {
+            let mut full = fuzzy_c_means_from(points, settings, warm.centres)?;
+            full.subsample_iterations = warm.iterations;
+            return Ok(full);
+        }
+    }
+    fuzzy_c_means_from(points, settings, kmeanspp(points, c, settings.seed))
+}
+
+/// The checks of [`fuzzy_c_means`].
+fn check_points(points: &DMatrix<f64>, settings: &FcmSettings) -> Result<()> {
     settings.validate()?;
     let p = points.nrows();
     let n = points.ncols();
@@ -294,11 +326,20 @@ pub fn fuzzy_c_means(points: &DMatrix<f64>, settings: &FcmSettings) -> Result<Fc
             value: format!("{}", points[k]),
         });
     }
+    Ok(())
+}
+
+/// [`fuzzy_c_means`] (checked points) from the given centres (p × c) instead of k-means++.
+pub(crate) fn fuzzy_c_means_from(
+    points: &DMatrix<f64>,
+    settings: &FcmSettings,
+    start: DMatrix<f64>,
+) -> Result<FcmResult> {
+    let (p, n, c) = (points.nrows(), points.ncols(), settings.clusters);
     let ex = Exponent::new(settings.fuzziness);
     let eta = settings.fuzziness;
     let data = points.as_slice();
-
-    let mut centres = kmeanspp(points, c, settings.seed);
+    let mut centres = start;
     let mut u = DMatrix::<f64>::zeros(c, n);
     // U(0) from the initial centres.
     {
@@ -352,6 +393,7 @@ pub fn fuzzy_c_means(points: &DMatrix<f64>, settings: &FcmSettings) -> Result<Fc
         objective,
         converged,
         seed: settings.seed,
+        subsample_iterations: 0,
     })
 }
 
@@ -530,21 +572,53 @@ fn block_pass(
     centres: &DMatrix<f64>,
     ex: Exponent,
 ) -> PassOut {
+    // One monomorphic copy per common exponent: a `match` per element keeps the loops scalar.
+    match ex.int {
+        Some(1) => block_pass_with(ublk, zblk, p, centres, ex, |y| y, |x| x),
+        Some(2) => block_pass_with(ublk, zblk, p, centres, ex, |y| y * y, f64::sqrt),
+        Some(4) => block_pass_with(
+            ublk,
+            zblk,
+            p,
+            centres,
+            ex,
+            |y| {
+                let t = y * y;
+                t * t
+            },
+            |x| x.sqrt().sqrt(),
+        ),
+        _ => block_pass_with(
+            ublk,
+            zblk,
+            p,
+            centres,
+            ex,
+            |y| ex.pow_inv(y),
+            |x| ex.root(x),
+        ),
+    }
+}
+
+/// [`block_pass`] with the exponent's y ↦ y^e (`pow`) and x ↦ x^(1/e) (`root`) given as
+/// closures (the same values as [`Exponent::pow_inv`] and [`Exponent::root`]).
+#[inline(always)]
+fn block_pass_with(
+    ublk: &mut [f64],
+    zblk: &[f64],
+    p: usize,
+    centres: &DMatrix<f64>,
+    ex: Exponent,
+    pow: impl Fn(f64) -> f64 + Copy,
+    root: impl Fn(f64) -> f64,
+) -> PassOut {
     let c = centres.ncols();
     let len = zblk.len() / p;
     let mut out = PassOut::zero(p, c);
-    let mut s = inverse_distances(zblk, p, centres.as_slice(), ex);
+    let mut s = inverse_distances(zblk, p, centres.as_slice(), pow);
     // S^(1/e) and the degenerate points (on a centre, or under/overflow).
-    let mut bad = false;
-    for s in s.sum.iter_mut() {
-        if !(s.is_finite() && *s > 0.0) {
-            bad = true;
-        }
-    }
-    let mut rinv = vec![0.0; len];
-    for (r, s) in rinv.iter_mut().zip(&s.sum) {
-        *r = 1.0 / ex.root(*s);
-    }
+    let bad = s.sum.iter().any(|s| !(s.is_finite() && *s > 0.0));
+    let rinv: Vec<f64> = s.sum.iter().map(|&s| 1.0 / root(s)).collect();
     out.objective = dot4(&rinv, &vec![1.0; len]);
     update_block(ublk, zblk, p, &mut s, &rinv, &mut out);
     if bad || !out.objective.is_finite() {
@@ -563,7 +637,8 @@ struct BlockScratch {
 
 /// The inverse squared distances of every point of the block to every centre (`cs`, p values
 /// per centre) and their powers and sums.
-fn inverse_distances(zblk: &[f64], p: usize, cs: &[f64], ex: Exponent) -> BlockScratch {
+#[inline(always)]
+fn inverse_distances(zblk: &[f64], p: usize, cs: &[f64], pow: impl Fn(f64) -> f64) -> BlockScratch {
     let c = cs.len() / p;
     let len = zblk.len() / p;
     let mut invd = vec![0.0; c * len];
@@ -585,7 +660,7 @@ fn inverse_distances(zblk: &[f64], p: usize, cs: &[f64], ex: Exponent) -> BlockS
         for ((wv, d), s) in wi.iter_mut().zip(d2.iter_mut()).zip(sum.iter_mut()) {
             let inv = 1.0 / *d;
             *d = inv;
-            let x = ex.pow_inv(inv);
+            let x = pow(inv);
             *wv = x;
             *s += x;
         }
@@ -613,19 +688,32 @@ fn update_block(
         // Four independent accumulators (the reductions are latency-bound otherwise).
         let mut den4 = [0.0f64; 4];
         let mut ch4 = [0.0f64; 4];
-        let mut t = 0;
-        while t + 4 <= len {
+        let body = len - len % 4;
+        for (((w4, i4), u4), (s4, r4)) in wi[..body]
+            .chunks_exact_mut(4)
+            .zip(id[..body].chunks_exact(4))
+            .zip(ui[..body].chunks_exact_mut(4))
+            .zip(
+                sum[..body]
+                    .chunks_exact(4)
+                    .zip(rinv[..body].chunks_exact(4)),
+            )
+        {
             for j in 0..4 {
-                let tt = t + j;
-                let mu = wi[tt] / sum[tt];
-                ch4[j] = ch4[j].max((mu - ui[tt]).abs());
-                ui[tt] = mu;
-                let me = mu * id[tt] * rinv[tt];
-                wi[tt] = me;
+                let mu = w4[j] / s4[j];
+                let d = (mu - u4[j]).abs();
+                // f64::max (a NaN d keeps ch as well) without its NaN branch, so that the loop
+                // vectorises.
+                if d > ch4[j] {
+                    ch4[j] = d;
+                }
+                u4[j] = mu;
+                let me = mu * i4[j] * r4[j];
+                w4[j] = me;
                 den4[j] += me;
             }
-            t += 4;
         }
+        let mut t = body;
         while t < len {
             let mu = wi[t] / sum[t];
             ch4[0] = ch4[0].max((mu - ui[t]).abs());
@@ -728,6 +816,40 @@ fn kmeanspp(points: &DMatrix<f64>, c: usize, seed: u64) -> DMatrix<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `n` points (2 × n) around three centres, in time-ordered runs as a flight log's.
+    fn three_clusters(n: usize) -> DMatrix<f64> {
+        let mut rng = SplitMix64::new(11);
+        let centres = [(-2.0, 0.0), (0.0, 1.5), (2.5, -0.5)];
+        DMatrix::from_fn(2, n, |q, k| {
+            let (a, b) = centres[(k / 500) % 3];
+            let noise = rng.next_f64() - 0.5;
+            (if q == 0 { a } else { b }) + 0.6 * noise
+        })
+    }
+
+    #[test]
+    fn large_data_start_from_a_subsample_and_reach_the_same_clusters() {
+        let settings = FcmSettings {
+            clusters: 3,
+            fuzziness: 2.0,
+            ..FcmSettings::default()
+        };
+        let pts = three_clusters(WARM_START_MIN_POINTS + 1000);
+        let warm = fuzzy_c_means(&pts, &settings).unwrap();
+        let cold = fuzzy_c_means_from(&pts, &settings, kmeanspp(&pts, 3, settings.seed)).unwrap();
+        assert!(warm.subsample_iterations > 0 && warm.converged && cold.converged);
+        assert!(warm.iterations < cold.iterations, "{warm:?} {cold:?}");
+        // The same three clusters, to well within their spread (0.6 wide).
+        for i in 0..3 {
+            let near = (0..3)
+                .map(|j| (warm.centres.column(i) - cold.centres.column(j)).norm())
+                .fold(f64::INFINITY, f64::min);
+            assert!(near < 0.02, "centre {i}: {near}");
+        }
+        let small = fuzzy_c_means(&three_clusters(WARM_START_MIN_POINTS - 1), &settings).unwrap();
+        assert_eq!(small.subsample_iterations, 0);
+    }
 
     #[test]
     fn exponent_fast_paths_match_powf() {

@@ -266,25 +266,42 @@ fn no_worse_on_all_samples(
     zero: &[DVector<f64>],
 ) -> (bool, Option<DMatrix<f64>>) {
     // The same weights and first sample as the window's cost, over all rows, no copy of the
-    // data. One run after the other, the zero one dropped at once: one N × m run alive at a
-    // time (the caller's one-step prediction runs beside this on the other core).
-    let run = |x: &[DVector<f64>]| match prob.model.simulate_from(u, x) {
-        Ok(sim) => {
-            let cost = (prob.from..y.nrows())
-                .map(|k| {
-                    (0..y.ncols())
-                        .map(|j| (prob.weights[j] * (y[(k, j)] - sim[(k, j)])).powi(2))
-                        .sum::<f64>()
-                })
-                .sum::<f64>();
-            (cost, Some(sim))
-        }
-        Err(_) => (f64::INFINITY, None),
+    // data, summed in sample order. The run from rest is stepped only until it meets the run
+    // from `states` (FuzzyModel::simulate_beside); its cost sums that run's terms from there,
+    // the same value as summing a whole run from rest.
+    let term = |yk: &mut dyn Iterator<Item = f64>, k: usize| {
+        yk.enumerate()
+            .map(|(j, v)| (prob.weights[j] * (y[(k, j)] - v)).powi(2))
+            .sum::<f64>()
     };
-    let (c0, _) = run(zero);
-    let (c, sim) = run(states);
+    let of_run = |sim: &DMatrix<f64>, k: usize| term(&mut sim.row(k).iter().copied(), k);
+    // The run from rest's terms, kept only until it meets the other run.
+    let mut rest_terms = Vec::new();
+    let runs = prob.model.simulate_beside(u, states, zero, |k, yk| {
+        if k >= prob.from {
+            rest_terms.push(term(&mut yk.iter().copied(), k));
+        }
+    });
+    let Ok(runs) = runs else {
+        // Neither run exists (as two failed runs: both costs infinite).
+        return (true, None);
+    };
+    let c = match &runs.main {
+        Ok(sim) => (prob.from..y.nrows()).map(|k| of_run(sim, k)).sum::<f64>(),
+        Err(_) => f64::INFINITY,
+    };
+    let c0 = match (&runs.reference, &runs.main) {
+        (Ok(()), Ok(sim)) => rest_terms
+            .iter()
+            .copied()
+            .chain((runs.same_from.max(prob.from)..y.nrows()).map(|k| of_run(sim, k)))
+            .sum::<f64>(),
+        // The main run failed before the runs met: the run from rest went on alone.
+        (Ok(()), Err(_)) => rest_terms.iter().sum::<f64>(),
+        (Err(_), _) => f64::INFINITY,
+    };
     if c <= c0 {
-        (true, sim)
+        (true, runs.main.ok())
     } else {
         (false, None)
     }
@@ -908,6 +925,40 @@ mod tests {
             }],
         };
         model_of(vec![a, b], antecedent, mode)
+    }
+
+    #[test]
+    fn runs_beside_are_the_runs_alone() {
+        for mode in [SimulationMode::SharedState, SimulationMode::ParallelStates] {
+            let model = two_rule_model(mode);
+            let u = random_input(3000, 1, 5);
+            let x0 = vec![
+                DVector::from_column_slice(&[2.0, -1.0]),
+                DVector::from_column_slice(&[1.0, 0.5]),
+            ];
+            let zero = vec![DVector::zeros(2); 2];
+            let alone = model.simulate_from(&u, &x0).unwrap();
+            let rest = model.simulate_from(&u, &zero).unwrap();
+            let mut seen = Vec::new();
+            let runs = model
+                .simulate_beside(&u, &x0, &zero, |k, y| seen.push((k, y[0])))
+                .unwrap();
+            assert_eq!(runs.main.as_ref().unwrap(), &alone, "{mode:?}");
+            // The stable model forgets its start: the runs meet, and from there on the run
+            // from rest is the main run to the last bit.
+            assert!(
+                runs.same_from > 0 && runs.same_from < 3000,
+                "{mode:?}: {runs:?}"
+            );
+            assert_eq!(seen.len(), runs.same_from);
+            for (k, v) in &seen {
+                assert_eq!(*v, rest[(*k, 0)], "{mode:?} sample {k}");
+            }
+            for k in runs.same_from..3000 {
+                assert_eq!(rest[(k, 0)], alone[(k, 0)], "{mode:?} sample {k}");
+            }
+            assert!(runs.reference.is_ok());
+        }
     }
 
     #[test]

@@ -502,31 +502,154 @@ impl FuzzyModel {
     /// [`Self::simulate`] from given initial states (one per rule; in
     /// [`SimulationMode::SharedState`] only the first is used).
     pub fn simulate_from(&self, u: &DMatrix<f64>, x0: &[DVector<f64>]) -> Result<DMatrix<f64>> {
-        let (n, r, m) = (u.nrows(), self.r(), self.m());
+        let run = FreeRun::new(self, u, x0)?;
+        let mut ev = self.antecedent.evaluator();
+        let mut t = run.start(x0);
+        let mut uk = vec![0.0; run.r];
+        let mut out = DMatrix::zeros(u.nrows(), run.m);
+        for k in 0..u.nrows() {
+            row_into(u, k, &mut uk);
+            run.step(&mut ev, &mut t, k, &uk)?;
+            for (j, y) in t.y.iter().enumerate() {
+                out[(k, j)] = *y;
+            }
+        }
+        Ok(out)
+    }
+
+    /// The free runs from `x0` and from `reference` side by side, both exactly as
+    /// [`Self::simulate_from`] gives them. The run from `reference` is stepped only until the
+    /// two runs' states and activations are equal: from that sample on (`same_from`) the runs
+    /// are the same. Its outputs are not kept: `on_reference(k, y_k)` sees each of them. A
+    /// stable model forgets the difference of its starts within a few time constants, so this
+    /// costs little more than one run.
+    pub fn simulate_beside(
+        &self,
+        u: &DMatrix<f64>,
+        x0: &[DVector<f64>],
+        reference: &[DVector<f64>],
+        mut on_reference: impl FnMut(usize, &[f64]),
+    ) -> Result<RunsBeside> {
+        let run = FreeRun::new(self, u, x0)?;
+        FreeRun::new(self, u, reference)?;
+        let n = u.nrows();
+        let mut ev = self.antecedent.evaluator();
+        let (mut a, mut b) = (run.start(x0), run.start(reference));
+        let mut uk = vec![0.0; run.r];
+        let mut out_a = Ok(DMatrix::zeros(n, run.m));
+        let mut out_b = Ok(());
+        // The reference's last stepped sample + 1; n when it never meets the main run.
+        let mut same_from = n;
+        let mut beside = true;
+        for k in 0..n {
+            row_into(u, k, &mut uk);
+            if beside && out_a.is_ok() && a.v == b.v && a.gamma == b.gamma {
+                same_from = k;
+                beside = false;
+            }
+            if let Ok(o) = &mut out_a {
+                match run.step(&mut ev, &mut a, k, &uk) {
+                    Ok(()) => a.y.iter().enumerate().for_each(|(j, y)| o[(k, j)] = *y),
+                    Err(e) => out_a = Err(e),
+                }
+            }
+            if beside && out_b.is_ok() {
+                match run.step(&mut ev, &mut b, k, &uk) {
+                    Ok(()) => on_reference(k, &b.y),
+                    Err(e) => out_b = Err(e),
+                }
+            }
+            if out_a.is_err() && (!beside || out_b.is_err()) {
+                break;
+            }
+        }
+        let reference = match (out_b, &out_a) {
+            // Met the main run, which then failed: so would the reference, at the same sample.
+            (Ok(_), Err(e)) if same_from < n => Err(e.clone()),
+            (Ok(()), _) => Ok(()),
+            (Err(e), _) => Err(e),
+        };
+        Ok(RunsBeside {
+            main: out_a,
+            reference,
+            same_from,
+        })
+    }
+
+    fn check_io(&self, io: &IoData) -> Result<()> {
+        if io.u.ncols() != self.r() || io.y.ncols() != self.m() || io.u.nrows() != io.y.nrows() {
+            return Err(IdentError::DimensionMismatch(format!(
+                "the model has {} inputs and {} outputs, the data {} and {}",
+                self.r(),
+                self.m(),
+                io.u.ncols(),
+                io.y.ncols()
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// The free runs of [`FuzzyModel::simulate_beside`].
+#[derive(Debug)]
+pub struct RunsBeside {
+    /// The run from the given initial states (N × m).
+    pub main: Result<DMatrix<f64>>,
+    /// Whether the run from the reference states ran to the end (its outputs went to the
+    /// caller's `on_reference` up to `same_from`; the rest equal `main`'s).
+    pub reference: Result<()>,
+    /// The first sample from which both runs are the same (N when they never meet).
+    pub same_from: usize,
+}
+
+/// What every free run of a model shares: every rule's [C D; A B] stacked into one
+/// column-major (R·h) × (n + r) matrix (h = m + n), so that one step of all rules is n + r
+/// column updates of R·h contiguous values.
+struct FreeRun<'a> {
+    model: &'a FuzzyModel,
+    src: Vec<VariableSource>,
+    stack: Vec<f64>,
+    r: usize,
+    m: usize,
+    nx: usize,
+    h: usize,
+    w: usize,
+    rules: usize,
+    shared: bool,
+}
+
+/// One free run's state: [x^i; u_k] per rule (one shared x in SharedState), the activations
+/// of the last step, and the step's stacked [y^i; x^i_{k+1}] and output.
+struct Trajectory {
+    v: Vec<f64>,
+    gamma: Vec<f64>,
+    zz: Vec<f64>,
+    z: Vec<f64>,
+    pre: Vec<f64>,
+    y: Vec<f64>,
+}
+
+impl<'a> FreeRun<'a> {
+    fn new(model: &'a FuzzyModel, u: &DMatrix<f64>, x0: &[DVector<f64>]) -> Result<Self> {
+        let (r, m) = (model.r(), model.m());
         if u.ncols() != r {
             return Err(IdentError::DimensionMismatch(format!(
                 "the model has {r} inputs, the data {}",
                 u.ncols()
             )));
         }
-        let rules = self.rules.len();
-        if x0.len() != rules || x0.iter().any(|x| x.len() != self.order) {
+        let rules = model.rules.len();
+        if x0.len() != rules || x0.iter().any(|x| x.len() != model.order) {
             return Err(IdentError::DimensionMismatch(
                 "initial states do not match the model".into(),
             ));
         }
-        let src = self.variable_sources()?;
-        let mut ev = self.antecedent.evaluator();
-        let mut z = vec![0.0; src.len()];
-        let mut gamma = vec![1.0 / rules as f64; rules];
-        let nx = self.order;
-        let shared = self.simulation == SimulationMode::SharedState;
-        // Every rule's [C D; A B] stacked into one column-major (R·h) × (n + r) matrix
-        // (h = m + n): one step of all rules is n + r column updates of R·h contiguous values.
+        let src = model.variable_sources()?;
+        let nx = model.order;
         let (h, w) = (m + nx, nx + r);
         let rh = rules * h;
         let mut stack = vec![0.0; rh * w];
-        for (i, rule) in self.rules.iter().enumerate() {
+        for (i, rule) in model.rules.iter().enumerate() {
             let ss = &rule.state_space;
             for j in 0..w {
                 let col = &mut stack[j * rh + i * h..j * rh + (i + 1) * h];
@@ -540,17 +663,81 @@ impl FuzzyModel {
                 }
             }
         }
-        // [x^i; u_k] per rule (one shared x in SharedState) and the stacked [y^i; x^i_{k+1}].
-        let nstates = if shared { 1 } else { rules };
+        Ok(Self {
+            model,
+            src,
+            stack,
+            r,
+            m,
+            nx,
+            h,
+            w,
+            rules,
+            shared: model.simulation == SimulationMode::SharedState,
+        })
+    }
+
+    /// A run from `x0` (checked by [`Self::new`]).
+    fn start(&self, x0: &[DVector<f64>]) -> Trajectory {
+        let (nx, w) = (self.nx, self.w);
+        let nstates = if self.shared { 1 } else { self.rules };
         let mut v = vec![0.0; nstates * w];
         for (i, x) in x0.iter().take(nstates).enumerate() {
             v[i * w..i * w + nx].copy_from_slice(x.as_slice());
         }
-        let mut zz = vec![0.0; rh];
-        let mut uk = vec![0.0; r];
-        let mut pre = vec![0.0; m];
-        let mut yk = vec![0.0; m];
-        let mut out = DMatrix::zeros(n, m);
+        Trajectory {
+            v,
+            gamma: vec![1.0 / self.rules as f64; self.rules],
+            zz: vec![0.0; self.rules * self.h],
+            z: vec![0.0; self.src.len()],
+            pre: vec![0.0; self.m],
+            y: vec![0.0; self.m],
+        }
+    }
+
+    /// Step `t` with the inputs `uk` of sample `k`: the output into `t.y`, the next states.
+    /// Where the antecedent contains outputs, the output is first computed with the
+    /// activations of step k−1, the activations of step k are computed from it, and the output
+    /// is recomputed with them.
+    fn step(
+        &self,
+        ev: &mut super::antecedent::ActivationEvaluator,
+        t: &mut Trajectory,
+        k: usize,
+        uk: &[f64],
+    ) -> Result<()> {
+        let (nx, w, h, m) = (self.nx, self.w, self.h, self.m);
+        let rh = self.rules * h;
+        let stack = &self.stack;
+        let Trajectory {
+            v,
+            gamma,
+            zz,
+            z,
+            pre,
+            y: yk,
+        } = t;
+        zz.iter_mut().for_each(|v| *v = 0.0);
+        if self.shared {
+            v[nx..w].copy_from_slice(uk);
+            for (j, vj) in v.iter().enumerate() {
+                for (o, a) in zz.iter_mut().zip(&stack[j * rh..(j + 1) * rh]) {
+                    *o += a * vj;
+                }
+            }
+        } else {
+            for i in 0..self.rules {
+                let vi = &mut v[i * w..(i + 1) * w];
+                vi[nx..].copy_from_slice(uk);
+                let zi = &mut zz[i * h..(i + 1) * h];
+                for (j, vj) in vi.iter().enumerate() {
+                    let col = &stack[j * rh + i * h..j * rh + (i + 1) * h];
+                    for (o, a) in zi.iter_mut().zip(col) {
+                        *o += a * vj;
+                    }
+                }
+            }
+        }
         let blend = |g: &[f64], zz: &[f64], y: &mut [f64]| {
             y.iter_mut().for_each(|v| *v = 0.0);
             for (i, gi) in g.iter().enumerate() {
@@ -559,80 +746,38 @@ impl FuzzyModel {
                 }
             }
         };
-        for k in 0..n {
-            for i in 0..r {
-                uk[i] = u[(k, i)];
-            }
-            zz.iter_mut().for_each(|v| *v = 0.0);
-            if shared {
-                v[nx..w].copy_from_slice(&uk);
-                for (j, vj) in v.iter().enumerate() {
-                    for (o, a) in zz.iter_mut().zip(&stack[j * rh..(j + 1) * rh]) {
-                        *o += a * vj;
-                    }
-                }
-            } else {
-                for i in 0..rules {
-                    let vi = &mut v[i * w..(i + 1) * w];
-                    vi[nx..].copy_from_slice(&uk);
-                    let zi = &mut zz[i * h..(i + 1) * h];
-                    for (j, vj) in vi.iter().enumerate() {
-                        let col = &stack[j * rh + i * h..j * rh + (i + 1) * h];
-                        for (o, a) in zi.iter_mut().zip(col) {
-                            *o += a * vj;
-                        }
-                    }
-                }
-            }
-            // Output with the previous activations, then the activations of this step from it.
-            blend(&gamma, &zz, &mut pre);
-            fill_z(&src, &uk, &pre, &mut z);
-            ev.activations(&z, &mut gamma);
-            blend(&gamma, &zz, &mut yk);
-            if let Some(j) = yk.iter().position(|v| !v.is_finite()) {
-                // A non-finite input is bad data; anything else is the model diverging.
-                if let Some(i) = uk.iter().position(|v| !v.is_finite()) {
-                    return Err(IdentError::NonFinite {
-                        channel: self.inputs[i].name.clone(),
-                        sample: k,
-                        value: format!("{}", uk[i]),
-                    });
-                }
-                return Err(IdentError::Diverged {
-                    what: format!("free run of output `{}`", self.outputs[j].name),
+        // Output with the previous activations, then the activations of this step from it.
+        blend(gamma, zz, pre);
+        fill_z(&self.src, uk, pre, z);
+        ev.activations(z, gamma);
+        blend(gamma, zz, yk);
+        if let Some(j) = yk.iter().position(|v| !v.is_finite()) {
+            // A non-finite input is bad data; anything else is the model diverging.
+            if let Some(i) = uk.iter().position(|v| !v.is_finite()) {
+                return Err(IdentError::NonFinite {
+                    channel: self.model.inputs[i].name.clone(),
                     sample: k,
-                    spectral_radius: super::stability::max_spectral_radius(self),
+                    value: format!("{}", uk[i]),
                 });
             }
-            for (j, y) in yk.iter().enumerate() {
-                out[(k, j)] = *y;
-            }
-            if shared {
-                let x = &mut v[..nx];
-                x.iter_mut().for_each(|v| *v = 0.0);
-                for (i, gi) in gamma.iter().enumerate() {
-                    for (xo, zo) in x.iter_mut().zip(&zz[i * h + m..(i + 1) * h]) {
-                        *xo += gi * zo;
-                    }
-                }
-            } else {
-                for i in 0..rules {
-                    v[i * w..i * w + nx].copy_from_slice(&zz[i * h + m..(i + 1) * h]);
-                }
-            }
+            return Err(IdentError::Diverged {
+                what: format!("free run of output `{}`", self.model.outputs[j].name),
+                sample: k,
+                spectral_radius: super::stability::max_spectral_radius(self.model),
+            });
         }
-        Ok(out)
-    }
-
-    fn check_io(&self, io: &IoData) -> Result<()> {
-        if io.u.ncols() != self.r() || io.y.ncols() != self.m() || io.u.nrows() != io.y.nrows() {
-            return Err(IdentError::DimensionMismatch(format!(
-                "the model has {} inputs and {} outputs, the data {} and {}",
-                self.r(),
-                self.m(),
-                io.u.ncols(),
-                io.y.ncols()
-            )));
+        if self.shared {
+            let x = &mut v[..nx];
+            x.iter_mut().for_each(|v| *v = 0.0);
+            for (i, gi) in gamma.iter().enumerate() {
+                for (xo, zo) in x.iter_mut().zip(&zz[i * h + m..(i + 1) * h]) {
+                    *xo += gi * zo;
+                }
+            }
+        } else {
+            for i in 0..self.rules {
+                v[i * w..i * w + nx].copy_from_slice(&zz[i * h + m..(i + 1) * h]);
+            }
         }
         Ok(())
     }
