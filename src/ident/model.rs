@@ -531,7 +531,7 @@ impl FuzzyModel {
         mut on_reference: impl FnMut(usize, &[f64]),
     ) -> Result<RunsBeside> {
         let run = FreeRun::new(self, u, x0)?;
-        FreeRun::new(self, u, reference)?;
+        check_states(self, reference)?;
         let n = u.nrows();
         let mut ev = self.antecedent.evaluator();
         let (mut a, mut b) = (run.start(x0), run.start(reference));
@@ -639,11 +639,7 @@ impl<'a> FreeRun<'a> {
             )));
         }
         let rules = model.rules.len();
-        if x0.len() != rules || x0.iter().any(|x| x.len() != model.order) {
-            return Err(IdentError::DimensionMismatch(
-                "initial states do not match the model".into(),
-            ));
-        }
+        check_states(model, x0)?;
         let src = model.variable_sources()?;
         let nx = model.order;
         let (h, w) = (m + nx, nx + r);
@@ -781,6 +777,16 @@ impl<'a> FreeRun<'a> {
         }
         Ok(())
     }
+}
+
+/// One initial state of the model's order per rule.
+fn check_states(model: &FuzzyModel, x0: &[DVector<f64>]) -> Result<()> {
+    if x0.len() != model.rules.len() || x0.iter().any(|x| x.len() != model.order) {
+        return Err(IdentError::DimensionMismatch(
+            "initial states do not match the model".into(),
+        ));
+    }
+    Ok(())
 }
 
 /// Row `k` of `a` into `out`.
