@@ -423,7 +423,9 @@ impl FuzzyModel {
         let l = super::okid::regressor_len(r, m, s);
         let rules = self.rules.len();
         // All rules' θ stacked: (R·m) × L, so a chunk of regressors is one matrix product.
-        let mut theta = DMatrix::zeros(rules * m, l);
+        // At least 6 rows (zero-padded): nalgebra hands products with a dimension of 5 or
+        // less to a scalar loop instead of its blocked kernel.
+        let mut theta = DMatrix::zeros((rules * m).max(6), l);
         for (i, rule) in self.rules.iter().enumerate() {
             theta
                 .view_mut((i * m, 0), (m, l))
@@ -445,25 +447,28 @@ impl FuzzyModel {
                 let (mut uk, mut yk) = (vec![0.0; r], vec![0.0; m]);
                 let mut phi = DMatrix::zeros(l, kc);
                 let mut gamma = DMatrix::zeros(self.antecedent.rules, kc);
+                // w_j = [u_j; y_j] for j in [k0 − s, k0 + kc), contiguous per sample, so each
+                // regressor is a copy of s + 1 short runs.
+                let q = r + m;
+                let mut w = vec![0.0; (kc + s) * q];
+                for (j, wj) in w.chunks_exact_mut(q).enumerate() {
+                    let k = k0 - s + j;
+                    row_into(&io.u, k, &mut wj[..r]);
+                    row_into(&io.y, k, &mut wj[r..]);
+                }
                 for t in 0..kc {
-                    let k = k0 + t;
-                    row_into(&io.u, k, &mut uk);
-                    row_into(&io.y, k, &mut yk);
+                    let wk = &w[(t + s) * q..(t + s + 1) * q];
+                    uk.copy_from_slice(&wk[..r]);
+                    yk.copy_from_slice(&wk[r..]);
                     fill_z(&src, &uk, &yk, &mut z);
                     ev.activations(&z, &mut g);
                     gamma.column_mut(t).copy_from_slice(&g);
-                    let mut col = phi.column_mut(t);
-                    for i in 0..r {
-                        col[i] = io.u[(k, i)];
-                    }
+                    let col = phi.column_mut(t).data.into_slice_mut();
+                    col[..r].copy_from_slice(&uk);
                     for lag in 1..=s {
-                        let base = r + (lag - 1) * (r + m);
-                        for i in 0..r {
-                            col[base + i] = io.u[(k - lag, i)];
-                        }
-                        for i in 0..m {
-                            col[base + r + i] = io.y[(k - lag, i)];
-                        }
+                        let base = r + (lag - 1) * q;
+                        col[base..base + q]
+                            .copy_from_slice(&w[(t + s - lag) * q..(t + s - lag + 1) * q]);
                     }
                 }
                 let local = &theta * &phi; // (R·m) × kc

@@ -29,8 +29,8 @@ pub const RCOND_LIMIT: f64 = 1e-13;
 pub const RCOND_REFINE: f64 = 1e-7;
 
 const CHUNK: usize = 256;
-/// Width of the column tiles of the triangular products.
-const TILE: usize = 8;
+/// Side of the square blocks of the normal matrix that the Gram kernel keeps in registers.
+const BLOCK: usize = 8;
 
 /// Relative eigenvalue threshold of the minimum-norm solution.
 pub const PINV_EIG_TOL: f64 = 1e-12;
@@ -159,7 +159,7 @@ fn normal_equations(
     let mut parts = partials.into_iter();
     let mut total = parts.next()?;
     for p in parts {
-        for (a, b) in total.tiles.iter_mut().zip(&p.tiles) {
+        for (a, b) in total.gram.iter_mut().zip(&p.gram) {
             *a += b;
         }
         total.b += &p.b;
@@ -384,15 +384,22 @@ impl Ctx<'_> {
         }
     }
 
-    /// The column tiles [t0, t1) of the regressor index used for the triangular products.
-    fn tiles(&self) -> Vec<(usize, usize)> {
-        let mut out = Vec::new();
-        let mut t0 = 0;
-        while t0 < self.l {
-            let t1 = (t0 + TILE).min(self.l);
-            out.push((t0, t1));
-            t0 = t1;
+    /// The regressor length padded to whole [`BLOCK`]s (the padding is zero).
+    fn padded_len(&self) -> usize {
+        self.l.next_multiple_of(BLOCK)
+    }
+
+    /// Where each row of one pair's packed upper triangle starts (and, last, its length): row
+    /// i holds the columns from the start of its block, [8⌊i/8⌋, padded length).
+    fn row_offsets(&self) -> Vec<usize> {
+        let lp = self.padded_len();
+        let mut out = Vec::with_capacity(lp + 1);
+        let mut at = 0;
+        for i in 0..lp {
+            out.push(at);
+            at += lp - i / BLOCK * BLOCK;
         }
+        out.push(at);
         out
     }
 
@@ -409,50 +416,37 @@ impl Ctx<'_> {
 
     /// Accumulate, over rows [k0, k1), the distinct entries of the normal matrix and the
     /// right-hand side. Every block G_ab = Σ γ_a γ_b φ'φ'ᵀ is symmetric, so for each pair
-    /// (a ≤ b) only its upper triangle is needed; it is computed tile by tile as
-    /// Φᵀ[0..t1, :] · (γ_aγ_b ∘ Φ)[:, t0..t1] with one matrix product per tile for all pairs.
+    /// (a ≤ b) only its upper triangle is needed: the kernel of [`GramChunk`] sums it by
+    /// blocks, with the widest vectors the processor has (found at run time).
     fn accumulate(&self, k0: usize, k1: usize) -> Acc {
         let (l, rules) = (self.l, self.rules);
+        let lp = self.padded_len();
         let m = self.y.ncols();
         let pairs = self.pairs();
         let np = pairs.len();
-        let tiles = self.tiles();
+        let rows = self.row_offsets();
         let mut acc = Acc {
-            tiles: tiles
-                .iter()
-                .map(|&(t0, t1)| DMatrix::zeros(t1, np * (t1 - t0)))
-                .collect(),
+            gram: vec![0.0; np * rows[lp]],
             b: DMatrix::zeros(l, rules * m),
         };
-        // φ'ᵀ per sample: L × kc (column t = φ'_{k+t}).
-        let mut phit = vec![0.0; l * CHUNK];
-        // Weighted copies γ_aγ_b φ', one row of np·L per sample, tile-major within the row.
-        let mut yw = vec![0.0; CHUNK * np * l];
+        // φ' per sample, padded with zeros to lp: lp × kc (column t = φ'_{k+t}).
+        let mut phit = vec![0.0; lp * CHUNK];
+        // The pair weights γ_aγ_b per sample: kc × np, sample-major.
+        let mut gp = vec![0.0; CHUNK * np];
         // γ_a ∘ y: kc × (R·m).
         let mut gy = vec![0.0; CHUNK * rules * m];
-        let mut gp = vec![0.0; np];
         let (r, q, s) = (self.r, self.q, self.s);
+        let arch = pulp::Arch::new();
         let mut k = k0;
         while k < k1 {
             let kc = CHUNK.min(k1 - k);
             for t in 0..kc {
                 let kk = k + t;
-                let col = &mut phit[t * l..(t + 1) * l];
+                let col = &mut phit[t * lp..t * lp + l];
                 col[..r].copy_from_slice(&self.w[kk * q..kk * q + r]);
                 col[r..].copy_from_slice(&self.w[(kk - s) * q..kk * q]);
-                for (pi, &(a, b)) in pairs.iter().enumerate() {
-                    gp[pi] = self.gamma[(a, kk)] * self.gamma[(b, kk)];
-                }
-                let row = &mut yw[t * np * l..(t + 1) * np * l];
-                for &(t0, t1) in &tiles {
-                    let tw = t1 - t0;
-                    let src = &col[t0..t1];
-                    for (pi, g) in gp.iter().enumerate() {
-                        let base = np * t0 + pi * tw;
-                        for (d, v) in row[base..base + tw].iter_mut().zip(src) {
-                            *d = g * v;
-                        }
-                    }
+                for (g, &(a, b)) in gp[t * np..(t + 1) * np].iter_mut().zip(&pairs) {
+                    *g = self.gamma[(a, kk)] * self.gamma[(b, kk)];
                 }
                 for a in 0..rules {
                     let ga = self.gamma[(a, kk)];
@@ -461,19 +455,15 @@ impl Ctx<'_> {
                     }
                 }
             }
-            let phit_v = DMatrixView::from_slice(&phit[..l * kc], l, kc);
-            // kc × (np·L) view of the sample-major buffer.
-            let yw_v =
-                DMatrixView::from_slice_with_strides(&yw[..kc * np * l], kc, np * l, np * l, 1);
-            for (ti, &(t0, t1)) in tiles.iter().enumerate() {
-                let tw = t1 - t0;
-                gemm_acc(
-                    &mut acc.tiles[ti],
-                    1.0,
-                    &phit_v.view((0, 0), (t1, kc)),
-                    &yw_v.view((0, np * t0), (kc, np * tw)),
-                );
-            }
+            let chunk = GramChunk {
+                phi: &phit[..lp * kc],
+                weights: &gp[..kc * np],
+                len: lp,
+                rows: &rows,
+                gram: &mut acc.gram,
+            };
+            arch.dispatch(chunk);
+            let phit_v = DMatrixView::from_slice_with_strides(&phit[..lp * kc], l, kc, 1, lp);
             let gy_v = DMatrixView::from_slice(&gy[..kc * rules * m], kc, rules * m);
             gemm_acc(&mut acc.b, 1.0, &phit_v, &gy_v);
             k += kc;
@@ -485,22 +475,21 @@ impl Ctx<'_> {
     /// summed accumulators.
     fn assemble(&self, acc: &Acc) -> (DMatrix<f64>, DMatrix<f64>) {
         let (l, rules) = (self.l, self.rules);
+        let lp = self.padded_len();
         let m = self.y.ncols();
         let rl = rules * l;
-        let pairs = self.pairs();
+        let rows = self.row_offsets();
+        let size = rows[lp];
         let mut g = DMatrix::zeros(rl, rl);
-        for (ti, (t0, t1)) in self.tiles().into_iter().enumerate() {
-            let tw = t1 - t0;
-            let tile = &acc.tiles[ti];
-            for (pi, &(a, b)) in pairs.iter().enumerate() {
-                for jj in t0..t1 {
-                    for j in 0..=jj {
-                        let v = tile[(j, pi * tw + (jj - t0))];
-                        g[(a * l + j, b * l + jj)] = v;
-                        g[(a * l + jj, b * l + j)] = v;
-                        g[(b * l + j, a * l + jj)] = v;
-                        g[(b * l + jj, a * l + j)] = v;
-                    }
+        for (pi, (a, b)) in self.pairs().into_iter().enumerate() {
+            let upper = &acc.gram[pi * size..(pi + 1) * size];
+            for jj in 0..l {
+                for j in 0..=jj {
+                    let v = upper[rows[j] + jj - j / BLOCK * BLOCK];
+                    g[(a * l + j, b * l + jj)] = v;
+                    g[(a * l + jj, b * l + j)] = v;
+                    g[(b * l + j, a * l + jj)] = v;
+                    g[(b * l + jj, a * l + j)] = v;
                 }
             }
         }
@@ -516,9 +505,119 @@ impl Ctx<'_> {
     }
 }
 
+/// One chunk of samples for the Gram kernel.
+struct GramChunk<'a> {
+    /// φ'_t padded to `len`, one run of `len` values per sample.
+    phi: &'a [f64],
+    /// The weights of every rule pair, one run of `np` values per sample.
+    weights: &'a [f64],
+    len: usize,
+    /// [`Ctx::row_offsets`].
+    rows: &'a [usize],
+    /// Per pair, the packed upper triangle by whole blocks ([`Ctx::row_offsets`]).
+    gram: &'a mut [f64],
+}
+
+impl pulp::WithSimd for GramChunk<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, simd: S) {
+        let GramChunk {
+            phi,
+            weights,
+            len,
+            rows,
+            gram,
+        } = self;
+        let np = gram.len() / rows[len];
+        let lanes = S::F64_LANES;
+        for j0 in (0..len).step_by(lanes) {
+            for i0 in (0..=j0).step_by(BLOCK) {
+                let block = Block {
+                    phi,
+                    weights,
+                    len,
+                    rows,
+                    np,
+                    i0,
+                    j0,
+                };
+                let mut p = 0;
+                // Two pairs share the loads of φ where the registers hold both (512-bit
+                // vectors: 16 accumulators); one pair at a time otherwise.
+                if lanes >= 8 {
+                    while p + 2 <= np {
+                        block.add_to::<S, 2>(simd, p, gram);
+                        p += 2;
+                    }
+                }
+                while p < np {
+                    block.add_to::<S, 1>(simd, p, gram);
+                    p += 1;
+                }
+            }
+        }
+    }
+}
+
+/// One block of the Gram kernel: rows [i0, i0 + 8) by one vector of columns from j0.
+struct Block<'a> {
+    phi: &'a [f64],
+    weights: &'a [f64],
+    len: usize,
+    rows: &'a [usize],
+    np: usize,
+    i0: usize,
+    j0: usize,
+}
+
+impl Block<'_> {
+    /// gram_p[i, j] += Σ_t φ_t[i] · (w_p(t) φ_t[j]) for the `PG` pairs p from `p0`: each block
+    /// summed in registers over the chunk, term by term in sample order (fused multiply-add
+    /// where the processor has it), then added to the accumulator.
+    #[inline(always)]
+    fn add_to<S: pulp::Simd, const PG: usize>(&self, simd: S, p0: usize, gram: &mut [f64]) {
+        let (len, lanes) = (self.len, S::F64_LANES);
+        let (i0, j0) = (self.i0, self.j0);
+        let mut acc = [[simd.splat_f64s(0.0); BLOCK]; PG];
+        for (row, w) in self
+            .phi
+            .chunks_exact(len)
+            .zip(self.weights.chunks_exact(self.np))
+        {
+            let bj = simd.partial_load_f64s(&row[j0..j0 + lanes]);
+            let mut b = [bj; PG];
+            for (bq, wq) in b.iter_mut().zip(&w[p0..p0 + PG]) {
+                *bq = simd.mul_f64s(bj, simd.splat_f64s(*wq));
+            }
+            let ai: &[f64; BLOCK] = row[i0..i0 + BLOCK].try_into().expect("whole blocks");
+            for (ii, &a) in ai.iter().enumerate() {
+                let a = simd.splat_f64s(a);
+                for (accq, bq) in acc.iter_mut().zip(&b) {
+                    accq[ii] = simd.mul_add_e_f64s(a, *bq, accq[ii]);
+                }
+            }
+        }
+        let mut out = [0.0; BLOCK];
+        for (q, accq) in acc.iter().enumerate() {
+            let base = (p0 + q) * self.rows[len];
+            for (ii, v) in accq.iter().enumerate() {
+                simd.partial_store_f64s(&mut out[..lanes], *v);
+                // Row i0 + ii holds the columns from i0 on.
+                let start = base + self.rows[i0 + ii] + j0 - i0;
+                for (g, x) in gram[start..start + lanes].iter_mut().zip(&out) {
+                    *g += x;
+                }
+            }
+        }
+    }
+}
+
 /// Partial sums of the normal equations over a block of samples (see [`Ctx::accumulate`]).
 struct Acc {
-    tiles: Vec<DMatrix<f64>>,
+    /// Per rule pair, the upper triangle of Σ γ_aγ_b φ'φ'ᵀ (see [`GramChunk::gram`]).
+    gram: Vec<f64>,
     b: DMatrix<f64>,
 }
 
@@ -827,5 +926,107 @@ mod local_tests {
         let r = local_observer_markov_parameters(&u, &y, &gamma, 3, 0.5).unwrap();
         assert!(r.theta[0].norm() < l.theta[0].norm());
         assert!(local_observer_markov_parameters(&u, &y, &gamma, 3, -1.0).is_err());
+    }
+}
+
+#[cfg(test)]
+mod gram_tests {
+    use super::*;
+
+    fn lcg(st: &mut u64) -> f64 {
+        *st = st
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (*st >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+    }
+
+    /// The normal matrix and right-hand side summed directly from Ψ (row k = Γ_k ⊗ φ'_k).
+    fn direct(ctx: &Ctx<'_>) -> (DMatrix<f64>, DMatrix<f64>) {
+        let n = ctx.y.nrows();
+        let rl = ctx.rules * ctx.l;
+        let m = ctx.y.ncols();
+        let mut g = DMatrix::zeros(rl, rl);
+        let mut b = DMatrix::zeros(rl, m);
+        let mut x = vec![0.0; rl];
+        for k in ctx.s..n {
+            ctx.fill(k, 1, &mut x);
+            for i in 0..rl {
+                for j in 0..rl {
+                    g[(i, j)] += x[i] * x[j];
+                }
+                for o in 0..m {
+                    b[(i, o)] += x[i] * ctx.y[(k, o)];
+                }
+            }
+        }
+        (g, b)
+    }
+
+    #[test]
+    fn the_blocked_gram_kernel_is_the_direct_sum_for_any_length_and_rule_count() {
+        // Lengths that are and are not whole blocks (l = r + s(r + m)), one to four rules
+        // (an odd number of pairs leaves one pair alone), more samples than one chunk.
+        for &(r, m, s, rules) in &[(1, 1, 3, 1), (2, 1, 2, 2), (1, 2, 5, 3), (3, 3, 4, 4)] {
+            let n = CHUNK + 77;
+            let mut st = (r * 1000 + m * 100 + s * 10 + rules) as u64;
+            let u = DMatrix::from_fn(n, r, |_, _| lcg(&mut st));
+            let y = DMatrix::from_fn(n, m, |_, _| lcg(&mut st));
+            let mut gamma = DMatrix::from_fn(rules, n, |_, _| lcg(&mut st) + 0.5);
+            for mut c in gamma.column_iter_mut() {
+                let total = c.sum();
+                c /= total;
+            }
+            let w = stacked_samples(&u, &y);
+            let ctx = Ctx {
+                w: &w,
+                y: &y,
+                gamma: &gamma,
+                r,
+                q: r + m,
+                s,
+                l: regressor_len(r, m, s),
+                rules,
+            };
+            let (g0, b0) = direct(&ctx);
+            let scale = g0.amax();
+            let (g, b) = ctx.assemble(&ctx.accumulate(s, n));
+            assert!(
+                (&g - &g0).amax() < 1e-12 * scale,
+                "r {r} m {m} s {s} rules {rules}: {}",
+                (&g - &g0).amax()
+            );
+            assert!((&b - &b0).amax() < 1e-12 * scale);
+            // The scalar path (no vectors, no fused multiply-add) gives the same sums.
+            let lp = ctx.padded_len();
+            let rows = ctx.row_offsets();
+            let np = rules * (rules + 1) / 2;
+            let mut phi = vec![0.0; lp * (n - s)];
+            let mut wts = vec![0.0; np * (n - s)];
+            for (t, k) in (s..n).enumerate() {
+                let col = &mut phi[t * lp..t * lp + ctx.l];
+                col[..r].copy_from_slice(&w[k * (r + m)..k * (r + m) + r]);
+                col[r..].copy_from_slice(&w[(k - s) * (r + m)..k * (r + m)]);
+                for (p, (a, bb)) in ctx.pairs().into_iter().enumerate() {
+                    wts[t * np + p] = gamma[(a, k)] * gamma[(bb, k)];
+                }
+            }
+            let mut gram = vec![0.0; np * rows[lp]];
+            pulp::WithSimd::with_simd(
+                GramChunk {
+                    phi: &phi,
+                    weights: &wts,
+                    len: lp,
+                    rows: &rows,
+                    gram: &mut gram,
+                },
+                pulp::Scalar::new(),
+            );
+            let acc = Acc {
+                gram,
+                b: DMatrix::zeros(ctx.l, rules * m),
+            };
+            let (gs, _) = ctx.assemble(&acc);
+            assert!((&gs - &g0).amax() < 1e-12 * scale);
+        }
     }
 }
