@@ -10,6 +10,7 @@ use std::io::{BufRead, BufReader, Read, Write};
 use std::path::Path;
 
 use nalgebra::DMatrix;
+use rayon::prelude::*;
 use thiserror::Error;
 
 use super::{Channel, Dataset};
@@ -153,7 +154,7 @@ pub fn read_csv_from<R: Read>(
     let cols = read_header(&mut rd, &mut line, name)?;
     let ncol = cols.len();
     let time_col = cols.iter().position(|c| c.name == "t" || c.name == "time");
-    let values = read_values(&mut rd, &mut line, &cols, name)?;
+    let values = read_values(&mut rd, &cols, name)?;
     let rows = values.len() / ncol;
     if rows < 2 {
         return Err(CsvError::TooShort {
@@ -224,29 +225,135 @@ fn read_header<R: Read>(
 }
 
 /// The data rows after the header, row-major (blank lines skipped, line numbers counted
-/// for errors); every row must have one number per column.
+/// for errors); every row must have one number per column. The rows are read a few MiB at a
+/// time and each piece is split at line ends and parsed on all cores.
 fn read_values<R: Read>(
     rd: &mut BufReader<R>,
-    line: &mut Vec<u8>,
     cols: &[Channel],
     name: &str,
 ) -> Result<Vec<f64>, CsvError> {
-    let ncol = cols.len();
+    let parts = rayon::current_num_threads().max(1);
+    let piece = parts * PART_BYTES;
     let mut values: Vec<f64> = Vec::new();
-    let mut lineno = 1;
+    let mut buf: Vec<u8> = Vec::with_capacity(piece + 4096);
+    // Lines before the piece (the header is line 1).
+    let mut lines_before = 1;
     loop {
-        line.clear();
-        if rd.read_until(b'\n', line).map_err(io_error(name))? == 0 {
+        // `buf` holds the unfinished last line of the previous piece.
+        let want = piece.saturating_sub(buf.len()).max(PART_BYTES);
+        let got = rd
+            .by_ref()
+            .take(want as u64)
+            .read_to_end(&mut buf)
+            .map_err(io_error(name))?;
+        let end = got < want;
+        // The piece ends at its last line end; the rest waits for the next piece.
+        let cut = if end {
+            buf.len()
+        } else {
+            match buf.iter().rposition(|&b| b == b'\n') {
+                Some(i) => i + 1,
+                // One line longer than the piece: read on.
+                None => continue,
+            }
+        };
+        let text = &buf[..cut];
+        let bounds = part_bounds(text, parts);
+        let parsed: Vec<Result<Rows, RowError>> = bounds
+            .par_windows(2)
+            .map(|w| parse_rows(&text[w[0]..w[1]], cols))
+            .collect();
+        for r in parsed {
+            match r {
+                Ok(rows) => {
+                    values.extend_from_slice(&rows.values);
+                    lines_before += rows.lines;
+                }
+                Err(e) => return Err(e.at(lines_before, cols, name)),
+            }
+        }
+        if end {
             break;
         }
-        lineno += 1;
-        let mut l: &[u8] = line;
-        while let Some((&last, rest)) = l.split_last() {
-            if last == b'\n' || last == b'\r' {
-                l = rest;
-            } else {
-                break;
-            }
+        buf.drain(..cut);
+    }
+    Ok(values)
+}
+
+/// Bytes each core parses per piece of [`read_values`].
+const PART_BYTES: usize = 1 << 20;
+
+/// `parts` + 1 offsets into `text` that split it at line ends into up to `parts` pieces.
+fn part_bounds(text: &[u8], parts: usize) -> Vec<usize> {
+    let mut out = vec![0];
+    for i in 1..parts {
+        let from = (text.len() * i / parts).max(*out.last().expect("starts at 0"));
+        let at = match text[from..].iter().position(|&b| b == b'\n') {
+            Some(j) => from + j + 1,
+            None => text.len(),
+        };
+        out.push(at);
+    }
+    out.push(text.len());
+    out.dedup();
+    out
+}
+
+/// The values and the number of lines (blank ones included) of a run of whole lines.
+struct Rows {
+    values: Vec<f64>,
+    lines: usize,
+}
+
+/// What was wrong with a line of [`parse_rows`], its number counted from the run's start.
+enum RowError {
+    NotANumber {
+        line: usize,
+        column: usize,
+        text: String,
+    },
+    Ragged {
+        line: usize,
+        got: usize,
+    },
+}
+
+impl RowError {
+    /// The error of file `name` with `before` lines ahead of the run.
+    fn at(self, before: usize, cols: &[Channel], name: &str) -> CsvError {
+        match self {
+            RowError::NotANumber { line, column, text } => CsvError::NotANumber {
+                path: name.into(),
+                line: before + line,
+                column: cols[column].name.clone(),
+                text,
+            },
+            RowError::Ragged { line, got } => CsvError::Ragged {
+                path: name.into(),
+                line: before + line,
+                got,
+                expected: cols.len(),
+            },
+        }
+    }
+}
+
+/// Parse a run of whole lines (the last may lack its line end).
+fn parse_rows(text: &[u8], cols: &[Channel]) -> Result<Rows, RowError> {
+    let ncol = cols.len();
+    let mut values = Vec::with_capacity(text.len() / 8);
+    let mut lines = 0;
+    let mut rest = text;
+    while !rest.is_empty() {
+        let (line, next) = match rest.iter().position(|&b| b == b'\n') {
+            Some(i) => (&rest[..i], &rest[i + 1..]),
+            None => (rest, &rest[rest.len()..]),
+        };
+        rest = next;
+        lines += 1;
+        let mut l = line;
+        while let Some(rest) = l.strip_suffix(b"\r") {
+            l = rest;
         }
         if l.iter().all(|b| b.is_ascii_whitespace()) {
             continue;
@@ -254,25 +361,19 @@ fn read_values<R: Read>(
         let mut got = 0;
         for field in l.split(|&b| b == b',') {
             if got < ncol {
-                values.push(parse_field(field).ok_or_else(|| CsvError::NotANumber {
-                    path: name.into(),
-                    line: lineno,
-                    column: cols[got].name.clone(),
+                values.push(parse_field(field).ok_or_else(|| RowError::NotANumber {
+                    line: lines,
+                    column: got,
                     text: String::from_utf8_lossy(field).into_owned(),
                 })?);
             }
             got += 1;
         }
         if got != ncol {
-            return Err(CsvError::Ragged {
-                path: name.into(),
-                line: lineno,
-                got,
-                expected: ncol,
-            });
+            return Err(RowError::Ragged { line: lines, got });
         }
     }
-    Ok(values)
+    Ok(Rows { values, lines })
 }
 
 /// (sample time, start time) from time column `tc`: the mean step, which every step must

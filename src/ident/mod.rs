@@ -946,38 +946,46 @@ fn evaluate_core(model: &FuzzyModel, io: &IoData, x0: initial::InitialState) -> 
         });
     }
     check_io_shape(model, io)?;
-    // The two predictions are independent: compute them on both cores.
-    let (one, simulated) = rayon::join(
-        || model.predict_one_step(io),
-        || match initial::initial_states(model, &io.u, &io.y, x0) {
-            Ok((_, Some(initial::Estimated { run: Some(run), .. }))) => Ok(Ok(run)),
-            Ok((states, _)) => Ok(model.simulate_from(&io.u, &states)),
-            // On finite data a non-finite estimate is the model's free response overflowing.
-            Err(IdentError::NonFinite { sample, .. })
-                if io.u.iter().chain(io.y.iter()).all(|v| v.is_finite()) =>
-            {
-                Ok(Err(IdentError::Diverged {
-                    what: "free response from a nonzero state (while estimating the initial \
+    // The two predictions are independent: compute them on both cores. The free run is
+    // sequential, so it starts first; the one-step prediction is spread over whatever cores
+    // are free.
+    let (simulated, one) = rayon::join(
+        || -> Result<_> {
+            let run = match initial::initial_states(model, &io.u, &io.y, x0) {
+                Ok((_, Some(initial::Estimated { run: Some(run), .. }))) => Ok(Ok(run)),
+                Ok((states, _)) => Ok(model.simulate_from(&io.u, &states)),
+                // On finite data a non-finite estimate is the model's free response overflowing.
+                Err(IdentError::NonFinite { sample, .. })
+                    if io.u.iter().chain(io.y.iter()).all(|v| v.is_finite()) =>
+                {
+                    Ok(Err(IdentError::Diverged {
+                        what: "free response from a nonzero state (while estimating the initial \
                            state, --x0 estimate)"
-                        .into(),
-                    sample,
-                    spectral_radius: stability::max_spectral_radius(model),
-                }))
-            }
-            Err(e @ (IdentError::NonFinite { .. } | IdentError::Diverged { .. })) => Ok(Err(e)),
-            Err(e) => Err(e),
+                            .into(),
+                        sample,
+                        spectral_radius: stability::max_spectral_radius(model),
+                    }))
+                }
+                Err(e @ (IdentError::NonFinite { .. } | IdentError::Diverged { .. })) => Ok(Err(e)),
+                Err(e) => Err(e),
+            }?;
+            Ok(match run {
+                Ok(p) => match metrics_of(model, &io.y, &p, s) {
+                    Ok(mt) => (mt, Some(p), None),
+                    Err(e) => (Vec::new(), Some(p), Some(e.to_string())),
+                },
+                Err(e) => (Vec::new(), None, Some(e.to_string())),
+            })
+        },
+        || -> Result<_> {
+            let one = model.predict_one_step(io)?;
+            let metrics = metrics_of(model, &io.y, &one, s);
+            Ok((one, metrics))
         },
     );
-    let one = one?;
-    let simulated = simulated?;
-    let one_step = metrics_of(model, &io.y, &one, s)?;
-    let (free_run, free_pred, free_err) = match simulated {
-        Ok(p) => match metrics_of(model, &io.y, &p, s) {
-            Ok(mt) => (mt, Some(p), None),
-            Err(e) => (Vec::new(), Some(p), Some(e.to_string())),
-        },
-        Err(e) => (Vec::new(), None, Some(e.to_string())),
-    };
+    let (one, one_step) = one?;
+    let (free_run, free_pred, free_err) = simulated?;
+    let one_step = one_step?;
     Ok(Validation {
         one_step,
         free_run,

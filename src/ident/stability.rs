@@ -14,6 +14,7 @@
 //!   proves nothing.
 
 use nalgebra::{DMatrix, SymmetricEigen};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::model::FuzzyModel;
@@ -138,18 +139,24 @@ pub fn blended_stability(model: &FuzzyModel, gamma: &DMatrix<f64>) -> Option<Ble
     // Frozen-time spectral radius over (at most ~2000) samples.
     let samples = gamma.ncols();
     let step = (samples / 2000).max(1);
+    // The samples' radii on all cores, then the worst in sample order.
+    let ks: Vec<usize> = (0..samples).step_by(step).collect();
+    let radii: Vec<f64> = ks
+        .par_iter()
+        .map(|&k| {
+            let mut blend = DMatrix::<f64>::zeros(n, n);
+            for (i, ai) in a.iter().enumerate() {
+                blend += *ai * gamma[(i, k)];
+            }
+            blend
+                .complex_eigenvalues()
+                .iter()
+                .map(|c| c.norm())
+                .fold(0.0, f64::max)
+        })
+        .collect();
     let mut worst = (0.0f64, 0usize);
-    let mut blend = DMatrix::<f64>::zeros(n, n);
-    for k in (0..samples).step_by(step) {
-        blend.fill(0.0);
-        for (i, ai) in a.iter().enumerate() {
-            blend += *ai * gamma[(i, k)];
-        }
-        let rho = blend
-            .complex_eigenvalues()
-            .iter()
-            .map(|c| c.norm())
-            .fold(0.0, f64::max);
+    for (&k, &rho) in ks.iter().zip(&radii) {
         if rho > worst.0 || !rho.is_finite() {
             worst = (rho, k);
         }

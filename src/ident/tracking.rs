@@ -25,6 +25,7 @@
 //! measured ones.
 
 use nalgebra::DMatrix;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::{error::Result, IdentError, IoData};
@@ -165,9 +166,13 @@ pub fn delayed(u: &[f64], d: usize) -> Vec<f64> {
 pub fn choose_delay(u: &[f64], y: &[f64], max: usize) -> usize {
     let n = u.len().min(y.len());
     let max = max.min(n / 2);
+    // Each delay's sum on its own core, in sample order; then the first best delay.
+    let sums: Vec<f64> = (0..=max)
+        .into_par_iter()
+        .map(|d| (max..n).map(|k| (y[k] - u[k - d]).powi(2)).sum())
+        .collect();
     let mut best = (0, f64::INFINITY);
-    for d in 0..=max {
-        let sse: f64 = (max..n).map(|k| (y[k] - u[k - d]).powi(2)).sum();
+    for (d, sse) in sums.into_iter().enumerate() {
         if sse < best.1 {
             best = (d, sse);
         }

@@ -21,6 +21,7 @@
 //!
 //! Pure computation on datasets: no files, no printing.
 
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::identify::{evaluate, Evaluation, Job, Search};
@@ -236,44 +237,59 @@ pub fn simple(
     outputs: &[&str],
     first_sample: usize,
 ) -> (Vec<BaselineRow>, Vec<String>) {
+    let dt = eval.sample_time;
+    // Outputs (and each output's baselines) are independent: all cores, kept in order.
+    let per_output: Vec<(Vec<BaselineRow>, Vec<String>)> = outputs
+        .par_iter()
+        .map(|&out| {
+            let mut rows = Vec::new();
+            let mut notes = Vec::new();
+            let (Some(y_train), Some(y)) = (column(train, out), column(eval, out)) else {
+                notes.push(format!("{out}: not in the data, no baselines"));
+                return (rows, notes);
+            };
+            let mut tried: Vec<Candidate> = Vec::new();
+            match paired_input(out, inputs) {
+                Some(inp) => match (column(train, inp), column(eval, inp)) {
+                    (Some(u_train), Some(u)) => {
+                        let d = choose_delay(&u_train, &y_train, max_delay(train.sample_time));
+                        tried.push((Baseline::Trivial, delayed(&u, d), Some((inp, d))));
+                    }
+                    _ => notes.push(format!("{out}: its setpoint {inp} is not in the data")),
+                },
+                None => notes.push(format!(
+                    "{out}: no input is its setpoint by name, so there is no trivial baseline"
+                )),
+            }
+            let mean = y_train.iter().sum::<f64>() / y_train.len().max(1) as f64;
+            tried.push((Baseline::Mean, vec![mean; y.len()], None));
+            tried.push((Baseline::Zero, vec![0.0; y.len()], None));
+            let scores: Vec<_> = tried
+                .par_iter()
+                .map(|(_, yhat, _)| scored(&y, yhat, first_sample, out))
+                .collect();
+            for ((kind, _, input), score) in tried.into_iter().zip(scores) {
+                match score {
+                    Ok(metrics) => rows.push(BaselineRow {
+                        output: out.to_string(),
+                        baseline: kind,
+                        input: input.map(|(i, _)| i.to_string()),
+                        delay_samples: input.map(|(_, d)| d),
+                        delay_s: input.map(|(_, d)| d as f64 * dt),
+                        structure: None,
+                        metrics,
+                    }),
+                    Err(e) => notes.push(format!("{out}: no {} baseline: {e}", kind.as_str())),
+                }
+            }
+            (rows, notes)
+        })
+        .collect();
     let mut rows = Vec::new();
     let mut notes = Vec::new();
-    let dt = eval.sample_time;
-    for &out in outputs {
-        let (Some(y_train), Some(y)) = (column(train, out), column(eval, out)) else {
-            notes.push(format!("{out}: not in the data, no baselines"));
-            continue;
-        };
-        let mut tried: Vec<Candidate> = Vec::new();
-        match paired_input(out, inputs) {
-            Some(inp) => match (column(train, inp), column(eval, inp)) {
-                (Some(u_train), Some(u)) => {
-                    let d = choose_delay(&u_train, &y_train, max_delay(train.sample_time));
-                    tried.push((Baseline::Trivial, delayed(&u, d), Some((inp, d))));
-                }
-                _ => notes.push(format!("{out}: its setpoint {inp} is not in the data")),
-            },
-            None => notes.push(format!(
-                "{out}: no input is its setpoint by name, so there is no trivial baseline"
-            )),
-        }
-        let mean = y_train.iter().sum::<f64>() / y_train.len().max(1) as f64;
-        tried.push((Baseline::Mean, vec![mean; y.len()], None));
-        tried.push((Baseline::Zero, vec![0.0; y.len()], None));
-        for (kind, yhat, input) in tried {
-            match scored(&y, &yhat, first_sample, out) {
-                Ok(metrics) => rows.push(BaselineRow {
-                    output: out.to_string(),
-                    baseline: kind,
-                    input: input.map(|(i, _)| i.to_string()),
-                    delay_samples: input.map(|(_, d)| d),
-                    delay_s: input.map(|(_, d)| d as f64 * dt),
-                    structure: None,
-                    metrics,
-                }),
-                Err(e) => notes.push(format!("{out}: no {} baseline: {e}", kind.as_str())),
-            }
-        }
+    for (r, n) in per_output {
+        rows.extend(r);
+        notes.extend(n);
     }
     (rows, notes)
 }
@@ -505,11 +521,17 @@ fn linear_rows(
         ));
         return Vec::new();
     };
+    let scores: Vec<_> = (0..v.one_step.len())
+        .into_par_iter()
+        .map(|j| {
+            let y: Vec<f64> = v.measured.column(j).iter().copied().collect();
+            let yhat: Vec<f64> = p.column(j).iter().copied().collect();
+            scored(&y, &yhat, from, &v.one_step[j].name)
+        })
+        .collect();
     let mut rows = Vec::new();
-    for (j, m) in v.one_step.iter().enumerate() {
-        let y: Vec<f64> = v.measured.column(j).iter().copied().collect();
-        let yhat: Vec<f64> = p.column(j).iter().copied().collect();
-        match scored(&y, &yhat, from, &m.name) {
+    for (m, score) in v.one_step.iter().zip(scores) {
+        match score {
             Ok(metrics) => rows.push(BaselineRow {
                 output: m.name.clone(),
                 baseline: Baseline::Linear,
