@@ -15,7 +15,9 @@ use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
 use super::error::{IdentError, Result};
-use super::fcm::{fuzzy_c_means, memberships_from_d2, point_memberships, FcmSettings};
+use super::fcm::{
+    fuzzy_c_means, memberships_from_d2_only, point_memberships_only, Exponent, FcmSettings,
+};
 use super::gk::{gk_distance2, gustafson_kessel};
 use super::pfcm::possibilistic_fcm;
 use super::serde_rowmajor;
@@ -183,7 +185,15 @@ impl Antecedent {
             .collect();
         let mut d2 = vec![0.0; self.rules];
         let mut diff = vec![0.0; zn.len()];
-        group_memberships_of(g, &centres, self.fuzziness, &zn, out, &mut d2, &mut diff);
+        group_memberships_of(
+            g,
+            &centres,
+            Exponent::new(self.fuzziness),
+            &zn,
+            out,
+            &mut d2,
+            &mut diff,
+        );
         Ok(())
     }
 
@@ -197,6 +207,7 @@ impl Antecedent {
             .unwrap_or(0);
         ActivationEvaluator {
             ante: self,
+            exponent: Exponent::new(self.fuzziness),
             centres: self.groups.iter().map(|g| g.centres.transpose()).collect(),
             zbuf: vec![0.0; widest],
             mbuf: vec![0.0; self.rules],
@@ -234,6 +245,8 @@ impl Antecedent {
 #[derive(Debug)]
 pub struct ActivationEvaluator<'a> {
     ante: &'a Antecedent,
+    /// The membership exponent of the fuzziness, computed once.
+    exponent: Exponent,
     centres: Vec<DMatrix<f64>>,
     zbuf: Vec<f64>,
     mbuf: Vec<f64>,
@@ -246,14 +259,14 @@ pub struct ActivationEvaluator<'a> {
 fn group_memberships_of(
     g: &AntecedentGroup,
     centres_t: &DMatrix<f64>,
-    fuzziness: f64,
+    exponent: Exponent,
     zn: &[f64],
     out: &mut [f64],
     d2: &mut [f64],
     diff: &mut [f64],
 ) {
     if g.norms.is_empty() {
-        point_memberships(centres_t, fuzziness, zn, out);
+        point_memberships_only(centres_t, exponent, zn, out);
         return;
     }
     let p = zn.len();
@@ -262,7 +275,9 @@ fn group_memberships_of(
         // Row-major and symmetric: the same slice serves as column-major.
         *d = gk_distance2(a, &cs[i * p..(i + 1) * p], zn, &mut diff[..p]);
     }
-    memberships_from_d2(d2, fuzziness, out);
+    let c = d2.len();
+    out[..c].copy_from_slice(d2);
+    memberships_from_d2_only(exponent, &mut out[..c]);
 }
 
 impl ActivationEvaluator<'_> {
@@ -284,7 +299,7 @@ impl ActivationEvaluator<'_> {
             group_memberships_of(
                 g,
                 centres,
-                self.ante.fuzziness,
+                self.exponent,
                 &self.zbuf[..p],
                 &mut self.mbuf,
                 &mut self.d2buf,

@@ -109,13 +109,13 @@ impl SplitMix64 {
 
 /// The membership exponent e = 1/(η−1) with fast paths for integer e (η = 1.25 → e = 4).
 #[derive(Debug, Clone, Copy)]
-struct Exponent {
+pub(crate) struct Exponent {
     e: f64,
     int: Option<i32>,
 }
 
 impl Exponent {
-    fn new(eta: f64) -> Self {
+    pub(crate) fn new(eta: f64) -> Self {
         let e = 1.0 / (eta - 1.0);
         let r = e.round();
         let int = if (e - r).abs() < 1e-12 && (1.0..=64.0).contains(&r) {
@@ -205,9 +205,45 @@ pub fn memberships_from_d2(d2: &[f64], fuzziness: f64, out: &mut [f64]) -> f64 {
     memberships_from_d2_exp(Exponent::new(fuzziness), &mut out[..c])
 }
 
+/// [`point_memberships`] without the objective, with the exponent computed beforehand: what
+/// evaluating a model's activations needs, sample after sample.
+pub(crate) fn point_memberships_only(
+    centres: &DMatrix<f64>,
+    ex: Exponent,
+    z: &[f64],
+    out: &mut [f64],
+) {
+    let p = centres.nrows();
+    let c = centres.ncols();
+    let cs = centres.as_slice();
+    for i in 0..c {
+        let v = &cs[i * p..(i + 1) * p];
+        let mut d2 = 0.0;
+        for (a, b) in z.iter().zip(v) {
+            let t = a - b;
+            d2 += t * t;
+        }
+        out[i] = d2;
+    }
+    memberships_in_place::<false>(ex, &mut out[..c]);
+}
+
+/// [`memberships_from_d2`] in place, without the objective, with the exponent computed
+/// beforehand.
+pub(crate) fn memberships_from_d2_only(ex: Exponent, w: &mut [f64]) {
+    memberships_in_place::<false>(ex, w);
+}
+
 /// In place: `w` holds squared distances on entry and memberships on return.
 #[inline]
 fn memberships_from_d2_exp(ex: Exponent, w: &mut [f64]) -> f64 {
+    memberships_in_place::<true>(ex, w)
+}
+
+/// In place: `w` holds squared distances on entry and memberships on return; the objective
+/// Σ μ_i^η d_i² when `OBJECTIVE` (else 0).
+#[inline]
+fn memberships_in_place<const OBJECTIVE: bool>(ex: Exponent, w: &mut [f64]) -> f64 {
     let mut zeros = 0usize;
     let mut sum = 0.0;
     let mut best = 0;
@@ -248,6 +284,9 @@ fn memberships_from_d2_exp(ex: Exponent, w: &mut [f64]) -> f64 {
     let inv = 1.0 / sum;
     for o in w.iter_mut() {
         *o *= inv;
+    }
+    if !OBJECTIVE {
+        return 0.0;
     }
     // Σ μ_i^η d_i² = S^(−1/e) (because μ_i^(1/e) = d_i^(−2) S^(−1/e) and Σ μ_i = 1).
     1.0 / ex.root(sum)

@@ -335,7 +335,7 @@ fn check_data(model: &FuzzyModel, u: &DMatrix<f64>, y: &DMatrix<f64>) -> Result<
     };
     for (m, chans) in [(u, &model.inputs), (y, &model.outputs)] {
         for j in 0..m.ncols() {
-            if let Some(k) = m.column(j).iter().position(|v| !v.is_finite()) {
+            if let Some(k) = super::first_non_finite(m.column(j).as_slice()) {
                 return Err(IdentError::NonFinite {
                     channel: names(chans, j),
                     sample: k,

@@ -371,18 +371,31 @@ pub fn select_columns(data: &Dataset, names: &[&str], role: &str) -> Result<DMat
             continue;
         };
         let src = data.values.column(c);
-        for (k, v) in src.iter().enumerate() {
-            if !v.is_finite() {
-                return Err(IdentError::NonFinite {
-                    channel: names[j].to_string(),
-                    sample: k,
-                    value: format!("{v}"),
-                });
-            }
+        if let Some(k) = first_non_finite(src.as_slice()) {
+            return Err(IdentError::NonFinite {
+                channel: names[j].to_string(),
+                sample: k,
+                value: format!("{}", src[k]),
+            });
         }
         out.column_mut(j).copy_from(&src);
     }
     Ok(out)
+}
+
+/// The index of the first NaN or infinity in `v`. Blocks are checked whole (which
+/// vectorises) and searched only when one fails.
+pub(crate) fn first_non_finite(v: &[f64]) -> Option<usize> {
+    const CHECKED: usize = 256;
+    v.chunks(CHECKED).enumerate().find_map(|(b, c)| {
+        if c.iter().fold(true, |ok, x| ok & x.is_finite()) {
+            None
+        } else {
+            c.iter()
+                .position(|x| !x.is_finite())
+                .map(|i| b * CHECKED + i)
+        }
+    })
 }
 
 fn check_varies(m: &DMatrix<f64>, names: &[&str], role: &str) -> Result<()> {
@@ -1036,4 +1049,27 @@ pub fn split_dataset(data: &Dataset, fraction: f64) -> Result<(Dataset, Dataset)
         provenance: format!("{} [{tag} samples {r0}..{}]", data.provenance, r0 + len),
     };
     Ok((part(0, k, "identification"), part(k, n - k, "validation")))
+}
+
+#[cfg(test)]
+mod finite_tests {
+    use super::first_non_finite;
+
+    #[test]
+    fn the_first_non_finite_value_is_found_in_any_block() {
+        let mut v = vec![1.0; 1000];
+        assert_eq!(first_non_finite(&v), None);
+        assert_eq!(first_non_finite(&[]), None);
+        for (at, bad) in [
+            (0, f64::NAN),
+            (255, f64::INFINITY),
+            (256, f64::NAN),
+            (999, -f64::INFINITY),
+        ] {
+            v[at] = bad;
+            v[999.min(at + 300)] = f64::NAN;
+            assert_eq!(first_non_finite(&v), Some(at), "at {at}");
+            v.fill(1.0);
+        }
+    }
 }
