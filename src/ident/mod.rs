@@ -907,14 +907,35 @@ pub fn evaluate_with(
     io: &IoData,
     x0: initial::InitialState,
 ) -> Result<Validation> {
+    evaluate_parts(model, io, x0, true)
+}
+
+/// [`evaluate_with`] without the one-step prediction: `one_step` is empty and
+/// `one_step_prediction` has no rows. For a comparison that scores only the free run.
+pub fn evaluate_free_run(
+    model: &FuzzyModel,
+    io: &IoData,
+    x0: initial::InitialState,
+) -> Result<Validation> {
+    evaluate_parts(model, io, x0, false)
+}
+
+fn evaluate_parts(
+    model: &FuzzyModel,
+    io: &IoData,
+    x0: initial::InitialState,
+    one_step: bool,
+) -> Result<Validation> {
     let Some(t) = model.tracking.as_ref().filter(|t| !t.is_identity()) else {
-        return evaluate_core(model, io, x0);
+        return evaluate_core(model, io, x0, one_step);
     };
     check_io_shape(model, io)?;
-    let mut v = evaluate_core(model, &t.core_io(io), x0)?;
+    let mut v = evaluate_core(model, &t.core_io(io), x0, one_step)?;
     let s = v.first_sample;
-    v.one_step_prediction = t.measured_from_core(&io.u, &v.one_step_prediction);
-    v.one_step = metrics_of(model, &io.y, &v.one_step_prediction, s)?;
+    if one_step {
+        v.one_step_prediction = t.measured_from_core(&io.u, &v.one_step_prediction);
+        v.one_step = metrics_of(model, &io.y, &v.one_step_prediction, s)?;
+    }
     if let Some(p) = v.free_run_prediction.take() {
         let p = t.measured_from_core(&io.u, &p);
         if v.free_run_error.is_none() {
@@ -948,7 +969,12 @@ fn check_io_shape(model: &FuzzyModel, io: &IoData) -> Result<()> {
 }
 
 /// [`evaluate_with`] on the state-space core's own signals (no tracking transform).
-fn evaluate_core(model: &FuzzyModel, io: &IoData, x0: initial::InitialState) -> Result<Validation> {
+fn evaluate_core(
+    model: &FuzzyModel,
+    io: &IoData,
+    x0: initial::InitialState,
+    with_one_step: bool,
+) -> Result<Validation> {
     let s = model.s();
     let n = io.u.nrows();
     if n < s + 2 {
@@ -991,6 +1017,9 @@ fn evaluate_core(model: &FuzzyModel, io: &IoData, x0: initial::InitialState) -> 
             })
         },
         || -> Result<_> {
+            if !with_one_step {
+                return Ok((DMatrix::zeros(0, io.y.ncols()), Ok(Vec::new())));
+            }
             let one = model.predict_one_step(io)?;
             let metrics = metrics_of(model, &io.y, &one, s);
             Ok((one, metrics))

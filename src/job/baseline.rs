@@ -24,7 +24,7 @@
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::identify::{evaluate, Evaluation, Job, Search};
+use super::identify::{Evaluation, Job, Search};
 use crate::data::Dataset;
 use crate::ident::auto::{self, Trial};
 use crate::ident::metrics::output_metrics;
@@ -470,8 +470,12 @@ impl LinearBaseline {
             Some(Err(e)) => {
                 Self::Missing(format!("no linear baseline: identifying it failed: {e}"))
             }
-            Some(Ok((lin, what))) => match evaluate(&lin, eval_data, job.x0) {
-                Ok(ev) => Self::Evaluated(Box::new(ev.validation), what),
+            // Only its free run is scored.
+            Some(Ok((lin, what))) => match lin
+                .io_data(eval_data)
+                .and_then(|io| ident::evaluate_free_run(&lin, &io, job.x0))
+            {
+                Ok(v) => Self::Evaluated(Box::new(v), what),
                 Err(e) => Self::Missing(format!("no linear baseline: evaluating it failed: {e}")),
             },
         }
@@ -500,18 +504,19 @@ pub fn of_job(
         LinearBaseline::OneRule => {}
         LinearBaseline::Missing(note) => notes.push(note),
         LinearBaseline::Evaluated(v, what) => {
-            rows.extend(linear_rows(&v, s, &what, &mut notes));
+            rows.extend(linear_rows(&v, s, &what, &outputs, &mut notes));
         }
     }
     assemble(data, "training", &eval.validation, &outputs, rows, notes)
 }
 
-/// The `linear` rows of a linear model's validation `v`, its free run scored from sample
-/// `from` on (the model's first sample, so the samples are the model's).
+/// The `linear` rows of a linear model's validation `v` (outputs `names`), its free run
+/// scored from sample `from` on (the model's first sample, so the samples are the model's).
 fn linear_rows(
     v: &Validation,
     from: usize,
     what: &str,
+    names: &[&str],
     notes: &mut Vec<String>,
 ) -> Vec<BaselineRow> {
     let Some(p) = &v.free_run_prediction else {
@@ -521,19 +526,20 @@ fn linear_rows(
         ));
         return Vec::new();
     };
-    let scores: Vec<_> = (0..v.one_step.len())
+    let names = &names[..names.len().min(p.ncols())];
+    let scores: Vec<_> = (0..names.len())
         .into_par_iter()
         .map(|j| {
             let y: Vec<f64> = v.measured.column(j).iter().copied().collect();
             let yhat: Vec<f64> = p.column(j).iter().copied().collect();
-            scored(&y, &yhat, from, &v.one_step[j].name)
+            scored(&y, &yhat, from, names[j])
         })
         .collect();
     let mut rows = Vec::new();
-    for (m, score) in v.one_step.iter().zip(scores) {
+    for (name, score) in names.iter().zip(scores) {
         match score {
             Ok(metrics) => rows.push(BaselineRow {
-                output: m.name.clone(),
+                output: name.to_string(),
                 baseline: Baseline::Linear,
                 input: None,
                 delay_samples: None,
@@ -541,7 +547,7 @@ fn linear_rows(
                 structure: Some(what.to_string()),
                 metrics,
             }),
-            Err(e) => notes.push(format!("{}: no linear baseline: {e}", m.name)),
+            Err(e) => notes.push(format!("{name}: no linear baseline: {e}")),
         }
     }
     rows
