@@ -286,13 +286,14 @@ const PART_BYTES: usize = 1 << 20;
 /// `parts` + 1 offsets into `text` that split it at line ends into up to `parts` pieces.
 fn part_bounds(text: &[u8], parts: usize) -> Vec<usize> {
     let mut out = vec![0];
+    let mut prev = 0;
     for i in 1..parts {
-        let from = (text.len() * i / parts).max(*out.last().expect("starts at 0"));
-        let at = match text[from..].iter().position(|&b| b == b'\n') {
+        let from = (text.len() * i / parts).max(prev);
+        prev = match text[from..].iter().position(|&b| b == b'\n') {
             Some(j) => from + j + 1,
             None => text.len(),
         };
-        out.push(at);
+        out.push(prev);
     }
     out.push(text.len());
     out.dedup();

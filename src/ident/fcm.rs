@@ -181,19 +181,27 @@ pub fn point_memberships(
 
 #[inline]
 fn point_memberships_exp(centres: &DMatrix<f64>, ex: Exponent, z: &[f64], out: &mut [f64]) -> f64 {
+    let c = squared_distances(centres, z, out);
+    memberships_from_d2_exp(ex, &mut out[..c])
+}
+
+/// The squared distances of `z` to every centre (column of `centres`) into `out`; returns
+/// the number of centres.
+#[inline]
+fn squared_distances(centres: &DMatrix<f64>, z: &[f64], out: &mut [f64]) -> usize {
     let p = centres.nrows();
     let c = centres.ncols();
     let cs = centres.as_slice();
-    for i in 0..c {
+    for (i, o) in out[..c].iter_mut().enumerate() {
         let v = &cs[i * p..(i + 1) * p];
         let mut d2 = 0.0;
         for (a, b) in z.iter().zip(v) {
             let t = a - b;
             d2 += t * t;
         }
-        out[i] = d2;
+        *o = d2;
     }
-    memberships_from_d2_exp(ex, &mut out[..c])
+    c
 }
 
 /// Eq. 7 from given squared distances `d2` (one per cluster, any norm — Euclidean for FCM, the
@@ -213,18 +221,7 @@ pub(crate) fn point_memberships_only(
     z: &[f64],
     out: &mut [f64],
 ) {
-    let p = centres.nrows();
-    let c = centres.ncols();
-    let cs = centres.as_slice();
-    for i in 0..c {
-        let v = &cs[i * p..(i + 1) * p];
-        let mut d2 = 0.0;
-        for (a, b) in z.iter().zip(v) {
-            let t = a - b;
-            d2 += t * t;
-        }
-        out[i] = d2;
-    }
+    let c = squared_distances(centres, z, out);
     memberships_in_place::<false>(ex, &mut out[..c]);
 }
 
