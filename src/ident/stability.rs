@@ -143,17 +143,23 @@ pub fn blended_stability(model: &FuzzyModel, gamma: &DMatrix<f64>) -> Option<Ble
     let ks: Vec<usize> = (0..samples).step_by(step).collect();
     let radii: Vec<f64> = ks
         .par_iter()
-        .map(|&k| {
-            let mut blend = DMatrix::<f64>::zeros(n, n);
-            for (i, ai) in a.iter().enumerate() {
-                blend += *ai * gamma[(i, k)];
-            }
-            blend
-                .complex_eigenvalues()
-                .iter()
-                .map(|c| c.norm())
-                .fold(0.0, f64::max)
-        })
+        .map_init(
+            || DMatrix::<f64>::zeros(n, n),
+            |blend, &k| {
+                blend.fill(0.0);
+                for (i, ai) in a.iter().enumerate() {
+                    let g = gamma[(i, k)];
+                    for (b, x) in blend.as_mut_slice().iter_mut().zip(ai.as_slice()) {
+                        *b += x * g;
+                    }
+                }
+                blend
+                    .complex_eigenvalues()
+                    .iter()
+                    .map(|c| c.norm())
+                    .fold(0.0, f64::max)
+            },
+        )
         .collect();
     let mut worst = (0.0f64, 0usize);
     for (&k, &rho) in ks.iter().zip(&radii) {
