@@ -11,7 +11,7 @@
 //! before it produced (no measured outputs are used). The winner has the lowest mean fold
 //! error, a fuzzy one only where it beats the best linear one by more than one standard error
 //! of the paired fold differences ([`folds::choose`]); per output the trivial model replaces
-//! it where it does not beat that model on the folds by a margin
+//! it where it does not beat that model on every fold and by a margin on their mean
 //! ([`folds::trivial_outputs`]).
 
 pub mod folds;

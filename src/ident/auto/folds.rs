@@ -9,11 +9,12 @@
 //! leaves the envelope of the measured output (its range over the fitted and scored samples,
 //! widened by that range on each side) disqualifies the candidate.
 //!
-//! [`choose`] takes the simplest candidate within one standard error of the best mean
-//! (the one-standard-error rule of Breiman et al.; `--auto-choice best` takes the best mean).
+//! [`choose`] takes the lowest mean (a fuzzy candidate only where it beats the best linear one,
+//! [`beats`]), or with `--auto-choice one-se` the simplest candidate within one standard error
+//! of the best mean (the one-standard-error rule of Breiman et al.).
 //! [`trivial_outputs`] then keeps the identified model on an output only where it beats the
-//! trivial model "output = its setpoint, delayed" on the folds by more than one standard
-//! error of the paired difference; elsewhere the result is the trivial model.
+//! trivial model "output = its setpoint, delayed" on every fold and by a margin on their mean
+//! ([`keeps_trivial`]); elsewhere the result is the trivial model.
 
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
@@ -38,7 +39,7 @@ pub enum Choice {
 
 /// How much lower than the trivial model's an output's mean fold error must be for the
 /// identified model to replace it there: 5 % of the trivial model's error (about 10 % less
-/// residual variance), and more than one standard error of the paired differences.
+/// residual variance), and lower on every fold ([`keeps_trivial`]).
 pub const TRIVIAL_MARGIN: f64 = 0.05;
 
 /// True when `a` beats `b` on the folds: the mean of the paired differences of their fold
@@ -400,29 +401,40 @@ pub fn choose(trials: &[Trial], choice: Choice, r: usize, m: usize) -> Option<Tr
         .cloned()
 }
 
-/// Per output: true when `trial` (scored on every fold) does not beat the trivial model on the
-/// folds by more than one standard error of the paired difference and by
-/// [`TRIVIAL_MARGIN`] of the trivial model's mean error (with one fold: by the margin).
-/// Outputs without a setpoint are never trivial.
+/// Per output: true when `trial` (scored on every fold) does not replace the trivial model
+/// there ([`keeps_trivial`]). Outputs without a setpoint are never trivial.
 pub fn trivial_outputs(trial: &Trial, folds: &[Fold]) -> Vec<bool> {
     let m = folds.first().map_or(0, |f| f.trivial.len());
     (0..m)
         .map(|j| {
-            let d: Option<Vec<f64>> = folds
+            let pairs: Option<Vec<(f64, f64)>> = folds
                 .iter()
                 .zip(&trial.fold_errors_pct)
-                .map(|(f, e)| Some(f.trivial[j]? - e.get(j)?))
+                .map(|(f, e)| Some((f.trivial[j]?, *e.get(j)?)))
                 .collect();
-            let t: Option<Vec<f64>> = folds.iter().map(|f| f.trivial[j]).collect();
-            match (d, t) {
-                (Some(d), Some(t)) if d.len() == folds.len() => {
-                    let (mean, se) = mean_se(&d);
-                    mean <= se || mean <= TRIVIAL_MARGIN * mean_se(&t).0
+            match pairs {
+                Some(p) if p.len() == folds.len() => {
+                    let (trivial, model): (Vec<f64>, Vec<f64>) = p.into_iter().unzip();
+                    keeps_trivial(&trivial, &model)
                 }
                 _ => false,
             }
         })
         .collect()
+}
+
+/// True when a model with fold errors `model` does not replace the trivial model with fold
+/// errors `trivial` (one output, paired by fold). The model replaces it only when it is lower
+/// on every fold and its mean is lower by more than [`TRIVIAL_MARGIN`] of the trivial model's
+/// mean error. Positive paired differences always have a mean of at least their standard
+/// error, so this is stricter than "more than one standard error". The trivial model is the
+/// safe default: a model that is worse on any stretch of the folds' time is not trusted to be
+/// better on the next one.
+pub fn keeps_trivial(trivial: &[f64], model: &[f64]) -> bool {
+    let d: Vec<f64> = trivial.iter().zip(model).map(|(t, m)| t - m).collect();
+    d.is_empty()
+        || d.iter().any(|&x| !(x > 0.0))
+        || mean_se(&d).0 <= TRIVIAL_MARGIN * mean_se(trivial).0
 }
 
 /// The trivial model's mean fold error per output (`None`: no setpoint).
@@ -446,6 +458,27 @@ mod tests {
         let mean = DMatrix::from_element(4, 1, 2.5);
         assert!((relative_errors(&y, &mean, 0)[0] - 100.0).abs() < 1e-12);
         assert_eq!(relative_errors(&y, &y, 0)[0], 0.0);
+    }
+
+    #[test]
+    fn the_trivial_model_is_replaced_only_by_a_model_better_on_every_fold() {
+        // Clearly better on every fold: replaced.
+        assert!(!keeps_trivial(&[50.0, 40.0, 45.0], &[30.0, 25.0, 28.0]));
+        // Far better on one fold, slightly worse on another: kept, although the mean
+        // difference is above the margin and above one standard error.
+        let (t, m) = ([30.0, 10.0, 9.2], [12.5, 6.0, 9.5]);
+        let d: Vec<f64> = t.iter().zip(&m).map(|(a, b)| a - b).collect();
+        let (mean, se) = mean_se(&d);
+        assert!(mean > se && mean > TRIVIAL_MARGIN * mean_se(&t).0);
+        assert!(keeps_trivial(&t, &m));
+        // Better everywhere, but by less than the margin: kept.
+        assert!(keeps_trivial(&[50.0, 50.0, 50.0], &[49.0, 48.5, 49.5]));
+        // One fold: the margin alone.
+        assert!(!keeps_trivial(&[40.0], &[30.0]));
+        assert!(keeps_trivial(&[40.0], &[39.0]));
+        // A non-finite or missing comparison never replaces it.
+        assert!(keeps_trivial(&[40.0, 30.0], &[f64::NAN, 20.0]));
+        assert!(keeps_trivial(&[], &[]));
     }
 
     #[test]
