@@ -130,6 +130,17 @@ fn identify_split_then_validate_with_predictions() {
         .map(|l| l.split(',').map(String::from).collect())
         .collect();
     assert_eq!(rows.len(), 2000);
+    // The initial state (default --x0 estimate) is fitted from the first scored sample on, so
+    // neither prediction is defined before it: empty cells, not extrapolated values.
+    assert!(first >= 1);
+    for r in &rows[..first] {
+        for j_out in 0..2 {
+            assert!(
+                r[2 + 3 * j_out].is_empty() && r[3 + 3 * j_out].is_empty(),
+                "{r:?}"
+            );
+        }
+    }
     for (j_out, name) in ["y1", "y2"].iter().enumerate() {
         for (kind, off) in [("one_step", 1), ("free_run", 2)] {
             let y: Vec<f64> = rows[first..]
@@ -570,4 +581,38 @@ fn identify_validate_and_report_print_the_same_vaf_for_the_same_model_and_data()
     assert_eq!(printed_train, report_vafs("training"));
     assert_eq!(printed_held, free_run_vafs(&vh["free_run"]));
     assert_eq!(printed_held, report_vafs("held-out"));
+}
+
+#[test]
+fn one_rule_is_the_linear_model_and_a_fuzzy_one_needs_two() {
+    let dir = tmpdir("one-rule");
+    let data = dir.join("data.csv");
+    write_linear_csv(&data, 600);
+    let args = ["--inputs", "u1,u2", "--outputs", "y1,y2", "--no-report"];
+    let j = json_of(
+        mavid()
+            .arg("identify")
+            .arg(&data)
+            .args(args)
+            .args(["--rules", "1", "--json", "-o"])
+            .arg(dir.join("m.json")),
+    );
+    assert_eq!(j["rules"], 1, "{j}");
+    for (rules, extra) in [("1", Some("joint")), ("0", None)] {
+        let mut cmd = mavid();
+        cmd.arg("identify")
+            .arg(&data)
+            .args(args)
+            .args(["--rules", rules]);
+        if let Some(a) = extra {
+            cmd.args(["--antecedent", a]);
+        }
+        let out = cmd.output().unwrap();
+        assert!(!out.status.success(), "--rules {rules} {extra:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains(&format!("at least 2 (got {rules})")) && err.contains("--rules 1"),
+            "{err}"
+        );
+    }
 }

@@ -29,7 +29,7 @@ pub struct Args {
     /// ([`crate::cli::data_args::DataArgs`]; docs/data.md).
     #[command(flatten)]
     pub data_args: Box<DataArgs>,
-    /// Number of rules R (FCM clusters c, ≥ 2).
+    /// Number of rules R (FCM clusters c, ≥ 2); 1 is the linear model (`--antecedent linear`).
     #[arg(long, default_value_t = 2)]
     pub rules: usize,
     /// FCM fuzziness η (> 1).
@@ -277,6 +277,10 @@ pub fn settings_from(a: &Args) -> anyhow::Result<IdentifySettings> {
         "parallel-states" => SimulationMode::ParallelStates,
         other => bail!("unknown --simulation `{other}`: use shared-state or parallel-states"),
     };
+    // One rule is the linear model: `--rules 1` alone means `--antecedent linear`.
+    if a.rules == 1 && a.antecedent.is_none() {
+        ante.structure = AntecedentStructure::Linear;
+    }
     if a.rules < 2 && ante.structure != AntecedentStructure::Linear {
         bail!(ident::IdentError::InvalidClusters(a.rules));
     }

@@ -64,7 +64,7 @@ pub enum IdentError {
         unknowns: usize,
     },
     /// Invalid number of clusters/rules.
-    #[error("number of clusters/rules must be at least 2 (got {0}); use --rules 2 or more (use the linear baseline for one rule)")]
+    #[error("number of clusters/rules must be at least 2 (got {0}) for a fuzzy antecedent; use --rules 2 or more, or --rules 1 without --antecedent (or --antecedent linear) for a linear model")]
     InvalidClusters(usize),
     /// Invalid fuzziness exponent.
     #[error(

@@ -882,7 +882,9 @@ pub struct Validation {
     pub measured: DMatrix<f64>,
     /// One-step predictions (N × m; rows < s are NaN).
     pub one_step_prediction: DMatrix<f64>,
-    /// Free-run predictions (N × m), if the simulation stayed finite.
+    /// Free-run predictions (N × m), if the simulation stayed finite. With the initial state
+    /// estimated ([`initial::InitialState::Estimate`], fitted from sample s on) rows < s are
+    /// NaN.
     pub free_run_prediction: Option<DMatrix<f64>>,
 }
 
@@ -1009,8 +1011,16 @@ fn evaluate_core(
                 Err(e) => Err(e),
             }?;
             Ok(match run {
-                Ok(p) => match metrics_of(model, &io.y, &p, s) {
-                    Ok(mt) => (mt, Some(p), None),
+                Ok(mut p) => match metrics_of(model, &io.y, &p, s) {
+                    Ok(mt) => {
+                        if x0 == initial::InitialState::Estimate {
+                            // The estimate fits the run from sample s on; before it the run is
+                            // unconstrained (a fast mode can start far away), like the one-step
+                            // prediction's first s rows.
+                            p.rows_mut(0, s.min(p.nrows())).fill(f64::NAN);
+                        }
+                        (mt, Some(p), None)
+                    }
                     Err(e) => (Vec::new(), Some(p), Some(e.to_string())),
                 },
                 Err(e) => (Vec::new(), None, Some(e.to_string())),
