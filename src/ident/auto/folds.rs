@@ -433,7 +433,7 @@ pub fn trivial_outputs(trial: &Trial, folds: &[Fold]) -> Vec<bool> {
 pub fn keeps_trivial(trivial: &[f64], model: &[f64]) -> bool {
     let d: Vec<f64> = trivial.iter().zip(model).map(|(t, m)| t - m).collect();
     d.is_empty()
-        || d.iter().any(|&x| !(x > 0.0))
+        || !d.iter().all(|&x| x > 0.0)
         || mean_se(&d).0 <= TRIVIAL_MARGIN * mean_se(trivial).0
 }
 
