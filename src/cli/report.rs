@@ -234,7 +234,7 @@ fn add_baselines(
     let inputs: Vec<&str> = model.inputs.iter().map(|c| c.name.as_str()).collect();
     let outputs: Vec<&str> = model.outputs.iter().map(|c| c.name.as_str()).collect();
     let v = mavid::job::evaluate(model, data, x0)?.validation;
-    let b = mavid::job::baseline::of_validation(data, &inputs, &outputs, &v);
+    let b = mavid::job::baseline::of_validation(data, &inputs, &outputs, (model, &v));
     mavid::job::report::add_baselines(input, &b, name);
     Ok(())
 }

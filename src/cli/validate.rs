@@ -66,7 +66,7 @@ pub fn run(args: Args, _global: Global) -> anyhow::Result<()> {
         let (inputs, outputs) = (names(&model.inputs), names(&model.outputs));
         let inputs: Vec<&str> = inputs.iter().map(String::as_str).collect();
         let outputs: Vec<&str> = outputs.iter().map(String::as_str).collect();
-        mavid::job::baseline::of_validation(&data, &inputs, &outputs, &v)
+        mavid::job::baseline::of_validation(&data, &inputs, &outputs, (&model, &v))
     };
     let stability = ident::stability::summary(&model);
     if let Some(p) = &args.predictions {

@@ -296,12 +296,14 @@ pub fn simple(
 
 /// One warning per baseline that does at least as well as the model's free run on an output
 /// (`model`: its metrics; empty with `model_error` when it gave none): by VAF against
-/// `trivial` and `linear`, by fit % against `mean` and `zero`.
+/// `trivial` and `linear`, by fit % against `mean` and `zero`. On the outputs in `trivial`
+/// the model *is* the trivial model ([`trivial_outputs`]), so that baseline is not compared.
 pub fn verdicts(
     data: BaselineData,
     model: &[OutputMetrics],
     model_error: Option<&str>,
     rows: &[BaselineRow],
+    trivial: &[String],
 ) -> Vec<String> {
     let mut out = Vec::new();
     let mut outputs: Vec<&str> = Vec::new();
@@ -327,7 +329,8 @@ pub fn verdicts(
             }
             continue;
         };
-        for r in mine {
+        let is_trivial = trivial.iter().any(|t| t == name);
+        for r in mine.filter(|r| !(is_trivial && r.baseline == Baseline::Trivial)) {
             let (what, theirs, ours) = r.compared(m);
             if r.does_as_well(m) {
                 out.push(format!(
@@ -346,12 +349,26 @@ pub fn verdicts(
     out
 }
 
+/// The outputs on which `model` is the trivial model (its setpoint, delayed; the `--auto`
+/// fallback, `tracking.outputs[j].trivial`).
+pub fn trivial_outputs(model: &FuzzyModel) -> Vec<String> {
+    let Some(t) = &model.tracking else {
+        return Vec::new();
+    };
+    t.outputs
+        .iter()
+        .zip(&model.outputs)
+        .filter(|(o, _)| o.as_ref().is_some_and(|o| o.trivial))
+        .map(|(_, c)| c.name.clone())
+        .collect()
+}
+
 /// Gather `rows` (outputs in `outputs`' order, baselines in enum order) and the verdict on
-/// the model's free run `v`.
+/// the free run `v` of `model`.
 pub fn assemble(
     data: BaselineData,
     delay_chosen_on: &str,
-    v: &Validation,
+    (model, v): (&FuzzyModel, &Validation),
     outputs: &[&str],
     mut rows: Vec<BaselineRow>,
     notes: Vec<String>,
@@ -362,7 +379,13 @@ pub fn assemble(
             r.baseline as usize,
         )
     });
-    let warnings = verdicts(data, &v.free_run, v.free_run_error.as_deref(), &rows);
+    let warnings = verdicts(
+        data,
+        &v.free_run,
+        v.free_run_error.as_deref(),
+        &rows,
+        &trivial_outputs(model),
+    );
     Baselines {
         data,
         delay_chosen_on: delay_chosen_on.to_string(),
@@ -490,7 +513,7 @@ pub fn of_job(
     train: &Dataset,
     held_out: Option<&Dataset>,
     linear: LinearBaseline,
-    eval: &Evaluation,
+    (model, eval): (&FuzzyModel, &Evaluation),
 ) -> Baselines {
     let (data, eval_data) = match held_out {
         Some(h) => (BaselineData::HeldOut, h),
@@ -507,7 +530,14 @@ pub fn of_job(
             rows.extend(linear_rows(&v, s, &what, &outputs, &mut notes));
         }
     }
-    assemble(data, "training", &eval.validation, &outputs, rows, notes)
+    assemble(
+        data,
+        "training",
+        (model, &eval.validation),
+        &outputs,
+        rows,
+        notes,
+    )
 }
 
 /// The `linear` rows of a linear model's validation `v` (outputs `names`), its free run
@@ -560,7 +590,7 @@ pub fn of_validation(
     data: &Dataset,
     inputs: &[&str],
     outputs: &[&str],
-    v: &Validation,
+    (model, v): (&FuzzyModel, &Validation),
 ) -> Baselines {
     let half = Dataset {
         sample_time: data.sample_time,
@@ -573,7 +603,7 @@ pub fn of_validation(
     assemble(
         BaselineData::Validated,
         "first half of the validated data",
-        v,
+        (model, v),
         outputs,
         rows,
         notes,
@@ -716,12 +746,26 @@ mod tests {
             &[metrics("pitch", 46.7, 20.0)],
             None,
             &rows,
+            &[],
         );
         assert_eq!(
             w,
             vec!["on pitch the trivial model (pitch_cmd 2 samples later) does better than the model on the held-out data: VAF 84.9 % against 46.7 %"]
         );
-        let w = verdicts(BaselineData::Training, &[], Some("diverged"), &rows);
+        // Where the model is the trivial model, that baseline is not a verdict; the others are.
+        let mut same = rows.clone();
+        same[0].metrics = metrics("pitch", 46.7, 20.0);
+        same[1].metrics = metrics("pitch", 0.0, 30.0);
+        let w = verdicts(
+            BaselineData::HeldOut,
+            &[metrics("pitch", 46.7, 20.0)],
+            None,
+            &same,
+            &["pitch".to_string()],
+        );
+        assert_eq!(w.len(), 1, "{w:?}");
+        assert!(w[0].contains("the mean"), "{w:?}");
+        let w = verdicts(BaselineData::Training, &[], Some("diverged"), &rows, &[]);
         assert_eq!(w.len(), 1);
         assert!(
             w[0].contains("gave no figures on the training data"),

@@ -144,7 +144,7 @@ impl Job {
             train,
             held_out,
             linear,
-            held_out_eval.as_ref().unwrap_or(&training),
+            (&model, held_out_eval.as_ref().unwrap_or(&training)),
         );
         let held_out = held_out_eval;
         Ok(Identified {
