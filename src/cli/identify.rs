@@ -671,10 +671,27 @@ fn print_identified(args: &Args, result: &Identified, report_file: Option<&Path>
         print_trials(t);
     }
     for (o, i, d) in result.trivial_outputs() {
-        say!(
-            "  {o}: no identified structure beats the trivial model on the selection folds; \
-             the model is {o} = {i} delayed {d} sample(s) there"
-        );
+        // Scored structures that beat the trivial model on this output.
+        let beaten = match (
+            &result.trials,
+            result.model.outputs.iter().position(|c| c.name == o),
+        ) {
+            (Some(t), Some(j)) => t
+                .iter()
+                .filter(|t| t.holdout_error_pct.is_some() && !t.trivial_outputs.contains(&j))
+                .count(),
+            _ => 0,
+        };
+        let why = if beaten == 0 {
+            "no identified structure beats the trivial model on the selection folds".to_string()
+        } else {
+            format!(
+                "the chosen structure does not beat the trivial model on the selection folds \
+                 ({beaten} other structure(s) do there, but deliver a higher mean error over all \
+                 outputs)"
+            )
+        };
+        say!("  {o}: {why}; the model is {o} = {i} delayed {d} sample(s) there");
     }
     let x0 = format!("free runs from x0 = {}", result.training.x0.as_str());
     print_metrics(
@@ -761,13 +778,19 @@ fn print_structure(model: &ident::FuzzyModel) {
 /// The best ten structures `--auto` tried.
 fn print_trials(t: &[ident::auto::Trial]) {
     say!("  --auto tried {} structures (mean free-run relative error % over the time-blocked folds), best first:", t.len());
+    if t.iter().any(|x| x.delivered_error_pct.is_some()) {
+        say!("    (\"as delivered\": with the trivial model's errors on the outputs where the structure does not beat it; ranked by it)");
+    }
     for tr in t.iter().take(10) {
         say!(
             "    {:<72} {}",
             tr.describe(),
             tr.holdout_error_pct.map_or_else(
                 || format!("failed: {}", tr.error.clone().unwrap_or_default()),
-                |e| format!("{e:.2}")
+                |e| match tr.delivered_error_pct {
+                    Some(d) => format!("{e:.2} (as delivered {d:.2})"),
+                    None => format!("{e:.2}"),
+                }
             )
         );
     }

@@ -219,11 +219,28 @@ pub struct Trial {
     /// Relative error per fold and output, percent ([`folds::relative_errors`]).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub fold_errors_pct: Vec<Vec<f64>>,
+    /// The mean fold error of what this trial delivers, percent: with the trivial model's fold
+    /// errors on the outputs where the trial does not beat it ([`folds::as_delivered`]).
+    /// Present only where the trivial fallback changes an output of this trial; the search
+    /// ranks and chooses by it ([`Trial::score`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub delivered_error_pct: Option<f64>,
+    /// Indices of the outputs on which this trial does not beat the trivial model on the folds
+    /// ([`folds::trivial_outputs`]; empty without the fallback).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub trivial_outputs: Vec<usize>,
     /// Why it failed or was skipped, if it was.
     pub error: Option<String>,
 }
 
 impl Trial {
+    /// What the search ranks by: [`Trial::delivered_error_pct`] where present, else
+    /// [`Trial::holdout_error_pct`] (None: failed or skipped).
+    pub fn score(&self) -> Option<f64> {
+        self.holdout_error_pct
+            .map(|e| self.delivered_error_pct.unwrap_or(e))
+    }
+
     /// One line: "2 rule(s), s 5, alpha=beta 15, n 4, shared-state, antecedent 1, refined from linear".
     pub fn describe(&self) -> String {
         format!(
@@ -299,6 +316,8 @@ impl Trial {
             method: super::Method::Okid,
             holdout_error_pct: None,
             fold_errors_pct: Vec::new(),
+            delivered_error_pct: None,
+            trivial_outputs: Vec::new(),
             error: None,
         }
     }
@@ -308,6 +327,8 @@ impl Trial {
         Self {
             holdout_error_pct: None,
             fold_errors_pct: Vec::new(),
+            delivered_error_pct: None,
+            trivial_outputs: Vec::new(),
             error: None,
             ..self.clone()
         }
@@ -491,7 +512,7 @@ pub fn auto_identify_with(
         auto.x0,
         &signals,
     )?;
-    let trials = search(&f, inputs, outputs, auto, progress)?;
+    let trials = delivered(search(&f, inputs, outputs, auto, progress)?, &f, auto);
     let model = chosen_model(data, inputs, outputs, auto, &trials, &f, true)?;
     Ok((model, trials))
 }
@@ -523,9 +544,29 @@ pub fn auto_identify_selected_with(
 ) -> Result<(FuzzyModel, Vec<Trial>)> {
     let signals = folds::offered(&auto.signals, inputs, outputs);
     let f = folds::separate_fold(data, selection, inputs, outputs, auto.x0, &signals)?;
-    let trials = search(&f, inputs, outputs, auto, progress)?;
+    let trials = delivered(search(&f, inputs, outputs, auto, progress)?, &f, auto);
     let model = chosen_model(data, inputs, outputs, auto, &trials, &f, false)?;
     Ok((model, trials))
+}
+
+/// `trials` with [`Trial::delivered_error_pct`] set where the trivial fallback (when on)
+/// changes an output, ranked by [`Trial::score`].
+fn delivered(mut trials: Vec<Trial>, f: &[Fold], auto: &AutoSettings) -> Vec<Trial> {
+    if auto.trivial_fallback {
+        let as_delivered = folds::as_delivered(&trials, f);
+        for (t, d) in trials.iter_mut().zip(as_delivered) {
+            if t.holdout_error_pct.is_none() || t.fold_errors_pct.len() != f.len() {
+                continue;
+            }
+            let flags = folds::trivial_outputs(t, f);
+            t.trivial_outputs = (0..flags.len()).filter(|&j| flags[j]).collect();
+            if !t.trivial_outputs.is_empty() {
+                t.delivered_error_pct = d.holdout_error_pct;
+            }
+        }
+        sort_trials(&mut trials);
+    }
+    trials
 }
 
 /// The winner of `trials` identified on all of `data` (`warm`: [`finalise`]'s warm start from
@@ -540,7 +581,15 @@ fn chosen_model(
     f: &[Fold],
     warm: bool,
 ) -> Result<FuzzyModel> {
-    let best = folds::choose(trials, auto.choice, inputs.len(), outputs.len())
+    // With the fallback, each trial is judged as what it would deliver: the trivial model on
+    // the outputs where it does not beat it.
+    let scored = if auto.trivial_fallback {
+        folds::as_delivered(trials, f)
+    } else {
+        trials.to_vec()
+    };
+    let best = folds::choose_index(&scored, auto.choice, inputs.len(), outputs.len())
+        .map(|i| trials[i].clone())
         .map_or_else(|| first_finished(trials), Ok)?;
     let mut model = if warm {
         finalise(data, inputs, outputs, auto, &best)?
@@ -612,11 +661,7 @@ pub fn with_and_without_affine(
     affine_auto.base.least_squares = super::okid::LeastSquares::MinimumNorm;
     let a = run(&plain, auto);
     let b = run(&with, &affine_auto);
-    let best = |t: &[Trial]| {
-        t.iter()
-            .find_map(|t| t.holdout_error_pct)
-            .unwrap_or(f64::INFINITY)
-    };
+    let best = |t: &[Trial]| t.iter().find_map(Trial::score).unwrap_or(f64::INFINITY);
     match (a, b) {
         (Ok((ma, mut ta)), Ok((mb, tb))) => {
             let model = if best(&tb) < best(&ta) { mb } else { ma };
@@ -1237,7 +1282,7 @@ pub fn best_by_family(trials: &[Trial]) -> Vec<(String, f64, String)> {
 
 /// Best first; failed trials last.
 fn sort_trials(trials: &mut [Trial]) {
-    trials.sort_by(|a, b| match (a.holdout_error_pct, b.holdout_error_pct) {
+    trials.sort_by(|a, b| match (a.score(), b.score()) {
         (Some(x), Some(y)) => x.total_cmp(&y),
         (Some(_), None) => std::cmp::Ordering::Less,
         (None, Some(_)) => std::cmp::Ordering::Greater,

@@ -363,42 +363,39 @@ pub fn parameters(t: &Trial, r: usize, m: usize) -> usize {
 
 /// The winner among finished `trials` (`r`, `m`: inputs and outputs of the core).
 pub fn choose(trials: &[Trial], choice: Choice, r: usize, m: usize) -> Option<Trial> {
-    let done: Vec<&Trial> = trials
+    choose_index(trials, choice, r, m).map(|i| trials[i].clone())
+}
+
+/// The index in `trials` of [`choose`]'s winner.
+pub fn choose_index(trials: &[Trial], choice: Choice, r: usize, m: usize) -> Option<usize> {
+    let done: Vec<(usize, &Trial)> = trials
         .iter()
-        .filter(|t| t.holdout_error_pct.is_some())
+        .enumerate()
+        .filter(|(_, t)| t.holdout_error_pct.is_some())
         .collect();
-    let best = done.iter().min_by(|a, b| {
-        a.holdout_error_pct
-            .unwrap()
-            .total_cmp(&b.holdout_error_pct.unwrap())
-    })?;
+    let error = |t: &(usize, &Trial)| t.1.holdout_error_pct.unwrap();
+    let best = done.iter().min_by(|a, b| error(a).total_cmp(&error(b)))?;
     if choice == Choice::Best {
         let best_of = |fuzzy: bool| {
             done.iter()
-                .filter(|t| (t.rules > 1) == fuzzy)
-                .min_by(|a, b| {
-                    a.holdout_error_pct
-                        .unwrap()
-                        .total_cmp(&b.holdout_error_pct.unwrap())
-                })
+                .filter(|t| (t.1.rules > 1) == fuzzy)
+                .min_by(|a, b| error(a).total_cmp(&error(b)))
         };
         return match (best_of(false), best_of(true)) {
-            (Some(l), Some(f)) if !beats(f, l) => Some((*l).clone()),
-            _ => Some((*best).clone()),
+            (Some(l), Some(f)) if !beats(f.1, l.1) => Some(l.0),
+            _ => Some(best.0),
         };
     }
-    let (mean, se) = mean_se(&best.fold_means());
+    let (mean, se) = mean_se(&best.1.fold_means());
     let within = mean + se;
-    done.into_iter()
-        .filter(|t| t.holdout_error_pct.unwrap() <= within)
+    done.iter()
+        .filter(|t| error(t) <= within)
         .min_by(|a, b| {
-            parameters(a, r, m).cmp(&parameters(b, r, m)).then(
-                a.holdout_error_pct
-                    .unwrap()
-                    .total_cmp(&b.holdout_error_pct.unwrap()),
-            )
+            parameters(a.1, r, m)
+                .cmp(&parameters(b.1, r, m))
+                .then(error(a).total_cmp(&error(b)))
         })
-        .cloned()
+        .map(|t| t.0)
 }
 
 /// Per output: true when `trial` (scored on every fold) does not replace the trivial model
@@ -435,6 +432,32 @@ pub fn keeps_trivial(trivial: &[f64], model: &[f64]) -> bool {
     d.is_empty()
         || !d.iter().all(|&x| x > 0.0)
         || mean_se(&d).0 <= TRIVIAL_MARGIN * mean_se(trivial).0
+}
+
+/// `trials` scored as what the search delivers for each: on every output where a trial does
+/// not replace the trivial model ([`trivial_outputs`]) its fold errors are the trivial
+/// model's. Trials not scored on every fold are returned unchanged.
+pub fn as_delivered(trials: &[Trial], folds: &[Fold]) -> Vec<Trial> {
+    trials
+        .iter()
+        .map(|t| {
+            let mut t = t.clone();
+            if t.holdout_error_pct.is_none() || t.fold_errors_pct.len() != folds.len() {
+                return t;
+            }
+            let flags = trivial_outputs(&t, folds);
+            for (e, f) in t.fold_errors_pct.iter_mut().zip(folds) {
+                for ((v, tr), &flag) in e.iter_mut().zip(&f.trivial).zip(&flags) {
+                    if let (Some(tr), true) = (tr, flag) {
+                        *v = *tr;
+                    }
+                }
+            }
+            let all: Vec<f64> = t.fold_errors_pct.iter().flatten().copied().collect();
+            t.holdout_error_pct = Some(mean_se(&all).0);
+            t
+        })
+        .collect()
 }
 
 /// The trivial model's mean fold error per output (`None`: no setpoint).
@@ -479,6 +502,46 @@ mod tests {
         // A non-finite or missing comparison never replaces it.
         assert!(keeps_trivial(&[40.0, 30.0], &[f64::NAN, 20.0]));
         assert!(keeps_trivial(&[], &[]));
+    }
+
+    fn fold(trivial: [f64; 2]) -> Fold {
+        Fold {
+            score: IoData {
+                u: DMatrix::zeros(4, 2),
+                y: DMatrix::zeros(4, 2),
+            },
+            from: 0,
+            from_training_start: true,
+            x0: InitialState::Model,
+            cores: Vec::new(),
+            trivial: trivial.iter().map(|&t| Some(t)).collect(),
+            envelope: vec![(-1.0, 1.0); 2],
+        }
+    }
+
+    fn trial(order: usize, errors: [f64; 2]) -> Trial {
+        let mut t = Trial::at(1, 2, 10, order, crate::ident::SimulationMode::SharedState);
+        t.fold_errors_pct = vec![errors.to_vec(); 3];
+        t.holdout_error_pct = Some((errors[0] + errors[1]) / 2.0);
+        t
+    }
+
+    #[test]
+    fn trials_are_chosen_as_delivered_with_the_trivial_model_where_they_do_not_beat_it() {
+        let folds: Vec<Fold> = (0..3).map(|_| fold([50.0, 10.0])).collect();
+        // a: far better than the trivial model on output 0, worse on output 1 (raw 25);
+        // b: better on both, by more than the margin (raw 19.5).
+        let (a, b) = (trial(2, [20.0, 30.0]), trial(3, [30.0, 9.0]));
+        let trials = vec![a, b];
+        assert_eq!(choose_index(&trials, Choice::Best, 2, 2), Some(1));
+        assert_eq!(trivial_outputs(&trials[0], &folds), vec![false, true]);
+        assert_eq!(trivial_outputs(&trials[1], &folds), vec![false, false]);
+        let delivered = as_delivered(&trials, &folds);
+        // a delivers output 0 from the model and output 1 from the trivial model: (20 + 10) / 2.
+        assert_eq!(delivered[0].holdout_error_pct, Some(15.0));
+        assert_eq!(delivered[0].fold_errors_pct[2], vec![20.0, 10.0]);
+        assert_eq!(delivered[1], trials[1]);
+        assert_eq!(choose_index(&delivered, Choice::Best, 2, 2), Some(0));
     }
 
     #[test]
