@@ -242,3 +242,51 @@ fn folds_scored_from_an_estimated_initial_state_score_every_linear_candidate() {
         assert!(m > tr, "{out}: model {m:.2} % vs trivial {tr:.2} %");
     }
 }
+
+#[test]
+fn independent_axes_are_identified_by_a_decoupled_model_without_cross_terms() {
+    // Every attitude follows its own setpoint alone: the decoupled candidates describe this
+    // with far fewer parameters than a coupled model, and must be tried and chosen.
+    let data = closed_loop(2400, 0.9, 2, 0.01, 5);
+    let (train, held) = split(&data, 1680);
+    let r = job(vec![Signals::Increments])
+        .run(&train, Some(&held))
+        .unwrap();
+    let trials = r.trials.as_ref().expect("an --auto search");
+    assert!(
+        trials
+            .iter()
+            .any(|t| !t.axis_orders.is_empty() && t.holdout_error_pct.is_some()),
+        "no decoupled candidate was scored"
+    );
+    let best = &trials[0];
+    assert_eq!(best.axis_orders.len(), 3, "{}", best.describe());
+    assert_eq!(best.order, best.axis_orders.iter().sum::<usize>());
+    let ss = &r.model.rules[0].state_space;
+    assert_eq!(ss.a.nrows(), best.order);
+    // Output j (paired with setpoint j) sees neither another axis's states nor another
+    // setpoint, and its block of states is driven by its own states alone.
+    let mut at = 0;
+    for (j, &n) in best.axis_orders.iter().enumerate() {
+        let block = at..at + n;
+        for k in 0..best.order {
+            if !block.contains(&k) {
+                assert_eq!(ss.c[(j, k)], 0.0, "C[{j}, {k}]");
+                for l in block.clone() {
+                    assert_eq!(ss.a[(l, k)], 0.0, "A[{l}, {k}]");
+                }
+            }
+        }
+        for i in (0..3).filter(|&i| i != j) {
+            assert_eq!(ss.d[(j, i)], 0.0, "D[{j}, {i}]");
+            for l in block.clone() {
+                assert_eq!(ss.b[(l, i)], 0.0, "B[{l}, {i}]");
+            }
+        }
+        at += n;
+    }
+    for out in ATTITUDES {
+        let (m, tr) = (vaf(&r, out), trivial_vaf(&r, out));
+        assert!(m >= tr - 1e-9, "{out}: model {m:.3} vs trivial {tr:.3}");
+    }
+}

@@ -150,6 +150,11 @@ pub struct Args {
     /// delayed) does as well on the --auto folds.
     #[arg(long, requires = "auto")]
     pub no_trivial_fallback: bool,
+    /// Do not try linear models decoupled by axis (each output from its own setpoint alone),
+    /// which --auto tries where there are two or more outputs and every one has its setpoint
+    /// among the inputs.
+    #[arg(long, requires = "auto")]
+    pub no_auto_decoupled: bool,
     /// Rule counts tried by --auto (1 = linear).
     #[arg(long, value_delimiter = ',', default_values_t = ident::auto::AutoSettings::default().rules)]
     pub auto_rules: Vec<usize>,
@@ -496,6 +501,7 @@ fn auto_search(
             x0: args.auto_x0,
             signals: args.auto_signals.clone(),
             trivial_fallback: !args.no_trivial_fallback,
+            decoupled: !args.no_auto_decoupled,
             base: settings.clone(),
             ..Default::default()
         },

@@ -77,6 +77,10 @@ pub struct AutoSettings {
     /// folds ([`folds::trivial_outputs`]).
     #[serde(default = "default_true")]
     pub trivial_fallback: bool,
+    /// Also try linear models decoupled by axis ([`super::decoupled`]) where there are two or
+    /// more outputs and every one has its setpoint among the inputs.
+    #[serde(default = "default_true")]
+    pub decoupled: bool,
     /// Refined linear structures (the best distinct orders of the plain search).
     #[serde(default = "default_refine_linear_top")]
     pub refine_linear_top: usize,
@@ -161,6 +165,7 @@ impl Default for AutoSettings {
             x0: default_fold_x0(),
             signals: default_signals(),
             trivial_fallback: true,
+            decoupled: true,
             refine_linear_top: 2,
             fuzzy_at_linear_s: true,
             methods: default_methods(),
@@ -225,6 +230,10 @@ pub struct Trial {
     /// ranks and chooses by it ([`Trial::score`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub delivered_error_pct: Option<f64>,
+    /// Decoupled by axis ([`super::decoupled`]): the order of each output's single-input model
+    /// (its setpoint to it); `order` is their sum. Empty: the coupled model of all channels.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub axis_orders: Vec<usize>,
     /// Indices of the outputs on which this trial does not beat the trivial model on the folds
     /// ([`folds::trivial_outputs`]; empty without the fallback).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -287,6 +296,11 @@ impl Trial {
             Signals::Plain => "",
             Signals::Error => ", tracking error",
             Signals::Increments => ", tracking error from increments",
+        } + &if self.axis_orders.is_empty() {
+            String::new()
+        } else {
+            let o: Vec<String> = self.axis_orders.iter().map(usize::to_string).collect();
+            format!(", decoupled per axis (n {})", o.join(" + "))
         }
     }
 
@@ -318,6 +332,7 @@ impl Trial {
             fold_errors_pct: Vec::new(),
             delivered_error_pct: None,
             trivial_outputs: Vec::new(),
+            axis_orders: Vec::new(),
             error: None,
         }
     }
@@ -783,9 +798,14 @@ pub fn identify_each<T: Send>(
     cache: &AntecedentCache,
     score: impl Fn(&FuzzyModel) -> Result<T> + Sync,
 ) -> Vec<Result<T>> {
-    let mut groups: Vec<(Option<OkidKey>, Vec<usize>)> = Vec::new();
+    // Trials sharing one OKID solve (and whether they are decoupled), and their indices.
+    type Group = (Option<(OkidKey, bool)>, Vec<usize>);
+    let mut groups: Vec<Group> = Vec::new();
     for (i, t) in trials.iter().enumerate() {
-        let key = t.refined.is_none().then(|| okid_key(t));
+        let key = t
+            .refined
+            .is_none()
+            .then(|| (okid_key(t), !t.axis_orders.is_empty()));
         match groups.iter_mut().find(|(k, _)| key.is_some() && *k == key) {
             Some((_, g)) => g.push(i),
             None => groups.push((key, vec![i])),
@@ -795,23 +815,39 @@ pub fn identify_each<T: Send>(
         .into_par_iter()
         .flat_map_iter(|(key, group)| {
             let head = &trials[group[0]];
-            let prepared = key.map(|_| {
-                super::prepare(
+            let head_settings = candidate_settings(auto, head);
+            let prepared = match key {
+                Some((_, false)) => Some(Prepared::Coupled(Box::new(super::prepare(
                     data,
                     inputs,
                     outputs,
-                    &candidate_settings(auto, head),
+                    &head_settings,
                     cache.get(head),
-                )
-            });
+                )))),
+                Some((_, true)) => Some(Prepared::Axes(Box::new(
+                    pairs_of(inputs, outputs).and_then(|pairs| {
+                        super::decoupled::prepare(data, inputs, outputs, &pairs, &head_settings)
+                    }),
+                ))),
+                None => None,
+            };
             let done: Vec<(usize, Result<T>)> = group
                 .into_par_iter()
                 .map(|i| {
                     let t = &trials[i];
                     let s = candidate_settings(auto, t);
                     let model = match &prepared {
-                        Some(Ok(p)) => super::realize(p, data, inputs, outputs, &s, false),
-                        Some(Err(e)) => Err(e.clone()),
+                        Some(Prepared::Coupled(p)) => match p.as_ref() {
+                            Ok(p) => super::realize(p, data, inputs, outputs, &s, false),
+                            Err(e) => Err(e.clone()),
+                        },
+                        Some(Prepared::Axes(p)) => match p.as_ref() {
+                            Ok(p) => p.realize(data, &t.axis_orders, &s),
+                            Err(e) => Err(e.clone()),
+                        },
+                        None if !t.axis_orders.is_empty() => {
+                            decoupled_model(data, inputs, outputs, &s, t)
+                        }
                         None => {
                             super::identify_with_antecedent(data, inputs, outputs, &s, cache.get(t))
                         }
@@ -824,6 +860,35 @@ pub fn identify_each<T: Send>(
         .collect();
     indexed.sort_by_key(|(i, _)| *i);
     indexed.into_iter().map(|(_, r)| r).collect()
+}
+
+/// A prepared group of [`identify_each`]: coupled trials or decoupled ones.
+enum Prepared {
+    Coupled(Box<Result<super::Prepared>>),
+    Axes(Box<Result<super::decoupled::PreparedAxes>>),
+}
+
+/// Every output's setpoint among `inputs` (by name), or an error saying that one has none.
+fn pairs_of(inputs: &[&str], outputs: &[&str]) -> Result<Vec<usize>> {
+    let pairs: Option<Vec<usize>> = tracking::pairing(inputs, outputs).into_iter().collect();
+    pairs.ok_or_else(|| {
+        IdentError::InvalidSetting(
+            "a decoupled model needs every output's setpoint among the inputs".into(),
+        )
+    })
+}
+
+/// The decoupled model of trial `t` ([`super::decoupled::identify`]; every output paired with
+/// its setpoint by name), without the training metrics.
+fn decoupled_model(
+    data: &Dataset,
+    inputs: &[&str],
+    outputs: &[&str],
+    settings: &super::IdentifySettings,
+    t: &Trial,
+) -> Result<FuzzyModel> {
+    let pairs = pairs_of(inputs, outputs)?;
+    super::decoupled::identify(data, inputs, outputs, &pairs, &t.axis_orders, settings)
 }
 
 fn first_finished(trials: &[Trial]) -> Result<Trial> {
@@ -901,6 +966,94 @@ fn score_on_folds(
     trials
 }
 
+/// The decoupled candidates ([`super::decoupled`]), scored on the folds: for every signal
+/// structure, with the method, s and α = β (block rows) of its best coupled linear trial,
+/// every grid order on all axes alike; then, per signal structure, each axis at
+/// the order of its own lowest mean fold error (the axes of a decoupled model do not interact,
+/// so that combination is the group's best, and its fold errors are those of its axes' trials:
+/// it is not identified again), where it differs from all of those.
+fn decoupled_stage(
+    f: &[Fold],
+    inputs: &[&str],
+    outputs: &[&str],
+    auto: &AutoSettings,
+    trials: &[Trial],
+    progress: &Progress,
+) -> Vec<Trial> {
+    let m = outputs.len();
+    let mut leads: Vec<&Trial> = Vec::new();
+    for t in trials {
+        let coupled = t.rules == 1 && t.refined.is_none() && t.axis_orders.is_empty();
+        if coupled && t.holdout_error_pct.is_some() && !leads.iter().any(|l| l.signals == t.signals)
+        {
+            leads.push(t);
+        }
+    }
+    let orders_of = |l: &Trial| {
+        if l.method != super::Method::Okid && !auto.subspace_orders.is_empty() {
+            &auto.subspace_orders
+        } else {
+            &auto.orders
+        }
+    };
+    let grid: Vec<Trial> = leads
+        .iter()
+        .flat_map(|l| {
+            orders_of(l).iter().map(move |&n| Trial {
+                order: n * m,
+                axis_orders: vec![n; m],
+                ..l.unscored()
+            })
+        })
+        .collect();
+    let mut scored = score_on_folds(f, inputs, outputs, auto, grid, progress);
+    let mut combined: Vec<Trial> = Vec::new();
+    for l in &leads {
+        let group: Vec<&Trial> = scored
+            .iter()
+            .filter(|t| t.signals == l.signals && t.holdout_error_pct.is_some())
+            .collect();
+        let per_axis: Option<Vec<usize>> = (0..m)
+            .map(|j| {
+                group
+                    .iter()
+                    .map(|t| {
+                        let e: f64 = t.fold_errors_pct.iter().map(|e| e[j]).sum();
+                        (t.axis_orders[j], e)
+                    })
+                    .min_by(|a, b| a.1.total_cmp(&b.1))
+                    .map(|(n, _)| n)
+            })
+            .collect();
+        if let Some(o) = per_axis.filter(|o| o.iter().any(|&n| n != o[0])) {
+            // Output j of a decoupled model is its j-th small model's alone (its initial state
+            // too), so its fold errors are those of the trial with that axis at that order.
+            let folds: Vec<Vec<f64>> = (0..f.len())
+                .map(|k| {
+                    (0..m)
+                        .map(|j| {
+                            let pick = group.iter().find(|t| t.axis_orders[j] == o[j]);
+                            pick.map_or(f64::NAN, |t| t.fold_errors_pct[k][j])
+                        })
+                        .collect()
+                })
+                .collect();
+            let mut t = Trial {
+                order: o.iter().sum(),
+                axis_orders: o,
+                fold_errors_pct: folds,
+                ..l.unscored()
+            };
+            let all: Vec<f64> = t.fold_errors_pct.iter().flatten().copied().collect();
+            t.holdout_error_pct =
+                Some(all.iter().sum::<f64>() / all.len().max(1) as f64).filter(|e| e.is_finite());
+            combined.push(t);
+        }
+    }
+    scored.extend(combined);
+    scored
+}
+
 /// A subspace trial whose block Hankel matrix would have fewer than twice as many columns as
 /// rows on the shortest fitting part (`samples`; `channels` = r + m), marked skipped: with
 /// j = N − 2i + 1 columns and 2i(r + m) rows, j < 4i(r + m) leaves the projections poorly
@@ -976,6 +1129,16 @@ fn search(
     trials.extend(score_on_folds(f, inputs, outputs, auto, fuzzy, progress));
     sort_trials(&mut trials);
     progress.best_of(&trials);
+    if auto.decoupled && !affine && outputs.len() > 1 {
+        let paired = tracking::pairing(inputs, outputs)
+            .iter()
+            .all(Option::is_some);
+        if paired {
+            trials.extend(decoupled_stage(f, inputs, outputs, auto, &trials, progress));
+            sort_trials(&mut trials);
+            progress.best_of(&trials);
+        }
+    }
     if auto.refine.is_some() {
         // Stage 2: the best linear structures, refined.
         let picks = refined_linear_picks(&trials, auto.refine_linear_top);
@@ -1101,6 +1264,8 @@ fn refined_linear_picks(trials: &[Trial], top: usize) -> Vec<Trial> {
     for t in trials
         .iter()
         .filter(|t| t.rules == 1 && t.refined.is_none() && t.holdout_error_pct.is_some())
+        // A refinement of a decoupled model would couple its axes.
+        .filter(|t| t.axis_orders.is_empty())
     {
         if picks.len() >= top {
             break;
@@ -1217,6 +1382,12 @@ fn finalise_core(
     trial: &Trial,
 ) -> Result<FuzzyModel> {
     let settings = candidate_settings(auto, trial);
+    if !trial.axis_orders.is_empty() {
+        let mut m = decoupled_model(data, inputs, outputs, &settings, trial)?;
+        let io = m.io_data(data)?;
+        super::summarise_training(&mut m, &io)?;
+        return Ok(m);
+    }
     let Some(rs) = &settings.refine else {
         return super::identify(data, inputs, outputs, &settings);
     };
@@ -1256,6 +1427,7 @@ fn finalise_core(
 pub fn best_by_family(trials: &[Trial]) -> Vec<(String, f64, String)> {
     let family = |t: &Trial| -> &'static str {
         match (t.rules > 1, t.refined, t.local_ridge.is_some()) {
+            (false, None, _) if !t.axis_orders.is_empty() => "linear decoupled",
             (false, None, _) => "linear",
             (true, None, false) => "fuzzy global LS",
             (true, None, true) => "fuzzy local LS",

@@ -20,6 +20,7 @@
 
 pub mod antecedent;
 pub mod auto;
+pub mod decoupled;
 pub mod era;
 pub mod error;
 pub mod fcm;

@@ -357,6 +357,9 @@ pub fn mean_se(x: &[f64]) -> (f64, f64) {
 /// Free parameters of a trial's consequents with `r` inputs and `m` outputs:
 /// rules · (n² + n·r + m·n + m·r); the simplicity order of [`choose`].
 pub fn parameters(t: &Trial, r: usize, m: usize) -> usize {
+    if !t.axis_orders.is_empty() {
+        return super::super::decoupled::parameters(&t.axis_orders);
+    }
     let n = t.order;
     t.rules * (n * n + n * r + m * n + m * r)
 }
