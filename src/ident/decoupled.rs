@@ -13,8 +13,9 @@
 //! figure of output j is that of the j-th small model.
 //!
 //! The rule's observer Markov parameters (the one-step predictor, eq. 19) are those of the
-//! coupled OKID of all inputs and outputs with the same s, as for a subspace model; the
-//! initial state is the small models' initial states stacked (zero for a model without one).
+//! coupled OKID of all inputs and outputs with the same s, as for a subspace model, and so are
+//! its Hankel singular values; the initial state is the small models' initial states stacked
+//! (zero for a model without one).
 
 use nalgebra::DMatrix;
 
@@ -80,9 +81,18 @@ pub fn prepare(
         order: Some(1),
         ..settings.clone()
     };
-    // The coupled model with the same s: its observer (one-step predictor), channels and
-    // training summary; its matrices are replaced by [`PreparedAxes::realize`].
-    let coupled = identify_unsummarised(data, inputs, outputs, &order_one)?;
+    // The coupled OKID with the same s: its observer (one-step predictor), channels and
+    // training summary; its matrices are replaced by [`PreparedAxes::realize`] (so a subspace
+    // method is not run on the coupled data).
+    let coupled = identify_unsummarised(
+        data,
+        inputs,
+        outputs,
+        &IdentifySettings {
+            method: super::Method::Okid,
+            ..order_one.clone()
+        },
+    )?;
     let axes = outputs
         .iter()
         .zip(pairs)
