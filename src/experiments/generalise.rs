@@ -146,8 +146,26 @@ fn structure(r: &Identified) -> String {
         crate::ident::Method::Okid => String::new(),
         other => format!(", {other}"),
     };
+    // A decoupled model is an ordinary one-rule model: its orders per axis are in its trial.
+    let axes = r
+        .trials
+        .iter()
+        .flatten()
+        .find(|t| {
+            t.holdout_error_pct.is_some()
+                && t.rules == m.rules.len()
+                && t.order == m.order
+                && t.s == m.settings.s
+                && t.method == m.settings.method
+                && t.signals.as_str() == signals
+        })
+        .filter(|t| !t.axis_orders.is_empty())
+        .map_or(String::new(), |t| {
+            let o: Vec<String> = t.axis_orders.iter().map(usize::to_string).collect();
+            format!(", decoupled {}", o.join("+"))
+        });
     format!(
-        "{} rule(s), n {}, s {}, {signals}{method}",
+        "{} rule(s), n {}, s {}, {signals}{method}{axes}",
         m.rules.len(),
         m.order,
         m.settings.s
