@@ -246,12 +246,21 @@ fn folds_scored_from_an_estimated_initial_state_score_every_linear_candidate() {
 #[test]
 fn independent_axes_are_identified_by_a_decoupled_model_without_cross_terms() {
     // Every attitude follows its own setpoint alone: the decoupled candidates describe this
-    // with far fewer parameters than a coupled model, and must be tried and chosen.
+    // with far fewer parameters than a coupled model, and must be tried and chosen — scored on
+    // the training data's folds, and on a separate selection experiment.
     let data = closed_loop(2400, 0.9, 2, 0.01, 5);
     let (train, held) = split(&data, 1680);
-    let r = job(vec![Signals::Increments])
-        .run(&train, Some(&held))
-        .unwrap();
+    let plain = job(vec![Signals::Increments]);
+    let mut selected = plain.clone();
+    if let Search::Auto(a) = &mut selected.search {
+        a.select = Some(closed_loop(1200, 0.9, 2, 0.01, 6));
+    }
+    for j in [plain, selected] {
+        check_decoupled(&j.run(&train, Some(&held)).unwrap());
+    }
+}
+
+fn check_decoupled(r: &Identified) {
     let trials = r.trials.as_ref().expect("an --auto search");
     assert!(
         trials
@@ -286,7 +295,7 @@ fn independent_axes_are_identified_by_a_decoupled_model_without_cross_terms() {
         at += n;
     }
     for out in ATTITUDES {
-        let (m, tr) = (vaf(&r, out), trivial_vaf(&r, out));
+        let (m, tr) = (vaf(r, out), trivial_vaf(r, out));
         assert!(m >= tr - 1e-9, "{out}: model {m:.3} vs trivial {tr:.3}");
     }
 }

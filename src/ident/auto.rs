@@ -606,14 +606,7 @@ fn chosen_model(
     let best = folds::choose_index(&scored, auto.choice, inputs.len(), outputs.len())
         .map(|i| trials[i].clone())
         .map_or_else(|| first_finished(trials), Ok)?;
-    let mut model = if warm {
-        finalise(data, inputs, outputs, auto, &best)?
-    } else {
-        let (tr, core) = tracking_of(data, inputs, outputs, best.signals)?;
-        let mut m = super::identify(&core, inputs, outputs, &candidate_settings(auto, &best))?;
-        m.tracking = (!tr.is_identity()).then_some(tr);
-        m
-    };
+    let mut model = identify_trial(data, inputs, outputs, auto, &best, warm)?;
     if auto.trivial_fallback {
         let flags = folds::trivial_outputs(&best, f);
         if flags.iter().any(|&t| t) {
@@ -630,6 +623,27 @@ fn chosen_model(
         }
     }
     Ok(model)
+}
+
+/// The model of `trial` on all of `data`, in its signal structure: [`finalise`] (a refined
+/// trial warm-started from its model of the last fold) with `warm`, else identified from
+/// scratch.
+pub fn identify_trial(
+    data: &Dataset,
+    inputs: &[&str],
+    outputs: &[&str],
+    auto: &AutoSettings,
+    trial: &Trial,
+    warm: bool,
+) -> Result<FuzzyModel> {
+    if warm || trial.refined.is_none() {
+        // Unrefined (coupled or decoupled), finalise identifies from scratch.
+        return finalise(data, inputs, outputs, auto, trial);
+    }
+    let (tr, core) = tracking_of(data, inputs, outputs, trial.signals)?;
+    let mut m = super::identify(&core, inputs, outputs, &candidate_settings(auto, trial))?;
+    m.tracking = (!tr.is_identity()).then_some(tr);
+    Ok(m)
 }
 
 /// The tracking transform of `signals` fitted on all of `data`, and `data` in the core's

@@ -449,15 +449,11 @@ pub fn linear_model(
                     settings.base.least_squares = ident::okid::LeastSquares::MinimumNorm;
                 }
             }
-            let m = match &a.select {
-                Some(_) => ident::identify_unsummarised(
-                    train,
-                    &ins,
-                    &outputs,
-                    &auto::candidate_settings(&settings, best),
-                ),
-                None => auto::finalise(train, &ins, &outputs, &settings, best),
-            };
+            // As the search's own winner would be: in its signal structure, decoupled or not,
+            // and (with a separate selection file, which has no last fold to start from) a
+            // refined one from scratch.
+            let warm = a.select.is_none();
+            let m = auto::identify_trial(train, &ins, &outputs, &settings, best, warm);
             Some(m.map(|m| (m, best.describe())))
         }
     }
