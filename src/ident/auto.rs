@@ -568,15 +568,11 @@ pub fn auto_identify_selected_with(
 /// changes an output, ranked by [`Trial::score`].
 fn delivered(mut trials: Vec<Trial>, f: &[Fold], auto: &AutoSettings) -> Vec<Trial> {
     if auto.trivial_fallback {
-        let as_delivered = folds::as_delivered(&trials, f);
-        for (t, d) in trials.iter_mut().zip(as_delivered) {
-            if t.holdout_error_pct.is_none() || t.fold_errors_pct.len() != f.len() {
-                continue;
-            }
+        for t in trials.iter_mut().filter(|t| folds::scored_on_all(t, f)) {
             let flags = folds::trivial_outputs(t, f);
             t.trivial_outputs = (0..flags.len()).filter(|&j| flags[j]).collect();
             if !t.trivial_outputs.is_empty() {
-                t.delivered_error_pct = d.holdout_error_pct;
+                t.delivered_error_pct = folds::delivered_with(t, f, &flags).holdout_error_pct;
             }
         }
         sort_trials(&mut trials);
@@ -598,8 +594,19 @@ fn chosen_model(
 ) -> Result<FuzzyModel> {
     // With the fallback, each trial is judged as what it would deliver: the trivial model on
     // the outputs where it does not beat it.
-    let scored = if auto.trivial_fallback {
-        folds::as_delivered(trials, f)
+    // The flags were set on the trials when they were ranked ([`delivered`]).
+    let scored: Vec<Trial> = if auto.trivial_fallback {
+        trials
+            .iter()
+            .map(|t| {
+                let m = t.fold_errors_pct.first().map_or(0, Vec::len);
+                let flags: Vec<bool> = (0..m).map(|j| t.trivial_outputs.contains(&j)).collect();
+                match t.trivial_outputs.is_empty() {
+                    true => t.clone(),
+                    false => folds::delivered_with(t, f, &flags),
+                }
+            })
+            .collect()
     } else {
         trials.to_vec()
     };

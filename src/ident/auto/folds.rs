@@ -443,24 +443,32 @@ pub fn keeps_trivial(trivial: &[f64], model: &[f64]) -> bool {
 pub fn as_delivered(trials: &[Trial], folds: &[Fold]) -> Vec<Trial> {
     trials
         .iter()
-        .map(|t| {
-            let mut t = t.clone();
-            if t.holdout_error_pct.is_none() || t.fold_errors_pct.len() != folds.len() {
-                return t;
-            }
-            let flags = trivial_outputs(&t, folds);
-            for (e, f) in t.fold_errors_pct.iter_mut().zip(folds) {
-                for ((v, tr), &flag) in e.iter_mut().zip(&f.trivial).zip(&flags) {
-                    if let (Some(tr), true) = (tr, flag) {
-                        *v = *tr;
-                    }
-                }
-            }
-            let all: Vec<f64> = t.fold_errors_pct.iter().flatten().copied().collect();
-            t.holdout_error_pct = Some(mean_se(&all).0);
-            t
+        .map(|t| match scored_on_all(t, folds) {
+            true => delivered_with(t, folds, &trivial_outputs(t, folds)),
+            false => t.clone(),
         })
         .collect()
+}
+
+/// True when `t` has a score and fold errors for every one of `folds`.
+pub fn scored_on_all(t: &Trial, folds: &[Fold]) -> bool {
+    t.holdout_error_pct.is_some() && t.fold_errors_pct.len() == folds.len()
+}
+
+/// `t` (scored on every fold) with the trivial model's fold errors on the outputs flagged in
+/// `trivial` ([`trivial_outputs`]), and its mean fold error recomputed.
+pub fn delivered_with(t: &Trial, folds: &[Fold], trivial: &[bool]) -> Trial {
+    let mut t = t.clone();
+    for (e, f) in t.fold_errors_pct.iter_mut().zip(folds) {
+        for ((v, tr), &flag) in e.iter_mut().zip(&f.trivial).zip(trivial) {
+            if let (Some(tr), true) = (tr, flag) {
+                *v = *tr;
+            }
+        }
+    }
+    let all: Vec<f64> = t.fold_errors_pct.iter().flatten().copied().collect();
+    t.holdout_error_pct = Some(mean_se(&all).0);
+    t
 }
 
 /// The trivial model's mean fold error per output (`None`: no setpoint).
