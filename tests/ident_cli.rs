@@ -616,3 +616,38 @@ fn one_rule_is_the_linear_model_and_a_fuzzy_one_needs_two() {
         );
     }
 }
+
+#[test]
+fn an_impulse_response_is_one_rule_that_fits_a_stable_system_and_refuses_two() {
+    let dir = tmpdir("fir");
+    let data = dir.join("data.csv");
+    // Poles 0.8 ± 0.1i (modulus 0.81): after 50 taps the response is below 1e-4 of its peak.
+    write_linear_csv(&data, 3000);
+    let args = ["--inputs", "u1,u2", "--outputs", "y1,y2", "--no-report"];
+    let j = json_of(
+        mavid()
+            .arg("identify")
+            .arg(&data)
+            .args(args)
+            .args(["--method", "fir", "--alpha", "25", "--beta", "25"])
+            .args(["--split", "0.7", "--json"]),
+    );
+    assert_eq!(j["rules"], 1, "{j}");
+    // Two inputs, 50 taps: a shift register of 49 past values each, all poles at 0.
+    assert_eq!(j["order"], 98, "{j}");
+    assert_eq!(j["spectral_radius"][0], 0.0, "{j}");
+    for o in j["held_out"]["free_run"].as_array().unwrap() {
+        let v = o["vaf_pct"].as_f64().unwrap();
+        assert!(v > 99.0, "{o}");
+    }
+    let out = mavid()
+        .arg("identify")
+        .arg(&data)
+        .args(args)
+        .args(["--method", "fir", "--rules", "2"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("one rule"), "{err}");
+}

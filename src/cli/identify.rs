@@ -30,8 +30,9 @@ pub struct Args {
     #[command(flatten)]
     pub data_args: Box<DataArgs>,
     /// Number of rules R (FCM clusters c, ≥ 2); 1 is the linear model (`--antecedent linear`).
-    #[arg(long, default_value_t = 2)]
-    pub rules: usize,
+    /// Default 2, and 1 with `--method fir`.
+    #[arg(long)]
+    pub rules: Option<usize>,
     /// FCM fuzziness η (> 1).
     #[arg(long, default_value_t = 1.25)]
     pub eta: f64,
@@ -80,12 +81,14 @@ pub struct Args {
     /// Realize all rules in one common state basis (joint SVD of the rules' Hankel matrices).
     #[arg(long)]
     pub common_basis: bool,
-    /// How a linear model's matrices are found: `okid` (OKID/ERA, the paper), or a subspace
-    /// method `n4sid`, `moesp`, `cva` with --alpha block rows. With several rules it is the
-    /// linear start of --refine-from-linear.
+    /// How a linear model's matrices are found: `okid` (OKID/ERA, the paper), a subspace
+    /// method `n4sid`, `moesp`, `cva` with --alpha block rows, or `fir`: a regularised impulse
+    /// response of alpha + beta taps (order r · (taps − 1); with --order n, n / r + 1 taps; one
+    /// rule, no refinement). With several rules it is the linear start of --refine-from-linear.
     #[arg(long, default_value = "okid")]
     pub method: ident::Method,
-    /// Methods of the --auto linear candidates.
+    /// Methods of the --auto linear candidates (`fir`: impulse responses on the decoupled
+    /// axes of a setpoint-tracking log).
     #[arg(long, value_delimiter = ',', default_values_t = ident::auto::AutoSettings::default().methods, requires = "auto")]
     pub auto_methods: Vec<ident::Method>,
     /// After ERA, refine every consequent matrix and the initial state by Levenberg-Marquardt
@@ -282,15 +285,19 @@ pub fn settings_from(a: &Args) -> anyhow::Result<IdentifySettings> {
         "parallel-states" => SimulationMode::ParallelStates,
         other => bail!("unknown --simulation `{other}`: use shared-state or parallel-states"),
     };
+    // An impulse response is linear: one rule unless asked otherwise (and then refused).
+    let rules = a
+        .rules
+        .unwrap_or(if a.method == ident::Method::Fir { 1 } else { 2 });
     // One rule is the linear model: `--rules 1` alone means `--antecedent linear`.
-    if a.rules == 1 && a.antecedent.is_none() {
+    if rules == 1 && a.antecedent.is_none() {
         ante.structure = AntecedentStructure::Linear;
     }
-    if a.rules < 2 && ante.structure != AntecedentStructure::Linear {
-        bail!(ident::IdentError::InvalidClusters(a.rules));
+    if rules < 2 && ante.structure != AntecedentStructure::Linear {
+        bail!(ident::IdentError::InvalidClusters(rules));
     }
     let s = IdentifySettings {
-        rules: a.rules,
+        rules,
         fuzziness: a.eta,
         tolerance: a.tol,
         max_iterations: a.max_iter,

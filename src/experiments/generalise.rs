@@ -161,7 +161,17 @@ fn structure(r: &Identified) -> String {
         })
         .filter(|t| !t.axis_orders.is_empty())
         .map_or(String::new(), |t| {
-            let o: Vec<String> = t.axis_orders.iter().map(usize::to_string).collect();
+            let o: Vec<String> = t
+                .axis_orders
+                .iter()
+                .enumerate()
+                .map(
+                    |(j, n)| match t.axis_methods.get(j).copied().unwrap_or(t.method) {
+                        crate::ident::Method::Fir => format!("fir{}", n + 1),
+                        _ => n.to_string(),
+                    },
+                )
+                .collect();
             format!(", decoupled {}", o.join("+"))
         });
     format!(

@@ -234,6 +234,10 @@ pub struct Trial {
     /// (its setpoint to it); `order` is their sum. Empty: the coupled model of all channels.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub axis_orders: Vec<usize>,
+    /// Decoupled by axis with a method per output (`okid`, a subspace method or `fir`, whose
+    /// axis order is its taps − 1). Empty: every axis by [`Trial::method`].
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub axis_methods: Vec<super::Method>,
     /// Indices of the outputs on which this trial does not beat the trivial model on the folds
     /// ([`folds::trivial_outputs`]; empty without the fallback).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -287,11 +291,16 @@ impl Trial {
                 _ => String::new(),
             },
             if self.affine { ", affine" } else { "" }
-        ) + match self.method {
-            super::Method::Okid => "",
-            super::Method::N4sid => ", N4SID",
-            super::Method::Moesp => ", MOESP",
-            super::Method::Cva => ", CVA",
+        ) + if self.axis_methods.is_empty() {
+            match self.method {
+                super::Method::Okid => "",
+                super::Method::N4sid => ", N4SID",
+                super::Method::Moesp => ", MOESP",
+                super::Method::Cva => ", CVA",
+                super::Method::Fir => ", impulse response",
+            }
+        } else {
+            ""
         } + match self.signals {
             Signals::Plain => "",
             Signals::Error => ", tracking error",
@@ -300,7 +309,16 @@ impl Trial {
             String::new()
         } else {
             let o: Vec<String> = self.axis_orders.iter().map(usize::to_string).collect();
-            format!(", decoupled per axis (n {})", o.join(" + "))
+            let m: Vec<&str> = self.axis_methods.iter().map(|m| m.as_str()).collect();
+            if m.is_empty() {
+                format!(", decoupled per axis (n {})", o.join(" + "))
+            } else {
+                format!(
+                    ", decoupled per axis (n {}; {})",
+                    o.join(" + "),
+                    m.join(" + ")
+                )
+            }
         }
     }
 
@@ -333,6 +351,7 @@ impl Trial {
             delivered_error_pct: None,
             trivial_outputs: Vec::new(),
             axis_orders: Vec::new(),
+            axis_methods: Vec::new(),
             error: None,
         }
     }
@@ -863,7 +882,7 @@ pub fn identify_each<T: Send>(
                             Err(e) => Err(e.clone()),
                         },
                         Some(Prepared::Axes(p)) => match p.as_ref() {
-                            Ok(p) => p.realize(data, &t.axis_orders, &s),
+                            Ok(p) => p.realize(data, &t.axis_orders, &t.axis_methods, &s),
                             Err(e) => Err(e.clone()),
                         },
                         None if !t.axis_orders.is_empty() => {
@@ -909,7 +928,15 @@ fn decoupled_model(
     t: &Trial,
 ) -> Result<FuzzyModel> {
     let pairs = pairs_of(inputs, outputs)?;
-    super::decoupled::identify(data, inputs, outputs, &pairs, &t.axis_orders, settings)
+    super::decoupled::identify(
+        data,
+        inputs,
+        outputs,
+        &pairs,
+        &t.axis_orders,
+        &t.axis_methods,
+        settings,
+    )
 }
 
 fn first_finished(trials: &[Trial]) -> Result<Trial> {
@@ -989,10 +1016,11 @@ fn score_on_folds(
 
 /// The decoupled candidates ([`super::decoupled`]), scored on the folds: for every signal
 /// structure, with the method, s and α = β (block rows) of its best coupled linear trial,
-/// every grid order on all axes alike; then, per signal structure, each axis at
-/// the order of its own lowest mean fold error (the axes of a decoupled model do not interact,
-/// so that combination is the group's best, and its fold errors are those of its axes' trials:
-/// it is not identified again), where it differs from all of those.
+/// every grid order on all axes alike, and (where the methods include `fir`) the impulse
+/// response of 2·α taps for every α = β of the grid on all axes; then, per signal structure,
+/// each axis by the method and order of its own lowest mean fold error (the axes of a decoupled
+/// model do not interact, so that combination is the group's best, and its fold errors are
+/// those of its axes' trials: it is not identified again), where it differs from all of those.
 fn decoupled_stage(
     f: &[Fold],
     inputs: &[&str],
@@ -1011,20 +1039,32 @@ fn decoupled_stage(
         }
     }
     let orders_of = |l: &Trial| {
-        if l.method != super::Method::Okid && !auto.subspace_orders.is_empty() {
+        if l.method.subspace().is_some() && !auto.subspace_orders.is_empty() {
             &auto.subspace_orders
         } else {
             &auto.orders
         }
     };
+    let fir = auto.methods.contains(&super::Method::Fir);
     let grid: Vec<Trial> = leads
         .iter()
         .flat_map(|l| {
-            orders_of(l).iter().map(move |&n| Trial {
+            let fixed = orders_of(l).iter().map(move |&n| Trial {
                 order: n * m,
                 axis_orders: vec![n; m],
                 ..l.unscored()
-            })
+            });
+            let responses = auto.hankel.iter().filter(move |_| fir).map(move |&h| {
+                let lag = (2 * h).max(2) - 1;
+                Trial {
+                    order: lag * m,
+                    axis_orders: vec![lag; m],
+                    hankel: h,
+                    method: super::Method::Fir,
+                    ..l.unscored()
+                }
+            });
+            fixed.chain(responses)
         })
         .collect();
     let mut scored = score_on_folds(f, inputs, outputs, auto, grid, progress);
@@ -1034,34 +1074,40 @@ fn decoupled_stage(
             .iter()
             .filter(|t| t.signals == l.signals && t.holdout_error_pct.is_some())
             .collect();
-        let per_axis: Option<Vec<usize>> = (0..m)
+        // Per axis: the trial of the group whose axis j has the lowest summed fold error.
+        let per_axis: Option<Vec<&Trial>> = (0..m)
             .map(|j| {
                 group
                     .iter()
-                    .map(|t| {
-                        let e: f64 = t.fold_errors_pct.iter().map(|e| e[j]).sum();
-                        (t.axis_orders[j], e)
-                    })
+                    .map(|t| (*t, t.fold_errors_pct.iter().map(|e| e[j]).sum::<f64>()))
                     .min_by(|a, b| a.1.total_cmp(&b.1))
-                    .map(|(n, _)| n)
+                    .map(|(t, _)| t)
             })
             .collect();
-        if let Some(o) = per_axis.filter(|o| o.iter().any(|&n| n != o[0])) {
+        let axis = |t: &Trial, j: usize| (axis_method(t, j), t.axis_orders[j]);
+        let differs = |picks: &Vec<&Trial>| {
+            group
+                .iter()
+                .all(|g| (0..m).any(|j| axis(g, j) != axis(picks[j], j)))
+        };
+        if let Some(picks) = per_axis.filter(differs) {
             // Output j of a decoupled model is its j-th small model's alone (its initial state
-            // too), so its fold errors are those of the trial with that axis at that order.
+            // too), so its fold errors are those of the trial it was picked from.
             let folds: Vec<Vec<f64>> = (0..f.len())
-                .map(|k| {
-                    (0..m)
-                        .map(|j| {
-                            let pick = group.iter().find(|t| t.axis_orders[j] == o[j]);
-                            pick.map_or(f64::NAN, |t| t.fold_errors_pct[k][j])
-                        })
-                        .collect()
-                })
+                .map(|k| (0..m).map(|j| picks[j].fold_errors_pct[k][j]).collect())
                 .collect();
+            let o: Vec<usize> = (0..m).map(|j| picks[j].axis_orders[j]).collect();
+            let methods: Vec<super::Method> = (0..m).map(|j| axis_method(picks[j], j)).collect();
+            let (method, axis_methods) = if methods.iter().all(|&x| x == methods[0]) {
+                (methods[0], Vec::new())
+            } else {
+                (l.method, methods)
+            };
             let mut t = Trial {
                 order: o.iter().sum(),
                 axis_orders: o,
+                method,
+                axis_methods,
                 fold_errors_pct: folds,
                 ..l.unscored()
             };
@@ -1075,12 +1121,17 @@ fn decoupled_stage(
     scored
 }
 
+/// The method of axis `j` of decoupled trial `t`.
+fn axis_method(t: &Trial, j: usize) -> super::Method {
+    t.axis_methods.get(j).copied().unwrap_or(t.method)
+}
+
 /// A subspace trial whose block Hankel matrix would have fewer than twice as many columns as
 /// rows on the shortest fitting part (`samples`; `channels` = r + m), marked skipped: with
 /// j = N − 2i + 1 columns and 2i(r + m) rows, j < 4i(r + m) leaves the projections poorly
 /// averaged (high variance), so it is not a candidate.
 fn skip_short_subspace(mut t: Trial, samples: usize, channels: usize) -> Trial {
-    if t.method != super::Method::Okid {
+    if t.method.subspace().is_some() {
         let i = t.hankel;
         let need = 4 * i * channels + 2 * i - 1;
         if samples < need {
@@ -1248,7 +1299,7 @@ fn structure_grid(auto: &AutoSettings, affine: bool) -> Vec<Trial> {
     for &method in auto
         .methods
         .iter()
-        .filter(|m| **m != super::Method::Okid && linear)
+        .filter(|m| m.subspace().is_some() && linear)
     {
         for &i in rows {
             for &n in orders {

@@ -16,27 +16,32 @@
 //! coupled OKID of all inputs and outputs with the same s, as for a subspace model, and so are
 //! its Hankel singular values; the initial state is the small models' initial states stacked
 //! (zero for a model without one).
+//!
+//! Each axis may have its own method: OKID/ERA, a subspace method, or the regularised impulse
+//! response ([`super::fir`], `fir`), whose order is fixed by its taps (L − 1, the order passed
+//! for it is not used).
 
 use nalgebra::DMatrix;
 
 use super::error::{IdentError, Result};
 use super::model::{FuzzyModel, StateSpace};
-use super::{identify_unsummarised, IdentifySettings, Prepared};
+use super::{identify_unsummarised, IdentifySettings, Method, Prepared};
 use crate::data::Dataset;
 
 /// The decoupled linear model of `data`: output `outputs[j]` from input `inputs[pairs[j]]`
-/// alone, of order `orders[j]`, each identified with `settings` (one rule; its method, s, α,
-/// β; the order is replaced). The training summary's metrics are left empty, as by
-/// [`identify_unsummarised`].
+/// alone, of order `orders[j]`, each identified with `settings` (one rule; its method — or
+/// `methods[j]` where `methods` is not empty — s, α, β; the order is replaced). The training
+/// summary's metrics are left empty, as by [`identify_unsummarised`].
 pub fn identify(
     data: &Dataset,
     inputs: &[&str],
     outputs: &[&str],
     pairs: &[usize],
     orders: &[usize],
+    methods: &[Method],
     settings: &IdentifySettings,
 ) -> Result<FuzzyModel> {
-    prepare(data, inputs, outputs, pairs, settings)?.realize(data, orders, settings)
+    prepare(data, inputs, outputs, pairs, settings)?.realize(data, orders, methods, settings)
 }
 
 /// What every order of a decoupled model with the same data, pairing, method and s shares: the
@@ -109,28 +114,35 @@ pub fn prepare(
 }
 
 impl PreparedAxes {
-    /// The decoupled model with output j of order `orders[j]` (`settings` as prepared, but for
-    /// the order and α, β).
+    /// The decoupled model with output j of order `orders[j]` by method `methods[j]` (all by
+    /// the settings' method where `methods` is empty; `settings` as prepared, but for the
+    /// order, method and α, β).
     pub fn realize(
         &self,
         data: &Dataset,
         orders: &[usize],
+        methods: &[Method],
         settings: &IdentifySettings,
     ) -> Result<FuzzyModel> {
-        if orders.len() != self.axes.len() {
+        if orders.len() != self.axes.len() || !(methods.is_empty() || methods.len() == orders.len())
+        {
             return Err(IdentError::InvalidSetting(format!(
-                "a decoupled model needs one order per output ({} outputs, {} orders)",
+                "a decoupled model needs one order (and method) per output ({} outputs, {} \
+                 orders, {} methods)",
                 self.axes.len(),
-                orders.len()
+                orders.len(),
+                methods.len()
             )));
         }
         let small: Vec<FuzzyModel> = self
             .axes
             .iter()
             .zip(orders)
-            .map(|((input, output, prepared), &n)| {
+            .enumerate()
+            .map(|(j, ((input, output, prepared), &n))| {
                 let s = IdentifySettings {
                     order: Some(n),
+                    method: methods.get(j).copied().unwrap_or(settings.method),
                     ..settings.clone()
                 };
                 super::realize(prepared, data, &[input], &[output], &s, false)
@@ -173,9 +185,17 @@ impl PreparedAxes {
     }
 }
 
-/// Free parameters of a decoupled model of these orders: Σ_j (n_j² + 2·n_j + 1).
-pub fn parameters(orders: &[usize]) -> usize {
-    orders.iter().map(|n| n * n + 2 * n + 1).sum()
+/// Free parameters of a decoupled model of these orders and methods (empty: none is `fir`):
+/// Σ_j (n_j² + 2·n_j + 1), and L = n_j + 1 taps for an impulse-response axis.
+pub fn parameters(orders: &[usize], methods: &[Method]) -> usize {
+    orders
+        .iter()
+        .enumerate()
+        .map(|(j, n)| match methods.get(j) {
+            Some(Method::Fir) => n + 1,
+            _ => n * n + 2 * n + 1,
+        })
+        .sum()
 }
 
 #[cfg(test)]
@@ -243,7 +263,7 @@ mod tests {
         let (ins, outs) = (["u1", "u2"], ["y1", "y2"]);
         for method in [crate::ident::Method::Okid, crate::ident::Method::Moesp] {
             let s = linear(method);
-            let m = identify(&data, &ins, &outs, &[0, 1], &[1, 2], &s).unwrap();
+            let m = identify(&data, &ins, &outs, &[0, 1], &[1, 2], &[], &s).unwrap();
             assert_eq!(m.order, 3);
             let ss = &m.rules[0].state_space;
             // No coupling: y1's block sees only u1, y2's only u2, and the blocks do not mix.
@@ -287,12 +307,40 @@ mod tests {
         let data = two_axes(300);
         let s = linear(crate::ident::Method::Okid);
         let (ins, outs) = (["u1", "u2"], ["y1", "y2"]);
-        let e = identify(&data, &ins, &outs, &[0], &[1, 1], &s).unwrap_err();
+        let e = identify(&data, &ins, &outs, &[0], &[1, 1], &[], &s).unwrap_err();
         assert!(e.to_string().contains("one input per output"), "{e}");
-        let e = identify(&data, &ins, &outs, &[0, 1], &[1], &s).unwrap_err();
-        assert!(e.to_string().contains("one order per output"), "{e}");
-        let e = identify(&data, &ins, &outs, &[0, 2], &[1, 1], &s).unwrap_err();
+        let e = identify(&data, &ins, &outs, &[0, 1], &[1], &[], &s).unwrap_err();
+        assert!(
+            e.to_string().contains("one order (and method) per output"),
+            "{e}"
+        );
+        let e = identify(&data, &ins, &outs, &[0, 1], &[1, 1], &[Method::Fir], &s).unwrap_err();
+        assert!(e.to_string().contains("1 methods"), "{e}");
+        let e = identify(&data, &ins, &outs, &[0, 2], &[1, 1], &[], &s).unwrap_err();
         assert!(e.to_string().contains("input 2"), "{e}");
-        assert_eq!(parameters(&[1, 2]), 4 + 9);
+        assert_eq!(parameters(&[1, 2], &[]), 4 + 9);
+        assert_eq!(parameters(&[1, 15], &[Method::Okid, Method::Fir]), 4 + 16);
+    }
+
+    #[test]
+    fn an_axis_can_be_an_impulse_response_beside_an_okid_axis() {
+        let data = two_axes(800);
+        let (ins, outs) = (["u1", "u2"], ["y1", "y2"]);
+        let s = linear(Method::Okid);
+        let methods = [Method::Okid, Method::Fir];
+        let m = identify(&data, &ins, &outs, &[0, 1], &[1, 15], &methods, &s).unwrap();
+        // Order 15: 16 taps, a shift register of 15 past values of u2.
+        assert_eq!(m.order, 1 + 15);
+        let ss = &m.rules[0].state_space;
+        assert_eq!(ss.b.column(0).rows(1, 15).norm(), 0.0);
+        assert_eq!(ss.b[(0, 1)], 0.0);
+        assert_eq!(ss.c[(0, 1)] + ss.c.row(1).columns(0, 1).norm(), 0.0);
+        // Every eigenvalue of the impulse response's block is 0.
+        assert_eq!(ss.a.view((1, 1), (15, 15)).diagonal().norm(), 0.0);
+        let io = m.io_data(&data).unwrap();
+        let ev = crate::ident::evaluate(&m, &io).unwrap();
+        for f in &ev.free_run {
+            assert!(f.vaf_pct > 99.0, "{f:?}");
+        }
     }
 }

@@ -24,6 +24,7 @@ pub mod decoupled;
 pub mod era;
 pub mod error;
 pub mod fcm;
+pub mod fir;
 pub mod gk;
 pub mod initial;
 pub mod markov;
@@ -95,26 +96,35 @@ pub enum Method {
     Moesp,
     /// Canonical variate analysis weighting.
     Cva,
+    /// A kernel-regularised impulse response of α + β taps ([`fir`]; linear only).
+    Fir,
 }
 
 impl Method {
     /// Every method.
-    pub const ALL: [Method; 4] = [Method::Okid, Method::N4sid, Method::Moesp, Method::Cva];
+    pub const ALL: [Method; 5] = [
+        Method::Okid,
+        Method::N4sid,
+        Method::Moesp,
+        Method::Cva,
+        Method::Fir,
+    ];
 
-    /// `okid`, `n4sid`, `moesp` or `cva`.
+    /// `okid`, `n4sid`, `moesp`, `cva` or `fir`.
     pub fn as_str(self) -> &'static str {
         match self {
             Method::Okid => "okid",
             Method::N4sid => "n4sid",
             Method::Moesp => "moesp",
             Method::Cva => "cva",
+            Method::Fir => "fir",
         }
     }
 
-    /// The subspace method, `None` for OKID/ERA.
+    /// The subspace method, `None` for OKID/ERA and the impulse response.
     pub fn subspace(self) -> Option<subspace::SubspaceMethod> {
         match self {
-            Method::Okid => None,
+            Method::Okid | Method::Fir => None,
             Method::N4sid => Some(subspace::SubspaceMethod::N4sid),
             Method::Moesp => Some(subspace::SubspaceMethod::Moesp),
             Method::Cva => Some(subspace::SubspaceMethod::Cva),
@@ -138,7 +148,7 @@ impl std::str::FromStr for Method {
         Self::ALL
             .into_iter()
             .find(|m| m.as_str() == s)
-            .ok_or_else(|| format!("unknown method {s:?} (okid, n4sid, moesp or cva)"))
+            .ok_or_else(|| format!("unknown method {s:?} (okid, n4sid, moesp, cva or fir)"))
     }
 }
 
@@ -252,6 +262,13 @@ impl IdentifySettings {
         if self.order == Some(0) {
             return Err(IdentError::InvalidSetting(
                 "model order n must be at least 1".into(),
+            ));
+        }
+        if self.method == Method::Fir && (self.rule_count() != 1 || self.refine.is_some()) {
+            return Err(IdentError::InvalidSetting(
+                "the fir method gives a linear impulse-response model: use it with one rule \
+                 and without refinement (or choose okid, n4sid, moesp or cva)"
+                    .into(),
             ));
         }
         Ok(())
@@ -648,6 +665,37 @@ pub fn realize(
             let (_, mut realized) = realize_rules(ok, r, m, &placeholder)?;
             let order = realize_subspace(prepared, settings, method, &mut realized[0], &mut model)?;
             (order, realized)
+        }
+        (1, None) if settings.method == Method::Fir => {
+            // The observer Markov parameters come from OKID (the one-step predictor), the
+            // matrices from the impulse response (the ERA of order 1 is only a placeholder).
+            let placeholder = IdentifySettings {
+                order: Some(1),
+                ..settings.clone()
+            };
+            let (_, mut realized) = realize_rules(ok, r, m, &placeholder)?;
+            // L taps: n / r + 1 for a given order n (the shift register holds L − 1 past
+            // values of every input), else α + β.
+            let taps = match settings.order {
+                Some(n) if n % r == 0 => n / r + 1,
+                Some(n) => {
+                    return Err(IdentError::InvalidSetting(format!(
+                        "the fir model's order is r · (taps − 1): a multiple of the {r} input(s), \
+                         not {n}"
+                    )))
+                }
+                None => settings.alpha + settings.beta,
+            };
+            let response = fir::estimate(&io.u, &io.y, taps)?;
+            let rule = &mut realized[0];
+            rule.state_space = fir::state_space(&response.taps)?;
+            rule.hankel_rank = rule.state_space.a.nrows();
+            // The inputs before the record are taken as its first ones (at rest).
+            model.initial_state = {
+                let first: Vec<f64> = io.u.row(0).iter().copied().collect();
+                fir::steady_state(&response.taps, &first)
+            };
+            (rule.hankel_rank, realized)
         }
         (_, _) if from_linear => {
             // Every rule's matrices are replaced by the linear model's below

@@ -55,7 +55,7 @@ impl StateSpace {
         if self.a.nrows() == 0 {
             return Vec::new();
         }
-        self.a.complex_eigenvalues().iter().copied().collect()
+        eigenvalues(&self.a)
     }
 
     /// Spectral radius of A (< 1 ⇔ asymptotically stable).
@@ -74,6 +74,117 @@ impl StateSpace {
             d: self.d.clone(),
         })
     }
+}
+
+/// Eigenvalues of a square matrix, robust where plain shifted QR stalls.
+///
+/// The matrix is first split into the diagonal blocks of its block-triangular form (the
+/// strongly connected components of its sparsity graph, as LAPACK's balancing permutes): the
+/// eigenvalues are those of the blocks, a 1 × 1 block gives its diagonal entry exactly. A shift
+/// register (an impulse-response model, a delay chain) has only 1 × 1 blocks, and its poles come
+/// out as exact zeros instead of a QR iteration that never deflates a nilpotent block. Larger
+/// blocks go to a Schur decomposition with an iteration limit; should it not converge, it is
+/// retried on the block moved by a real shift (A + sI has eigenvalues λ + s), and as a last
+/// resort the block's diagonal is returned with a warning. Non-finite entries give NaN.
+pub fn eigenvalues(a: &DMatrix<f64>) -> Vec<Complex<f64>> {
+    let n = a.nrows();
+    if n == 0 {
+        return Vec::new();
+    }
+    if a.iter().any(|v| !v.is_finite()) {
+        return vec![Complex::new(f64::NAN, f64::NAN); n];
+    }
+    let mut out = Vec::with_capacity(n);
+    for block in strong_components(a) {
+        if let [i] = block[..] {
+            out.push(Complex::new(a[(i, i)], 0.0));
+            continue;
+        }
+        let sub = DMatrix::from_fn(block.len(), block.len(), |r, c| a[(block[r], block[c])]);
+        out.extend(block_eigenvalues(&sub));
+    }
+    out
+}
+
+fn block_eigenvalues(sub: &DMatrix<f64>) -> Vec<Complex<f64>> {
+    let k = sub.nrows();
+    let limit = 100 * k.max(10);
+    let scale = sub.amax().max(f64::MIN_POSITIVE);
+    for shift in [0.0, 0.37 * scale, -0.61 * scale] {
+        let moved = sub + DMatrix::identity(k, k) * shift;
+        if let Some(schur) = nalgebra::Schur::try_new(moved, f64::EPSILON, limit) {
+            return schur
+                .complex_eigenvalues()
+                .iter()
+                .map(|z| Complex::new(z.re - shift, z.im))
+                .collect();
+        }
+    }
+    tracing::warn!("eigenvalues of a {k} × {k} block did not converge; using its diagonal");
+    sub.diagonal()
+        .iter()
+        .map(|&d| Complex::new(d, 0.0))
+        .collect()
+}
+
+/// Strongly connected components of the graph with an edge i → j where a[(i, j)] ≠ 0
+/// (Tarjan's algorithm, iterative), each as a list of indices.
+fn strong_components(a: &DMatrix<f64>) -> Vec<Vec<usize>> {
+    let n = a.nrows();
+    let successors: Vec<Vec<usize>> = (0..n)
+        .map(|i| (0..n).filter(|&j| j != i && a[(i, j)] != 0.0).collect())
+        .collect();
+    let mut index = vec![usize::MAX; n];
+    let mut low = vec![0; n];
+    let mut on_stack = vec![false; n];
+    let mut stack = Vec::new();
+    let mut components = Vec::new();
+    let mut next = 0;
+    for root in 0..n {
+        if index[root] != usize::MAX {
+            continue;
+        }
+        // (node, position in its successor list)
+        let mut call = vec![(root, 0usize)];
+        index[root] = next;
+        low[root] = next;
+        next += 1;
+        stack.push(root);
+        on_stack[root] = true;
+        while let Some(&mut (v, ref mut pos)) = call.last_mut() {
+            if let Some(&w) = successors[v].get(*pos) {
+                *pos += 1;
+                if index[w] == usize::MAX {
+                    index[w] = next;
+                    low[w] = next;
+                    next += 1;
+                    stack.push(w);
+                    on_stack[w] = true;
+                    call.push((w, 0));
+                } else if on_stack[w] {
+                    low[v] = low[v].min(index[w]);
+                }
+                continue;
+            }
+            call.pop();
+            if let Some(&(parent, _)) = call.last() {
+                low[parent] = low[parent].min(low[v]);
+            }
+            if low[v] == index[v] {
+                let mut component = Vec::new();
+                while let Some(w) = stack.pop() {
+                    on_stack[w] = false;
+                    component.push(w);
+                    if w == v {
+                        break;
+                    }
+                }
+                component.sort_unstable();
+                components.push(component);
+            }
+        }
+    }
+    components
 }
 
 /// One rule's consequent with what was learned on the way to it.
@@ -840,5 +951,71 @@ mod variable_tests {
         );
         assert_eq!(resolve_variable("yaw_cmd-pitch", &ins, &outs), None);
         assert_eq!(resolve_variable("nothing", &ins, &outs), None);
+    }
+}
+
+#[cfg(test)]
+mod eigenvalue_tests {
+    use super::*;
+
+    fn sorted(mut z: Vec<Complex<f64>>) -> Vec<(f64, f64)> {
+        z.sort_by(|a, b| a.re.total_cmp(&b.re).then(a.im.total_cmp(&b.im)));
+        z.iter().map(|z| (z.re, z.im)).collect()
+    }
+
+    #[test]
+    fn a_long_shift_register_has_exact_zero_poles() {
+        // 90 delays: plain shifted QR does not deflate this nilpotent matrix.
+        let n = 90;
+        let a = DMatrix::from_fn(n, n, |i, j| if i == j + 1 { 1.0 } else { 0.0 });
+        let z = eigenvalues(&a);
+        assert_eq!(z.len(), n);
+        assert!(z.iter().all(|z| z.norm() == 0.0));
+    }
+
+    #[test]
+    fn blocks_and_couplings_give_the_eigenvalues_of_the_whole() {
+        // A rotation block (0.6 ± 0.7i), a delay chain fed by it, and a real pole 0.9.
+        let mut a = DMatrix::zeros(6, 6);
+        a[(0, 0)] = 0.6;
+        a[(0, 1)] = -0.7;
+        a[(1, 0)] = 0.7;
+        a[(1, 1)] = 0.6;
+        a[(2, 0)] = 1.0;
+        a[(3, 2)] = 1.0;
+        a[(4, 3)] = 1.0;
+        a[(5, 5)] = 0.9;
+        a[(5, 1)] = 0.3;
+        let got = sorted(eigenvalues(&a));
+        let want = [
+            (0.0, 0.0),
+            (0.0, 0.0),
+            (0.0, 0.0),
+            (0.6, -0.7),
+            (0.6, 0.7),
+            (0.9, 0.0),
+        ];
+        for (g, w) in got.iter().zip(want) {
+            assert!(
+                (g.0 - w.0).abs() < 1e-12 && (g.1 - w.1).abs() < 1e-12,
+                "{got:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_dense_matrix_matches_the_plain_schur_eigenvalues() {
+        let a = DMatrix::from_fn(7, 7, |i, j| ((i * 7 + j) as f64 * 0.37).sin());
+        let got = sorted(eigenvalues(&a));
+        let want = sorted(a.complex_eigenvalues().iter().copied().collect());
+        for (g, w) in got.iter().zip(&want) {
+            assert!(
+                (g.0 - w.0).abs() < 1e-9 && (g.1 - w.1).abs() < 1e-9,
+                "{got:?} vs {want:?}"
+            );
+        }
+        assert!(eigenvalues(&DMatrix::from_element(2, 2, f64::NAN))[0]
+            .re
+            .is_nan());
     }
 }

@@ -335,7 +335,7 @@ impl<'a> Problem<'a> {
         (0..self.rules)
             .map(|i| {
                 let a = DMatrix::from_row_slice(n, n, &theta[i * pr..i * pr + n * n]);
-                a.complex_eigenvalues()
+                crate::ident::model::eigenvalues(&a)
                     .iter()
                     .map(|c| c.norm())
                     .fold(0.0, f64::max)

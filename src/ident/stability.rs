@@ -153,8 +153,7 @@ pub fn blended_stability(model: &FuzzyModel, gamma: &DMatrix<f64>) -> Option<Ble
                         *b += x * g;
                     }
                 }
-                blend
-                    .complex_eigenvalues()
+                crate::ident::model::eigenvalues(blend)
                     .iter()
                     .map(|c| c.norm())
                     .fold(0.0, f64::max)
@@ -295,7 +294,7 @@ fn rule_stability(i: usize, a: &DMatrix<f64>) -> RuleStability {
     } else if a.iter().any(|v| !v.is_finite()) {
         (f64::NAN, [f64::NAN, f64::NAN])
     } else {
-        a.complex_eigenvalues()
+        crate::ident::model::eigenvalues(a)
             .iter()
             .fold((0.0, [0.0, 0.0]), |best, p| {
                 let r = p.norm();
@@ -774,8 +773,7 @@ mod tests {
         let a1 = DMatrix::from_row_slice(2, 2, &[0.5, 2.0, 0.0, 0.5]);
         let a2 = DMatrix::from_row_slice(2, 2, &[0.5, 0.0, 2.0, 0.5]);
         let mean = (&a1 + &a2) * 0.5;
-        let rho = mean
-            .complex_eigenvalues()
+        let rho = crate::ident::model::eigenvalues(&mean)
             .iter()
             .map(|c| c.norm())
             .fold(0.0, f64::max);

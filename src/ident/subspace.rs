@@ -731,7 +731,7 @@ fn combine_columns(mat: &DMatrix<f64>, coef: &[f64], out: &mut [f64]) {
 
 fn diverged(what: &str, sample: usize, a: &DMatrix<f64>) -> IdentError {
     let radius = if a.iter().all(|v| v.is_finite()) && a.nrows() > 0 {
-        a.complex_eigenvalues()
+        crate::ident::model::eigenvalues(a)
             .iter()
             .map(|p| p.norm())
             .fold(0.0, f64::max)

@@ -358,7 +358,12 @@ pub fn mean_se(x: &[f64]) -> (f64, f64) {
 /// rules · (n² + n·r + m·n + m·r); the simplicity order of [`choose`].
 pub fn parameters(t: &Trial, r: usize, m: usize) -> usize {
     if !t.axis_orders.is_empty() {
-        return super::super::decoupled::parameters(&t.axis_orders);
+        let methods = if t.axis_methods.is_empty() {
+            vec![t.method; t.axis_orders.len()]
+        } else {
+            t.axis_methods.clone()
+        };
+        return super::super::decoupled::parameters(&t.axis_orders, &methods);
     }
     let n = t.order;
     t.rules * (n * n + n * r + m * n + m * r)
