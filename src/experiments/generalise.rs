@@ -165,12 +165,10 @@ fn structure(r: &Identified) -> String {
                 .axis_orders
                 .iter()
                 .enumerate()
-                .map(
-                    |(j, n)| match t.axis_methods.get(j).copied().unwrap_or(t.method) {
-                        crate::ident::Method::Fir => format!("fir{}", n + 1),
-                        _ => n.to_string(),
-                    },
-                )
+                .map(|(j, n)| match t.axis_method(j) {
+                    crate::ident::Method::Fir => format!("fir{}", n + 1),
+                    _ => n.to_string(),
+                })
                 .collect();
             format!(", decoupled {}", o.join("+"))
         });

@@ -330,6 +330,11 @@ impl Trial {
             .collect()
     }
 
+    /// The method of output `j`'s model: its entry of `axis_methods`, else `method`.
+    pub fn axis_method(&self, j: usize) -> super::Method {
+        self.axis_methods.get(j).copied().unwrap_or(self.method)
+    }
+
     /// A grid point: no refinement, no ridge, not scored yet.
     fn at(rules: usize, s: usize, hankel: usize, order: usize, simulation: SimulationMode) -> Self {
         Self {
@@ -1084,7 +1089,7 @@ fn decoupled_stage(
                     .map(|(t, _)| t)
             })
             .collect();
-        let axis = |t: &Trial, j: usize| (axis_method(t, j), t.axis_orders[j]);
+        let axis = |t: &Trial, j: usize| (t.axis_method(j), t.axis_orders[j]);
         let differs = |picks: &Vec<&Trial>| {
             group
                 .iter()
@@ -1097,7 +1102,7 @@ fn decoupled_stage(
                 .map(|k| (0..m).map(|j| picks[j].fold_errors_pct[k][j]).collect())
                 .collect();
             let o: Vec<usize> = (0..m).map(|j| picks[j].axis_orders[j]).collect();
-            let methods: Vec<super::Method> = (0..m).map(|j| axis_method(picks[j], j)).collect();
+            let methods: Vec<super::Method> = (0..m).map(|j| picks[j].axis_method(j)).collect();
             let (method, axis_methods) = if methods.iter().all(|&x| x == methods[0]) {
                 (methods[0], Vec::new())
             } else {
@@ -1119,11 +1124,6 @@ fn decoupled_stage(
     }
     scored.extend(combined);
     scored
-}
-
-/// The method of axis `j` of decoupled trial `t`.
-fn axis_method(t: &Trial, j: usize) -> super::Method {
-    t.axis_methods.get(j).copied().unwrap_or(t.method)
 }
 
 /// A subspace trial whose block Hankel matrix would have fewer than twice as many columns as

@@ -358,11 +358,7 @@ pub fn mean_se(x: &[f64]) -> (f64, f64) {
 /// rules · (n² + n·r + m·n + m·r); the simplicity order of [`choose`].
 pub fn parameters(t: &Trial, r: usize, m: usize) -> usize {
     if !t.axis_orders.is_empty() {
-        let methods = if t.axis_methods.is_empty() {
-            vec![t.method; t.axis_orders.len()]
-        } else {
-            t.axis_methods.clone()
-        };
+        let methods: Vec<_> = (0..t.axis_orders.len()).map(|j| t.axis_method(j)).collect();
         return super::super::decoupled::parameters(&t.axis_orders, &methods);
     }
     let n = t.order;
