@@ -469,6 +469,10 @@ async fn a_congested_radio_aborts_on_its_radio_status() {
     // flown anyway, the plan's min_radio_txbuf_pct stops the excitation at the next report.
     let mut raw = radio_plan(50.0, None, None).raw;
     raw.safety.min_radio_txbuf_pct = 30.0;
+    // A full buffer drops frames, heartbeats among them: several in a row can trip the
+    // heartbeat watch before the excitation starts (where the radio check begins). This test
+    // is about the radio's report, so the heartbeat watch is widened to its plan maximum.
+    raw.safety.heartbeat_timeout_s = 30.0;
     let plan = Plan::from_raw(raw).unwrap();
     let p = pty::open().unwrap();
     let (sim_end, relay_end) = tokio::io::duplex(1024);
