@@ -282,6 +282,67 @@ impl<'a> Problem<'a> {
         true
     }
 
+    /// [`Problem::residuals`] of a linear model (one rule) for [`LANES`] parameter vectors at
+    /// once: `outs` (N·m per lane, lane after lane, as many lanes as fit) gets the residuals of
+    /// `thetas[t]` in lane t, computed with exactly the operations of [`Problem::residuals`]
+    /// (so the same numbers); the lanes are laid out side by side so the compiler can vectorise
+    /// across them. Returns per lane whether the simulation stayed finite.
+    fn residuals_lanes(&self, thetas: &[Vec<f64>; LANES], outs: &mut [f64]) -> [bool; LANES] {
+        debug_assert!(self.rules == 1 && self.estimate_x0);
+        let (n, r, m) = (self.n, self.r, self.m);
+        let (ob, oc, od) = (n * n, n * n + n * r, n * n + n * r + m * n);
+        let p = self.len();
+        let th: Vec<[f64; LANES]> = (0..p)
+            .map(|j| std::array::from_fn(|t| thetas[t][j]))
+            .collect();
+        let (a, b, c, d) = (&th[..ob], &th[ob..oc], &th[oc..od], &th[od..od + m * r]);
+        let mut x: Vec<[f64; LANES]> = th[self.per_rule()..self.per_rule() + n].to_vec();
+        let mut next = vec![[0.0; LANES]; n];
+        let mut ok = [true; LANES];
+        let rows = self.samples * m;
+        let used = (outs.len() / rows).min(LANES);
+        for k in 0..self.samples {
+            let uk = &self.u[k * r..(k + 1) * r];
+            for o in 0..m {
+                let mut v = [0.0; LANES];
+                for (cl, xl) in c[o * n..(o + 1) * n].iter().zip(&x) {
+                    for t in 0..LANES {
+                        v[t] += cl[t] * xl[t];
+                    }
+                }
+                for (dq, uq) in d[o * r..(o + 1) * r].iter().zip(uk) {
+                    for t in 0..LANES {
+                        v[t] += dq[t] * uq;
+                    }
+                }
+                let (w, y) = (self.w[o], self.y[k * m + o]);
+                for t in 0..LANES {
+                    let e = w * (y - v[t]);
+                    ok[t] &= e.is_finite();
+                    if t < used {
+                        outs[t * rows + k * m + o] = e;
+                    }
+                }
+            }
+            for (row, nx) in next.iter_mut().enumerate() {
+                let mut v = [0.0; LANES];
+                for (al, xl) in a[row * n..(row + 1) * n].iter().zip(&x) {
+                    for t in 0..LANES {
+                        v[t] += al[t] * xl[t];
+                    }
+                }
+                for (bq, uq) in b[row * r..(row + 1) * r].iter().zip(uk) {
+                    for t in 0..LANES {
+                        v[t] += bq[t] * uq;
+                    }
+                }
+                *nx = v;
+            }
+            std::mem::swap(&mut x, &mut next);
+        }
+        ok
+    }
+
     /// Orthonormal basis (p × (p − n²)) of the parameter directions orthogonal to the tangent of
     /// the similarity orbit at θ: for T = I + εE, δA^i = EA^i − A^iE, δB^i = EB^i,
     /// δC^i = −C^iE, δD^i = 0, δx̃_0 = E x̃_0 (one E for all rules: the shared state).
@@ -544,14 +605,16 @@ fn minimise(
     let mut iterations = 0;
     let mut small = 0;
     let mut stopped = "iteration limit".to_string();
+    // The Jacobian's buffer, reused: q = p − n² (or p) directions every iteration.
+    let q = prob.output_directions(&it.theta).ncols();
+    let mut jac = DMatrix::zeros(prob.samples * prob.m, q);
     while iterations < settings.max_iterations {
         iterations += 1;
         // Directions that change the outputs: the complement of the similarity-transform
         // tangent (x̃ ↦ T x̃ moves θ without changing ŷ), q = p − n² of them.
         let basis = prob.output_directions(&it.theta);
-        let jac = jacobian(prob, &basis, &it, x0_start);
+        jacobian(prob, &basis, &it, x0_start, &mut jac);
         let (mut jtj, mut jtr) = normal_equations(&jac, &it.residuals);
-        drop(jac);
         ridge.add_to(&basis, &it.theta, &mut jtj, &mut jtr);
         let dmax = jtj.diagonal().iter().copied().fold(0.0, f64::max);
         if dmax <= 0.0 || !dmax.is_finite() {
@@ -587,57 +650,135 @@ fn minimise(
 }
 
 /// Forward-difference Jacobian (N·m × q) of the residuals along each column of `basis`, one
-/// simulation each, on all cores; a direction whose simulation leaves the finite numbers gets
-/// a zero column.
-fn jacobian(prob: &Problem, basis: &DMatrix<f64>, it: &Iterate, x0_start: &[f64]) -> DMatrix<f64> {
+/// simulation each (a linear model's [`LANES`] at a time), on all cores, into `jac`; a
+/// direction whose simulation leaves the finite numbers gets a zero column.
+fn jacobian(
+    prob: &Problem,
+    basis: &DMatrix<f64>,
+    it: &Iterate,
+    x0_start: &[f64],
+    jac: &mut DMatrix<f64>,
+) {
     let (theta, r0) = (&it.theta, &it.residuals);
     let p = prob.len();
     let rows = prob.samples * prob.m;
     let q = basis.ncols();
+    debug_assert_eq!(jac.shape(), (rows, q));
     let scale = 1e-7 * (1.0 + (sum_sq(theta) / p as f64).sqrt());
-    let cols: Vec<Vec<f64>> = (0..q)
-        .into_par_iter()
-        .map(|j| {
-            let t: Vec<f64> = theta
-                .iter()
-                .zip(basis.column(j).iter())
-                .map(|(a, d)| a + scale * d)
-                .collect();
-            let mut rj = vec![0.0; rows];
-            if prob.residuals(&t, x0_start, &mut rj) {
-                for (a, b) in rj.iter_mut().zip(r0) {
-                    *a = (*a - *b) / scale;
-                }
-            } else {
-                rj.fill(0.0);
+    let perturbed = |j: usize| -> Vec<f64> {
+        theta
+            .iter()
+            .zip(basis.column(j).iter())
+            .map(|(a, d)| a + scale * d)
+            .collect()
+    };
+    let difference = |rj: &mut [f64], ok: bool| {
+        if ok {
+            for (a, b) in rj.iter_mut().zip(r0) {
+                *a = (*a - *b) / scale;
             }
-            rj
-        })
-        .collect();
-    let mut jac = DMatrix::zeros(rows, q);
-    for (j, c) in cols.into_iter().enumerate() {
-        jac.column_mut(j).copy_from_slice(&c);
+        } else {
+            rj.fill(0.0);
+        }
+    };
+    if prob.rules == 1 && prob.estimate_x0 {
+        // A linear model: LANES directions per simulation (the same numbers, vectorised).
+        jac.as_mut_slice()
+            .par_chunks_mut(rows * LANES)
+            .enumerate()
+            .for_each(|(chunk, cols)| {
+                let thetas: [Vec<f64>; LANES] = std::array::from_fn(|t| {
+                    let j = chunk * LANES + t;
+                    if j < q {
+                        perturbed(j)
+                    } else {
+                        theta.clone()
+                    }
+                });
+                let ok = prob.residuals_lanes(&thetas, cols);
+                for (t, rj) in cols.chunks_mut(rows).enumerate() {
+                    difference(rj, ok[t]);
+                }
+            });
+    } else {
+        jac.as_mut_slice()
+            .par_chunks_mut(rows)
+            .enumerate()
+            .for_each(|(j, rj)| {
+                let ok = prob.residuals(&perturbed(j), x0_start, rj);
+                difference(rj, ok);
+            });
     }
-    jac
 }
 
-/// JᵀJ (on both cores, two halves of the rows) and Jᵀr.
+/// Directions simulated side by side in the Jacobian of a linear model.
+const LANES: usize = 8;
+
+/// JᵀJ (on both cores, two halves of the rows: [`gram`]) and Jᵀr.
 fn normal_equations(jac: &DMatrix<f64>, r0: &[f64]) -> (DMatrix<f64>, DVector<f64>) {
     let rows = jac.nrows();
     let half = rows / 2;
-    let (top, bottom) = rayon::join(
-        || {
-            let v = jac.rows(0, half);
-            v.tr_mul(&v)
-        },
-        || {
-            let v = jac.rows(half, rows - half);
-            v.tr_mul(&v)
-        },
-    );
+    let (top, bottom) = rayon::join(|| gram(jac, 0, half), || gram(jac, half, rows - half));
     let jtj = top + bottom;
     let jtr = jac.tr_mul(&DVector::from_column_slice(r0));
     (jtj, jtr)
+}
+
+/// Rows of J read together by [`gram`] (a multiple of 8; 512 rows of 50 columns fit a core's
+/// second-level cache).
+const GRAM_ROWS: usize = 512;
+
+/// Jᵀ J over rows `r0..r0 + len` of J: every entry summed exactly as nalgebra's `dot` (and so
+/// `tr_mul`) sums it — eight interleaved partial sums over the whole groups of eight rows,
+/// combined as (s0 + s4) + (s1 + s5) + …, then the remaining rows one by one — so the numbers
+/// are the same, but the columns are read in cache-sized blocks of rows instead of once per
+/// entry, and the lower triangle is the mirror of the upper one (a product commutes exactly).
+/// `tr_mul` took a third of a refinement's time.
+fn gram(jac: &DMatrix<f64>, r0: usize, len: usize) -> DMatrix<f64> {
+    let (rows, q) = jac.shape();
+    let data = jac.as_slice();
+    let col = |j: usize| &data[j * rows + r0..j * rows + r0 + len];
+    let whole = len / 8 * 8;
+    let mut acc = vec![[0.0f64; 8]; q * (q + 1) / 2];
+    let mut b0 = 0;
+    while b0 < whole {
+        let b1 = (b0 + GRAM_ROWS).min(whole);
+        let mut pair = 0;
+        for i in 0..q {
+            let ci = &col(i)[b0..b1];
+            for j in i..q {
+                let cj = &col(j)[b0..b1];
+                let mut a = acc[pair];
+                for (x, y) in ci.chunks_exact(8).zip(cj.chunks_exact(8)) {
+                    for l in 0..8 {
+                        a[l] += x[l] * y[l];
+                    }
+                }
+                acc[pair] = a;
+                pair += 1;
+            }
+        }
+        b0 = b1;
+    }
+    let mut g = DMatrix::zeros(q, q);
+    let mut pair = 0;
+    for i in 0..q {
+        for j in i..q {
+            let a = &acc[pair];
+            let mut res = 0.0;
+            res += a[0] + a[4];
+            res += a[1] + a[5];
+            res += a[2] + a[6];
+            res += a[3] + a[7];
+            for (x, y) in col(i)[whole..].iter().zip(&col(j)[whole..]) {
+                res += x * y;
+            }
+            g[(i, j)] = res;
+            g[(j, i)] = res;
+            pair += 1;
+        }
+    }
+    g
 }
 
 /// The Gauss–Newton system of one iteration, in the reduced coordinates of `basis`; `dmax`
@@ -819,5 +960,45 @@ mod tests {
         let rho = refined.rules[0].state_space.spectral_radius();
         assert!((rho - 0.7f64.sqrt()).abs() < 0.02, "spectral radius {rho}");
         assert_eq!(refined.initial_state.len(), 2);
+    }
+
+    #[test]
+    fn side_by_side_simulations_and_the_blocked_gram_give_the_same_numbers() {
+        // The linear fast paths must reproduce the general ones bit for bit: the refinement's
+        // path (and so every `--auto` choice) may not depend on which one ran.
+        let data = second_order(1003, 3);
+        let mut s = IdentifySettings {
+            s: 2,
+            alpha: 6,
+            beta: 6,
+            order: Some(2),
+            ..IdentifySettings::default()
+        };
+        s.antecedent.structure = AntecedentStructure::Linear;
+        let model = ident::identify(&data, &["u"], &["y"], &s).unwrap();
+        let io = model.io_data(&data).unwrap();
+        let prob = Problem::new(&model, &io, true).unwrap();
+        let base = prob.pack(&[0.3, -0.2]);
+        let rows = prob.samples * prob.m;
+        let thetas: [Vec<f64>; LANES] = std::array::from_fn(|t| {
+            let mut th = base.clone();
+            th[t % base.len()] += 1e-3 * (t + 1) as f64;
+            th
+        });
+        // Fewer lanes than LANES in the buffer: the others are simulated and not written.
+        let used = LANES - 1;
+        let mut outs = vec![f64::NAN; rows * used];
+        let ok = prob.residuals_lanes(&thetas, &mut outs);
+        for (t, theta) in thetas.iter().enumerate().take(used) {
+            let mut one = vec![0.0; rows];
+            assert_eq!(ok[t], prob.residuals(theta, &[], &mut one));
+            assert_eq!(&outs[t * rows..(t + 1) * rows], &one[..], "lane {t}");
+        }
+        // JᵀJ over both halves of an odd row count, against nalgebra's tr_mul.
+        let jac = DMatrix::from_fn(rows, 7, |i, j| ((i * 31 + j * 17) % 97) as f64 / 97.0 - 0.4);
+        for (r0, len) in [(0, rows / 2), (rows / 2, rows - rows / 2), (0, 5)] {
+            let v = jac.rows(r0, len);
+            assert_eq!(gram(&jac, r0, len), v.tr_mul(&v), "rows {r0}..{}", r0 + len);
+        }
     }
 }

@@ -704,7 +704,13 @@ fn regressor_blocks(
             }
             std::mem::swap(&mut zt, &mut next);
         }
-        if block_t.iter().any(|v| !v.is_finite()) {
+        // Every value checked without an early exit (the block is almost always finite): the
+        // loop then vectorises.
+        if !block_t
+            .as_slice()
+            .iter()
+            .fold(true, |ok, v| ok & v.is_finite())
+        {
             return Err(diverged(
                 "state response behind the fit of B, D and x0",
                 k0,
