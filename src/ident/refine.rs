@@ -108,6 +108,22 @@ struct Problem<'a> {
     estimate_x0: bool,
 }
 
+/// [`Problem::lanes_kernel`] under [`pulp::Arch::dispatch`].
+struct LaneSim<'a, 'b> {
+    prob: &'a Problem<'b>,
+    th: &'a [[f64; LANES]],
+    outs: &'a mut [f64],
+}
+
+impl pulp::WithSimd for LaneSim<'_, '_> {
+    type Output = [bool; LANES];
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) -> Self::Output {
+        self.prob.lanes_kernel(self.th, self.outs)
+    }
+}
+
 impl<'a> Problem<'a> {
     fn new(model: &'a FuzzyModel, io: &IoData, estimate_x0: bool) -> Result<Self> {
         let (samples, r, m) = (io.u.nrows(), io.u.ncols(), io.y.ncols());
@@ -289,12 +305,24 @@ impl<'a> Problem<'a> {
     /// across them. Returns per lane whether the simulation stayed finite.
     fn residuals_lanes(&self, thetas: &[Vec<f64>; LANES], outs: &mut [f64]) -> [bool; LANES] {
         debug_assert!(self.rules == 1 && self.estimate_x0);
-        let (n, r, m) = (self.n, self.r, self.m);
-        let (ob, oc, od) = (n * n, n * n + n * r, n * n + n * r + m * n);
         let p = self.len();
         let th: Vec<[f64; LANES]> = (0..p)
             .map(|j| std::array::from_fn(|t| thetas[t][j]))
             .collect();
+        // Compiled once more for the widest vectors the processor has (found at run time);
+        // separate multiplies and adds, as the scalar code, so the same numbers.
+        pulp::Arch::new().dispatch(LaneSim {
+            prob: self,
+            th: &th,
+            outs,
+        })
+    }
+
+    /// The loop of [`Problem::residuals_lanes`] (inlined into [`LaneSim`]'s dispatch).
+    #[inline(always)]
+    fn lanes_kernel(&self, th: &[[f64; LANES]], outs: &mut [f64]) -> [bool; LANES] {
+        let (n, r, m) = (self.n, self.r, self.m);
+        let (ob, oc, od) = (n * n, n * n + n * r, n * n + n * r + m * n);
         let (a, b, c, d) = (&th[..ob], &th[ob..oc], &th[oc..od], &th[od..od + m * r]);
         let mut x: Vec<[f64; LANES]> = th[self.per_rule()..self.per_rule() + n].to_vec();
         let mut next = vec![[0.0; LANES]; n];
@@ -735,6 +763,29 @@ const GRAM_ROWS: usize = 512;
 /// entry, and the lower triangle is the mirror of the upper one (a product commutes exactly).
 /// `tr_mul` took a third of a refinement's time.
 fn gram(jac: &DMatrix<f64>, r0: usize, len: usize) -> DMatrix<f64> {
+    // Compiled for the widest vectors the processor has (separate multiplies and adds).
+    pulp::Arch::new().dispatch(Gram { jac, r0, len })
+}
+
+/// [`gram_kernel`] under [`pulp::Arch::dispatch`].
+struct Gram<'a> {
+    jac: &'a DMatrix<f64>,
+    r0: usize,
+    len: usize,
+}
+
+impl pulp::WithSimd for Gram<'_> {
+    type Output = DMatrix<f64>;
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) -> Self::Output {
+        gram_kernel(self.jac, self.r0, self.len)
+    }
+}
+
+/// The loop of [`gram`].
+#[inline(always)]
+fn gram_kernel(jac: &DMatrix<f64>, r0: usize, len: usize) -> DMatrix<f64> {
     let (rows, q) = jac.shape();
     let data = jac.as_slice();
     let col = |j: usize| &data[j * rows + r0..j * rows + r0 + len];
