@@ -991,9 +991,9 @@ mod tests {
         }
     }
 
-    #[test]
-    fn refinement_lowers_the_free_run_error_and_keeps_stability() {
-        let data = second_order(400, 7);
+    /// The linear OKID/ERA model (s 2, α = β 6, n 2) of [`second_order`] data, and the data.
+    fn linear_second_order(n: usize, seed: u64) -> (FuzzyModel, IoData) {
+        let data = second_order(n, seed);
         let mut s = IdentifySettings {
             s: 2,
             alpha: 6,
@@ -1004,6 +1004,12 @@ mod tests {
         s.antecedent.structure = AntecedentStructure::Linear;
         let model = ident::identify(&data, &["u"], &["y"], &s).unwrap();
         let io = model.io_data(&data).unwrap();
+        (model, io)
+    }
+
+    #[test]
+    fn refinement_lowers_the_free_run_error_and_keeps_stability() {
+        let (model, io) = linear_second_order(400, 7);
         let (refined, summary) = refine(&model, &io, &RefineSettings::default()).unwrap();
         assert!(summary.final_cost <= summary.initial_cost);
         assert!(refined.rules[0].state_space.spectral_radius() < 1.0);
@@ -1017,17 +1023,7 @@ mod tests {
     fn side_by_side_simulations_and_the_blocked_gram_give_the_same_numbers() {
         // The linear fast paths must reproduce the general ones bit for bit: the refinement's
         // path (and so every `--auto` choice) may not depend on which one ran.
-        let data = second_order(1003, 3);
-        let mut s = IdentifySettings {
-            s: 2,
-            alpha: 6,
-            beta: 6,
-            order: Some(2),
-            ..IdentifySettings::default()
-        };
-        s.antecedent.structure = AntecedentStructure::Linear;
-        let model = ident::identify(&data, &["u"], &["y"], &s).unwrap();
-        let io = model.io_data(&data).unwrap();
+        let (model, io) = linear_second_order(1003, 3);
         let prob = Problem::new(&model, &io, true).unwrap();
         let base = prob.pack(&[0.3, -0.2]);
         let rows = prob.samples * prob.m;
