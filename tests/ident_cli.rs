@@ -583,17 +583,30 @@ fn identify_validate_and_report_print_the_same_vaf_for_the_same_model_and_data()
     assert_eq!(printed_held, report_vafs("held-out"));
 }
 
+/// The channels of [`write_linear_csv`]'s file, without a report.
+const LINEAR_ARGS: [&str; 5] = ["--inputs", "u1,u2", "--outputs", "y1,y2", "--no-report"];
+
+/// A fresh folder `name` holding data.csv of [`write_linear_csv`] with `rows` rows.
+fn linear_csv(name: &str, rows: usize) -> (PathBuf, PathBuf) {
+    let dir = tmpdir(name);
+    let data = dir.join("data.csv");
+    write_linear_csv(&data, rows);
+    (dir, data)
+}
+
+/// `mavid identify DATA` with [`LINEAR_ARGS`].
+fn identify_linear(data: &Path) -> Command {
+    let mut cmd = mavid();
+    cmd.arg("identify").arg(data).args(LINEAR_ARGS);
+    cmd
+}
+
 #[test]
 fn one_rule_is_the_linear_model_and_a_fuzzy_one_needs_two() {
-    let dir = tmpdir("one-rule");
-    let data = dir.join("data.csv");
-    write_linear_csv(&data, 600);
-    let args = ["--inputs", "u1,u2", "--outputs", "y1,y2", "--no-report"];
+    let (dir, data) = linear_csv("one-rule", 600);
+    let args = LINEAR_ARGS;
     let j = json_of(
-        mavid()
-            .arg("identify")
-            .arg(&data)
-            .args(args)
+        identify_linear(&data)
             .args(["--rules", "1", "--json", "-o"])
             .arg(dir.join("m.json")),
     );
@@ -619,16 +632,11 @@ fn one_rule_is_the_linear_model_and_a_fuzzy_one_needs_two() {
 
 #[test]
 fn an_impulse_response_is_one_rule_that_fits_a_stable_system_and_refuses_two() {
-    let dir = tmpdir("fir");
-    let data = dir.join("data.csv");
     // Poles 0.8 ± 0.1i (modulus 0.81): after 50 taps the response is below 1e-4 of its peak.
-    write_linear_csv(&data, 3000);
-    let args = ["--inputs", "u1,u2", "--outputs", "y1,y2", "--no-report"];
+    let (_dir, data) = linear_csv("fir", 3000);
+    let args = LINEAR_ARGS;
     let j = json_of(
-        mavid()
-            .arg("identify")
-            .arg(&data)
-            .args(args)
+        identify_linear(&data)
             .args(["--method", "fir", "--alpha", "25", "--beta", "25"])
             .args(["--split", "0.7", "--json"]),
     );

@@ -108,6 +108,29 @@ struct Problem<'a> {
     estimate_x0: bool,
 }
 
+/// One row of [x; u] ↦ [M_x M_u] [x; u] in every lane: Σ_l M_x[l]·x[l] then Σ_q M_u[q]·u[q],
+/// from zero, in that order (the order of [`Problem::residuals`]).
+#[inline(always)]
+fn lanes_row(
+    mx: &[[f64; LANES]],
+    x: &[[f64; LANES]],
+    mu: &[[f64; LANES]],
+    u: &[f64],
+) -> [f64; LANES] {
+    let mut v = [0.0; LANES];
+    for (ml, xl) in mx.iter().zip(x) {
+        for t in 0..LANES {
+            v[t] += ml[t] * xl[t];
+        }
+    }
+    for (mq, uq) in mu.iter().zip(u) {
+        for t in 0..LANES {
+            v[t] += mq[t] * uq;
+        }
+    }
+    v
+}
+
 /// [`Problem::lanes_kernel`] under [`pulp::Arch::dispatch`].
 struct LaneSim<'a, 'b> {
     prob: &'a Problem<'b>,
@@ -332,17 +355,7 @@ impl<'a> Problem<'a> {
         for k in 0..self.samples {
             let uk = &self.u[k * r..(k + 1) * r];
             for o in 0..m {
-                let mut v = [0.0; LANES];
-                for (cl, xl) in c[o * n..(o + 1) * n].iter().zip(&x) {
-                    for t in 0..LANES {
-                        v[t] += cl[t] * xl[t];
-                    }
-                }
-                for (dq, uq) in d[o * r..(o + 1) * r].iter().zip(uk) {
-                    for t in 0..LANES {
-                        v[t] += dq[t] * uq;
-                    }
-                }
+                let v = lanes_row(&c[o * n..(o + 1) * n], &x, &d[o * r..(o + 1) * r], uk);
                 let (w, y) = (self.w[o], self.y[k * m + o]);
                 for t in 0..LANES {
                     let e = w * (y - v[t]);
@@ -353,18 +366,12 @@ impl<'a> Problem<'a> {
                 }
             }
             for (row, nx) in next.iter_mut().enumerate() {
-                let mut v = [0.0; LANES];
-                for (al, xl) in a[row * n..(row + 1) * n].iter().zip(&x) {
-                    for t in 0..LANES {
-                        v[t] += al[t] * xl[t];
-                    }
-                }
-                for (bq, uq) in b[row * r..(row + 1) * r].iter().zip(uk) {
-                    for t in 0..LANES {
-                        v[t] += bq[t] * uq;
-                    }
-                }
-                *nx = v;
+                *nx = lanes_row(
+                    &a[row * n..(row + 1) * n],
+                    &x,
+                    &b[row * r..(row + 1) * r],
+                    uk,
+                );
             }
             std::mem::swap(&mut x, &mut next);
         }
