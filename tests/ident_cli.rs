@@ -659,3 +659,43 @@ fn an_impulse_response_is_one_rule_that_fits_a_stable_system_and_refuses_two() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("one rule"), "{err}");
 }
+
+#[test]
+fn an_offset_the_inputs_do_not_explain_is_measured_and_noted() {
+    let dir = tmpdir("offset");
+    let data = dir.join("data.csv");
+    let mut seed = 777u64;
+    let mut rnd = move || {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+    };
+    // y1 steps up by 0.5 over the last 30 % (a drift no input explains); y2 does not.
+    write_system_csv(&data, 2000, |k| {
+        let step = if k >= 1400 { 0.5 } else { 0.0 };
+        [rnd(), rnd(), step + 0.001 * rnd(), 0.001 * rnd()]
+    });
+    let run = |extra: &[&str]| {
+        identify_linear(&data)
+            .args(["--rules", "1", "--split", "0.7"])
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let j: serde_json::Value = serde_json::from_slice(&run(&["--json"]).stdout).unwrap();
+    let free = j["held_out"]["free_run"].as_array().unwrap();
+    let bias = |i: usize| free[i]["bias"].as_f64().unwrap();
+    assert!((bias(0) - 0.5).abs() < 0.05, "{}", free[0]);
+    assert!(bias(1).abs() < 0.01, "{}", free[1]);
+    let training = j["training"]["free_run"].as_array().unwrap();
+    assert!(
+        training[0]["bias"].as_f64().unwrap().abs() < 0.01,
+        "{}",
+        training[0]
+    );
+    let text = String::from_utf8_lossy(&run(&[]).stdout).into_owned();
+    let notes: Vec<&str> = text.lines().filter(|l| l.contains("is offset")).collect();
+    assert_eq!(notes.len(), 1, "{text}");
+    assert!(notes[0].contains("y1: the free run is offset"), "{text}");
+}

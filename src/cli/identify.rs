@@ -377,6 +377,9 @@ pub fn print_metrics(
     if let Some(e) = free_err {
         say!("  free-run: {e}");
     }
+    for n in free.iter().filter_map(|f| f.offset_note("free run")) {
+        say!("  note: {n}");
+    }
     say!("  (1 = one-step prediction, eq. 19; sim = free-run simulation from the inputs, eq. 5)");
 }
 

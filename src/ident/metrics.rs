@@ -6,6 +6,8 @@
 //! - RMSE: sqrt(mean((y − ŷ)²)) in the channel's unit.
 //! - DaISy relative error, in percent: 100 · sqrt(Σ(y − ŷ)² / Σ y²) (Favoreel et al. 1998; the
 //!   data are expected mean-removed); the set's figure is the mean over outputs.
+//! - bias: mean(y − ŷ) in the channel's unit, the constant part of the error that VAF does not
+//!   see (RMSE² = bias² + var(y − ŷ)); [`OutputMetrics::offset_share`] is bias²/RMSE².
 
 use serde::{Deserialize, Serialize};
 
@@ -24,8 +26,43 @@ pub struct OutputMetrics {
     pub rmse: f64,
     /// DaISy relative error, percent.
     pub rel_err_pct: f64,
+    /// Mean error mean(y − ŷ), channel unit (0 in files written before it was recorded).
+    #[serde(default)]
+    pub bias: f64,
     /// Number of samples compared.
     pub samples: usize,
+}
+
+/// The offset share ([`OutputMetrics::offset_share`]) from which `identify` and `validate`
+/// note that a prediction is offset: a constant is at least half of its RMS error.
+pub const OFFSET_NOTE_SHARE: f64 = 0.25;
+
+impl OutputMetrics {
+    /// bias²/RMSE²: the share of the mean-square error that is a constant offset (0 for an
+    /// exact prediction).
+    pub fn offset_share(&self) -> f64 {
+        if self.rmse > 0.0 {
+            (self.bias / self.rmse).powi(2).min(1.0)
+        } else {
+            0.0
+        }
+    }
+
+    /// A note when at least [`OFFSET_NOTE_SHARE`] of the mean-square error is a constant
+    /// offset (VAF, which ignores it, then reads much better than fit and RMSE).
+    pub fn offset_note(&self, what: &str) -> Option<String> {
+        let share = self.offset_share();
+        (share >= OFFSET_NOTE_SHARE).then(|| {
+            format!(
+                "{}: the {what} is offset: its mean error (data − model) is {:.4e}, {:.0} % of \
+                 its mean-square error (VAF ignores a constant offset, fit and RMSE do not): a \
+                 drift or an operating point the inputs do not explain",
+                self.name,
+                self.bias,
+                100.0 * share
+            )
+        })
+    }
 }
 
 /// VAF in percent (eq. 44). Errors when `y` is constant (VAF undefined).
@@ -59,6 +96,7 @@ pub fn output_metrics(y: &[f64], yhat: &[f64], name: &str) -> Result<OutputMetri
     let sse: f64 = y.iter().zip(yhat).map(|(a, b)| (a - b) * (a - b)).sum();
     let sst: f64 = y.iter().map(|a| (a - mean) * (a - mean)).sum();
     let syy: f64 = y.iter().map(|a| a * a).sum();
+    let bias = y.iter().zip(yhat).map(|(a, b)| a - b).sum::<f64>() / n;
     if sst.is_nan() || sst <= 0.0 {
         return Err(constant(name, y));
     }
@@ -72,6 +110,7 @@ pub fn output_metrics(y: &[f64], yhat: &[f64], name: &str) -> Result<OutputMetri
         } else {
             f64::NAN
         },
+        bias,
         samples: y.len(),
     })
 }
@@ -112,5 +151,25 @@ mod tests {
         let m = output_metrics(&y, &mean, "y").unwrap();
         assert!(m.fit_pct.abs() < 1e-12 && m.vaf_pct.abs() < 1e-12);
         assert!(output_metrics(&[1.0, 1.0], &[1.0, 1.0], "c").is_err());
+    }
+
+    #[test]
+    fn a_constant_offset_is_the_bias_and_vaf_does_not_see_it() {
+        let y = [1.0, 2.0, 4.0, 3.0];
+        let low = y.map(|v| v - 0.5);
+        let m = output_metrics(&y, &low, "y").unwrap();
+        assert!((m.bias - 0.5).abs() < 1e-12 && (m.vaf_pct - 100.0).abs() < 1e-12);
+        assert!(m.fit_pct < 100.0 && (m.offset_share() - 1.0).abs() < 1e-12);
+        assert!(m
+            .offset_note("free run")
+            .is_some_and(|n| n.contains("5.0000e-1")));
+        // A zero-mean error: no offset, no note.
+        let wiggle = [1.1, 1.9, 4.1, 2.9];
+        let m = output_metrics(&y, &wiggle, "y").unwrap();
+        assert!(m.bias.abs() < 1e-12 && m.offset_note("free run").is_none());
+        // Half of the RMS error a constant: the share is a quarter, the threshold.
+        let mixed = [0.5, 1.5, 4.0, 3.0];
+        let m = output_metrics(&y, &mixed, "y").unwrap();
+        assert!((m.offset_share() - 0.5).abs() < 1e-12 && m.offset_note("run").is_some());
     }
 }

@@ -199,6 +199,7 @@ impl Baselines {
                     "fit_pct": r.metrics.fit_pct,
                     "rmse": r.metrics.rmse,
                     "rel_err_pct": r.metrics.rel_err_pct,
+                    "bias": r.metrics.bias,
                     "samples": r.metrics.samples,
                 })
             })
@@ -711,6 +712,7 @@ mod tests {
             fit_pct: fit,
             rmse: 0.1,
             rel_err_pct: 10.0,
+            bias: 0.0,
             samples: 100,
         }
     }
