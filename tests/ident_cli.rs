@@ -698,4 +698,31 @@ fn an_offset_the_inputs_do_not_explain_is_measured_and_noted() {
     let notes: Vec<&str> = text.lines().filter(|l| l.contains("is offset")).collect();
     assert_eq!(notes.len(), 1, "{text}");
     assert!(notes[0].contains("y1: the free run is offset"), "{text}");
+    // The report says it too, once, under the metrics table.
+    let report = dir.join("r.html");
+    let out = mavid()
+        .arg("identify")
+        .arg(&data)
+        .args([
+            "--inputs",
+            "u1,u2",
+            "--outputs",
+            "y1,y2",
+            "--rules",
+            "1",
+            "--split",
+            "0.7",
+        ])
+        .arg("--report")
+        .arg(&report)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let html = std::fs::read_to_string(&report).unwrap();
+    assert_eq!(html.matches("the free run is offset").count(), 1);
+    assert!(html.contains("<th class=\"num\">mean error</th>"));
 }

@@ -37,15 +37,20 @@ pub struct OutputMetrics {
 /// note that a prediction is offset: a constant is at least half of its RMS error.
 pub const OFFSET_NOTE_SHARE: f64 = 0.25;
 
+/// bias²/RMSE², at most 1; 0 when the RMSE is 0.
+pub fn offset_share(bias: f64, rmse: f64) -> f64 {
+    if rmse > 0.0 {
+        (bias / rmse).powi(2).min(1.0)
+    } else {
+        0.0
+    }
+}
+
 impl OutputMetrics {
     /// bias²/RMSE²: the share of the mean-square error that is a constant offset (0 for an
     /// exact prediction).
     pub fn offset_share(&self) -> f64 {
-        if self.rmse > 0.0 {
-            (self.bias / self.rmse).powi(2).min(1.0)
-        } else {
-            0.0
-        }
+        offset_share(self.bias, self.rmse)
     }
 
     /// A note when at least [`OFFSET_NOTE_SHARE`] of the mean-square error is a constant

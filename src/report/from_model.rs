@@ -346,6 +346,7 @@ fn metric_rows(model: &FuzzyModel, name: &str, v: &Validation) -> Vec<MetricRow>
                 fit_pct: m.fit_pct,
                 rmse: m.rmse,
                 rel_err_pct: Some(m.rel_err_pct),
+                bias: Some(m.bias),
             });
         }
     }

@@ -39,6 +39,7 @@ h2 { font-size: 20px; margin: 8px 0 10px; }
 h3 { font-size: 16px; margin: 18px 0 6px; }
 p.lead { color: var(--muted); margin: 0 0 12px; font-size: 14px; }
 p.none { color: var(--muted); font-style: italic; }
+p.note { margin: 8px 0; }
 figure { margin: 14px 0 22px; }
 figure svg { display: block; max-width: 100%; height: auto; border: 1px solid var(--line);
              border-radius: 6px; }
@@ -312,7 +313,8 @@ fn metrics(out: &mut String, input: &ReportInput) {
         out,
         Section::Metrics,
         "VAF (paper eq. 44) = 100·(1 − var(y − ŷ)/var(y)); fit = 100·(1 − ‖y − ŷ‖/‖y − ȳ‖); \
-         RMSE in the output's unit; relative error (DaISy) = 100·‖y − ŷ‖/‖y‖. One-step: prediction with measured data in the regressor \
+         RMSE in the output's unit; relative error (DaISy) = 100·‖y − ŷ‖/‖y‖; mean error = \
+         mean(y − ŷ), the offset VAF does not see. One-step: prediction with measured data in the regressor \
          (eq. 19). Free-run: simulation from the inputs alone (eq. 5), the harder test. Cells: \
          green VAF ≥ 90 %, yellow ≥ 70 %, red below.",
     );
@@ -329,6 +331,10 @@ fn metrics(out: &mut String, input: &ReportInput) {
     if rel {
         out.push_str("<th class=\"num\">rel. error %</th>");
     }
+    let biased = input.metrics.iter().any(|r| r.bias.is_some());
+    if biased {
+        out.push_str("<th class=\"num\">mean error</th>");
+    }
     out.push_str("</tr>\n");
     for r in &input.metrics {
         let unit = if r.output.unit.is_empty() {
@@ -344,9 +350,18 @@ fn metrics(out: &mut String, input: &ReportInput) {
         } else {
             String::new()
         };
+        let bias_cell = if biased {
+            format!(
+                "<td class=\"num\">{}</td>",
+                r.bias
+                    .map_or("—".to_string(), |b| format!("{}{unit}", num(b)))
+            )
+        } else {
+            String::new()
+        };
         let _ = writeln!(
             out,
-            "<tr><td>{}</td><td>{}</td><td>{}</td><td class=\"num {}\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}{}</td>{rel_cell}</tr>",
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td class=\"num {}\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}{}</td>{rel_cell}{bias_cell}</tr>",
             escape(&r.dataset),
             escape(&r.output.name),
             r.prediction.as_str(),
@@ -358,8 +373,34 @@ fn metrics(out: &mut String, input: &ReportInput) {
         );
     }
     out.push_str("</table>\n");
+    offset_notes(out, input);
     baselines_table(out, input);
     out.push_str("</section>\n");
+}
+
+/// A note per free run whose mean error is at least half its RMSE
+/// ([`crate::ident::metrics::OFFSET_NOTE_SHARE`] of the mean-square error), as `identify` prints.
+fn offset_notes(out: &mut String, input: &ReportInput) {
+    for r in input
+        .metrics
+        .iter()
+        .filter(|r| r.prediction == Prediction::FreeRun)
+    {
+        let Some(bias) = r.bias else { continue };
+        let share = crate::ident::metrics::offset_share(bias, r.rmse);
+        if share >= crate::ident::metrics::OFFSET_NOTE_SHARE {
+            let _ = writeln!(
+                out,
+                "<p class=\"note\">{} on {}: the free run is offset: its mean error is {} ({:.0} % \
+                 of its mean-square error). VAF ignores a constant offset, fit and RMSE do not: a \
+                 drift or an operating point the inputs do not explain.</p>",
+                escape(&r.output.name),
+                escape(&r.dataset),
+                num(bias),
+                100.0 * share
+            );
+        }
+    }
 }
 
 /// The baselines beside the metrics: trivial models scored like the model's free run on the

@@ -292,6 +292,9 @@ pub struct MetricRow {
     /// DaISy relative error, %: 100·‖y − ŷ‖/‖y‖ (lower is better), when computed.
     #[serde(default)]
     pub rel_err_pct: Option<f64>,
+    /// Mean error mean(y − ŷ) in the output's unit, when computed.
+    #[serde(default)]
+    pub bias: Option<f64>,
 }
 
 /// Everything one report shows. Build it by hand or with

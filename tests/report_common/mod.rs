@@ -94,6 +94,7 @@ fn dataset(
                 fit_pct: fit,
                 rmse,
                 rel_err_pct: None,
+                bias: None,
             });
         }
         outputs.push(OutputSeries {
