@@ -33,6 +33,8 @@ fn every_daisy_set_gives_a_model_that_does_not_diverge_and_beats_zero() {
     for r in &rows {
         let e = r.mavid_error_pct.unwrap_or(f64::INFINITY);
         assert!(e.is_finite() && e < 100.0, "{}: {e}", r.set);
+        let o = r.offset_share_pct.unwrap_or(f64::NAN);
+        assert!((0.0..=100.0).contains(&o), "{}: offset share {o}", r.set);
     }
 }
 

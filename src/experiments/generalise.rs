@@ -85,6 +85,9 @@ pub struct DaisyRow {
     pub best_linear_error_pct: Option<f64>,
     /// Best published error, percent.
     pub published_error_pct: f64,
+    /// How much of the model's validation error is a constant offset: the mean over outputs
+    /// of bias²/RMSE² of its free run, percent ([`crate::ident::OutputMetrics::offset_share`]).
+    pub offset_share_pct: Option<f64>,
     /// The structure chosen.
     pub structure: String,
     /// Seconds of the identification.
@@ -197,6 +200,9 @@ pub fn daisy_row(dir: &Path, set: &Set) -> Result<DaisyRow> {
         (!m.is_empty()).then(|| m.iter().map(|m| m.rel_err_pct).sum::<f64>() / m.len() as f64)
     };
     let mavid = held.and_then(|m| err(m));
+    let offset_share_pct = held
+        .filter(|m| !m.is_empty())
+        .map(|m| 100.0 * m.iter().map(|m| m.offset_share()).sum::<f64>() / m.len() as f64);
     let linear: Vec<_> = r
         .baselines
         .rows
@@ -214,6 +220,7 @@ pub fn daisy_row(dir: &Path, set: &Set) -> Result<DaisyRow> {
         mavid_error_pct: mavid,
         best_linear_error_pct: best_linear,
         published_error_pct: set.best_published,
+        offset_share_pct,
         structure: structure(&r),
         seconds,
     })

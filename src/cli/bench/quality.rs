@@ -64,14 +64,15 @@ fn opt(v: Option<f64>) -> String {
 /// The one table: set, mavid, best linear, trivial, published.
 fn print_generalise((daisy, logs): &GeneraliseRows) {
     say!("Generalisation: default `identify --auto` on data it was not developed on");
-    say!("  DaISy, free-run error % on the validation part, x0 estimated there (lower is better)");
+    say!("  DaISy, free-run error % on the validation part, x0 estimated there (lower is better); offset = share of the model's squared error that is a constant (mean over outputs)");
     say!(
-        "  {:<22} {:>9} {:>12} {:>8} {:>10}  structure",
+        "  {:<22} {:>9} {:>12} {:>8} {:>10} {:>7}  structure",
         "set",
         "mavid",
         "best linear",
         "trivial",
-        "published"
+        "published",
+        "offset"
     );
     match daisy {
         None => say!("  skipped (no ../shared/data/daisy; set MAVID_SHARED_DATA or --daisy)"),
@@ -79,12 +80,14 @@ fn print_generalise((daisy, logs): &GeneraliseRows) {
             for r in rows {
                 let below = r.mavid_error_pct.is_some_and(|e| e < r.published_error_pct);
                 say!(
-                    "  {:<22} {:>9} {:>12} {:>8} {:>10.2}  {}{}",
+                    "  {:<22} {:>9} {:>12} {:>8} {:>10.2} {:>7}  {}{}",
                     r.set.trim_end_matches(".csv"),
                     opt(r.mavid_error_pct),
                     opt(r.best_linear_error_pct),
                     "-",
                     r.published_error_pct,
+                    r.offset_share_pct
+                        .map_or_else(|| "-".to_string(), |v| format!("{v:.0} %")),
                     r.structure,
                     if below { "" } else { "  (not below published)" }
                 );
