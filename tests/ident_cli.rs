@@ -726,3 +726,53 @@ fn an_offset_the_inputs_do_not_explain_is_measured_and_noted() {
     assert_eq!(html.matches("the free run is offset").count(), 1);
     assert!(html.contains("<th class=\"num\">mean error</th>"));
 }
+
+#[test]
+fn auto_records_the_in_sample_fit_that_the_information_criteria_weigh() {
+    let (_dir, data) = linear_csv("aic", 1200);
+    let grid = [
+        "--auto",
+        "--auto-rules",
+        "1",
+        "--auto-s",
+        "2",
+        "--auto-orders",
+        "1,2",
+    ];
+    let j = json_of(identify_linear(&data).args(grid).args([
+        "--auto-methods",
+        "okid",
+        "--auto-choice",
+        "aic",
+        "--json",
+    ]));
+    let trials = j["auto_trials"].as_array().unwrap();
+    let scored: Vec<_> = trials
+        .iter()
+        .filter(|t| t["holdout_error_pct"].is_number())
+        .collect();
+    assert!(!scored.is_empty(), "{j}");
+    for t in scored {
+        let fit = t["fit_errors_pct"].as_array().unwrap();
+        let n: Vec<u64> = t["fit_samples"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_u64().unwrap())
+            .collect();
+        // Three folds, each fitted on more of the data than the one before; two outputs.
+        assert_eq!(fit.len(), 3, "{t}");
+        assert!(n.len() == 3 && n[0] < n[1] && n[1] < n[2], "{t}");
+        assert!(fit.iter().all(|e| e.as_array().unwrap().len() == 2), "{t}");
+    }
+    // The order 2 system: its in-sample fit is far closer than order 1's, and AIC takes it.
+    assert_eq!(j["order"], 2, "{j}");
+    let out = identify_linear(&data)
+        .args(grid)
+        .args(["--auto-choice", "smallest"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("aic") && err.contains("one-se"), "{err}");
+}

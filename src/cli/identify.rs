@@ -135,7 +135,9 @@ pub struct Args {
     pub auto_holdout: f64,
     /// How --auto picks the winner: `best` (the lowest mean fold error; a fuzzy model only
     /// where it beats the best linear one by more than one standard error of the paired fold
-    /// differences) or `one-se` (the fewest parameters within one standard error of the best).
+    /// differences), `one-se` (the fewest parameters within one standard error of the best),
+    /// or the information criteria `aic` / `bic` of the free run's in-sample fit (for
+    /// comparison: they generalised worse, docs/identification.md).
     #[arg(long, default_value = "best", requires = "auto")]
     pub auto_choice: ident::auto::Choice,
     /// Where --auto starts each fold's free run: `model` (run on from the training start

@@ -224,6 +224,14 @@ pub struct Trial {
     /// Relative error per fold and output, percent ([`folds::relative_errors`]).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub fold_errors_pct: Vec<Vec<f64>>,
+    /// Per fold and output, the free run's relative error on the fold's fitting part, percent
+    /// (in-sample; only where the folds run on from the training start): what
+    /// [`folds::Choice::Aic`] and [`folds::Choice::Bic`] weigh.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub fit_errors_pct: Vec<Vec<f64>>,
+    /// Per fold, the samples behind [`Trial::fit_errors_pct`].
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub fit_samples: Vec<usize>,
     /// The mean fold error of what this trial delivers, percent: with the trivial model's fold
     /// errors on the outputs where the trial does not beat it ([`folds::as_delivered`]).
     /// Present only where the trivial fallback changes an output of this trial; the search
@@ -353,6 +361,8 @@ impl Trial {
             method: super::Method::Okid,
             holdout_error_pct: None,
             fold_errors_pct: Vec::new(),
+            fit_errors_pct: Vec::new(),
+            fit_samples: Vec::new(),
             delivered_error_pct: None,
             trivial_outputs: Vec::new(),
             axis_orders: Vec::new(),
@@ -366,6 +376,8 @@ impl Trial {
         Self {
             holdout_error_pct: None,
             fold_errors_pct: Vec::new(),
+            fit_errors_pct: Vec::new(),
+            fit_samples: Vec::new(),
             delivered_error_pct: None,
             trivial_outputs: Vec::new(),
             error: None,
@@ -997,13 +1009,19 @@ fn score_on_folds(
             let batch: Vec<Trial> = idx.iter().map(|&i| trials[i].clone()).collect();
             let cache = AntecedentCache::new(&core.data, inputs, outputs, auto, &batch);
             let results = identify_each(&core.data, inputs, outputs, auto, &batch, &cache, |m| {
-                let r = fold.score(m, core);
+                let r = fold.score_with_fit(m, core);
                 progress.step();
                 r
             });
             for (i, r) in idx.into_iter().zip(results) {
                 match r {
-                    Ok(e) if e.iter().all(|v| v.is_finite()) => trials[i].fold_errors_pct.push(e),
+                    Ok((e, fit, n)) if e.iter().all(|v| v.is_finite()) => {
+                        trials[i].fold_errors_pct.push(e);
+                        if n > 0 {
+                            trials[i].fit_errors_pct.push(fit);
+                            trials[i].fit_samples.push(n);
+                        }
+                    }
                     Ok(_) => trials[i].error = Some("non-finite fold error".into()),
                     Err(e) => trials[i].error = Some(e.to_string()),
                 }
@@ -1101,6 +1119,20 @@ fn decoupled_stage(
             let folds: Vec<Vec<f64>> = (0..f.len())
                 .map(|k| (0..m).map(|j| picks[j].fold_errors_pct[k][j]).collect())
                 .collect();
+            // The in-sample figures the same way, where every pick has them (the axes share
+            // the fitted rows unless their s differ: the fewest samples count).
+            let fitted = picks.iter().all(|p| p.fit_samples.len() == f.len());
+            let (fit_errors, fit_samples) = if fitted {
+                let e = (0..f.len())
+                    .map(|k| (0..m).map(|j| picks[j].fit_errors_pct[k][j]).collect())
+                    .collect();
+                let n = (0..f.len())
+                    .map(|k| picks.iter().map(|p| p.fit_samples[k]).min().unwrap_or(0))
+                    .collect();
+                (e, n)
+            } else {
+                (Vec::new(), Vec::new())
+            };
             let o: Vec<usize> = (0..m).map(|j| picks[j].axis_orders[j]).collect();
             let methods: Vec<super::Method> = (0..m).map(|j| picks[j].axis_method(j)).collect();
             let (method, axis_methods) = if methods.iter().all(|&x| x == methods[0]) {
@@ -1114,6 +1146,8 @@ fn decoupled_stage(
                 method,
                 axis_methods,
                 fold_errors_pct: folds,
+                fit_errors_pct: fit_errors,
+                fit_samples,
                 ..l.unscored()
             };
             let all: Vec<f64> = t.fold_errors_pct.iter().flatten().copied().collect();

@@ -35,6 +35,13 @@ pub enum Choice {
     Best,
     /// The fewest parameters within one standard error of the lowest mean fold error.
     OneSe,
+    /// The lowest Akaike information criterion of the fit: per fold, N·Σ_j ln σ̂_j² + 2p from
+    /// the free run's in-sample errors on the fold's fitting part ([`Trial::fit_errors_pct`];
+    /// p = [`parameters`]), averaged over the folds. A comparison for the cross-validated
+    /// choices, not the default (docs/identification.md says which generalised better).
+    Aic,
+    /// As [`Choice::Aic`] with the Bayesian penalty p·ln N.
+    Bic,
 }
 
 /// How much lower than the trivial model's an output's mean fold error must be for the
@@ -61,7 +68,9 @@ impl std::str::FromStr for Choice {
         match s {
             "best" => Ok(Choice::Best),
             "one-se" | "one_se" | "1se" => Ok(Choice::OneSe),
-            _ => Err(format!("unknown choice {s:?} (one-se or best)")),
+            "aic" => Ok(Choice::Aic),
+            "bic" => Ok(Choice::Bic),
+            _ => Err(format!("unknown choice {s:?} (best, one-se, aic or bic)")),
         }
     }
 }
@@ -201,6 +210,18 @@ impl Fold {
     /// [`InitialState::Model`] runs on from the training start through the fold (from zero on
     /// a separate experiment); [`InitialState::Zero`] starts at rest on the first scored row.
     pub fn score(&self, model: &FuzzyModel, core: &Core) -> Result<Vec<f64>> {
+        Ok(self.score_with_fit(model, core)?.0)
+    }
+
+    /// [`Fold::score`], and the free run's per-output relative errors on the fitting part
+    /// (rows s.. before the fold) with their sample count where the run starts at the training
+    /// start ([`InitialState::Model`]; else empty and 0): the in-sample figures of
+    /// [`Choice::Aic`] and [`Choice::Bic`].
+    pub fn score_with_fit(
+        &self,
+        model: &FuzzyModel,
+        core: &Core,
+    ) -> Result<(Vec<f64>, Vec<f64>, usize)> {
         let core_io = core.tracking.core_io(&self.score);
         let rows = core_io.u.nrows() - self.from;
         let from_scored_rows = |which: InitialState| -> Result<DMatrix<f64>> {
@@ -243,7 +264,16 @@ impl Fold {
                 });
             }
         }
-        Ok(relative_errors(&self.score.y, &yhat, first))
+        let errors = relative_errors(&self.score.y, &yhat, first);
+        let s = model.s();
+        if self.x0 == InitialState::Model && self.from_training_start && self.from > s + 1 {
+            let head = self.score.y.rows(0, self.from).into_owned();
+            let fitted = yhat.rows(0, self.from).into_owned();
+            let fit = relative_errors(&head, &fitted, s);
+            Ok((errors, fit, self.from - s))
+        } else {
+            Ok((errors, Vec::new(), 0))
+        }
     }
 }
 
@@ -390,6 +420,14 @@ pub fn choose_index(trials: &[Trial], choice: Choice, r: usize, m: usize) -> Opt
             _ => Some(best.0),
         };
     }
+    if let Choice::Aic | Choice::Bic = choice {
+        let criterion = |t: &Trial| information_criterion(t, choice, r, m);
+        let fitted = done
+            .iter()
+            .filter_map(|t| criterion(t.1).map(|c| (t.0, c)))
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        return Some(fitted.map_or(best.0, |(i, _)| i));
+    }
     let (mean, se) = mean_se(&best.1.fold_means());
     let within = mean + se;
     done.iter()
@@ -400,6 +438,29 @@ pub fn choose_index(trials: &[Trial], choice: Choice, r: usize, m: usize) -> Opt
                 .then(error(a).total_cmp(&error(b)))
         })
         .map(|t| t.0)
+}
+
+/// [`Choice::Aic`] / [`Choice::Bic`] of `t`: the mean over folds of N·Σ_j ln e_j² + penalty·p,
+/// e_j the in-sample relative error of output j (the ln of the residual variance up to a
+/// constant shared by every trial on the same rows), N the fitted samples, p [`parameters`];
+/// None without in-sample figures on every fold.
+pub fn information_criterion(t: &Trial, choice: Choice, r: usize, m: usize) -> Option<f64> {
+    let folds = t.fold_errors_pct.len();
+    if folds == 0 || t.fit_errors_pct.len() != folds || t.fit_samples.len() != folds {
+        return None;
+    }
+    let p = parameters(t, r, m) as f64;
+    let per_fold = t.fit_errors_pct.iter().zip(&t.fit_samples).map(|(e, &n)| {
+        let n = n as f64;
+        let penalty = match choice {
+            Choice::Bic => n.ln(),
+            _ => 2.0,
+        };
+        let nll: f64 = e.iter().map(|v| 2.0 * (v.max(1e-12) / 100.0).ln()).sum();
+        n * nll + penalty * p
+    });
+    let c = per_fold.sum::<f64>() / folds as f64;
+    c.is_finite().then_some(c)
 }
 
 /// Per output: true when `trial` (scored on every fold) does not replace the trivial model
@@ -536,6 +597,34 @@ mod tests {
         t.fold_errors_pct = vec![errors.to_vec(); 3];
         t.holdout_error_pct = Some((errors[0] + errors[1]) / 2.0);
         t
+    }
+
+    #[test]
+    fn information_criteria_trade_the_in_sample_fit_against_the_parameters() {
+        let fitted = |order: usize, folds: [f64; 2], fit: f64| {
+            let mut t = trial(order, folds);
+            t.fit_errors_pct = vec![vec![fit, fit]; 3];
+            t.fit_samples = vec![100; 3];
+            t
+        };
+        // a: 16 parameters, better on the folds; b: 64 parameters, a closer in-sample fit.
+        let a = fitted(2, [10.0, 10.0], 10.0);
+        let b = fitted(6, [12.0, 12.0], 7.5);
+        // Without in-sample figures a trial has no criterion and is not chosen by one.
+        let mut c = trial(1, [11.0, 11.0]);
+        c.fit_errors_pct.clear();
+        let trials = vec![a, b, c];
+        assert_eq!(information_criterion(&trials[2], Choice::Aic, 2, 2), None);
+        // AIC: 100·4·ln 0.075 + 2·64 = −908.1 beats 100·4·ln 0.1 + 2·16 = −889.0.
+        let aic = |t: &Trial| information_criterion(t, Choice::Aic, 2, 2).unwrap();
+        assert!((aic(&trials[0]) - (400.0 * 0.1f64.ln() + 32.0)).abs() < 1e-9);
+        assert!(aic(&trials[1]) < aic(&trials[0]));
+        assert_eq!(choose_index(&trials, Choice::Aic, 2, 2), Some(1));
+        // BIC's penalty ln 100 per parameter keeps the smaller model; the folds prefer it too.
+        assert_eq!(choose_index(&trials, Choice::Bic, 2, 2), Some(0));
+        assert_eq!(choose_index(&trials, Choice::Best, 2, 2), Some(0));
+        assert_eq!("aic".parse::<Choice>(), Ok(Choice::Aic));
+        assert_eq!("bic".parse::<Choice>(), Ok(Choice::Bic));
     }
 
     #[test]
