@@ -646,12 +646,66 @@ fn chosen_model(
     } else {
         trials.to_vec()
     };
-    let best = folds::choose_index(&scored, auto.choice, inputs.len(), outputs.len())
-        .map(|i| trials[i].clone())
-        .map_or_else(|| first_finished(trials), Ok)?;
-    let mut model = identify_trial(data, inputs, outputs, auto, &best, warm)?;
+    // The folds' rule, applied to the final fit too: a winner whose model on all the data
+    // leaves the envelope of its own training data is passed over for the next choice.
+    let mut scored = scored;
+    let mut passed: Vec<String> = Vec::new();
+    while passed.len() < FINAL_ATTEMPTS {
+        let Some(i) = folds::choose_index(&scored, auto.choice, inputs.len(), outputs.len()) else {
+            break;
+        };
+        let model = delivered_model(data, inputs, outputs, auto, &trials[i], f, warm)?;
+        match final_run_fault(&model, data)? {
+            None => {
+                if !passed.is_empty() {
+                    tracing::warn!(
+                        "--auto passed over {} structure(s) whose model on all the training \
+                         data leaves its range ({}); delivered: {}",
+                        passed.len(),
+                        passed.join("; "),
+                        trials[i].describe()
+                    );
+                }
+                return Ok(model);
+            }
+            Some(why) => {
+                passed.push(format!("{}: {why}", trials[i].describe()));
+                scored[i].holdout_error_pct = None;
+            }
+        }
+    }
+    if passed.is_empty() {
+        // Nothing was scored: the first finished trial, as it is.
+        let t = first_finished(trials)?;
+        return delivered_model(data, inputs, outputs, auto, &t, f, warm);
+    }
+    Err(IdentError::InvalidSetting(format!(
+        "--auto: each of the {} best structures on the folds gives a model on all the \
+         training data whose free run leaves the range of that data ({}); give a structure \
+         (--rules, --order, --s) and check it with --split, or record more data",
+        passed.len(),
+        passed.join("; ")
+    )))
+}
+
+/// How many of the best structures [`chosen_model`] identifies on all the data before it
+/// gives up (each one whose free run there leaves its range is passed over).
+const FINAL_ATTEMPTS: usize = 8;
+
+/// The model of `trial` on all of `data` ([`identify_trial`]) with the trivial model on the
+/// outputs where it does as well on the folds (when [`AutoSettings::trivial_fallback`]).
+fn delivered_model(
+    data: &Dataset,
+    inputs: &[&str],
+    outputs: &[&str],
+    auto: &AutoSettings,
+    trial: &Trial,
+    f: &[Fold],
+    warm: bool,
+) -> Result<FuzzyModel> {
+    let mut model = identify_trial(data, inputs, outputs, auto, trial, warm)?;
     if auto.trivial_fallback {
-        let flags = folds::trivial_outputs(&best, f);
+        let flags = folds::trivial_outputs(trial, f);
         if flags.iter().any(|&t| t) {
             // The trivial model's delay is the best fit on the training data (the plain fit).
             let plain = tracking_of(data, inputs, outputs, Signals::Plain)?.0;
@@ -666,6 +720,63 @@ fn chosen_model(
         }
     }
     Ok(model)
+}
+
+/// Why `model` (identified on all of `data`) is not delivered: a free run over `data` — from
+/// the training start, as the folds run, or from the initial state estimated on `data`, as
+/// its training figures are reported — is not finite, or leaves the envelope of a measured
+/// output from sample s on (the output's range widened by that range on each side, as on the
+/// folds); None when both stay inside.
+fn final_run_fault(model: &FuzzyModel, data: &Dataset) -> Result<Option<String>> {
+    let io = model.io_data(data)?;
+    let core = model.core_io_data(data)?;
+    let from_start = match model.simulate_from_training_start(&core.u) {
+        Ok(s) => s,
+        Err(e @ (IdentError::Diverged { .. } | IdentError::NonFinite { .. })) => {
+            return Ok(Some(e.to_string()))
+        }
+        Err(e) => return Err(e),
+    };
+    let from_start = match &model.tracking {
+        Some(t) => t.measured_from_core(&io.u, &from_start),
+        None => from_start,
+    };
+    let estimated = super::evaluate_free_run(model, &io, InitialState::Estimate)?;
+    if let Some(e) = estimated.free_run_error {
+        return Ok(Some(format!("from the estimated initial state: {e}")));
+    }
+    let first = model.s().min(io.y.nrows());
+    let runs = [
+        ("from the training start", Some(from_start)),
+        (
+            "from the estimated initial state",
+            estimated.free_run_prediction,
+        ),
+    ];
+    for (how, run) in runs {
+        let Some(yhat) = run else { continue };
+        for j in 0..yhat.ncols() {
+            let col = io.y.column(j);
+            let (lo, hi) = col
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+                    (a.min(v), b.max(v))
+                });
+            let w = (hi - lo).max(1e-9 * hi.abs().max(lo.abs()).max(1.0));
+            let (lo, hi) = (lo - w, hi + w);
+            if let Some(k) =
+                (first..yhat.nrows()).find(|&k| !(yhat[(k, j)] >= lo && yhat[(k, j)] <= hi))
+            {
+                return Ok(Some(format!(
+                    "its free run {how} reaches {:.4e} on `{}` at sample {k}, outside \
+                     [{lo:.4e}, {hi:.4e}]",
+                    yhat[(k, j)],
+                    model.outputs[j].name,
+                )));
+            }
+        }
+    }
+    Ok(None)
 }
 
 /// The model of `trial` on all of `data`, in its signal structure: [`finalise`] (a refined
@@ -1577,6 +1688,28 @@ mod tests {
             holdout_error_pct: Some(error),
             ..t
         }
+    }
+
+    #[test]
+    fn a_final_model_whose_free_run_leaves_the_data_range_is_not_delivered() {
+        let data = super::super::refine::tests::second_order(400, 3);
+        let mut s = super::super::IdentifySettings {
+            s: 2,
+            alpha: 6,
+            beta: 6,
+            order: Some(2),
+            ..Default::default()
+        };
+        s.antecedent.structure = super::super::AntecedentStructure::Linear;
+        let good = super::super::identify(&data, &["u"], &["y"], &s).unwrap();
+        assert_eq!(final_run_fault(&good, &data).unwrap(), None);
+        // The same model with its poles pushed outside the unit circle (radius ≈ 1.09).
+        let mut bad = good.clone();
+        bad.rules[0].state_space.a *= 1.3;
+        let why = final_run_fault(&bad, &data)
+            .unwrap()
+            .expect("an unstable model leaves the range");
+        assert!(why.contains("outside") || why.contains("diverg"), "{why}");
     }
 
     #[test]

@@ -906,11 +906,13 @@ fn damped_step(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::ident::{self, AntecedentStructure, IdentifySettings};
 
-    fn second_order(n: usize, seed: u64) -> crate::data::Dataset {
+    /// y = x1 + noise of a stable second-order plant (poles of z² − 1.5z + 0.7) driven by a
+    /// random ±1 input: channels `u`, `y`.
+    pub(crate) fn second_order(n: usize, seed: u64) -> crate::data::Dataset {
         let mut v = DMatrix::zeros(n, 2);
         let (mut x1, mut x2) = (0.0f64, 0.0f64);
         let mut s = seed;
