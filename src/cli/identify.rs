@@ -811,6 +811,9 @@ fn print_trials(t: &[ident::auto::Trial]) {
                 }
             )
         );
+        if let Some(why) = &tr.passed_over {
+            say!("      passed over: its model on all the training data leaves its range ({why})");
+        }
     }
     let failed = t.iter().filter(|x| x.holdout_error_pct.is_none()).count();
     if failed > 0 {

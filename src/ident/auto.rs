@@ -252,6 +252,10 @@ pub struct Trial {
     pub trivial_outputs: Vec<usize>,
     /// Why it failed or was skipped, if it was.
     pub error: Option<String>,
+    /// Why this trial, chosen on the folds, was not delivered: its model on all the training
+    /// data leaves the data's envelope (the next choice was taken).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub passed_over: Option<String>,
 }
 
 impl Trial {
@@ -368,6 +372,7 @@ impl Trial {
             axis_orders: Vec::new(),
             axis_methods: Vec::new(),
             error: None,
+            passed_over: None,
         }
     }
 
@@ -381,6 +386,7 @@ impl Trial {
             delivered_error_pct: None,
             trivial_outputs: Vec::new(),
             error: None,
+            passed_over: None,
             ..self.clone()
         }
     }
@@ -563,8 +569,11 @@ pub fn auto_identify_with(
         auto.x0,
         &signals,
     )?;
-    let trials = delivered(search(&f, inputs, outputs, auto, progress)?, &f, auto);
-    let model = chosen_model(data, inputs, outputs, auto, &trials, &f, true)?;
+    let mut trials = delivered(search(&f, inputs, outputs, auto, progress)?, &f, auto);
+    let (model, passed) = chosen_model(data, inputs, outputs, auto, &trials, &f, true)?;
+    for (i, why) in passed {
+        trials[i].passed_over = Some(why);
+    }
     Ok((model, trials))
 }
 
@@ -595,8 +604,11 @@ pub fn auto_identify_selected_with(
 ) -> Result<(FuzzyModel, Vec<Trial>)> {
     let signals = folds::offered(&auto.signals, inputs, outputs);
     let f = folds::separate_fold(data, selection, inputs, outputs, auto.x0, &signals)?;
-    let trials = delivered(search(&f, inputs, outputs, auto, progress)?, &f, auto);
-    let model = chosen_model(data, inputs, outputs, auto, &trials, &f, false)?;
+    let mut trials = delivered(search(&f, inputs, outputs, auto, progress)?, &f, auto);
+    let (model, passed) = chosen_model(data, inputs, outputs, auto, &trials, &f, false)?;
+    for (i, why) in passed {
+        trials[i].passed_over = Some(why);
+    }
     Ok((model, trials))
 }
 
@@ -618,7 +630,8 @@ fn delivered(mut trials: Vec<Trial>, f: &[Fold], auto: &AutoSettings) -> Vec<Tri
 
 /// The winner of `trials` identified on all of `data` (`warm`: [`finalise`]'s warm start from
 /// the last fold; else identified from scratch), with the trivial model on the outputs where
-/// it does as well on the folds (when [`AutoSettings::trivial_fallback`]).
+/// it does as well on the folds (when [`AutoSettings::trivial_fallback`]); and the trials
+/// passed over on the way, with why (their model on all the data leaves its envelope).
 fn chosen_model(
     data: &Dataset,
     inputs: &[&str],
@@ -627,7 +640,7 @@ fn chosen_model(
     trials: &[Trial],
     f: &[Fold],
     warm: bool,
-) -> Result<FuzzyModel> {
+) -> Result<(FuzzyModel, Vec<(usize, String)>)> {
     // With the fallback, each trial is judged as what it would deliver: the trivial model on
     // the outputs where it does not beat it.
     // The flags were set on the trials when they were ranked ([`delivered`]).
@@ -649,7 +662,14 @@ fn chosen_model(
     // The folds' rule, applied to the final fit too: a winner whose model on all the data
     // leaves the envelope of its own training data is passed over for the next choice.
     let mut scored = scored;
-    let mut passed: Vec<String> = Vec::new();
+    let mut passed: Vec<(usize, String)> = Vec::new();
+    let described = |passed: &[(usize, String)]| {
+        let each: Vec<String> = passed
+            .iter()
+            .map(|(i, why)| format!("{}: {why}", trials[*i].describe()))
+            .collect();
+        each.join("; ")
+    };
     while passed.len() < FINAL_ATTEMPTS {
         let Some(i) = folds::choose_index(&scored, auto.choice, inputs.len(), outputs.len()) else {
             break;
@@ -662,14 +682,14 @@ fn chosen_model(
                         "--auto passed over {} structure(s) whose model on all the training \
                          data leaves its range ({}); delivered: {}",
                         passed.len(),
-                        passed.join("; "),
+                        described(&passed),
                         trials[i].describe()
                     );
                 }
-                return Ok(model);
+                return Ok((model, passed));
             }
             Some(why) => {
-                passed.push(format!("{}: {why}", trials[i].describe()));
+                passed.push((i, why));
                 scored[i].holdout_error_pct = None;
             }
         }
@@ -677,14 +697,17 @@ fn chosen_model(
     if passed.is_empty() {
         // Nothing was scored: the first finished trial, as it is.
         let t = first_finished(trials)?;
-        return delivered_model(data, inputs, outputs, auto, &t, f, warm);
+        return Ok((
+            delivered_model(data, inputs, outputs, auto, &t, f, warm)?,
+            passed,
+        ));
     }
     Err(IdentError::InvalidSetting(format!(
         "--auto: each of the {} best structures on the folds gives a model on all the \
          training data whose free run leaves the range of that data ({}); give a structure \
          (--rules, --order, --s) and check it with --split, or record more data",
         passed.len(),
-        passed.join("; ")
+        described(&passed)
     )))
 }
 
