@@ -775,4 +775,13 @@ fn auto_records_the_in_sample_fit_that_the_information_criteria_weigh() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("aic") && err.contains("one-se"), "{err}");
+    // The criteria need the folds' in-sample runs: not with a state fitted on each fold.
+    let out = identify_linear(&data)
+        .args(grid)
+        .args(["--auto-choice", "bic", "--auto-x0", "estimate"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--auto-x0 model"), "{err}");
 }

@@ -1334,6 +1334,15 @@ fn search(
             "the --auto grid is empty".into(),
         ));
     };
+    let in_sample = first.x0 == InitialState::Model && first.from_training_start;
+    if matches!(auto.choice, folds::Choice::Aic | folds::Choice::Bic) && !in_sample {
+        return Err(IdentError::InvalidSetting(
+            "--auto-choice aic and bic weigh each candidate's free run on the folds' fitting \
+             parts, which only folds of the training data run on from its start make: use them \
+             with --auto-x0 model (the default) and without --auto-select"
+                .into(),
+        ));
+    }
     let structures: Vec<Signals> = first.cores.iter().map(|c| c.signals).collect();
     let shortest = first.cores.first().map_or(0, |c| c.data.len());
     let grid: Vec<Trial> = grid
