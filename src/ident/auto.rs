@@ -779,14 +779,7 @@ fn final_run_fault(model: &FuzzyModel, data: &Dataset) -> Result<Option<String>>
     for (how, run) in runs {
         let Some(yhat) = run else { continue };
         for j in 0..yhat.ncols() {
-            let col = io.y.column(j);
-            let (lo, hi) = col
-                .iter()
-                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
-                    (a.min(v), b.max(v))
-                });
-            let w = (hi - lo).max(1e-9 * hi.abs().max(lo.abs()).max(1.0));
-            let (lo, hi) = (lo - w, hi + w);
+            let (lo, hi) = folds::envelope(io.y.column(j).iter().copied());
             if let Some(k) =
                 (first..yhat.nrows()).find(|&k| !(yhat[(k, j)] >= lo && yhat[(k, j)] <= hi))
             {

@@ -179,12 +179,7 @@ impl Fold {
         let envelope = (0..score.y.ncols())
             .map(|j| {
                 let (fit_col, score_col) = (fit_io.y.column(j), score.y.column(j));
-                let all = fit_col.iter().chain(score_col.iter().skip(from));
-                let (lo, hi) = all.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
-                    (a.min(v), b.max(v))
-                });
-                let w = (hi - lo).max(1e-9 * hi.abs().max(lo.abs()).max(1.0));
-                (lo - w, hi + w)
+                envelope(fit_col.iter().chain(score_col.iter().skip(from)).copied())
             })
             .collect();
         Ok(Self {
@@ -275,6 +270,16 @@ impl Fold {
             Ok((errors, Vec::new(), 0))
         }
     }
+}
+
+/// The envelope a free run of an output must stay in: the range (low, high) of its measured
+/// `values`, widened by that range on each side.
+pub fn envelope(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+        (a.min(v), b.max(v))
+    });
+    let w = (hi - lo).max(1e-9 * hi.abs().max(lo.abs()).max(1.0));
+    (lo - w, hi + w)
 }
 
 /// 100 · sqrt(Σ (y − ŷ)² / Σ (y − ȳ)²) per output over rows `from..` (ȳ the mean over those
