@@ -48,14 +48,18 @@ fn write_system_csv(path: &Path, n: usize, mut sample: impl FnMut(usize) -> [f64
 }
 
 /// The system driven by white noise, with a little output noise.
-fn write_linear_csv(path: &Path, n: usize) {
-    let mut seed = 12345u64;
-    let mut rnd = move || {
+/// Uniform values in [−0.5, 0.5) from a linear congruential generator seeded with `seed`.
+fn uniform(mut seed: u64) -> impl FnMut() -> f64 {
+    move || {
         seed = seed
             .wrapping_mul(6364136223846793005)
             .wrapping_add(1442695040888963407);
         ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
-    };
+    }
+}
+
+fn write_linear_csv(path: &Path, n: usize) {
+    let mut rnd = uniform(12345);
     write_system_csv(path, n, |_| {
         let (u1, u2) = (rnd(), rnd());
         [u1, u2, 0.001 * rnd(), 0.001 * rnd()]
@@ -455,13 +459,7 @@ fn auto_affine_tries_both_consequents_and_keeps_the_offset_model() {
     let dir = tmpdir("auto-affine");
     let data = dir.join("offset.csv");
     // The test system with a constant offset of 2 on y1 (through the "noise" slot).
-    let mut seed = 777u64;
-    let mut rnd = move || {
-        seed = seed
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
-    };
+    let mut rnd = uniform(777);
     write_system_csv(&data, 1200, |_| {
         let (u1, u2) = (rnd(), rnd());
         [u1, u2, 2.0 + 0.001 * rnd(), 0.001 * rnd()]
@@ -664,13 +662,7 @@ fn an_impulse_response_is_one_rule_that_fits_a_stable_system_and_refuses_two() {
 fn an_offset_the_inputs_do_not_explain_is_measured_and_noted() {
     let dir = tmpdir("offset");
     let data = dir.join("data.csv");
-    let mut seed = 777u64;
-    let mut rnd = move || {
-        seed = seed
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
-    };
+    let mut rnd = uniform(777);
     // y1 steps up by 0.5 over the last 30 % (a drift no input explains); y2 does not.
     write_system_csv(&data, 2000, |k| {
         let step = if k >= 1400 { 0.5 } else { 0.0 };
