@@ -454,16 +454,23 @@ fn gustafson_kessel_derived_antecedent_and_a_separate_selection_set() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A fresh folder `name` holding offset.csv: the test system of `rows` samples with
+/// `offset(k)` added to y1 at sample k (through the "noise" slot).
+fn offset_csv(name: &str, rows: usize, offset: impl Fn(usize) -> f64) -> (PathBuf, PathBuf) {
+    let dir = tmpdir(name);
+    let data = dir.join("offset.csv");
+    let mut rnd = uniform(777);
+    write_system_csv(&data, rows, |k| {
+        let (u1, u2) = (rnd(), rnd());
+        [u1, u2, offset(k) + 0.001 * rnd(), 0.001 * rnd()]
+    });
+    (dir, data)
+}
+
 #[test]
 fn auto_affine_tries_both_consequents_and_keeps_the_offset_model() {
-    let dir = tmpdir("auto-affine");
-    let data = dir.join("offset.csv");
-    // The test system with a constant offset of 2 on y1 (through the "noise" slot).
-    let mut rnd = uniform(777);
-    write_system_csv(&data, 1200, |_| {
-        let (u1, u2) = (rnd(), rnd());
-        [u1, u2, 2.0 + 0.001 * rnd(), 0.001 * rnd()]
-    });
+    // The test system with a constant offset of 2 on y1.
+    let (dir, data) = offset_csv("auto-affine", 1200, |_| 2.0);
     let j = json_of(
         mavid()
             .args(["identify"])
@@ -660,14 +667,8 @@ fn an_impulse_response_is_one_rule_that_fits_a_stable_system_and_refuses_two() {
 
 #[test]
 fn an_offset_the_inputs_do_not_explain_is_measured_and_noted() {
-    let dir = tmpdir("offset");
-    let data = dir.join("data.csv");
-    let mut rnd = uniform(777);
     // y1 steps up by 0.5 over the last 30 % (a drift no input explains); y2 does not.
-    write_system_csv(&data, 2000, |k| {
-        let step = if k >= 1400 { 0.5 } else { 0.0 };
-        [rnd(), rnd(), step + 0.001 * rnd(), 0.001 * rnd()]
-    });
+    let (dir, data) = offset_csv("offset", 2000, |k| if k >= 1400 { 0.5 } else { 0.0 });
     let run = |extra: &[&str]| {
         identify_linear(&data)
             .args(["--rules", "1", "--split", "0.7"])

@@ -1136,7 +1136,7 @@ fn score_on_folds(
             let batch: Vec<Trial> = idx.iter().map(|&i| trials[i].clone()).collect();
             let cache = AntecedentCache::new(&core.data, inputs, outputs, auto, &batch);
             let results = identify_each(&core.data, inputs, outputs, auto, &batch, &cache, |m| {
-                let r = fold.score_with_fit(m, core);
+                let r = fold.score(m, core);
                 progress.step();
                 r
             });

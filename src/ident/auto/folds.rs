@@ -204,19 +204,12 @@ impl Fold {
     /// the scored rows' first samples ([`initial::estimate`], as the reported figures do);
     /// [`InitialState::Model`] runs on from the training start through the fold (from zero on
     /// a separate experiment); [`InitialState::Zero`] starts at rest on the first scored row.
-    pub fn score(&self, model: &FuzzyModel, core: &Core) -> Result<Vec<f64>> {
-        Ok(self.score_with_fit(model, core)?.0)
-    }
-
-    /// [`Fold::score`], and the free run's per-output relative errors on the fitting part
-    /// (rows s.. before the fold) with their sample count where the run starts at the training
-    /// start ([`InitialState::Model`]; else empty and 0): the in-sample figures of
-    /// [`Choice::Aic`] and [`Choice::Bic`].
-    pub fn score_with_fit(
-        &self,
-        model: &FuzzyModel,
-        core: &Core,
-    ) -> Result<(Vec<f64>, Vec<f64>, usize)> {
+    ///
+    /// Also the free run's per-output relative errors on the fitting part (rows s.. before
+    /// the fold) with their sample count where the run starts at the training start
+    /// ([`InitialState::Model`]; else empty and 0): the in-sample figures of [`Choice::Aic`]
+    /// and [`Choice::Bic`].
+    pub fn score(&self, model: &FuzzyModel, core: &Core) -> Result<(Vec<f64>, Vec<f64>, usize)> {
         let core_io = core.tracking.core_io(&self.score);
         let rows = core_io.u.nrows() - self.from;
         let from_scored_rows = |which: InitialState| -> Result<DMatrix<f64>> {
