@@ -529,3 +529,59 @@ fn the_final_linear_model_is_no_worse_on_the_training_data_than_a_fresh_identifi
     );
     assert!(cost(&model) < 0.01, "{}", cost(&model));
 }
+
+/// `data` with input u1 multiplied by `u_factor` and output y2 by `y_factor` (a change of unit).
+fn in_units(data: &Dataset, u_factor: f64, y_factor: f64) -> Dataset {
+    let mut d = data.clone();
+    d.values.column_mut(0).scale_mut(u_factor);
+    d.values.column_mut(3).scale_mut(y_factor);
+    d
+}
+
+#[test]
+fn a_change_of_unit_changes_the_model_only_by_that_unit() {
+    // Order 2 of a 3-state system: which states the realization keeps depends on how the
+    // channels are weighted. Two sets of units ten decades apart (each spanning more than the
+    // scaling limit) must give the same model in their own units, so the same VAF per output,
+    // for the OKID/ERA path and every subspace method.
+    let data = small_dataset(1500);
+    let (train, test) = ident::split_dataset(&data, 0.7).unwrap();
+    let methods = [
+        ident::Method::Okid,
+        ident::Method::N4sid,
+        ident::Method::Moesp,
+        ident::Method::Cva,
+    ];
+    for method in methods {
+        let s = IdentifySettings {
+            order: Some(2),
+            antecedent: AntecedentSpec {
+                structure: AntecedentStructure::Linear,
+                ..Default::default()
+            },
+            alpha: if method == ident::Method::Okid { 6 } else { 10 },
+            method,
+            ..settings()
+        };
+        let vaf = |u_factor: f64, y_factor: f64| -> Vec<f64> {
+            let model = ident::identify(
+                &in_units(&train, u_factor, y_factor),
+                &["u1", "u2"],
+                &["y1", "y2"],
+                &s,
+            )
+            .unwrap();
+            let v = ident::validate(&model, &in_units(&test, u_factor, y_factor)).unwrap();
+            v.free_run.iter().map(|m| m.vaf_pct).collect()
+        };
+        let (small, large) = (vaf(1e-4, 1e5), vaf(1e4, 1e-5));
+        for (a, b) in small.iter().zip(&large) {
+            assert!(
+                (a - b).abs() < 1e-6,
+                "{method:?}: {small:?} against {large:?}"
+            );
+        }
+        // And the large output has not taken the small one's states.
+        assert!(small.iter().all(|&v| v > 80.0), "{method:?}: {small:?}");
+    }
+}

@@ -33,6 +33,7 @@ pub mod model;
 pub mod okid;
 pub mod pfcm;
 pub mod refine;
+pub mod scale;
 pub mod serde_rowmajor;
 pub mod stability;
 pub mod subspace;
@@ -503,6 +504,8 @@ pub fn identify_with_antecedent(
 /// such group instead of once per candidate.
 pub struct Prepared {
     io: IoData,
+    /// The channel scales ERA works in ([`scale`]; all ones: the signals as measured).
+    scales: scale::ChannelScales,
     skeleton: FuzzyModel,
     okid: okid::OkidResult,
     /// The subspace decomposition of a linear subspace identification (method, block rows).
@@ -596,6 +599,7 @@ pub fn prepare(
         _ => None,
     };
     Ok(Prepared {
+        scales: scale::ChannelScales::where_needed(&io.u, &io.y),
         io,
         skeleton: model,
         okid: ok,
@@ -662,7 +666,7 @@ pub fn realize(
                 order: Some(1),
                 ..settings.clone()
             };
-            let (_, mut realized) = realize_rules(ok, r, m, &placeholder)?;
+            let (_, mut realized) = realize_rules(ok, &prepared.scales, r, m, &placeholder)?;
             let order = realize_subspace(prepared, settings, method, &mut realized[0], &mut model)?;
             (order, realized)
         }
@@ -673,7 +677,7 @@ pub fn realize(
                 order: Some(1),
                 ..settings.clone()
             };
-            let (_, mut realized) = realize_rules(ok, r, m, &placeholder)?;
+            let (_, mut realized) = realize_rules(ok, &prepared.scales, r, m, &placeholder)?;
             // L taps: n / r + 1 for a given order n (the shift register holds L − 1 past
             // values of every input), else α + β.
             let taps = match settings.order {
@@ -705,10 +709,10 @@ pub fn realize(
                 order: Some(1),
                 ..settings.clone()
             };
-            let (_, realized) = realize_rules(ok, r, m, &placeholder)?;
+            let (_, realized) = realize_rules(ok, &prepared.scales, r, m, &placeholder)?;
             (0, realized)
         }
-        _ => realize_rules(ok, r, m, settings)?,
+        _ => realize_rules(ok, &prepared.scales, r, m, settings)?,
     };
     model.rules.extend(realized);
     model.order = order;
@@ -790,6 +794,7 @@ fn check_prepared(prepared: &Prepared, settings: &IdentifySettings, rules: usize
 /// a common one): (order, rules).
 fn realize_rules(
     ok: &okid::OkidResult,
+    scales: &scale::ChannelScales,
     r: usize,
     m: usize,
     settings: &IdentifySettings,
@@ -800,7 +805,11 @@ fn realize_rules(
     let mut svs = Vec::with_capacity(rules);
     let mut ranks = Vec::with_capacity(rules);
     for th in &ok.theta {
-        let mk = markov::system_markov_parameters(th, r, settings.s, count)?;
+        // ERA works on the Markov parameters of the scaled signals ([`scale`]).
+        let mut mk = markov::system_markov_parameters(th, r, settings.s, count)?;
+        if !scales.is_unit() {
+            mk.iter_mut().for_each(|m| *m = scales.scaled_markov(m));
+        }
         let sv = era::hankel_singular_values(&mk, settings.alpha, settings.beta)?;
         ranks.push(era::numerical_rank(
             &sv,
@@ -831,7 +840,11 @@ fn realize_rules(
             ..real
         };
         out.push(Rule {
-            state_space: real.state_space,
+            state_space: if scales.is_unit() {
+                real.state_space
+            } else {
+                scales.unscale(real.state_space)
+            },
             observer_markov: th.clone(),
             hankel_singular_values: real.singular_values,
             hankel_rank: real.rank,

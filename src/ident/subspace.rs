@@ -54,6 +54,7 @@ use serde::{Deserialize, Serialize};
 use super::era::numerical_rank;
 use super::error::{IdentError, Result};
 use super::model::StateSpace;
+use super::scale::ChannelScales;
 
 /// Smallest equilibrated Cholesky pivot (distance of a normalised row of H from the span of the
 /// rows before it) below which one Cholesky-QR2 pass refines the LQ factor. Above it the
@@ -143,6 +144,10 @@ pub struct SubspaceDecomposition {
     basis: DMatrix<f64>,
     /// Numerical rank of the weighted projection.
     rank: usize,
+    /// The channel scales the decomposition works in ([`super::scale`]; all ones: the signals
+    /// as measured).
+    scales: ChannelScales,
+    /// The inputs and outputs divided by their scales.
     u: DMatrix<f64>,
     y: DMatrix<f64>,
 }
@@ -161,15 +166,22 @@ pub fn decompose(
     block_rows: usize,
 ) -> Result<SubspaceDecomposition> {
     check_data(u, y, block_rows)?;
-    let ht = block_hankel_transposed(u, y, block_rows);
+    let scales = ChannelScales::where_needed(u, y);
+    let (u, y) = if scales.is_unit() {
+        (u.clone(), y.clone())
+    } else {
+        scales.scaled_signals(u, y)
+    };
+    let ht = block_hankel_transposed(&u, &y, block_rows);
     let lq = lq_factor(&ht)?;
     check_input_excitation(&lq, block_rows, u.ncols())?;
-    SubspaceDecomposition::from_factor(lq, u.clone(), y.clone(), method, block_rows)
+    SubspaceDecomposition::from_factor(lq, scales, u, y, method, block_rows)
 }
 
 impl SubspaceDecomposition {
     fn from_factor(
         lq: DMatrix<f64>,
+        scales: ChannelScales,
         u: DMatrix<f64>,
         y: DMatrix<f64>,
         method: SubspaceMethod,
@@ -191,6 +203,7 @@ impl SubspaceDecomposition {
             singular_values: sv,
             basis,
             rank,
+            scales,
             u,
             y,
         })
@@ -201,6 +214,7 @@ impl SubspaceDecomposition {
     pub fn with_method(&self, method: SubspaceMethod) -> Result<Self> {
         Self::from_factor(
             self.lq.clone(),
+            self.scales.clone(),
             self.u.clone(),
             self.y.clone(),
             method,
@@ -247,16 +261,36 @@ impl SubspaceDecomposition {
 
     /// [`Self::realize`] and the initial state x₀ fitted with B and D: the state at the first
     /// sample of the identification data.
+    /// Where the channels are scaled ([`super::scale`]) B, D and x₀ are fitted on the scaled
+    /// signals and the model is scaled back to the measured ones.
     pub fn realize_with_initial_state(&self, order: usize) -> Result<(StateSpace, DVector<f64>)> {
-        let (a, c) = self.state_and_output_matrices(order)?;
+        let (a, c) = self.scaled_state_and_output_matrices(order)?;
         let (b, d, x0) = fit_input_matrices(&a, &c, &self.u, &self.y)?;
-        Ok((StateSpace { a, b, c, d }, x0))
+        let ss = StateSpace { a, b, c, d };
+        Ok((
+            if self.scales.is_unit() {
+                ss
+            } else {
+                self.scales.unscale(ss)
+            },
+            x0,
+        ))
     }
 
     /// A (n × n) and C (m × n) of `order` n from the extended observability matrix
     /// Γ_i = basis_n S_n^{1/2}: C its first m rows, A the least-squares solution of
-    /// Γ_i(first (i−1)m rows) A = Γ_i(last (i−1)m rows).
+    /// Γ_i(first (i−1)m rows) A = Γ_i(last (i−1)m rows); C for the measured outputs.
     pub fn state_and_output_matrices(&self, order: usize) -> Result<(DMatrix<f64>, DMatrix<f64>)> {
+        let (a, c) = self.scaled_state_and_output_matrices(order)?;
+        let c = DMatrix::from_fn(c.nrows(), c.ncols(), |i, j| c[(i, j)] * self.scales.y[i]);
+        Ok((a, c))
+    }
+
+    /// [`Self::state_and_output_matrices`] with C for the scaled outputs.
+    fn scaled_state_and_output_matrices(
+        &self,
+        order: usize,
+    ) -> Result<(DMatrix<f64>, DMatrix<f64>)> {
         self.check_order(order)?;
         let m = self.y.ncols();
         let i = self.block_rows;
