@@ -778,3 +778,35 @@ fn auto_records_the_in_sample_fit_that_the_information_criteria_weigh() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("--auto-x0 model"), "{err}");
 }
+
+#[test]
+fn a_record_too_short_for_the_grid_gets_a_search_within_it() {
+    // 50 samples: the folds' shortest fitting part (about 27 samples) cannot hold the grid's
+    // α = β = 15 (30 Markov parameters) nor 10 subspace block rows, so every candidate failed
+    // before; the grid is capped to the data, with a warning, and a model comes out.
+    let (dir, data) = linear_csv("short-record", 50);
+    let out = identify_linear(&data)
+        .args(["--auto", "--json", "-o"])
+        .arg(dir.join("m.json"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("shortest fitting part"), "{stderr}");
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let trials = j["auto_trials"].as_array().unwrap();
+    let scored: Vec<&serde_json::Value> = trials
+        .iter()
+        .filter(|t| t["holdout_error_pct"].is_number())
+        .collect();
+    assert!(!scored.is_empty(), "{j}");
+    for t in trials {
+        let h = t["hankel"].as_u64().unwrap();
+        assert!(h < 15, "a trial kept the grid's alpha = beta: {t}");
+    }
+    let free = j["training"]["free_run"].as_array().unwrap();
+    assert!(
+        free.iter().all(|m| m["vaf_pct"].as_f64().unwrap() > 90.0),
+        "{j}"
+    );
+}

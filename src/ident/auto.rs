@@ -569,6 +569,7 @@ pub fn auto_identify_with(
         auto.x0,
         &signals,
     )?;
+    let auto = &within_data(auto, &f, inputs.len(), outputs.len());
     let mut trials = delivered(search(&f, inputs, outputs, auto, progress)?, &f, auto);
     let (model, passed) = chosen_model(data, inputs, outputs, auto, &trials, &f, true)?;
     for (i, why) in passed {
@@ -604,12 +605,72 @@ pub fn auto_identify_selected_with(
 ) -> Result<(FuzzyModel, Vec<Trial>)> {
     let signals = folds::offered(&auto.signals, inputs, outputs);
     let f = folds::separate_fold(data, selection, inputs, outputs, auto.x0, &signals)?;
+    let auto = &within_data(auto, &f, inputs.len(), outputs.len());
     let mut trials = delivered(search(&f, inputs, outputs, auto, progress)?, &f, auto);
     let (model, passed) = chosen_model(data, inputs, outputs, auto, &trials, &f, false)?;
     for (i, why) in passed {
         trials[i].passed_over = Some(why);
     }
     Ok((model, trials))
+}
+
+/// `auto` with its Hankel sizes α = β and subspace block rows i capped to what the shortest
+/// fitting part of the folds `f` can identify (`r` inputs, `m` outputs): α + β Markov
+/// parameters need α + β ≤ N samples, and i block rows 4i(r + m) + 2i − 1 ≤ N (the Hankel
+/// columns at least twice its rows, [`skip_short_subspace`]). Values that fit
+/// are kept, so only data too short for the grid change it (with a warning); without the caps
+/// every candidate of a short record failed.
+fn within_data(auto: &AutoSettings, f: &[Fold], r: usize, m: usize) -> AutoSettings {
+    let mut out = auto.clone();
+    let Some(n) = f
+        .iter()
+        .flat_map(|fold| fold.cores.iter().map(|c| c.data.len()))
+        .min()
+    else {
+        return out;
+    };
+    let capped = |values: &[usize], cap: usize| -> Vec<usize> {
+        let mut v: Vec<usize> = Vec::new();
+        for x in values.iter().map(|&x| x.min(cap).max(1)) {
+            if !v.contains(&x) {
+                v.push(x);
+            }
+        }
+        v
+    };
+    let hankel_cap = (n / 2).max(1);
+    // As many Hankel columns as twice the rows ([`skip_short_subspace`]).
+    let rows_cap = (n + 1) / (4 * (r + m) + 2);
+    let rows = if auto.block_rows.is_empty() {
+        &auto.hankel
+    } else {
+        &auto.block_rows
+    };
+    out.hankel = capped(&auto.hankel, hankel_cap);
+    if rows_cap >= 2 {
+        out.block_rows = capped(rows, rows_cap);
+    }
+    let mut changed = Vec::new();
+    if out.hankel != auto.hankel {
+        changed.push(format!(
+            "Hankel sizes alpha = beta {:?} instead of {:?}",
+            out.hankel, auto.hankel
+        ));
+    }
+    if rows_cap >= 2 && &out.block_rows != rows {
+        changed.push(format!(
+            "subspace block rows {:?} instead of {rows:?}",
+            out.block_rows
+        ));
+    }
+    if !changed.is_empty() {
+        tracing::warn!(
+            "the shortest fitting part of the --auto folds has {n} samples: {}, so that they \
+             can be identified",
+            changed.join(" and ")
+        );
+    }
+    out
 }
 
 /// `trials` with [`Trial::delivered_error_pct`] set where the trivial fallback (when on)
