@@ -781,9 +781,9 @@ fn auto_records_the_in_sample_fit_that_the_information_criteria_weigh() {
 
 #[test]
 fn a_record_too_short_for_the_grid_gets_a_search_within_it() {
-    // 50 samples: the folds' shortest fitting part (about 27 samples) cannot hold the grid's
-    // α = β = 15 (30 Markov parameters) nor 10 subspace block rows, so every candidate failed
-    // before; the grid is capped to the data, with a warning, and a model comes out.
+    // 50 samples: the folds' shortest fitting part (28 samples) cannot hold the grid's
+    // α = β = 15 (30 Markov parameters), so every candidate failed before; the grid is capped
+    // to the data, with a warning, and a model comes out.
     let (dir, data) = linear_csv("short-record", 50);
     let out = identify_linear(&data)
         .args(["--auto", "--json", "-o"])
@@ -800,7 +800,9 @@ fn a_record_too_short_for_the_grid_gets_a_search_within_it() {
         .filter(|t| t["holdout_error_pct"].is_number())
         .collect();
     assert!(!scored.is_empty(), "{j}");
-    for t in trials {
+    // (The subspace trials need more samples than a fold holds for even 2 block rows: they
+    // stay skipped.)
+    for t in trials.iter().filter(|t| t["method"] == "okid") {
         let h = t["hankel"].as_u64().unwrap();
         assert!(h < 15, "a trial kept the grid's alpha = beta: {t}");
     }
@@ -808,5 +810,49 @@ fn a_record_too_short_for_the_grid_gets_a_search_within_it() {
     assert!(
         free.iter().all(|m| m["vaf_pct"].as_f64().unwrap() > 90.0),
         "{j}"
+    );
+}
+
+#[test]
+fn an_operating_point_the_fixed_consequents_must_reproduce_is_warned_about() {
+    // y1 sits at 50 (far more than 3 standard deviations from zero); y2 and the inputs do not.
+    let (dir, data) = offset_csv("operating-point", 600, |_| 50.0);
+    let run = |extra: &[&str]| {
+        let out = identify_linear(&data)
+            .args(["--rules", "1", "--json", "-o"])
+            .arg(dir.join("m.json"))
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        j["data_warnings"].as_array().unwrap().clone()
+    };
+    let warned = run(&[]);
+    assert_eq!(warned.len(), 1, "{warned:?}");
+    assert!(
+        warned[0]
+            .as_str()
+            .unwrap()
+            .starts_with("output `y1` sits at 49.9"),
+        "{warned:?}"
+    );
+    // An affine term carries the offset, and --auto copes with it: no warning.
+    assert!(run(&["--affine"]).is_empty());
+    assert!(run(&["--auto", "--auto-rules", "1", "--auto-orders", "2"]).is_empty());
+    // The text output says it on stderr.
+    let out = identify_linear(&data)
+        .args(["--rules", "1", "-q", "-o"])
+        .arg(dir.join("m.json"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("warning: output `y1` sits at 49.9"),
+        "{stderr}"
     );
 }

@@ -601,6 +601,11 @@ pub fn run(args: Args, global: Global) -> anyhow::Result<()> {
              (--validate-on) or score the candidates on it (--auto-select)"
         );
     }
+    if !args.json {
+        for w in &result.data_warnings {
+            eprintln!("warning: {w}");
+        }
+    }
     if let Some(path) = &args.output {
         std::fs::write(path, result.model.to_json()?)
             .with_context(|| format!("writing {}", path.display()))?;
@@ -665,6 +670,7 @@ fn identify_json(
             "output": o, "setpoint": i, "delay_samples": d,
         })).collect::<Vec<_>>(),
         "baselines": result.baselines.to_json(),
+        "data_warnings": result.data_warnings,
     })
 }
 

@@ -73,6 +73,52 @@ pub struct Identified {
     /// data), and a warning per baseline that does at least as well as the model
     /// ([`super::baseline`]).
     pub baselines: super::baseline::Baselines,
+    /// Warnings about the training data for the settings used: channels whose operating
+    /// point a fixed identification without an affine term must reproduce
+    /// ([`operating_point_warnings`]).
+    pub data_warnings: Vec<String>,
+}
+
+/// How many standard deviations from zero a channel's training mean may sit before a fixed
+/// identification without an affine term warns ([`operating_point_warnings`]).
+pub const OPERATING_POINT_LIMIT: f64 = 3.0;
+
+/// One warning per input or output of `train` whose mean sits more than
+/// [`OPERATING_POINT_LIMIT`] standard deviations from zero. The OKID/ERA consequents model the
+/// signals as measured, so such an operating point has to be reproduced by a slow mode (a
+/// pseudo-integrator) and the free run goes wrong. The `--auto` search copes (its subspace
+/// candidates and initial-state fit carry an offset); an affine term (the pseudo-input
+/// [`ident::AFFINE_INPUT`], no warning then) helps a linear model. Measured on a synthetic
+/// 3-input 6-output system: an input at 1500 ± 94 took the default fuzzy model's held-out
+/// free-run VAF from 69.8–97.1 % to −69.1–55.5 %, an output at 1000 to −17,309 % on it.
+pub fn operating_point_warnings(train: &Dataset, inputs: &[&str], outputs: &[&str]) -> Vec<String> {
+    if inputs.contains(&ident::AFFINE_INPUT) {
+        return Vec::new();
+    }
+    let mut out = Vec::new();
+    for (kind, names) in [("input", inputs), ("output", outputs)] {
+        for name in names {
+            let Some(j) = train.index_of(name) else {
+                continue;
+            };
+            let col = train.values.column(j);
+            let n = col.len().max(1) as f64;
+            let mean = col.iter().sum::<f64>() / n;
+            let sd = (col.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt();
+            if sd > 0.0 && mean.abs() > OPERATING_POINT_LIMIT * sd {
+                out.push(format!(
+                    "{kind} `{name}` sits at {mean:.4} ± {sd:.4} (its mean is {:.0} standard \
+                     deviations from zero): the consequents model the signals as measured, so \
+                     this operating point has to be reproduced by a slow mode and the free run \
+                     suffers; use --auto (its subspace candidates and initial-state fit carry \
+                     an offset) or remove the channel's mean before identifying (an affine \
+                     term, --affine, helps a linear model)",
+                    mean.abs() / sd
+                ));
+            }
+        }
+    }
+    out
 }
 
 /// Evaluate `model` on `data`: one-step prediction and the free run from the initial state
@@ -102,6 +148,10 @@ impl Job {
     ) -> ident::Result<Identified> {
         let inputs: Vec<&str> = self.inputs.iter().map(String::as_str).collect();
         let outputs: Vec<&str> = self.outputs.iter().map(String::as_str).collect();
+        let data_warnings = match &self.search {
+            Search::Fixed(_) => operating_point_warnings(train, &inputs, &outputs),
+            Search::Auto(_) => Vec::new(),
+        };
         let (mut model, trials, holdout_input_period) = match &self.search {
             Search::Fixed(s) => (
                 // The training figures come from `evaluate` below.
@@ -154,6 +204,7 @@ impl Job {
             training,
             held_out,
             baselines,
+            data_warnings,
         })
     }
 }
