@@ -108,8 +108,9 @@ pub fn identify_and_validate(
 
 /// The structure search of `mavid fly` around the base `settings`.
 ///
-/// The structure (s, α = β, n, and linear or fuzzy) is chosen by free-run error on the last
-/// 25 % of the training flight (time-ordered): a fixed structure sometimes gave a model whose
+/// The structure (s, α = β, n, and linear or fuzzy) is chosen by free-run error on three
+/// time-blocked folds over the last 45 % of the training flight: a fixed structure sometimes
+/// gave a model whose
 /// free run diverged on a separate flight (the 50 Hz attitude regressor is close to collinear).
 ///
 /// The fuzzy candidates have three rules scheduled on the yaw tracking error yaw_cmd − yaw
@@ -134,7 +135,9 @@ pub fn fly_auto_settings(settings: &IdentifySettings) -> ident::auto::AutoSettin
         antecedents: vec![scheduling],
         // The base η only: each further value would add a third to the identify stage's time.
         fuzziness: Vec::new(),
-        holdout: 0.25,
+        // Three time-blocked folds over the last 45 %, as `identify --auto`: against one block
+        // of the last 25 %, every held-out simulator figure but one rose (docs/fly.md).
+        holdout: 0.45,
         base: settings.clone(),
         // The fuzzy models start from the best refined linear one, with a small ridge toward
         // it (without it a 3-rule model could score best on the hold-out and then diverge on
@@ -147,7 +150,7 @@ pub fn fly_auto_settings(settings: &IdentifySettings) -> ident::auto::AutoSettin
         // OKID/ERA only: fuzzy models refined from a subspace (CVA) linear start won on the
         // flight's own hold-out and generalised worse to another flight (tests/fly_e2e.rs).
         methods: vec![ident::Method::Okid],
-        folds: 1,
+        folds: 3,
         signals: vec![ident::tracking::Signals::Plain],
         ..Default::default()
     }
