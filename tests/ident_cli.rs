@@ -818,18 +818,12 @@ fn an_operating_point_the_fixed_consequents_must_reproduce_is_warned_about() {
     // y1 sits at 50 (far more than 3 standard deviations from zero); y2 and the inputs do not.
     let (dir, data) = offset_csv("operating-point", 600, |_| 50.0);
     let run = |extra: &[&str]| {
-        let out = identify_linear(&data)
-            .args(["--rules", "1", "--json", "-o"])
-            .arg(dir.join("m.json"))
-            .args(extra)
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
+        let j = json_of(
+            identify_linear(&data)
+                .args(["--rules", "1", "--json", "-o"])
+                .arg(dir.join("m.json"))
+                .args(extra),
         );
-        let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         j["data_warnings"].as_array().unwrap().clone()
     };
     let warned = run(&[]);

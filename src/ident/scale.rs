@@ -27,14 +27,20 @@ pub struct ChannelScales {
     pub y: Vec<f64>,
 }
 
+/// Mean and (population) standard deviation of `values`.
+pub fn mean_and_sd(values: &[f64]) -> (f64, f64) {
+    let n = values.len().max(1) as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let sd = (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt();
+    (mean, sd)
+}
+
 /// Standard deviation of each column of `m` (samples are rows); 1 where it is zero or not
 /// finite (a constant channel, such as the affine pseudo-input, keeps its unit).
 pub fn column_scales(m: &DMatrix<f64>) -> Vec<f64> {
-    let n = m.nrows().max(1) as f64;
     m.column_iter()
         .map(|c| {
-            let mean = c.iter().sum::<f64>() / n;
-            let sd = (c.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt();
+            let (_, sd) = mean_and_sd(c.as_slice());
             if sd.is_finite() && sd > f64::MIN_POSITIVE {
                 sd
             } else {

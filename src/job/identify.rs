@@ -101,10 +101,7 @@ pub fn operating_point_warnings(train: &Dataset, inputs: &[&str], outputs: &[&st
             let Some(j) = train.index_of(name) else {
                 continue;
             };
-            let col = train.values.column(j);
-            let n = col.len().max(1) as f64;
-            let mean = col.iter().sum::<f64>() / n;
-            let sd = (col.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt();
+            let (mean, sd) = ident::scale::mean_and_sd(train.values.column(j).as_slice());
             if sd > 0.0 && mean.abs() > OPERATING_POINT_LIMIT * sd {
                 out.push(format!(
                     "{kind} `{name}` sits at {mean:.4} ± {sd:.4} (its mean is {:.0} standard \
