@@ -616,8 +616,8 @@ pub fn auto_identify_selected_with(
 
 /// `auto` with its Hankel sizes α = β and subspace block rows i capped to what the shortest
 /// fitting part of the folds `f` can identify (`r` inputs, `m` outputs): α + β Markov
-/// parameters need α + β ≤ N samples, and i block rows 4i(r + m) + 2i − 1 ≤ N (the Hankel
-/// columns at least twice its rows, [`skip_short_subspace`]). Values that fit
+/// parameters need α + β ≤ N samples, and i block rows [`subspace_samples_needed`] ≤ N.
+/// Values that fit
 /// are kept, so only data too short for the grid change it (with a warning); without the caps
 /// every candidate of a short record failed.
 fn within_data(auto: &AutoSettings, f: &[Fold], r: usize, m: usize) -> AutoSettings {
@@ -639,8 +639,7 @@ fn within_data(auto: &AutoSettings, f: &[Fold], r: usize, m: usize) -> AutoSetti
         v
     };
     let hankel_cap = (n / 2).max(1);
-    // As many Hankel columns as twice the rows ([`skip_short_subspace`]).
-    let rows_cap = (n + 1) / (4 * (r + m) + 2);
+    let rows_cap = block_rows_cap(n, r + m);
     let rows = if auto.block_rows.is_empty() {
         &auto.hankel
     } else {
@@ -1348,6 +1347,17 @@ fn decoupled_stage(
     scored
 }
 
+/// Samples a subspace fit with `i` block rows needs on `channels` = r + m channels: the block
+/// Hankel matrix's j = N − 2i + 1 columns at least twice its 2i(r + m) rows.
+fn subspace_samples_needed(i: usize, channels: usize) -> usize {
+    4 * i * channels + 2 * i - 1
+}
+
+/// The largest block-row count i with [`subspace_samples_needed`]`(i, channels)` ≤ `n`.
+fn block_rows_cap(n: usize, channels: usize) -> usize {
+    (n + 1) / (4 * channels + 2)
+}
+
 /// A subspace trial whose block Hankel matrix would have fewer than twice as many columns as
 /// rows on the shortest fitting part (`samples`; `channels` = r + m), marked skipped: with
 /// j = N − 2i + 1 columns and 2i(r + m) rows, j < 4i(r + m) leaves the projections poorly
@@ -1355,7 +1365,7 @@ fn decoupled_stage(
 fn skip_short_subspace(mut t: Trial, samples: usize, channels: usize) -> Trial {
     if t.method.subspace().is_some() {
         let i = t.hankel;
-        let need = 4 * i * channels + 2 * i - 1;
+        let need = subspace_samples_needed(i, channels);
         if samples < need {
             t.error = Some(format!(
                 "skipped: {i} block rows need at least {need} samples in every fold's fitting \
@@ -1768,6 +1778,24 @@ fn sort_trials(trials: &mut [Trial]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    #[test]
+    fn the_block_row_cap_is_the_largest_count_that_fits() {
+        for channels in 2..9 {
+            for n in 1..600 {
+                let cap = block_rows_cap(n, channels);
+                assert!(
+                    subspace_samples_needed(cap + 1, channels) > n,
+                    "{n} {channels}"
+                );
+                if cap > 0 {
+                    assert!(
+                        subspace_samples_needed(cap, channels) <= n,
+                        "{n} {channels}"
+                    );
+                }
+            }
+        }
+    }
 
     fn scored(t: Trial, error: f64) -> Trial {
         Trial {

@@ -840,11 +840,7 @@ fn realize_rules(
             ..real
         };
         out.push(Rule {
-            state_space: if scales.is_unit() {
-                real.state_space
-            } else {
-                scales.unscale(real.state_space)
-            },
+            state_space: scales.unscale(real.state_space),
             observer_markov: th.clone(),
             hankel_singular_values: real.singular_values,
             hankel_rank: real.rank,

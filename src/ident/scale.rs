@@ -98,12 +98,16 @@ impl ChannelScales {
         self.u.iter().chain(&self.y).all(|&v| v == 1.0)
     }
 
-    /// `u` (N × r) and `y` (N × m) divided by their scales, column by column.
+    /// `u` (N × r) and `y` (N × m) divided by their scales, column by column (copies as they
+    /// are where every scale is one).
     pub fn scaled_signals(
         &self,
         u: &DMatrix<f64>,
         y: &DMatrix<f64>,
     ) -> (DMatrix<f64>, DMatrix<f64>) {
+        if self.is_unit() {
+            return (u.clone(), y.clone());
+        }
         let div = |x: &DMatrix<f64>, s: &[f64]| {
             DMatrix::from_fn(x.nrows(), x.ncols(), |k, j| x[(k, j)] / s[j])
         };
@@ -119,8 +123,11 @@ impl ChannelScales {
     }
 
     /// A model of the scaled signals as one of the measured signals (same states):
-    /// B S_u⁻¹, S_y C, S_y D S_u⁻¹.
+    /// B S_u⁻¹, S_y C, S_y D S_u⁻¹ (`ss` itself where every scale is one).
     pub fn unscale(&self, ss: StateSpace) -> StateSpace {
+        if self.is_unit() {
+            return ss;
+        }
         let StateSpace { a, b, c, d } = ss;
         StateSpace {
             b: DMatrix::from_fn(b.nrows(), b.ncols(), |i, j| b[(i, j)] / self.u[j]),

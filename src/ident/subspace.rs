@@ -167,11 +167,7 @@ pub fn decompose(
 ) -> Result<SubspaceDecomposition> {
     check_data(u, y, block_rows)?;
     let scales = ChannelScales::where_needed(u, y);
-    let (u, y) = if scales.is_unit() {
-        (u.clone(), y.clone())
-    } else {
-        scales.scaled_signals(u, y)
-    };
+    let (u, y) = scales.scaled_signals(u, y);
     let ht = block_hankel_transposed(&u, &y, block_rows);
     let lq = lq_factor(&ht)?;
     check_input_excitation(&lq, block_rows, u.ncols())?;
@@ -261,20 +257,13 @@ impl SubspaceDecomposition {
 
     /// [`Self::realize`] and the initial state x₀ fitted with B and D: the state at the first
     /// sample of the identification data.
+    ///
     /// Where the channels are scaled ([`super::scale`]) B, D and x₀ are fitted on the scaled
     /// signals and the model is scaled back to the measured ones.
     pub fn realize_with_initial_state(&self, order: usize) -> Result<(StateSpace, DVector<f64>)> {
         let (a, c) = self.scaled_state_and_output_matrices(order)?;
         let (b, d, x0) = fit_input_matrices(&a, &c, &self.u, &self.y)?;
-        let ss = StateSpace { a, b, c, d };
-        Ok((
-            if self.scales.is_unit() {
-                ss
-            } else {
-                self.scales.unscale(ss)
-            },
-            x0,
-        ))
+        Ok((self.scales.unscale(StateSpace { a, b, c, d }), x0))
     }
 
     /// A (n × n) and C (m × n) of `order` n from the extended observability matrix
