@@ -29,8 +29,8 @@ pub const RCOND_LIMIT: f64 = 1e-13;
 pub const RCOND_REFINE: f64 = 1e-7;
 
 const CHUNK: usize = 256;
-/// Side of the square blocks of the normal matrix that the Gram kernel keeps in registers.
-const BLOCK: usize = 8;
+/// The regressor length is padded to a multiple of this (every vector width divides it).
+const PAD: usize = 8;
 
 /// Relative eigenvalue threshold of the minimum-norm solution.
 pub const PINV_EIG_TOL: f64 = 1e-12;
@@ -384,23 +384,9 @@ impl Ctx<'_> {
         }
     }
 
-    /// The regressor length padded to whole [`BLOCK`]s (the padding is zero).
+    /// The regressor length padded to a whole number of [`PAD`]s (the padding is zero).
     fn padded_len(&self) -> usize {
-        self.l.next_multiple_of(BLOCK)
-    }
-
-    /// Where each row of one pair's packed upper triangle starts (and, last, its length): row
-    /// i holds the columns from the start of its block, [8⌊i/8⌋, padded length).
-    fn row_offsets(&self) -> Vec<usize> {
-        let lp = self.padded_len();
-        let mut out = Vec::with_capacity(lp + 1);
-        let mut at = 0;
-        for i in 0..lp {
-            out.push(at);
-            at += lp - i / BLOCK * BLOCK;
-        }
-        out.push(at);
-        out
+        self.l.next_multiple_of(PAD)
     }
 
     /// The rule pairs (a, b), a ≤ b, in the order of the accumulators.
@@ -417,16 +403,16 @@ impl Ctx<'_> {
     /// Accumulate, over rows [k0, k1), the distinct entries of the normal matrix and the
     /// right-hand side. Every block G_ab = Σ γ_a γ_b φ'φ'ᵀ is symmetric, so for each pair
     /// (a ≤ b) only its upper triangle is needed: the kernel of [`GramChunk`] sums it by
-    /// blocks, with the widest vectors the processor has (found at run time).
+    /// register tiles, with the widest vectors the processor has (found at run time).
     fn accumulate(&self, k0: usize, k1: usize) -> Acc {
         let (l, rules) = (self.l, self.rules);
         let lp = self.padded_len();
         let m = self.y.ncols();
         let pairs = self.pairs();
         let np = pairs.len();
-        let rows = self.row_offsets();
+        let panels = Panels::new(lp);
         let mut acc = Acc {
-            gram: vec![0.0; np * rows[lp]],
+            gram: vec![0.0; np * panels.size],
             b: DMatrix::zeros(l, rules * m),
         };
         // φ' per sample, padded with zeros to lp: lp × kc (column t = φ'_{k+t}).
@@ -435,6 +421,7 @@ impl Ctx<'_> {
         let mut gp = vec![0.0; CHUNK * np];
         // γ_a ∘ y: kc × (R·m).
         let mut gy = vec![0.0; CHUNK * rules * m];
+        let mut scratch = PanelScratch::new(lp, CHUNK);
         let (r, q, s) = (self.r, self.q, self.s);
         let arch = pulp::Arch::new();
         let mut k = k0;
@@ -459,8 +446,9 @@ impl Ctx<'_> {
                 phi: &phit[..lp * kc],
                 weights: &gp[..kc * np],
                 len: lp,
-                rows: &rows,
+                panels: &panels,
                 gram: &mut acc.gram,
+                scratch: &mut scratch,
             };
             arch.dispatch(chunk);
             let phit_v = DMatrixView::from_slice_with_strides(&phit[..lp * kc], l, kc, 1, lp);
@@ -478,14 +466,14 @@ impl Ctx<'_> {
         let lp = self.padded_len();
         let m = self.y.ncols();
         let rl = rules * l;
-        let rows = self.row_offsets();
-        let size = rows[lp];
+        let panels = Panels::new(lp);
+        let size = panels.size;
         let mut g = DMatrix::zeros(rl, rl);
         for (pi, (a, b)) in self.pairs().into_iter().enumerate() {
-            let upper = &acc.gram[pi * size..(pi + 1) * size];
+            let sums = &acc.gram[pi * size..(pi + 1) * size];
             for jj in 0..l {
                 for j in 0..=jj {
-                    let v = upper[rows[j] + jj - j / BLOCK * BLOCK];
+                    let v = sums[panels.index(j, jj)];
                     g[(a * l + j, b * l + jj)] = v;
                     g[(a * l + jj, b * l + j)] = v;
                     g[(b * l + j, a * l + jj)] = v;
@@ -505,6 +493,71 @@ impl Ctx<'_> {
     }
 }
 
+/// Columns of one register tile of the Gram kernel (one vector of rows by this many columns:
+/// 12 accumulators hide the multiply-add latency, 16 registers with AVX2).
+const TILE_COLUMNS: usize = 12;
+
+/// Where the Gram kernel keeps one rule pair's sums: panel after panel of [`TILE_COLUMNS`]
+/// columns j, each column holding the rows i below the panel's end (rounded up to [`PAD`],
+/// so that whole vectors of rows fit), one column after the other.
+struct Panels {
+    list: Vec<Panel>,
+    /// Values per pair.
+    size: usize,
+}
+
+#[derive(Clone, Copy)]
+struct Panel {
+    j0: usize,
+    width: usize,
+    rows: usize,
+    offset: usize,
+}
+
+impl Panels {
+    fn new(len: usize) -> Self {
+        let mut list = Vec::new();
+        let mut offset = 0;
+        for j0 in (0..len).step_by(TILE_COLUMNS) {
+            let width = TILE_COLUMNS.min(len - j0);
+            let rows = (j0 + width).next_multiple_of(PAD).min(len);
+            list.push(Panel {
+                j0,
+                width,
+                rows,
+                offset,
+            });
+            offset += rows * width;
+        }
+        Panels { list, size: offset }
+    }
+
+    /// The index of entry (i, j), i ≤ j.
+    fn index(&self, i: usize, j: usize) -> usize {
+        let p = &self.list[j / TILE_COLUMNS];
+        p.offset + (j - p.j0) * p.rows + i
+    }
+}
+
+/// The Gram kernel's packed copies of one chunk: φ' by vectors of rows and by panels of
+/// [`TILE_COLUMNS`] columns (each sample after sample), and one panel of weighted columns.
+struct PanelScratch {
+    rows: Vec<f64>,
+    columns: Vec<f64>,
+    panel: Vec<f64>,
+}
+
+impl PanelScratch {
+    /// For chunks of up to `samples` samples of padded length `lp`.
+    fn new(lp: usize, samples: usize) -> Self {
+        PanelScratch {
+            rows: vec![0.0; lp * samples],
+            columns: vec![0.0; lp * samples],
+            panel: vec![0.0; TILE_COLUMNS * samples],
+        }
+    }
+}
+
 /// One chunk of samples for the Gram kernel.
 struct GramChunk<'a> {
     /// φ'_t padded to `len`, one run of `len` values per sample.
@@ -512,104 +565,113 @@ struct GramChunk<'a> {
     /// The weights of every rule pair, one run of `np` values per sample.
     weights: &'a [f64],
     len: usize,
-    /// [`Ctx::row_offsets`].
-    rows: &'a [usize],
-    /// Per pair, the packed upper triangle by whole blocks ([`Ctx::row_offsets`]).
+    panels: &'a Panels,
+    /// Per pair, the sums laid out by `panels`.
     gram: &'a mut [f64],
+    scratch: &'a mut PanelScratch,
 }
 
 impl pulp::WithSimd for GramChunk<'_> {
     type Output = ();
 
+    /// As a blocked matrix product: the rows of φ' packed by vectors once per chunk; per
+    /// pair and panel of [`TILE_COLUMNS`] columns j, the weighted w_p(t) φ'_t[j] packed
+    /// (they stay in the first-level cache while every vector of rows i up to the panel's
+    /// diagonal is summed against them).
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, simd: S) {
         let GramChunk {
             phi,
             weights,
             len,
-            rows,
+            panels,
             gram,
+            scratch,
         } = self;
-        let np = gram.len() / rows[len];
+        let kc = phi.len() / len;
+        let np = gram.len() / panels.size;
         let lanes = S::F64_LANES;
-        for j0 in (0..len).step_by(lanes) {
-            for i0 in (0..=j0).step_by(BLOCK) {
-                let block = Block {
-                    phi,
-                    weights,
-                    len,
-                    rows,
-                    np,
-                    i0,
-                    j0,
-                };
-                let mut p = 0;
-                // Two pairs share the loads of φ where the registers hold both (512-bit
-                // vectors: 16 accumulators); one pair at a time otherwise.
-                if lanes >= 8 {
-                    while p + 2 <= np {
-                        block.add_to::<S, 2>(simd, p, gram);
-                        p += 2;
+        let packed_rows = &mut scratch.rows[..len * kc];
+        let packed_columns = &mut scratch.columns[..len * kc];
+        for (t, row) in phi.chunks_exact(len).enumerate() {
+            for (it, vector) in row.chunks_exact(lanes).enumerate() {
+                let at = (it * kc + t) * lanes;
+                packed_rows[at..at + lanes].copy_from_slice(vector);
+            }
+            for j0 in (0..len).step_by(TILE_COLUMNS) {
+                let w = TILE_COLUMNS.min(len - j0);
+                let at = j0 * kc + t * w;
+                packed_columns[at..at + w].copy_from_slice(&row[j0..j0 + w]);
+            }
+        }
+        for (p, pair_gram) in gram.chunks_exact_mut(panels.size).enumerate() {
+            for pl in &panels.list {
+                let (j0, w) = (pl.j0, pl.width);
+                let panel = &mut scratch.panel[..w * kc];
+                let columns = &scratch.columns[j0 * kc..(j0 + w) * kc];
+                for ((dst, src), wt) in panel
+                    .chunks_exact_mut(w)
+                    .zip(columns.chunks_exact(w))
+                    .zip(weights.iter().skip(p).step_by(np))
+                {
+                    for (d, x) in dst.iter_mut().zip(src) {
+                        *d = x * wt;
                     }
                 }
-                while p < np {
-                    block.add_to::<S, 1>(simd, p, gram);
-                    p += 1;
+                let panel = &scratch.panel[..w * kc];
+                let out = &mut pair_gram[pl.offset..pl.offset + pl.rows * w];
+                // The vectors of rows i that reach the panel's columns j ≥ i.
+                for i0 in (0..(j0 + w).min(len)).step_by(lanes) {
+                    let a = &scratch.rows[i0 * kc..(i0 + lanes) * kc];
+                    let tile = Tile {
+                        a,
+                        panel,
+                        rows: pl.rows,
+                        i0,
+                    };
+                    // len is a multiple of PAD = 8 and j0 of 12: w is 4, 8 or 12.
+                    debug_assert!(w % 4 == 0);
+                    match w {
+                        12 => tile.add_to::<S, 12>(simd, out),
+                        8 => tile.add_to::<S, 8>(simd, out),
+                        _ => tile.add_to::<S, 4>(simd, out),
+                    }
                 }
             }
         }
     }
 }
 
-/// One block of the Gram kernel: rows [i0, i0 + 8) by one vector of columns from j0.
-struct Block<'a> {
-    phi: &'a [f64],
-    weights: &'a [f64],
-    len: usize,
-    rows: &'a [usize],
-    np: usize,
+/// One register tile: a vector of rows (packed sample after sample) by a panel of columns.
+struct Tile<'a> {
+    a: &'a [f64],
+    panel: &'a [f64],
+    /// Rows per column of the panel's sums.
+    rows: usize,
     i0: usize,
-    j0: usize,
 }
 
-impl Block<'_> {
-    /// gram_p[i, j] += Σ_t φ_t[i] · (w_p(t) φ_t[j]) for the `PG` pairs p from `p0`: each block
-    /// summed in registers over the chunk, term by term in sample order (fused multiply-add
-    /// where the processor has it), then added to the accumulator.
+impl Tile<'_> {
+    /// out[c, i0 + lane] += Σ_t φ_t[i0 + lane] · (w_p(t) φ_t[j0 + c]) for the `NC` columns
+    /// of the panel (`out`: its sums, column after column): summed in registers over the
+    /// chunk, term by term in sample order (fused multiply-add where the processor has it),
+    /// then added to `out`.
     #[inline(always)]
-    fn add_to<S: pulp::Simd, const PG: usize>(&self, simd: S, p0: usize, gram: &mut [f64]) {
-        let (len, lanes) = (self.len, S::F64_LANES);
-        let (i0, j0) = (self.i0, self.j0);
-        let mut acc = [[simd.splat_f64s(0.0); BLOCK]; PG];
-        for (row, w) in self
-            .phi
-            .chunks_exact(len)
-            .zip(self.weights.chunks_exact(self.np))
-        {
-            let bj = simd.partial_load_f64s(&row[j0..j0 + lanes]);
-            let mut b = [bj; PG];
-            for (bq, wq) in b.iter_mut().zip(&w[p0..p0 + PG]) {
-                *bq = simd.mul_f64s(bj, simd.splat_f64s(*wq));
-            }
-            let ai: &[f64; BLOCK] = row[i0..i0 + BLOCK].try_into().expect("whole blocks");
-            for (ii, &a) in ai.iter().enumerate() {
-                let a = simd.splat_f64s(a);
-                for (accq, bq) in acc.iter_mut().zip(&b) {
-                    accq[ii] = simd.mul_add_e_f64s(a, *bq, accq[ii]);
-                }
+    fn add_to<S: pulp::Simd, const NC: usize>(&self, simd: S, out: &mut [f64]) {
+        let lanes = S::F64_LANES;
+        let mut acc = [simd.splat_f64s(0.0); NC];
+        for (ai, bi) in self.a.chunks_exact(lanes).zip(self.panel.chunks_exact(NC)) {
+            let (av, _) = S::as_simd_f64s(ai);
+            let av = av[0];
+            let bi: &[f64; NC] = bi.try_into().expect("whole panels");
+            for (accc, &x) in acc.iter_mut().zip(bi) {
+                *accc = simd.mul_add_e_f64s(av, simd.splat_f64s(x), *accc);
             }
         }
-        let mut out = [0.0; BLOCK];
-        for (q, accq) in acc.iter().enumerate() {
-            let base = (p0 + q) * self.rows[len];
-            for (ii, v) in accq.iter().enumerate() {
-                simd.partial_store_f64s(&mut out[..lanes], *v);
-                // Row i0 + ii holds the columns from i0 on.
-                let start = base + self.rows[i0 + ii] + j0 - i0;
-                for (g, x) in gram[start..start + lanes].iter_mut().zip(&out) {
-                    *g += x;
-                }
-            }
+        for (c, accc) in acc.iter().enumerate() {
+            let start = c * self.rows + self.i0;
+            let (dst, _) = S::as_mut_simd_f64s(&mut out[start..start + lanes]);
+            dst[0] = simd.add_f64s(dst[0], *accc);
         }
     }
 }
@@ -998,7 +1060,6 @@ mod gram_tests {
             assert!((&b - &b0).amax() < 1e-12 * scale);
             // The scalar path (no vectors, no fused multiply-add) gives the same sums.
             let lp = ctx.padded_len();
-            let rows = ctx.row_offsets();
             let np = rules * (rules + 1) / 2;
             let mut phi = vec![0.0; lp * (n - s)];
             let mut wts = vec![0.0; np * (n - s)];
@@ -1010,14 +1071,16 @@ mod gram_tests {
                     wts[t * np + p] = gamma[(a, k)] * gamma[(bb, k)];
                 }
             }
-            let mut gram = vec![0.0; np * rows[lp]];
+            let panels = Panels::new(lp);
+            let mut gram = vec![0.0; np * panels.size];
             pulp::WithSimd::with_simd(
                 GramChunk {
                     phi: &phi,
                     weights: &wts,
                     len: lp,
-                    rows: &rows,
+                    panels: &panels,
                     gram: &mut gram,
+                    scratch: &mut PanelScratch::new(lp, n - s),
                 },
                 pulp::Scalar::new(),
             );
