@@ -470,6 +470,38 @@ pub fn identify_unsummarised(
     realize(&prepared, data, inputs, outputs, settings, false)
 }
 
+/// [`identify_unsummarised`], also returning the one-rule OKID normal equations on the same
+/// data where a several-rule identification holds them ([`okid::OkidResult::pooled`]), for
+/// [`identify_unsummarised_pooled`].
+pub fn identify_unsummarised_pooling(
+    data: &Dataset,
+    inputs: &[&str],
+    outputs: &[&str],
+    settings: &IdentifySettings,
+) -> Result<(FuzzyModel, Option<Box<okid::PooledNormalEquations>>)> {
+    let mut prepared = prepare(data, inputs, outputs, settings, None)?;
+    let pooled = prepared.okid.pooled.take();
+    Ok((
+        realize(&prepared, data, inputs, outputs, settings, false)?,
+        pooled,
+    ))
+}
+
+/// [`identify_unsummarised`] of one-rule `settings` whose OKID least squares is solved from
+/// `pooled`, the normal equations [`identify_unsummarised_pooling`] returned for the same
+/// data, inputs, outputs and s (the same model to rounding, without another pass over the
+/// data).
+pub fn identify_unsummarised_pooled(
+    data: &Dataset,
+    inputs: &[&str],
+    outputs: &[&str],
+    settings: &IdentifySettings,
+    pooled: &okid::PooledNormalEquations,
+) -> Result<FuzzyModel> {
+    let prepared = prepare_from(data, inputs, outputs, settings, None, Some(pooled))?;
+    realize(&prepared, data, inputs, outputs, settings, false)
+}
+
 /// The antecedent [`identify`] would fit on `data` with `settings` (FCM or Gustafson–Kessel on
 /// the antecedent variables). Fitting it once and passing it to [`identify_with_antecedent`]
 /// saves the clustering when many structures share it (`--auto`).
@@ -520,6 +552,18 @@ pub fn prepare(
     outputs: &[&str],
     settings: &IdentifySettings,
     antecedent: Option<&Antecedent>,
+) -> Result<Prepared> {
+    prepare_from(data, inputs, outputs, settings, antecedent, None)
+}
+
+/// [`prepare`]; a one-rule identification with `pooled` solves its OKID from them.
+fn prepare_from(
+    data: &Dataset,
+    inputs: &[&str],
+    outputs: &[&str],
+    settings: &IdentifySettings,
+    antecedent: Option<&Antecedent>,
+    pooled: Option<&okid::PooledNormalEquations>,
 ) -> Result<Prepared> {
     settings.validate()?;
     if inputs.is_empty() || outputs.is_empty() {
@@ -582,10 +626,17 @@ pub fn prepare(
         .map(|g| g.iterations)
         .collect();
     let gamma = model.activations(&io)?;
-    let ok = match settings.local_ridge {
-        Some(ridge) if rules > 1 => {
+    let ok = match (settings.local_ridge, pooled) {
+        (Some(ridge), _) if rules > 1 => {
             okid::local_observer_markov_parameters(&io.u, &io.y, &gamma, settings.s, ridge)?
         }
+        (_, Some(p)) if rules == 1 => okid::observer_markov_parameters_pooled(
+            &io.u,
+            &io.y,
+            settings.s,
+            settings.least_squares,
+            p,
+        )?,
         _ => okid::observer_markov_parameters(
             &io.u,
             &io.y,

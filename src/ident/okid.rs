@@ -62,7 +62,28 @@ pub struct OkidResult {
     pub refined: bool,
     /// Root-mean-square one-step residual of the fit (all outputs pooled), output units.
     pub residual_rms: f64,
+    /// With several rules whose activations sum to one: the one-rule problem's normal
+    /// equations on the same data, summed from this problem's blocks
+    /// ([`observer_markov_parameters_pooled`]).
+    pub pooled: Option<Box<PooledNormalEquations>>,
 }
+
+/// The normal equations of the one-rule OKID problem (regressor φ_k) on some data, for
+/// [`observer_markov_parameters_pooled`] on the same data.
+///
+/// Where the activations of every sample sum to one, Σ_ab Σ_k γ_aγ_b φ_kφ_kᵀ = Σ_k φ_kφ_kᵀ
+/// and Σ_a Σ_k γ_a φ_k y_kᵀ = Σ_k φ_k y_kᵀ: a fuzzy problem's normal equations hold the
+/// linear one's, and summing their blocks costs nothing next to another pass over the data.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PooledNormalEquations {
+    g: DMatrix<f64>,
+    b: DMatrix<f64>,
+    /// Samples, inputs, outputs and s of the data they were summed from.
+    shape: (usize, usize, usize, usize),
+}
+
+/// How far from one the activations of a sample may sum for [`PooledNormalEquations`].
+const POOL_TOLERANCE: f64 = 1e-12;
 
 /// Length L = r + s(r+m) of the regressor φ_k.
 pub fn regressor_len(r: usize, m: usize, s: usize) -> usize {
@@ -122,11 +143,84 @@ pub fn observer_markov_parameters(
             got: n,
         });
     };
+    let pooled = pooled_of(&ctx, &g, &b).map(|p| {
+        Box::new(PooledNormalEquations {
+            g: p.0,
+            b: p.1,
+            shape: (n, r, m, s),
+        })
+    });
     let yy: f64 = (s..n).map(|k| y.row(k).norm_squared()).sum();
-    match solver {
+    let mut result = match solver {
         LeastSquares::MinimumNorm => minimum_norm(ctx, &blocks, g, &b, rows, yy),
         LeastSquares::Strict => strict_solution(&ctx, &blocks, g, &b, rows, yy),
+    }?;
+    result.pooled = pooled;
+    Ok(result)
+}
+
+/// One-rule OKID (as [`observer_markov_parameters`] with all activations one) from normal
+/// equations a several-rule problem on the same `u`, `y` and `s` summed
+/// ([`OkidResult::pooled`]). The solution is the one-rule problem's to rounding.
+pub fn observer_markov_parameters_pooled(
+    u: &DMatrix<f64>,
+    y: &DMatrix<f64>,
+    s: usize,
+    solver: LeastSquares,
+    pooled: &PooledNormalEquations,
+) -> Result<OkidResult> {
+    let (n, r) = u.shape();
+    let m = y.ncols();
+    if pooled.shape != (n, r, m, s) || y.nrows() != n {
+        return Err(IdentError::DimensionMismatch(format!(
+            "OKID: normal equations of {:?} (samples, inputs, outputs, s) for data of {:?}",
+            pooled.shape,
+            (n, r, m, s)
+        )));
     }
+    let ones = DMatrix::from_element(1, n, 1.0);
+    let w = stacked_samples(u, y);
+    let ctx = Ctx {
+        w: &w,
+        y,
+        gamma: &ones,
+        r,
+        q: r + m,
+        s,
+        l: regressor_len(r, m, s),
+        rules: 1,
+    };
+    let blocks = block_ranges(s, n);
+    let yy: f64 = (s..n).map(|k| y.row(k).norm_squared()).sum();
+    let (g, b) = (pooled.g.clone(), &pooled.b);
+    match solver {
+        LeastSquares::MinimumNorm => minimum_norm(ctx, &blocks, g, b, n - s, yy),
+        LeastSquares::Strict => strict_solution(&ctx, &blocks, g, b, n - s, yy),
+    }
+}
+
+/// The one-rule normal equations in the blocks of a several-rule problem's (internal order),
+/// where every sample's activations sum to one.
+fn pooled_of(
+    ctx: &Ctx<'_>,
+    g: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+) -> Option<(DMatrix<f64>, DMatrix<f64>)> {
+    let (l, rules) = (ctx.l, ctx.rules);
+    let n = ctx.y.nrows();
+    let sums_to_one = (ctx.s..n).all(|k| (ctx.gamma.column(k).sum() - 1.0).abs() <= POOL_TOLERANCE);
+    if rules < 2 || !sums_to_one {
+        return None;
+    }
+    let mut gl = DMatrix::zeros(l, l);
+    let mut bl = DMatrix::zeros(l, b.ncols());
+    for a in 0..rules {
+        bl += b.rows(a * l, l);
+        for c in 0..rules {
+            gl += g.view((a * l, c * l), (l, l));
+        }
+    }
+    Some((gl, bl))
 }
 
 /// w_k = [u_k; y_k] as the columns of a q × N matrix (contiguous per sample).
@@ -236,6 +330,7 @@ fn strict_solution(
         rcond,
         refined,
         residual_rms,
+        pooled: None,
     })
 }
 
@@ -315,6 +410,7 @@ fn minimum_norm(
         rcond: lmin_kept / lmax,
         refined: false,
         residual_rms: (ssr / (rows * m) as f64).sqrt(),
+        pooled: None,
     })
 }
 
@@ -865,6 +961,7 @@ pub fn local_observer_markov_parameters(
         rcond,
         refined: false,
         residual_rms: (ssr / (rows * m) as f64).sqrt(),
+        pooled: None,
     })
 }
 
@@ -1022,6 +1119,50 @@ mod gram_tests {
             }
         }
         (g, b)
+    }
+
+    #[test]
+    fn the_linear_problem_is_solved_from_a_fuzzy_problems_blocks() {
+        let (n, r, m, s) = (700, 2, 2, 3);
+        let mut st = 7;
+        let u = DMatrix::from_fn(n, r, |_, _| lcg(&mut st));
+        let y = DMatrix::from_fn(n, m, |_, _| lcg(&mut st));
+        let mut gamma = DMatrix::from_fn(3, n, |_, _| lcg(&mut st) + 0.6);
+        for mut c in gamma.column_iter_mut() {
+            let total = c.sum();
+            c /= total;
+        }
+        let fuzzy = observer_markov_parameters(&u, &y, &gamma, s, LeastSquares::Strict).unwrap();
+        let pooled = fuzzy.pooled.expect("activations that sum to one");
+        let ones = DMatrix::from_element(1, n, 1.0);
+        let direct = observer_markov_parameters(&u, &y, &ones, s, LeastSquares::Strict).unwrap();
+        assert!(direct.pooled.is_none(), "one rule has nothing to pool");
+        for solver in [LeastSquares::Strict, LeastSquares::MinimumNorm] {
+            let from = observer_markov_parameters_pooled(&u, &y, s, solver, &pooled).unwrap();
+            let scale = direct.theta[0].amax();
+            assert!((&from.theta[0] - &direct.theta[0]).amax() < 1e-10 * scale);
+            assert!((from.residual_rms - direct.residual_rms).abs() < 1e-10);
+            assert_eq!(from.rows, direct.rows);
+        }
+        // Other data, or another s, is refused.
+        let short = u.rows(0, n - 1).into_owned();
+        let y_short = y.rows(0, n - 1).into_owned();
+        assert!(observer_markov_parameters_pooled(
+            &short,
+            &y_short,
+            s,
+            LeastSquares::Strict,
+            &pooled
+        )
+        .is_err());
+        assert!(
+            observer_markov_parameters_pooled(&u, &y, s + 1, LeastSquares::Strict, &pooled)
+                .is_err()
+        );
+        // Weights that do not sum to one hold no linear problem.
+        let unnormalised = gamma.map(|g| 0.9 * g);
+        let r = observer_markov_parameters(&u, &y, &unnormalised, s, LeastSquares::Strict).unwrap();
+        assert!(r.pooled.is_none());
     }
 
     #[test]

@@ -28,6 +28,7 @@ use super::identify::{Evaluation, Job, Search};
 use crate::data::Dataset;
 use crate::ident::auto::{self, Trial};
 use crate::ident::metrics::output_metrics;
+use crate::ident::okid::PooledNormalEquations;
 use crate::ident::{self, AntecedentStructure, FuzzyModel, OutputMetrics, Validation};
 
 pub use crate::ident::tracking::{
@@ -401,11 +402,14 @@ pub fn assemble(
 
 /// The best linear model of `job`'s search on `train`, with its structure; `None` when there is
 /// none to compare with (the model is linear, or the search tried no linear structure).
+/// `pooled`: the one-rule OKID normal equations the model's own identification left on `train`
+/// ([`ident::identify_unsummarised_pooling`]), which a fixed search's baseline is solved from.
 pub fn linear_model(
     job: &Job,
     train: &Dataset,
     model: &FuzzyModel,
     trials: Option<&[Trial]>,
+    pooled: Option<&PooledNormalEquations>,
 ) -> Option<ident::Result<(FuzzyModel, String)>> {
     if model.rules.len() <= 1 {
         return None;
@@ -425,12 +429,14 @@ pub fn linear_model(
                 lin.s, lin.alpha, lin.beta
             );
             // Only its evaluation on the baselines' data is used: no training summary.
-            Some(
-                ident::identify_unsummarised(train, &inputs, &outputs, &lin).map(|m| {
-                    let what = format!("{what}, n {}", m.order);
-                    (m, what)
-                }),
-            )
+            let lin_model = match pooled {
+                Some(p) => ident::identify_unsummarised_pooled(train, &inputs, &outputs, &lin, p),
+                None => ident::identify_unsummarised(train, &inputs, &outputs, &lin),
+            };
+            Some(lin_model.map(|m| {
+                let what = format!("{what}, n {}", m.order);
+                (m, what)
+            }))
         }
         Search::Auto(a) => {
             let best = trials?
@@ -473,16 +479,18 @@ pub enum LinearBaseline {
 }
 
 impl LinearBaseline {
-    /// Identify the linear model of the same search on `train` and evaluate it.
+    /// Identify the linear model of the same search on `train` ([`linear_model`]) and
+    /// evaluate it.
     pub fn of_job(
         job: &Job,
         train: &Dataset,
         held_out: Option<&Dataset>,
         model: &FuzzyModel,
         trials: Option<&[Trial]>,
+        pooled: Option<&PooledNormalEquations>,
     ) -> Self {
         let eval_data = held_out.unwrap_or(train);
-        match linear_model(job, train, model, trials) {
+        match linear_model(job, train, model, trials, pooled) {
             None if model.rules.len() <= 1 => Self::OneRule,
             None => {
                 Self::Missing("no linear baseline: the search tried no linear structure".into())

@@ -149,16 +149,17 @@ impl Job {
             Search::Fixed(_) => operating_point_warnings(train, &inputs, &outputs),
             Search::Auto(_) => Vec::new(),
         };
-        let (mut model, trials, holdout_input_period) = match &self.search {
-            Search::Fixed(s) => (
-                // The training figures come from `evaluate` below.
-                ident::identify_unsummarised(train, &inputs, &outputs, s)?,
-                None,
-                None,
-            ),
+        let (mut model, trials, holdout_input_period, pooled) = match &self.search {
+            Search::Fixed(s) => {
+                // The training figures come from `evaluate` below; the normal equations
+                // kept give the linear baseline's least squares.
+                let (m, pooled) =
+                    ident::identify_unsummarised_pooling(train, &inputs, &outputs, s)?;
+                (m, None, None, pooled)
+            }
             Search::Auto(a) => {
                 let (m, t, p) = search(train, &inputs, &outputs, a, progress)?;
-                (m, Some(t), p)
+                (m, Some(t), p, None)
             }
         };
         ident::annotate_stability(&mut model, train)?;
@@ -179,6 +180,7 @@ impl Job {
                     held_out,
                     &model,
                     trials.as_deref(),
+                    pooled.as_deref(),
                 )
             },
         );
