@@ -479,7 +479,7 @@ pub fn identify_unsummarised_pooling(
     outputs: &[&str],
     settings: &IdentifySettings,
 ) -> Result<(FuzzyModel, Option<Box<okid::PooledNormalEquations>>)> {
-    let mut prepared = prepare(data, inputs, outputs, settings, None)?;
+    let mut prepared = prepare_from(data, inputs, outputs, settings, None, Pooling::Keep)?;
     let pooled = prepared.okid.pooled.take();
     Ok((
         realize(&prepared, data, inputs, outputs, settings, false)?,
@@ -498,7 +498,7 @@ pub fn identify_unsummarised_pooled(
     settings: &IdentifySettings,
     pooled: &okid::PooledNormalEquations,
 ) -> Result<FuzzyModel> {
-    let prepared = prepare_from(data, inputs, outputs, settings, None, Some(pooled))?;
+    let prepared = prepare_from(data, inputs, outputs, settings, None, Pooling::From(pooled))?;
     realize(&prepared, data, inputs, outputs, settings, false)
 }
 
@@ -553,17 +553,27 @@ pub fn prepare(
     settings: &IdentifySettings,
     antecedent: Option<&Antecedent>,
 ) -> Result<Prepared> {
-    prepare_from(data, inputs, outputs, settings, antecedent, None)
+    prepare_from(data, inputs, outputs, settings, antecedent, Pooling::Off)
 }
 
-/// [`prepare`]; a one-rule identification with `pooled` solves its OKID from them.
+/// What [`prepare_from`] does with the one-rule OKID normal equations
+/// ([`okid::PooledNormalEquations`]).
+enum Pooling<'a> {
+    Off,
+    /// Keep them in the OKID result of a several-rule identification.
+    Keep,
+    /// Solve a one-rule identification's OKID from them.
+    From(&'a okid::PooledNormalEquations),
+}
+
+/// [`prepare`] with `pooling`.
 fn prepare_from(
     data: &Dataset,
     inputs: &[&str],
     outputs: &[&str],
     settings: &IdentifySettings,
     antecedent: Option<&Antecedent>,
-    pooled: Option<&okid::PooledNormalEquations>,
+    pooling: Pooling<'_>,
 ) -> Result<Prepared> {
     settings.validate()?;
     if inputs.is_empty() || outputs.is_empty() {
@@ -626,16 +636,23 @@ fn prepare_from(
         .map(|g| g.iterations)
         .collect();
     let gamma = model.activations(&io)?;
-    let ok = match (settings.local_ridge, pooled) {
+    let ok = match (settings.local_ridge, pooling) {
         (Some(ridge), _) if rules > 1 => {
             okid::local_observer_markov_parameters(&io.u, &io.y, &gamma, settings.s, ridge)?
         }
-        (_, Some(p)) if rules == 1 => okid::observer_markov_parameters_pooled(
+        (_, Pooling::From(p)) if rules == 1 => okid::observer_markov_parameters_pooled(
             &io.u,
             &io.y,
             settings.s,
             settings.least_squares,
             p,
+        )?,
+        (_, Pooling::Keep) => okid::observer_markov_parameters_pooling(
+            &io.u,
+            &io.y,
+            &gamma,
+            settings.s,
+            settings.least_squares,
         )?,
         _ => okid::observer_markov_parameters(
             &io.u,
