@@ -792,8 +792,16 @@ fn a_record_too_short_for_the_grid_gets_a_search_within_it() {
         .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
-    assert!(stderr.contains("shortest fitting part"), "{stderr}");
     let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let warnings = j["data_warnings"].as_array().unwrap();
+    assert_eq!(warnings.len(), 1, "{warnings:?}");
+    assert!(
+        warnings[0]
+            .as_str()
+            .unwrap()
+            .contains("shortest fitting part of the --auto folds has 28 samples"),
+        "{warnings:?}"
+    );
     let trials = j["auto_trials"].as_array().unwrap();
     let scored: Vec<&serde_json::Value> = trials
         .iter()
@@ -837,7 +845,11 @@ fn an_operating_point_the_fixed_consequents_must_reproduce_is_warned_about() {
     );
     // An affine term carries the offset, and --auto copes with it: no warning.
     assert!(run(&["--affine"]).is_empty());
-    assert!(run(&["--auto", "--auto-rules", "1", "--auto-orders", "2"]).is_empty());
+    let auto = run(&["--auto", "--auto-rules", "1", "--auto-orders", "2"]);
+    assert!(
+        !auto.iter().any(|w| w.as_str().unwrap().contains("sits at")),
+        "{auto:?}"
+    );
     // The text output says it on stderr.
     let out = identify_linear(&data)
         .args(["--rules", "1", "-q", "-o"])

@@ -464,11 +464,13 @@ pub struct ProgressState {
     pub best_pct: Option<f64>,
 }
 
-/// Where a search reports its progress (thread-safe; called from the worker threads).
+/// Where a search reports its progress (thread-safe; called from the worker threads) and
+/// what it notes about the data on the way ([`Progress::take_notes`]).
 pub struct Progress<'a> {
     done: AtomicUsize,
     total: AtomicUsize,
     best: Mutex<Option<f64>>,
+    notes: Mutex<Vec<String>>,
     sink: Option<&'a (dyn Fn(ProgressState) + Sync)>,
 }
 
@@ -487,8 +489,34 @@ impl<'a> Progress<'a> {
             done: AtomicUsize::new(0),
             total: AtomicUsize::new(0),
             best: Mutex::new(None),
+            notes: Mutex::new(Vec::new()),
             sink: None,
         }
+    }
+
+    /// The notes of the searches reported here since the last call (e.g. a grid capped to
+    /// short data), in order, each once (a search with and without affine terms notes the
+    /// same data twice).
+    pub fn take_notes(&self) -> Vec<String> {
+        let all = std::mem::take(&mut *self.notes.lock().unwrap_or_else(|e| e.into_inner()));
+        let mut out: Vec<String> = Vec::new();
+        for n in all {
+            if !out.contains(&n) {
+                out.push(n);
+            }
+        }
+        out
+    }
+
+    /// Record `note`; where nothing reads this progress ([`Progress::none`]), log it instead.
+    fn note(&self, note: String) {
+        if self.sink.is_none() {
+            tracing::warn!("{note}");
+        }
+        self.notes
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .push(note);
     }
 
     fn state(&self) -> ProgressState {
@@ -569,7 +597,7 @@ pub fn auto_identify_with(
         auto.x0,
         &signals,
     )?;
-    let auto = &within_data(auto, &f, inputs.len(), outputs.len());
+    let auto = &within_data(auto, &f, inputs.len(), outputs.len(), progress);
     let mut trials = delivered(search(&f, inputs, outputs, auto, progress)?, &f, auto);
     let (model, passed) = chosen_model(data, inputs, outputs, auto, &trials, &f, true)?;
     for (i, why) in passed {
@@ -605,7 +633,7 @@ pub fn auto_identify_selected_with(
 ) -> Result<(FuzzyModel, Vec<Trial>)> {
     let signals = folds::offered(&auto.signals, inputs, outputs);
     let f = folds::separate_fold(data, selection, inputs, outputs, auto.x0, &signals)?;
-    let auto = &within_data(auto, &f, inputs.len(), outputs.len());
+    let auto = &within_data(auto, &f, inputs.len(), outputs.len(), progress);
     let mut trials = delivered(search(&f, inputs, outputs, auto, progress)?, &f, auto);
     let (model, passed) = chosen_model(data, inputs, outputs, auto, &trials, &f, false)?;
     for (i, why) in passed {
@@ -618,9 +646,15 @@ pub fn auto_identify_selected_with(
 /// fitting part of the folds `f` can identify (`r` inputs, `m` outputs): α + β Markov
 /// parameters need α + β ≤ N samples, and i block rows [`subspace_samples_needed`] ≤ N.
 /// Values that fit
-/// are kept, so only data too short for the grid change it (with a warning); without the caps
-/// every candidate of a short record failed.
-fn within_data(auto: &AutoSettings, f: &[Fold], r: usize, m: usize) -> AutoSettings {
+/// are kept, so only data too short for the grid change it (with a note to `progress`);
+/// without the caps every candidate of a short record failed.
+fn within_data(
+    auto: &AutoSettings,
+    f: &[Fold],
+    r: usize,
+    m: usize,
+    progress: &Progress,
+) -> AutoSettings {
     let mut out = auto.clone();
     let Some(n) = f
         .iter()
@@ -663,11 +697,11 @@ fn within_data(auto: &AutoSettings, f: &[Fold], r: usize, m: usize) -> AutoSetti
         ));
     }
     if !changed.is_empty() {
-        tracing::warn!(
+        progress.note(format!(
             "the shortest fitting part of the --auto folds has {n} samples: {}, so that they \
              can be identified",
             changed.join(" and ")
-        );
+        ));
     }
     out
 }

@@ -145,7 +145,7 @@ impl Job {
     ) -> ident::Result<Identified> {
         let inputs: Vec<&str> = self.inputs.iter().map(String::as_str).collect();
         let outputs: Vec<&str> = self.outputs.iter().map(String::as_str).collect();
-        let data_warnings = match &self.search {
+        let mut data_warnings = match &self.search {
             Search::Fixed(_) => operating_point_warnings(train, &inputs, &outputs),
             Search::Auto(_) => Vec::new(),
         };
@@ -159,6 +159,7 @@ impl Job {
             }
             Search::Auto(a) => {
                 let (m, t, p) = search(train, &inputs, &outputs, a, progress)?;
+                data_warnings.extend(progress.take_notes());
                 (m, Some(t), p, None)
             }
         };
