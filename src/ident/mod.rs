@@ -647,19 +647,13 @@ fn prepare_from(
             settings.least_squares,
             p,
         )?,
-        (_, Pooling::Keep) => okid::observer_markov_parameters_pooling(
+        (_, pooling) => okid::observer_markov_parameters_keeping(
             &io.u,
             &io.y,
             &gamma,
             settings.s,
             settings.least_squares,
-        )?,
-        _ => okid::observer_markov_parameters(
-            &io.u,
-            &io.y,
-            &gamma,
-            settings.s,
-            settings.least_squares,
+            matches!(pooling, Pooling::Keep),
         )?,
     };
     let subspace = match (rules, settings.method.subspace()) {

@@ -62,7 +62,7 @@ pub struct OkidResult {
     pub refined: bool,
     /// Root-mean-square one-step residual of the fit (all outputs pooled), output units.
     pub residual_rms: f64,
-    /// From [`observer_markov_parameters_pooling`] with several rules whose activations sum
+    /// From [`observer_markov_parameters_keeping`] with several rules whose activations sum
     /// to one: the one-rule problem's normal equations on the same data, summed from this
     /// problem's blocks ([`observer_markov_parameters_pooled`]).
     pub pooled: Option<Box<PooledNormalEquations>>,
@@ -111,28 +111,18 @@ pub fn observer_markov_parameters(
     s: usize,
     solver: LeastSquares,
 ) -> Result<OkidResult> {
-    solve(u, y, gamma, s, solver, false)
+    observer_markov_parameters_keeping(u, y, gamma, s, solver, false)
 }
 
-/// [`observer_markov_parameters`], also keeping the one-rule problem's normal equations in
-/// [`OkidResult::pooled`] where the activations allow.
-pub fn observer_markov_parameters_pooling(
+/// [`observer_markov_parameters`]; with `keep_pooled`, also the one-rule problem's normal
+/// equations in [`OkidResult::pooled`] where the activations allow.
+pub fn observer_markov_parameters_keeping(
     u: &DMatrix<f64>,
     y: &DMatrix<f64>,
     gamma: &DMatrix<f64>,
     s: usize,
     solver: LeastSquares,
-) -> Result<OkidResult> {
-    solve(u, y, gamma, s, solver, true)
-}
-
-fn solve(
-    u: &DMatrix<f64>,
-    y: &DMatrix<f64>,
-    gamma: &DMatrix<f64>,
-    s: usize,
-    solver: LeastSquares,
-    pool: bool,
+    keep_pooled: bool,
 ) -> Result<OkidResult> {
     let (n, r, m, rules) = check_inputs(u, y, gamma, s)?;
     let l = regressor_len(r, m, s);
@@ -166,7 +156,7 @@ fn solve(
             got: n,
         });
     };
-    let pooled = pooled_of(&ctx, &g, &b).filter(|_| pool).map(|p| {
+    let pooled = pooled_of(&ctx, &g, &b).filter(|_| keep_pooled).map(|p| {
         Box::new(PooledNormalEquations {
             g: p.0,
             b: p.1,
@@ -1158,12 +1148,14 @@ mod gram_tests {
         let plain = observer_markov_parameters(&u, &y, &gamma, s, LeastSquares::Strict).unwrap();
         assert!(plain.pooled.is_none(), "kept only when asked for");
         let fuzzy =
-            observer_markov_parameters_pooling(&u, &y, &gamma, s, LeastSquares::Strict).unwrap();
+            observer_markov_parameters_keeping(&u, &y, &gamma, s, LeastSquares::Strict, true)
+                .unwrap();
         assert_eq!(fuzzy.theta, plain.theta);
         let pooled = fuzzy.pooled.expect("activations that sum to one");
         let ones = DMatrix::from_element(1, n, 1.0);
         let direct =
-            observer_markov_parameters_pooling(&u, &y, &ones, s, LeastSquares::Strict).unwrap();
+            observer_markov_parameters_keeping(&u, &y, &ones, s, LeastSquares::Strict, true)
+                .unwrap();
         assert!(direct.pooled.is_none(), "one rule has nothing to pool");
         for solver in [LeastSquares::Strict, LeastSquares::MinimumNorm] {
             let from = observer_markov_parameters_pooled(&u, &y, s, solver, &pooled).unwrap();
@@ -1189,8 +1181,15 @@ mod gram_tests {
         );
         // Weights that do not sum to one hold no linear problem.
         let unnormalised = gamma.map(|g| 0.9 * g);
-        let r = observer_markov_parameters_pooling(&u, &y, &unnormalised, s, LeastSquares::Strict)
-            .unwrap();
+        let r = observer_markov_parameters_keeping(
+            &u,
+            &y,
+            &unnormalised,
+            s,
+            LeastSquares::Strict,
+            true,
+        )
+        .unwrap();
         assert!(r.pooled.is_none());
     }
 
