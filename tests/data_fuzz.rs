@@ -78,6 +78,25 @@ fn damage(mut data: Vec<u8>, cut: f64, flips: &[(f64, u8)]) -> Vec<u8> {
     data
 }
 
+#[test]
+fn a_damaged_length_that_ends_on_a_look_alike_start_of_frame_loses_only_its_record() {
+    // The MAVLink 1 record at byte 2852 gets its length byte 28 flipped to 209: the frame it
+    // claims ends where a later record's timestamp (67 s = 0x03FE5CC0 µs) holds 0xFE, which
+    // looks like the start of a frame. That is no evidence of an intact layout: the reader
+    // resynchronises byte by byte and loses only the damaged record (it used to skip the whole
+    // claimed frame and four good records with it).
+    let data = damage(
+        synthetic_tlog(200),
+        0.3695135466161925,
+        &[(0.8417908427571454, 204)],
+    );
+    assert_eq!(data[2852 + 9], 28 ^ 205);
+    let good = TlogReader::new(&data)
+        .filter(|i| matches!(i, TlogItem::Message(_)))
+        .count();
+    assert_eq!(good, 72);
+}
+
 proptest! {
     #![proptest_config(ProptestConfig { cases: 128, failure_persistence: None, .. ProptestConfig::default() })]
 

@@ -121,8 +121,8 @@ pub enum TlogItem {
 ///
 /// Damage is skipped byte by byte until the next record whose frame checks out; skipped bytes,
 /// checksum failures and undecodable frames are counted in [`TlogReader::stats`]. A frame whose
-/// checksum fails right after a good record and right before the next one (the record layout
-/// is intact) is skipped whole and yielded as [`TlogItem::Bad`], as pymavlink reports it as
+/// checksum fails right after a good record and right before the next one, whose frame checks
+/// out (the record layout is intact), is skipped whole and yielded as [`TlogItem::Bad`], as pymavlink reports it as
 /// `BAD_DATA`.
 #[derive(Debug)]
 pub struct TlogReader<'a> {
@@ -217,6 +217,14 @@ impl<'a> TlogReader<'a> {
             _ => None,
         }
     }
+
+    /// True when the checksum of the frame at `f` with `layout` is right.
+    fn checks_out(&self, f: usize, layout: &FrameLayout) -> bool {
+        let crc_end = f + layout.total - 2 - if layout.signed { SIGNATURE_LEN } else { 0 };
+        let extra = MavMessage::extra_crc(layout.id);
+        let crc = mavlink::calculate_crc(&self.data[f + 1..crc_end], extra);
+        crc == u16::from_le_bytes([self.data[crc_end], self.data[crc_end + 1]])
+    }
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -252,18 +260,16 @@ impl Iterator for TlogReader<'_> {
             let mut ts = [0u8; 8];
             ts.copy_from_slice(&self.data[p..f]);
             let unix_time_us = u64::from_be_bytes(ts);
-            let crc_end = f + layout.total - 2 - if layout.signed { SIGNATURE_LEN } else { 0 };
-            let extra = MavMessage::extra_crc(layout.id);
-            let crc = mavlink::calculate_crc(&self.data[f + 1..crc_end], extra);
-            let stored = u16::from_le_bytes([self.data[crc_end], self.data[crc_end + 1]]);
-            if crc != stored {
+            if !self.checks_out(f, &layout) {
                 // skip the frame whole only when the record layout is evidently intact (the
-                // next record starts right after it); otherwise its length byte may be the
-                // damage, so resynchronise byte by byte
+                // next record starts right after it and checks out: a byte that only looks
+                // like a start of frame, in a timestamp say, is not enough); otherwise its
+                // length byte may be the damage, so resynchronise byte by byte
                 let next = f + layout.total;
                 let next_is_record = next == self.data.len()
-                    || (next + 8 < self.data.len()
-                        && matches!(self.data[next + 8], STX_V1 | STX_V2));
+                    || self
+                        .frame_at(next + 8)
+                        .is_some_and(|l| self.checks_out(next + 8, &l));
                 if !self.aligned || !next_is_record {
                     self.skip_byte();
                     continue;
