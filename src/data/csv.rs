@@ -409,6 +409,9 @@ fn uniform_time(
 
 #[inline]
 fn parse_field(f: &[u8]) -> Option<f64> {
+    if let Some(v) = parse_plain_decimal(f) {
+        return Some(v);
+    }
     let s = std::str::from_utf8(f).ok()?.trim();
     let s = s
         .strip_prefix('"')
@@ -418,6 +421,52 @@ fn parse_field(f: &[u8]) -> Option<f64> {
         return Some(f64::NAN);
     }
     s.parse::<f64>().ok()
+}
+
+/// Powers of ten that are exact in an f64 (10^22 is the largest).
+const EXACT_POWERS_OF_TEN: [f64; 23] = [
+    1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15, 1e16,
+    1e17, 1e18, 1e19, 1e20, 1e21, 1e22,
+];
+
+/// A field of the form `[-+]digits[.digits]` (no spaces, quotes or exponent) whose digits
+/// make an integer m ≤ 2^53 with at most 22 after the point: m / 10^f, which is then the
+/// correctly rounded value (both are exact in an f64 and one division rounds once, Clinger's
+/// fast path), so the same bits as `str::parse`. `None` for anything else, which
+/// [`parse_field`] hands to `str::parse`.
+#[inline]
+fn parse_plain_decimal(f: &[u8]) -> Option<f64> {
+    let (negative, digits) = match f.first()? {
+        b'-' => (true, &f[1..]),
+        b'+' => (false, &f[1..]),
+        _ => (false, f),
+    };
+    let mut m: u64 = 0;
+    let mut count = 0usize;
+    let mut fraction: Option<usize> = None;
+    for &b in digits {
+        match b {
+            b'0'..=b'9' => {
+                // At most 19 digits cannot overflow a u64.
+                count += 1;
+                if count > 19 {
+                    return None;
+                }
+                m = m * 10 + u64::from(b - b'0');
+                if let Some(f) = fraction.as_mut() {
+                    *f += 1;
+                }
+            }
+            b'.' if fraction.is_none() => fraction = Some(0),
+            _ => return None,
+        }
+    }
+    let fraction = fraction.unwrap_or(0);
+    if count == 0 || m > 1 << 53 || fraction >= EXACT_POWERS_OF_TEN.len() {
+        return None;
+    }
+    let v = m as f64 / EXACT_POWERS_OF_TEN[fraction];
+    Some(if negative { -v } else { v })
 }
 
 /// Write a dataset as CSV with a leading `t` column (seconds) and `name [unit]` headers where a
@@ -442,6 +491,80 @@ pub fn write_csv<W: Write>(mut w: W, data: &Dataset) -> std::io::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The fast path gives what `str::parse` gives, bit for bit, wherever it answers.
+    #[test]
+    fn plain_decimals_parse_as_the_standard_parser_does() {
+        let std_parse = |t: &str| t.parse::<f64>().ok().map(f64::to_bits);
+        let fast = |t: &str| parse_plain_decimal(t.as_bytes()).map(f64::to_bits);
+        let mut texts: Vec<String> = [
+            "0",
+            "-0",
+            "+0",
+            "0.",
+            ".5",
+            "-.5",
+            "5.",
+            "-",
+            "+",
+            ".",
+            "",
+            "1.2.3",
+            "1e5",
+            "--1",
+            "9007199254740992",
+            "9007199254740993",
+            "0.1",
+            "0.3",
+            "123456789.987654321",
+            "1234567890123456789",
+            "12345678901234567890",
+            "0.0000000000000000000001",
+            "0.00000000000000000000001",
+            "4.35",
+            "-2.675",
+            " 1",
+            "1 ",
+            "nan",
+            "inf",
+        ]
+        .iter()
+        .map(|t| t.to_string())
+        .collect();
+        // Values as they are written (shortest round trip and fixed precisions).
+        let mut state: u64 = 0x9E37_79B9_7F4A_7C15;
+        for _ in 0..20_000 {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            let x = (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+            let scale = 10f64.powi((state % 13) as i32 - 6);
+            let v = x * scale;
+            texts.push(format!("{v}"));
+            texts.push(format!("{v:.10}"));
+            texts.push(format!("{:.3}", v * 1e3));
+            texts.push(format!("{}", (state % 100_000) as i64 - 50_000));
+        }
+        let mut answered = 0;
+        for t in &texts {
+            if let Some(bits) = fast(t) {
+                answered += 1;
+                assert_eq!(Some(bits), std_parse(t), "{t:?}");
+            }
+        }
+        // The fast path answers the plain decimals (most of the written values).
+        assert!(
+            answered > texts.len() * 3 / 4,
+            "{answered} of {}",
+            texts.len()
+        );
+        for t in [
+            "1e5", "nan", "inf", " 1", "1 ", "-", ".", "", "1.2.3", "--1",
+        ] {
+            assert_eq!(fast(t), None, "{t:?}");
+        }
+        assert_eq!(fast("9007199254740993"), None);
+    }
 
     #[test]
     fn long_files_keep_their_line_numbers() {

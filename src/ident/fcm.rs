@@ -373,30 +373,26 @@ pub(crate) fn fuzzy_c_means_from(
 ) -> Result<FcmResult> {
     let (p, n, c) = (points.nrows(), points.ncols(), settings.clusters);
     let ex = Exponent::new(settings.fuzziness);
-    let eta = settings.fuzziness;
     let data = points.as_slice();
     let mut centres = start;
-    let mut u = DMatrix::<f64>::zeros(c, n);
-    // U(0) from the initial centres.
-    {
-        let us = u.as_mut_slice();
-        us.par_chunks_mut(BLOCK * c)
-            .zip(data.par_chunks(BLOCK * p))
-            .for_each(|(ub, zb)| {
-                for (uk, zk) in ub.chunks_mut(c).zip(zb.chunks(p)) {
-                    point_memberships_exp(&centres, ex, zk, uk);
-                }
-            });
+    // Block-major structure-of-arrays copies for the vectorised passes.
+    let zb = to_blocks(data, n, p);
+    let mut ub = vec![0.0; n * c];
+    // U(0) from the initial centres (eq. 7) and, from the same pass's sums, the centres of
+    // U(0) (eq. 8).
+    let first = membership_pass(&zb, n, p, c, &centres, ex, &mut ub);
+    for i in 0..c {
+        let den = first.den[i];
+        if den > 0.0 && den.is_finite() {
+            for q in 0..p {
+                centres[(q, i)] = first.num[i * p + q] / den;
+            }
+        }
     }
     let mut j_old = f64::INFINITY;
     let mut iterations = 0;
     let mut converged = false;
     let mut objective = f64::INFINITY;
-    // eq. 8 from U(0).
-    centres = centres_from(points, &u, eta, ex, &centres);
-    // Block-major structure-of-arrays copies for the vectorised passes.
-    let zb = to_blocks(data, n, p);
-    let mut ub = to_blocks(u.as_slice(), n, c);
     for it in 1..=settings.max_iterations {
         iterations = it;
         // eq. 7 (new memberships from the centres), eq. 6 (objective) and the sums of eq. 8
@@ -421,6 +417,7 @@ pub(crate) fn fuzzy_c_means_from(
             }
         }
     }
+    let mut u = DMatrix::<f64>::zeros(c, n);
     from_blocks(&ub, n, c, u.as_mut_slice());
     Ok(FcmResult {
         centres,
@@ -431,58 +428,6 @@ pub(crate) fn fuzzy_c_means_from(
         seed: settings.seed,
         subsample_iterations: 0,
     })
-}
-
-/// Eq. 8 from memberships `u` (c × N). A cluster with no weight keeps its previous centre.
-fn centres_from(
-    points: &DMatrix<f64>,
-    u: &DMatrix<f64>,
-    eta: f64,
-    ex: Exponent,
-    prev: &DMatrix<f64>,
-) -> DMatrix<f64> {
-    let p = points.nrows();
-    let c = u.nrows();
-    let data = points.as_slice();
-    let us = u.as_slice();
-    let partials: Vec<(Vec<f64>, Vec<f64>)> = data
-        .par_chunks(BLOCK * p)
-        .zip(us.par_chunks(BLOCK * c))
-        .map(|(zb, ub)| {
-            let mut num = vec![0.0; p * c];
-            let mut den = vec![0.0; c];
-            for (zk, uk) in zb.chunks(p).zip(ub.chunks(c)) {
-                for i in 0..c {
-                    let w = pow_eta(uk[i], eta, ex);
-                    den[i] += w;
-                    let nb = &mut num[i * p..(i + 1) * p];
-                    for (a, b) in nb.iter_mut().zip(zk) {
-                        *a += w * b;
-                    }
-                }
-            }
-            (num, den)
-        })
-        .collect();
-    let mut num = vec![0.0; p * c];
-    let mut den = vec![0.0; c];
-    for (nb, db) in partials {
-        for (a, b) in num.iter_mut().zip(&nb) {
-            *a += b;
-        }
-        for (a, b) in den.iter_mut().zip(&db) {
-            *a += b;
-        }
-    }
-    let mut v = prev.clone();
-    for i in 0..c {
-        if den[i] > 0.0 && den[i].is_finite() {
-            for q in 0..p {
-                v[(q, i)] = num[i * p + q] / den[i];
-            }
-        }
-    }
-    v
 }
 
 /// μ^η in place for every value (fast paths for η = 1 + 1/e with integer e, e.g. 1.25).

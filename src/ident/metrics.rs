@@ -97,17 +97,32 @@ pub fn output_metrics(y: &[f64], yhat: &[f64], name: &str) -> Result<OutputMetri
         });
     }
     let n = y.len() as f64;
-    let mean = y.iter().sum::<f64>() / n;
-    let sse: f64 = y.iter().zip(yhat).map(|(a, b)| (a - b) * (a - b)).sum();
-    let sst: f64 = y.iter().map(|a| (a - mean) * (a - mean)).sum();
-    let syy: f64 = y.iter().map(|a| a * a).sum();
-    let bias = y.iter().zip(yhat).map(|(a, b)| a - b).sum::<f64>() / n;
+    // Each sum in sample order, as separate passes would add them, but in two passes
+    // (the independent sums side by side) and without a copy of the errors.
+    let (mut sy, mut se, mut sse, mut syy) = (0.0, 0.0, 0.0, 0.0);
+    for (a, b) in y.iter().zip(yhat) {
+        let e = a - b;
+        sy += a;
+        se += e;
+        sse += e * e;
+        syy += a * a;
+    }
+    let (mean, mean_e) = (sy / n, se / n);
+    let (mut sst, mut sse_c) = (0.0, 0.0);
+    for (a, b) in y.iter().zip(yhat) {
+        let e = a - b;
+        sst += (a - mean) * (a - mean);
+        sse_c += (e - mean_e) * (e - mean_e);
+    }
+    let bias = mean_e;
     if sst.is_nan() || sst <= 0.0 {
         return Err(constant(name, y));
     }
+    // vaf_pct's figure: 100 (1 − var(e) / var(y)).
+    let vaf = 100.0 * (1.0 - (sse_c / n) / (sst / n));
     Ok(OutputMetrics {
         name: name.to_string(),
-        vaf_pct: vaf_pct(y, yhat, name)?,
+        vaf_pct: vaf,
         fit_pct: 100.0 * (1.0 - (sse / sst).sqrt()),
         rmse: (sse / n).sqrt(),
         rel_err_pct: if syy > 0.0 {
