@@ -156,10 +156,25 @@ fn errors(m: &MeasuredResponse, good: &[usize], h: &[Complex64]) -> (f64, f64) {
     })
 }
 
+/// The frequency and coherence of the bin of `good` with the largest gain error of `h`.
+fn worst_bin(m: &MeasuredResponse, good: &[usize], h: &[Complex64]) -> (f64, f64) {
+    let k = good
+        .iter()
+        .copied()
+        .max_by(|&a, &b| {
+            let e = |k: usize| (db(h[k]) - db(m.h[k])).abs();
+            e(a).total_cmp(&e(b))
+        })
+        .unwrap();
+    (m.freq_hz[k], m.coherence[k])
+}
+
 /// What the comparison found.
 struct Comparison {
     band: (f64, f64),
     truth: (f64, f64),
+    /// Frequency (Hz) and coherence of the bin where the measurement is farthest from `truth`.
+    worst: (f64, f64),
     model: (f64, f64),
     bw: f64,
     bw_truth: f64,
@@ -206,6 +221,7 @@ fn compare(data: &Dataset, swept: (f64, f64), truth: &StateSpace) -> Comparison 
     Comparison {
         band: (m.freq_hz[good[0]], m.freq_hz[good[good.len() - 1]]),
         truth: errors(m, &good, &h_true),
+        worst: worst_bin(m, &good, &h_true),
         model: errors(m, &good, &o.h),
         bw: p.figures.bandwidth_hz.unwrap(),
         bw_truth: response_figures(&m.freq_hz, &h_true, &upto)
@@ -222,6 +238,10 @@ fn check(c: &Comparison, what: &str) {
         "{what}: over {:.2}–{:.2} Hz (γ² ≥ 0.8): measured vs linearised simulator {:.2} dB / {:.1}°, \
          identified model vs measured {:.2} dB / {:.1}°; bandwidth measured {:.3} Hz, simulator {:.3} Hz, model {:.3} Hz",
         c.band.0, c.band.1, c.truth.0, c.truth.1, c.model.0, c.model.1, c.bw, c.bw_truth, c.bw_model
+    );
+    println!(
+        "{what}: largest gain error at {:.2} Hz, coherence {:.3}",
+        c.worst.0, c.worst.1
     );
     assert!(
         c.truth.0 < 1.0 && c.truth.1 < 10.0,
@@ -264,10 +284,14 @@ async fn roll_chirp_flown_over_udp_matches_the_simulators_linearised_closed_loop
     let plan = common::plan("roll-chirp", None, None);
     let (_, swept) = roll_axis(&plan);
     let rate = plan.raw.setpoint_rate_hz;
-    let (r, _) = common::fly_sim(
+    // Flown at 2.5× real time, not the other flight tests' 10×: a millisecond of scheduling
+    // delay on a loaded machine is then 2.5 ms of simulated time (an eighth of a setpoint
+    // period), not half of one, so what is compared is the closed loop, not the host's timing.
+    let (r, _) = common::fly_sim_at(
         plan,
         "freq-chirp",
         3,
+        2.5,
         Default::default(),
         Default::default(),
     )

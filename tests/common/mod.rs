@@ -47,9 +47,21 @@ pub async fn fly_sim(
     faults: LinkFaults,
     schedule: FaultSchedule,
 ) -> (FlightResult, endpoint::LinkStats) {
+    fly_sim_at(plan, name, seed, SPEED, faults, schedule).await
+}
+
+/// [`fly_sim`] with the simulator at `speed` × real time.
+pub async fn fly_sim_at(
+    plan: Plan,
+    name: &str,
+    seed: u64,
+    speed: f64,
+    faults: LinkFaults,
+    schedule: FaultSchedule,
+) -> (FlightResult, endpoint::LinkStats) {
     let config = SimConfig {
         out: None,
-        speed: SPEED,
+        speed,
         seed,
         faults,
         schedule,
