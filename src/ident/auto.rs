@@ -1080,10 +1080,16 @@ pub fn identify_each<T: Send>(
     type Group = (Option<(OkidKey, bool)>, Vec<usize>);
     let mut groups: Vec<Group> = Vec::new();
     for (i, t) in trials.iter().enumerate() {
-        let key = t
-            .refined
-            .is_none()
-            .then(|| (okid_key(t), !t.axis_orders.is_empty()));
+        let key = t.refined.is_none().then(|| {
+            let decoupled = !t.axis_orders.is_empty();
+            let mut key = okid_key(t);
+            if !decoupled && key.3.subspace().is_some() {
+                // The subspace methods of the same data and block rows share the OKID solve and
+                // the LQ factor: one group ([`super::Prepared::add_subspace_methods`]).
+                key.3 = super::Method::N4sid;
+            }
+            (key, decoupled)
+        });
         match groups.iter_mut().find(|(k, _)| key.is_some() && *k == key) {
             Some((_, g)) => g.push(i),
             None => groups.push((key, vec![i])),
@@ -1095,13 +1101,18 @@ pub fn identify_each<T: Send>(
             let head = &trials[group[0]];
             let head_settings = candidate_settings(auto, head);
             let prepared = match key {
-                Some((_, false)) => Some(Prepared::Coupled(Box::new(super::prepare(
-                    data,
-                    inputs,
-                    outputs,
-                    &head_settings,
-                    cache.get(head),
-                )))),
+                Some((_, false)) => {
+                    let mut p =
+                        super::prepare(data, inputs, outputs, &head_settings, cache.get(head));
+                    if let Ok(p) = p.as_mut() {
+                        let methods: Vec<_> = group
+                            .iter()
+                            .filter_map(|&i| trials[i].method.subspace())
+                            .collect();
+                        p.add_subspace_methods(&methods);
+                    }
+                    Some(Prepared::Coupled(Box::new(p)))
+                }
                 Some((_, true)) => Some(Prepared::Axes(Box::new(
                     pairs_of(inputs, outputs).and_then(|pairs| {
                         super::decoupled::prepare(data, inputs, outputs, &pairs, &head_settings)
@@ -1117,6 +1128,14 @@ pub fn identify_each<T: Send>(
                     let model = match &prepared {
                         Some(Prepared::Coupled(p)) => match p.as_ref() {
                             Ok(p) => super::realize(p, data, inputs, outputs, &s, false),
+                            // The head's subspace method failed: another method stands alone.
+                            Err(_) if t.method != head.method => super::identify_with_antecedent(
+                                data,
+                                inputs,
+                                outputs,
+                                &s,
+                                cache.get(t),
+                            ),
                             Err(e) => Err(e.clone()),
                         },
                         Some(Prepared::Axes(p)) => match p.as_ref() {

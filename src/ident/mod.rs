@@ -540,8 +540,35 @@ pub struct Prepared {
     scales: scale::ChannelScales,
     skeleton: FuzzyModel,
     okid: okid::OkidResult,
-    /// The subspace decomposition of a linear subspace identification (method, block rows).
-    subspace: Option<subspace::SubspaceDecomposition>,
+    /// The subspace decompositions of a linear subspace identification (block rows α; one per
+    /// method, all from one LQ factor).
+    subspace: Vec<subspace::SubspaceDecomposition>,
+}
+
+impl Prepared {
+    /// Add the decompositions of `methods` (of the same data and block rows) to a prepared
+    /// subspace identification, from the LQ factor it has (only the weighted SVD is computed
+    /// again), so that [`realize`] with any of them finds its decomposition. A method whose
+    /// decomposition fails is left out ([`realize`] then reports the error); without a
+    /// decomposition nothing is added.
+    pub fn add_subspace_methods(&mut self, methods: &[subspace::SubspaceMethod]) {
+        let Some(first) = self.subspace.first() else {
+            return;
+        };
+        let mut added = Vec::new();
+        for &m in methods {
+            if self.subspace.iter().all(|d| d.method() != m)
+                && added
+                    .iter()
+                    .all(|d: &subspace::SubspaceDecomposition| d.method() != m)
+            {
+                if let Ok(d) = first.with_method(m) {
+                    added.push(d);
+                }
+            }
+        }
+        self.subspace.extend(added);
+    }
 }
 
 /// The shared part of [`identify_with_antecedent`]: checks, antecedent (`None`: fitted here),
@@ -657,8 +684,8 @@ fn prepare_from(
         )?,
     };
     let subspace = match (rules, settings.method.subspace()) {
-        (1, Some(method)) => Some(subspace::decompose(&io.u, &io.y, method, settings.alpha)?),
-        _ => None,
+        (1, Some(method)) => vec![subspace::decompose(&io.u, &io.y, method, settings.alpha)?],
+        _ => Vec::new(),
     };
     Ok(Prepared {
         scales: scale::ChannelScales::where_needed(&io.u, &io.y),
@@ -808,10 +835,22 @@ fn realize_subspace(
     model: &mut FuzzyModel,
 ) -> Result<usize> {
     let fresh;
-    let dec = match &prepared.subspace {
-        Some(d) if d.method() == method && d.block_rows() == settings.alpha => d,
-        _ => {
-            fresh = subspace::decompose(&prepared.io.u, &prepared.io.y, method, settings.alpha)?;
+    let rows = |d: &&subspace::SubspaceDecomposition| d.block_rows() == settings.alpha;
+    let dec = match prepared
+        .subspace
+        .iter()
+        .filter(rows)
+        .find(|d| d.method() == method)
+    {
+        Some(d) => d,
+        None => {
+            // Another method's decomposition of the same block rows has the LQ factor.
+            fresh = match prepared.subspace.iter().find(rows) {
+                Some(d) => d.with_method(method)?,
+                None => {
+                    subspace::decompose(&prepared.io.u, &prepared.io.y, method, settings.alpha)?
+                }
+            };
             &fresh
         }
     };
