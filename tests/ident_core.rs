@@ -434,6 +434,59 @@ fn a_prepared_identification_realizes_exactly_what_identify_gives() {
     }
 }
 
+#[test]
+fn subspace_methods_prepared_together_realize_what_each_gives_alone() {
+    // `--auto` prepares the N4SID, MOESP and CVA candidates of one block-row count together
+    // (one OKID solve, one LQ factor): each method's model must be the one `identify` builds
+    // on its own, bit for bit.
+    use mavid::ident::subspace::SubspaceMethod;
+    let data = small_dataset(1500);
+    let (io, oo) = (["u1", "u2"], ["y1", "y2"]);
+    let linear = |method: ident::Method, order: usize| IdentifySettings {
+        rules: 1,
+        s: 2,
+        alpha: 8,
+        beta: 8,
+        order: Some(order),
+        method,
+        antecedent: ident::AntecedentSpec {
+            structure: AntecedentStructure::Linear,
+            ..Default::default()
+        },
+        ..settings()
+    };
+    let mut prepared =
+        ident::prepare(&data, &io, &oo, &linear(ident::Method::N4sid, 3), None).unwrap();
+    prepared.add_subspace_methods(&[
+        SubspaceMethod::Moesp,
+        SubspaceMethod::Cva,
+        SubspaceMethod::N4sid,
+    ]);
+    let mut models = Vec::new();
+    for method in [
+        ident::Method::N4sid,
+        ident::Method::Moesp,
+        ident::Method::Cva,
+    ] {
+        for order in [2, 3, 4] {
+            let s = linear(method, order);
+            let shared = ident::realize(&prepared, &data, &io, &oo, &s, true).unwrap();
+            let alone = ident::identify(&data, &io, &oo, &s).unwrap();
+            assert_eq!(shared, alone, "{method:?}, order {order}");
+            models.push(shared);
+        }
+    }
+    // The methods give different models (the decompositions are not one reused for all).
+    assert_ne!(
+        models[1].rules[0].state_space,
+        models[4].rules[0].state_space
+    );
+    assert_ne!(
+        models[4].rules[0].state_space,
+        models[7].rules[0].state_space
+    );
+}
+
 /// x+ = 0.8 x + 0.5 u + 0.3, y = x: a steady offset of 1.5 that a local model through the
 /// origin cannot give. Channels `u` and `y` only (no `1` channel).
 fn offset_dataset(n: usize, seed: u64) -> Dataset {
