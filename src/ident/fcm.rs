@@ -381,14 +381,7 @@ pub(crate) fn fuzzy_c_means_from(
     // U(0) from the initial centres (eq. 7) and, from the same pass's sums, the centres of
     // U(0) (eq. 8).
     let first = membership_pass(&zb, n, p, c, &centres, ex, &mut ub);
-    for i in 0..c {
-        let den = first.den[i];
-        if den > 0.0 && den.is_finite() {
-            for q in 0..p {
-                centres[(q, i)] = first.num[i * p + q] / den;
-            }
-        }
-    }
+    first.update_centres(&mut centres);
     let mut j_old = f64::INFINITY;
     let mut iterations = 0;
     let mut converged = false;
@@ -408,14 +401,7 @@ pub(crate) fn fuzzy_c_means_from(
             converged = true;
             break;
         }
-        for i in 0..c {
-            let den = pass.den[i];
-            if den > 0.0 && den.is_finite() {
-                for q in 0..p {
-                    centres[(q, i)] = pass.num[i * p + q] / den;
-                }
-            }
-        }
+        pass.update_centres(&mut centres);
     }
     let mut u = DMatrix::<f64>::zeros(c, n);
     from_blocks(&ub, n, c, u.as_mut_slice());
@@ -532,6 +518,19 @@ fn membership_pass(
 }
 
 impl PassOut {
+    /// Eq. 8 from the pass's sums: each centre (column of the p × c `centres`) to
+    /// Σ μ^η z / Σ μ^η; a cluster with no weight keeps its centre.
+    fn update_centres(&self, centres: &mut DMatrix<f64>) {
+        let p = centres.nrows();
+        for (i, &den) in self.den.iter().enumerate() {
+            if den > 0.0 && den.is_finite() {
+                for q in 0..p {
+                    centres[(q, i)] = self.num[i * p + q] / den;
+                }
+            }
+        }
+    }
+
     /// All sums zero, for p variables and c clusters.
     fn zero(p: usize, c: usize) -> Self {
         PassOut {
