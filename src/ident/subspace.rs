@@ -587,11 +587,13 @@ fn sorted_left_svd(mat: DMatrix<f64>) -> Result<(DMatrix<f64>, Vec<f64>)> {
 /// B (n × r), D (m × r) and x₀ (n) minimising Σ_k ‖y_k − ŷ_k‖² with
 /// ŷ_k = C A^k x₀ + Σ_{t<k} C A^{k−1−t} B u_t + D u_k: linear least squares in
 /// θ = (x₀, vec B, vec D) with regressor Φ (one row per sample and output). The normal equations
-/// Φᵀ[Φ y] are accumulated block by block ([`regressor_blocks`]), equilibrated and solved by
-/// Cholesky, then refined from the residual of the simulated output (corrected semi-normal
-/// equations; Φᵀr by the adjoint recursion, [`adjoint_gradient`]; each step shrinks the error by
-/// about κ(Φ)²ε, so it converges to QR's accuracy while κ(Φ) ≪ 10⁸). When a pivot of the equilibrated factor is below [`NORMAL_PIVOT`] the
-/// problem is solved by block Householder QR of [Φ y] instead (minimum norm).
+/// Φᵀ[Φ y] are accumulated sample by sample without forming Φ ([`normal_matrix`], in the real
+/// Schur basis of A), equilibrated and solved by Cholesky, then refined from the residual of
+/// the simulated output (corrected semi-normal equations; Φᵀr by the adjoint recursion,
+/// [`adjoint_gradient`]; each step shrinks the error by about κ(Φ)²ε, so it converges to QR's
+/// accuracy while κ(Φ) ≪ 10⁸, and the order in which the products were summed does not show in
+/// the result). When a pivot of the equilibrated factor is below [`NORMAL_PIVOT`] the problem is
+/// solved by block Householder QR of [Φ y] instead (minimum norm, [`regressor_blocks`]).
 fn fit_input_matrices(
     a: &DMatrix<f64>,
     c: &DMatrix<f64>,
@@ -600,11 +602,7 @@ fn fit_input_matrices(
 ) -> Result<(DMatrix<f64>, DMatrix<f64>, DVector<f64>)> {
     let (n, r, m) = (a.nrows(), u.ncols(), c.nrows());
     let p = n + n * r + m * r;
-    let mut gram = DMatrix::zeros(p + 1, p + 1);
-    regressor_blocks(a, c, u, y, &mut |block| {
-        gram.gemm(1.0, &block.transpose(), block, 1.0);
-        Ok(())
-    })?;
+    let gram = normal_matrix(a, c, u, y)?;
     let d: Vec<f64> = (0..p)
         .map(|k| positive_or_one(gram[(k, k)].sqrt()))
         .collect();
@@ -635,6 +633,243 @@ fn fit_input_matrices(
         None => least_squares_qr(a, c, u, y, &d)?,
     };
     Ok(unpack(&theta, n, r, m))
+}
+
+/// [Φ y]ᵀ[Φ y] of [`regressor_blocks`]'s regressor without forming it: per sample the rows
+/// (Z_k)ᵀ c_l and y_l(k) ("dense", w + 1 values) are made and their products accumulated
+/// ([`GramBlock`]); the D columns u_q(k) e_l are zero but in output l's rows, so their products
+/// are the sums u_q(k)·(dense row of output l) and, the same for every output, uᵀu.
+fn normal_matrix(
+    a: &DMatrix<f64>,
+    c: &DMatrix<f64>,
+    u: &DMatrix<f64>,
+    y: &DMatrix<f64>,
+) -> Result<DMatrix<f64>> {
+    let (n, m, (samples, r)) = (a.nrows(), c.nrows(), u.shape());
+    let w = n + n * r;
+    let p = w + m * r;
+    // In the real Schur basis A = Q T Qᵀ (T quasi-upper-triangular) the state recursion skips
+    // T's zeros; the products of the basis's unknowns (Qᵀx₀, QᵀB, D) are turned back below.
+    let (q, t) = schur_basis(a);
+    let a_t = t.transpose();
+    let c_t = (c * &q).transpose();
+    let starts = leading_zeros(&t);
+    let mut zt = DMatrix::zeros(w, n);
+    zt.view_mut((0, 0), (n, n)).fill_with_identity();
+    let mut next = DMatrix::zeros(w, n);
+    // upper triangle of the dense products (column-major, (w + 1)²), per output the dense
+    // rows times the inputs ((w + 1) × r each), uᵀu (r × r)
+    // (each column padded to a whole number of LANES_GRAM entries: the padding rows are zero)
+    let dp = padded(w + 1);
+    let mut dense = vec![0.0; dp * (w + 1)];
+    let mut cross = vec![0.0; m * dp * r];
+    let mut inputs = vec![0.0; r * r];
+    let batch = (GRAM_BATCH * GRAM_BATCH / m.max(1)).clamp(1, GRAM_BATCH);
+    let mut rows = vec![0.0; batch * m * dp];
+    let mut k0 = 0;
+    while k0 < samples {
+        let len = REGRESSOR_BLOCK.min(samples - k0);
+        pulp::Arch::new().dispatch(GramBlock {
+            a_t: &a_t,
+            starts: &starts,
+            c_t: &c_t,
+            u,
+            y,
+            k0,
+            len,
+            zt: &mut zt,
+            next: &mut next,
+            rows: &mut rows,
+            dense: &mut dense,
+            cross: &mut cross,
+            inputs: &mut inputs,
+        });
+        // a non-finite regressor value makes a diagonal sum non-finite
+        if !(0..=w).all(|i| dense[i * dp + i].is_finite()) {
+            return Err(diverged(
+                "state response behind the fit of B, D and x0",
+                k0,
+                a,
+            ));
+        }
+        k0 += len;
+    }
+    // (x₀, vec B, vec D, y) order of θ: dense index i < w as it is, y (dense w) at p, D
+    // column (q, l) at w + q·m + l
+    let at = |i: usize| if i < w { i } else { p };
+    let mut gram = DMatrix::zeros(p + 1, p + 1);
+    for j in 0..=w {
+        for i in 0..=j {
+            let v = dense[j * dp + i];
+            gram[(at(i), at(j))] = v;
+            gram[(at(j), at(i))] = v;
+        }
+    }
+    for l in 0..m {
+        for q in 0..r {
+            let d = w + q * m + l;
+            for i in 0..=w {
+                let v = cross[(l * r + q) * dp + i];
+                gram[(at(i), d)] = v;
+                gram[(d, at(i))] = v;
+            }
+            for q2 in 0..r {
+                gram[(d, w + q2 * m + l)] = inputs[q2 * r + q];
+            }
+        }
+    }
+    // θ = M θ̃ with M = diag(Q, I_r ⊗ Q, I, 1) orthogonal: [Φ y] = [Φ̃ ỹ] Mᵀ, so the products
+    // are M G̃ Mᵀ
+    let mut basis = DMatrix::identity(p + 1, p + 1);
+    for b in 0..=r {
+        basis.view_mut((b * n, b * n), (n, n)).copy_from(&q);
+    }
+    Ok(&basis * gram * basis.transpose())
+}
+
+/// (Q, T) of the real Schur form A = Q T Qᵀ, or (I, A) where it does not converge.
+fn schur_basis(a: &DMatrix<f64>) -> (DMatrix<f64>, DMatrix<f64>) {
+    let n = a.nrows();
+    if n == 0 {
+        return (DMatrix::identity(0, 0), a.clone());
+    }
+    nalgebra::Schur::try_new(a.clone(), f64::EPSILON, 100 * n.max(1))
+        .map(|s| s.unpack())
+        .filter(|(q, t)| q.iter().chain(t.iter()).all(|v| v.is_finite()))
+        .unwrap_or_else(|| (DMatrix::identity(n, n), a.clone()))
+}
+
+/// `len` samples of [`normal_matrix`] from `k0`, under [`pulp::Arch::dispatch`].
+struct GramBlock<'a> {
+    a_t: &'a DMatrix<f64>,
+    starts: &'a [usize],
+    c_t: &'a DMatrix<f64>,
+    u: &'a DMatrix<f64>,
+    y: &'a DMatrix<f64>,
+    k0: usize,
+    len: usize,
+    zt: &'a mut DMatrix<f64>,
+    next: &'a mut DMatrix<f64>,
+    rows: &'a mut [f64],
+    dense: &'a mut [f64],
+    cross: &'a mut [f64],
+    inputs: &'a mut [f64],
+}
+
+impl pulp::WithSimd for GramBlock<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        let Self {
+            a_t,
+            starts,
+            c_t,
+            u,
+            y,
+            k0,
+            len,
+            zt,
+            next,
+            rows,
+            dense,
+            cross,
+            inputs,
+        } = self;
+        let (m, r) = (c_t.ncols(), u.ncols());
+        let d = zt.nrows() + 1;
+        let dp = padded(d);
+        let cap = (rows.len() / (m * dp)).max(1);
+        let mut weights = vec![0.0; cap * m];
+        let mut b0 = k0;
+        while b0 < k0 + len {
+            // up to GRAM_BATCH samples' rows (row t·m + l: sample b0 + t, output l), then their
+            // products, each sum still taken in sample order
+            let batch = cap.min(k0 + len - b0);
+            for t in 0..batch {
+                let k = b0 + t;
+                for l in 0..m {
+                    let row = &mut rows[(t * m + l) * dp..(t * m + l + 1) * dp];
+                    combine_columns(zt, c_t.column(l).as_slice(), row);
+                    row[d - 1] = y[(k, l)];
+                }
+                state_step(a_t, starts, u, k, zt, next);
+            }
+            let used = &rows[..batch * m * dp];
+            for j in 0..d {
+                for (w, row) in weights.iter_mut().zip(used.chunks_exact(dp)) {
+                    *w = row[j];
+                }
+                // entries 0..=j, and those after it to a whole number of LANES_GRAM
+                add_weighted_rows(
+                    &mut dense[j * dp..j * dp + padded(j + 1)],
+                    used,
+                    dp,
+                    &weights[..batch * m],
+                );
+            }
+            for l in 0..m {
+                for q in 0..r {
+                    for (t, w) in weights.iter_mut().take(batch).enumerate() {
+                        *w = u[(b0 + t, q)];
+                    }
+                    add_weighted_rows(
+                        &mut cross[(l * r + q) * dp..(l * r + q + 1) * dp],
+                        &used[l * dp..],
+                        m * dp,
+                        &weights[..batch],
+                    );
+                }
+            }
+            for k in b0..b0 + batch {
+                for q2 in 0..r {
+                    for q in 0..r {
+                        inputs[q2 * r + q] += u[(k, q)] * u[(k, q2)];
+                    }
+                }
+            }
+            b0 += batch;
+        }
+    }
+}
+
+/// Regressor rows [`GramBlock`] holds before adding their products (of at most this many
+/// samples).
+const GRAM_BATCH: usize = 8;
+
+/// col[i] += Σ_t rows[t·stride + i] · weights[t], for each i in order of t (one load and
+/// store of col per [`LANES_GRAM`] entries).
+#[inline(always)]
+fn add_weighted_rows(col: &mut [f64], rows: &[f64], stride: usize, weights: &[f64]) {
+    let len = col.len();
+    let whole = len / LANES_GRAM * LANES_GRAM;
+    for i0 in (0..whole).step_by(LANES_GRAM) {
+        let mut acc = [0.0; LANES_GRAM];
+        acc.copy_from_slice(&col[i0..i0 + LANES_GRAM]);
+        for (t, &w) in weights.iter().enumerate() {
+            let row = &rows[t * stride + i0..t * stride + i0 + LANES_GRAM];
+            for l in 0..LANES_GRAM {
+                acc[l] += row[l] * w;
+            }
+        }
+        col[i0..i0 + LANES_GRAM].copy_from_slice(&acc);
+    }
+    for i in whole..len {
+        let mut a = col[i];
+        for (t, &w) in weights.iter().enumerate() {
+            a += rows[t * stride + i] * w;
+        }
+        col[i] = a;
+    }
+}
+
+/// Entries [`add_weighted_rows`] keeps in registers at a time.
+const LANES_GRAM: usize = 8;
+
+/// `len` rounded up to a whole number of [`LANES_GRAM`].
+#[inline(always)]
+fn padded(len: usize) -> usize {
+    len.div_ceil(LANES_GRAM) * LANES_GRAM
 }
 
 /// (B, D, x₀) from θ = (x₀, vec B, vec D) (column-major vec).
@@ -695,6 +930,7 @@ fn regressor_blocks(
     let w = n + n * r;
     let p = w + m * r;
     let (a_t, c_t) = (a.transpose(), c.transpose());
+    let starts = leading_zeros(a);
     let mut zt = DMatrix::zeros(w, n);
     zt.view_mut((0, 0), (n, n)).fill_with_identity();
     let mut next = DMatrix::zeros(w, n);
@@ -702,31 +938,17 @@ fn regressor_blocks(
     while k0 < samples {
         let len = REGRESSOR_BLOCK.min(samples - k0);
         let mut block_t = DMatrix::zeros(p + 1, len * m);
-        for t in 0..len {
-            let k = k0 + t;
-            // rows 0..w of column t·m + l: (Z_k)ᵀ c_l
-            for l in 0..m {
-                let col = t * m + l;
-                let out = &mut block_t.as_mut_slice()[col * (p + 1)..];
-                combine_columns(&zt, c_t.column(l).as_slice(), out);
-                for q in 0..r {
-                    block_t[(w + q * m + l, col)] = u[(k, q)];
-                }
-                block_t[(p, col)] = y[(k, l)];
-            }
-            // Zᵀ_{k+1} = Zᵀ_k Aᵀ + [0, u_1(k) I, …]ᵀ, column j of Zᵀ_k Aᵀ = Σ_q a_jq (Zᵀ_k)_{:,q}
-            for j in 0..n {
-                combine_columns(
-                    &zt,
-                    a_t.column(j).as_slice(),
-                    &mut next.as_mut_slice()[j * w..],
-                );
-                for q in 0..r {
-                    next[(n + q * n + j, j)] += u[(k, q)];
-                }
-            }
-            std::mem::swap(&mut zt, &mut next);
-        }
+        pulp::Arch::new().dispatch(FillBlock {
+            a_t: &a_t,
+            starts: &starts,
+            c_t: &c_t,
+            u,
+            y,
+            k0,
+            zt: &mut zt,
+            next: &mut next,
+            block_t: &mut block_t,
+        });
         // Every value checked without an early exit (the block is almost always finite): the
         // loop then vectorises.
         if !block_t
@@ -746,15 +968,120 @@ fn regressor_blocks(
     Ok(())
 }
 
-/// out[..rows] = Σ_q coef[q] · mat[:, q] (mat column-major, rows × coef.len()).
-fn combine_columns(mat: &DMatrix<f64>, coef: &[f64], out: &mut [f64]) {
-    let rows = mat.nrows();
-    let out = &mut out[..rows];
-    out.fill(0.0);
-    for (col, &k) in mat.as_slice().chunks_exact(rows).zip(coef) {
-        for (o, z) in out.iter_mut().zip(col) {
-            *o += k * z;
+/// One block of [`regressor_blocks`] (columns of `block_t`: its samples from `k0`), the state
+/// responses `zt` carried on to the block's end; under [`pulp::Arch::dispatch`], so the column
+/// combinations use the processor's widest vectors (element by element: the same numbers).
+struct FillBlock<'a> {
+    a_t: &'a DMatrix<f64>,
+    starts: &'a [usize],
+    c_t: &'a DMatrix<f64>,
+    u: &'a DMatrix<f64>,
+    y: &'a DMatrix<f64>,
+    k0: usize,
+    zt: &'a mut DMatrix<f64>,
+    next: &'a mut DMatrix<f64>,
+    block_t: &'a mut DMatrix<f64>,
+}
+
+impl pulp::WithSimd for FillBlock<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        let Self {
+            a_t,
+            starts,
+            c_t,
+            u,
+            y,
+            k0,
+            zt,
+            next,
+            block_t,
+        } = self;
+        let (n, m, r) = (a_t.nrows(), c_t.ncols(), u.ncols());
+        let w = n + n * r;
+        let rows = block_t.nrows();
+        let p = rows - 1;
+        for t in 0..block_t.ncols() / m {
+            let k = k0 + t;
+            // rows 0..w of column t·m + l: (Z_k)ᵀ c_l
+            for l in 0..m {
+                let col = t * m + l;
+                let out = &mut block_t.as_mut_slice()[col * rows..(col + 1) * rows];
+                combine_columns(zt, c_t.column(l).as_slice(), out);
+                for q in 0..r {
+                    out[w + q * m + l] = u[(k, q)];
+                }
+                out[p] = y[(k, l)];
+            }
+            state_step(a_t, starts, u, k, zt, next);
         }
+    }
+}
+
+/// Zᵀ_{k+1} = Zᵀ_k Aᵀ + [0, u_1(k) I, …]ᵀ into `zt` (`next` a buffer of its size): column j of
+/// Zᵀ_k Aᵀ is Σ_q a_jq (Zᵀ_k)_{:,q}, from q = `starts[j]` (row j of A is zero before it).
+#[inline(always)]
+fn state_step(
+    a_t: &DMatrix<f64>,
+    starts: &[usize],
+    u: &DMatrix<f64>,
+    k: usize,
+    zt: &mut DMatrix<f64>,
+    next: &mut DMatrix<f64>,
+) {
+    let (n, r, w) = (a_t.nrows(), u.ncols(), zt.nrows());
+    for (j, &q0) in starts.iter().enumerate() {
+        let out = &mut next.as_mut_slice()[j * w..(j + 1) * w];
+        let coef = &a_t.as_slice()[j * n + q0..(j + 1) * n];
+        combine_slices(&zt.as_slice()[q0 * w..], w, coef, out);
+        for q in 0..r {
+            out[n + q * n + j] += u[(k, q)];
+        }
+    }
+    std::mem::swap(zt, next);
+}
+
+/// Per row of `a`, the column of its first non-zero entry (its order where the row is zero).
+fn leading_zeros(a: &DMatrix<f64>) -> Vec<usize> {
+    (0..a.nrows())
+        .map(|j| {
+            (0..a.ncols())
+                .find(|&q| a[(j, q)] != 0.0)
+                .unwrap_or(a.ncols())
+        })
+        .collect()
+}
+
+/// out[..rows] = Σ_q coef[q] · mat[:, q] (mat column-major, rows × coef.len()).
+#[inline(always)]
+fn combine_columns(mat: &DMatrix<f64>, coef: &[f64], out: &mut [f64]) {
+    combine_slices(mat.as_slice(), mat.nrows(), coef, out);
+}
+
+/// out[..rows] = Σ_q coef[q] · mat[q·rows..(q + 1)·rows], each entry summed from 0 in order of
+/// q ([`LANES_GRAM`] entries kept in registers at a time).
+#[inline(always)]
+fn combine_slices(mat: &[f64], rows: usize, coef: &[f64], out: &mut [f64]) {
+    let out = &mut out[..rows];
+    let whole = rows / LANES_GRAM * LANES_GRAM;
+    for i0 in (0..whole).step_by(LANES_GRAM) {
+        let mut acc = [0.0; LANES_GRAM];
+        for (q, &k) in coef.iter().enumerate() {
+            let col = &mat[q * rows + i0..q * rows + i0 + LANES_GRAM];
+            for l in 0..LANES_GRAM {
+                acc[l] += k * col[l];
+            }
+        }
+        out[i0..i0 + LANES_GRAM].copy_from_slice(&acc);
+    }
+    for (i, o) in out.iter_mut().enumerate().skip(whole) {
+        let mut a = 0.0;
+        for (q, &k) in coef.iter().enumerate() {
+            a += k * mat[q * rows + i];
+        }
+        *o = a;
     }
 }
 
@@ -1060,6 +1387,37 @@ mod tests {
                 let ss = dec.realize(order).unwrap();
                 assert_eq!(ss.order(), order);
             }
+        }
+    }
+
+    /// The normal matrix accumulated in the Schur basis without forming the regressor is the
+    /// product of the regressor [`regressor_blocks`] forms, for oscillatory and real poles, a
+    /// sample count that is no whole number of blocks or batches, and more outputs than a batch
+    /// holds samples.
+    #[test]
+    fn the_normal_matrix_is_the_product_of_the_formed_regressor() {
+        let mut rng = Rng(5);
+        for (n, r, m, samples) in [(5, 2, 3, 2_500), (3, 1, 1, 37), (2, 1, 11, 300)] {
+            let a = rng.matrix(n, n) * (0.9 / n as f64);
+            let (c, u, y) = (
+                rng.matrix(m, n),
+                rng.matrix(samples, r),
+                rng.matrix(samples, m),
+            );
+            let p = n + n * r + m * r;
+            let mut formed = DMatrix::zeros(p + 1, p + 1);
+            regressor_blocks(&a, &c, &u, &y, &mut |block| {
+                formed += block.transpose() * block;
+                Ok(())
+            })
+            .unwrap();
+            let g = normal_matrix(&a, &c, &u, &y).unwrap();
+            let scale = formed.abs().max();
+            let worst = (&g - &formed).abs().max() / scale;
+            assert!(
+                worst < 1e-12,
+                "n {n} r {r} m {m}: relative difference {worst:e}"
+            );
         }
     }
 
