@@ -169,7 +169,7 @@ pub fn decompose(
     let scales = ChannelScales::where_needed(u, y);
     let (u, y) = scales.scaled_signals(u, y);
     let ht = block_hankel_transposed(&u, &y, block_rows);
-    let lq = lq_factor(&ht)?;
+    let lq = lq_factor(&ht, hankel_gram(&u, &y, block_rows))?;
     check_input_excitation(&lq, block_rows, u.ncols())?;
     SubspaceDecomposition::from_factor(lq, scales, u, y, method, block_rows)
 }
@@ -404,12 +404,75 @@ fn block_hankel_transposed(u: &DMatrix<f64>, y: &DMatrix<f64>, i: usize) -> DMat
     ht
 }
 
-/// Lower-triangular L with H = L Q (Q orthonormal rows), given Hᵀ: equilibrated Cholesky of
-/// the Gram matrix, one Cholesky-QR2 pass when a pivot is below [`REFINE_PIVOT`], Householder QR
-/// when the Gram matrix is numerically singular (pivot below [`MIN_PIVOT`]).
-fn lq_factor(ht: &DMatrix<f64>) -> Result<DMatrix<f64>> {
+/// H Hᵀ/j = (Hᵀ)ᵀHᵀ of [`block_hankel_transposed`] from its shift structure: the product of
+/// the windows of channels a and b starting at samples s and t is Σ_{k<j} a(s+k) b(t+k), so
+/// along a diagonal (s+1, t+1) it changes only by its ends, + a(s+j) b(t+j) − a(s) b(t). Per
+/// pair of channels the windows starting at 0 are multiplied out (4i − 1 dot products of j
+/// samples) and the rest follows from the ends: O(j·(r+m)²·i) instead of O(j·(2i(r+m))²).
+fn hankel_gram(u: &DMatrix<f64>, y: &DMatrix<f64>, i: usize) -> DMatrix<f64> {
+    let (n, r, m) = (u.nrows(), u.ncols(), y.ncols());
+    let j = n - 2 * i + 1;
+    let b = 2 * i;
+    let channel = |c: usize| {
+        if c < r {
+            u.column(c)
+        } else {
+            y.column(c - r)
+        }
+    };
+    // column of Hᵀ of channel c (u first, then y) and window start w, as
+    // block_hankel_transposed orders them: U_f, U_p, Y_p, Y_f
+    let column = |c: usize, w: usize| -> usize {
+        if c < r {
+            if w >= i {
+                (w - i) * r + c
+            } else {
+                i * r + w * r + c
+            }
+        } else if w < i {
+            2 * i * r + w * m + (c - r)
+        } else {
+            2 * i * r + i * m + (w - i) * m + (c - r)
+        }
+    };
+    let k = b * (r + m);
+    let mut gram = DMatrix::zeros(k, k);
+    let mut table = DMatrix::zeros(b, b);
+    for ca in 0..r + m {
+        let xa = channel(ca);
+        for cb in ca..r + m {
+            let xb = channel(cb);
+            // table[(s, t)] = Σ_{k<j} a(s+k) b(t+k)
+            for t in 0..b {
+                table[(0, t)] = xa.rows(0, j).dot(&xb.rows(t, j));
+            }
+            for s in 1..b {
+                table[(s, 0)] = xa.rows(s, j).dot(&xb.rows(0, j));
+            }
+            for s in 1..b {
+                for t in 1..b {
+                    table[(s, t)] = table[(s - 1, t - 1)] - xa[s - 1] * xb[t - 1]
+                        + xa[s - 1 + j] * xb[t - 1 + j];
+                }
+            }
+            for s in 0..b {
+                for t in 0..b {
+                    let v = table[(s, t)] / j as f64;
+                    gram[(column(ca, s), column(cb, t))] = v;
+                    gram[(column(cb, t), column(ca, s))] = v;
+                }
+            }
+        }
+    }
+    gram
+}
+
+/// Lower-triangular L with H = L Q (Q orthonormal rows), given Hᵀ and H Hᵀ
+/// ([`hankel_gram`]): equilibrated Cholesky of the Gram matrix, one Cholesky-QR2 pass when a
+/// pivot is below [`REFINE_PIVOT`], Householder QR when the Gram matrix is numerically singular
+/// (pivot below [`MIN_PIVOT`]).
+fn lq_factor(ht: &DMatrix<f64>, gram: DMatrix<f64>) -> Result<DMatrix<f64>> {
     let k = ht.ncols();
-    let gram = ht.transpose() * ht;
     let d: Vec<f64> = (0..k).map(|c| gram[(c, c)].sqrt()).collect();
     if d.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
         return Err(IdentError::InvalidSetting(
@@ -1387,6 +1450,24 @@ mod tests {
                 let ss = dec.realize(order).unwrap();
                 assert_eq!(ss.order(), order);
             }
+        }
+    }
+
+    /// The block Hankel Gram matrix from the shift structure is the product of the formed
+    /// matrix, for several channel counts and block rows.
+    #[test]
+    fn the_hankel_gram_matrix_is_the_product_of_the_formed_matrix() {
+        let mut rng = Rng(9);
+        for (r, m, i, samples) in [(2, 3, 4, 300), (1, 1, 2, 40), (3, 1, 10, 1_000)] {
+            let (u, y) = (rng.matrix(samples, r), rng.matrix(samples, m));
+            let ht = block_hankel_transposed(&u, &y, i);
+            let formed = ht.transpose() * &ht;
+            let g = hankel_gram(&u, &y, i);
+            let worst = (&g - &formed).abs().max() / formed.abs().max();
+            assert!(
+                worst < 1e-13,
+                "r {r} m {m} i {i}: relative difference {worst:e}"
+            );
         }
     }
 
