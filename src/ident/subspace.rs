@@ -842,7 +842,7 @@ impl pulp::WithSimd for GramBlock<'_> {
         let (m, r) = (c_t.ncols(), u.ncols());
         let d = zt.nrows() + 1;
         let dp = padded(d);
-        let cap = (rows.len() / (m * dp)).max(1);
+        let cap = (rows.len() / (m * dp).max(1)).max(1);
         let mut weights = vec![0.0; cap * m];
         let mut b0 = k0;
         while b0 < k0 + len {
