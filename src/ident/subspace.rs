@@ -714,12 +714,7 @@ fn normal_matrix(
     // In the real Schur basis A = Q T Qᵀ (T quasi-upper-triangular) the state recursion skips
     // T's zeros; the products of the basis's unknowns (Qᵀx₀, QᵀB, D) are turned back below.
     let (q, t) = schur_basis(a);
-    let a_t = t.transpose();
-    let c_t = (c * &q).transpose();
-    let starts = leading_zeros(&t);
-    let mut zt = DMatrix::zeros(w, n);
-    zt.view_mut((0, 0), (n, n)).fill_with_identity();
-    let mut next = DMatrix::zeros(w, n);
+    let mut responses = StateResponses::new(&t, &(c * &q), r);
     // upper triangle of the dense products (column-major, (w + 1)²), per output the dense
     // rows times the inputs ((w + 1) × r each), uᵀu (r × r)
     // (each column padded to a whole number of LANES_GRAM entries: the padding rows are zero)
@@ -733,15 +728,11 @@ fn normal_matrix(
     while k0 < samples {
         let len = REGRESSOR_BLOCK.min(samples - k0);
         pulp::Arch::new().dispatch(GramBlock {
-            a_t: &a_t,
-            starts: &starts,
-            c_t: &c_t,
+            responses: &mut responses,
             u,
             y,
             k0,
             len,
-            zt: &mut zt,
-            next: &mut next,
             rows: &mut rows,
             dense: &mut dense,
             cross: &mut cross,
@@ -804,15 +795,11 @@ fn schur_basis(a: &DMatrix<f64>) -> (DMatrix<f64>, DMatrix<f64>) {
 
 /// `len` samples of [`normal_matrix`] from `k0`, under [`pulp::Arch::dispatch`].
 struct GramBlock<'a> {
-    a_t: &'a DMatrix<f64>,
-    starts: &'a [usize],
-    c_t: &'a DMatrix<f64>,
+    responses: &'a mut StateResponses,
     u: &'a DMatrix<f64>,
     y: &'a DMatrix<f64>,
     k0: usize,
     len: usize,
-    zt: &'a mut DMatrix<f64>,
-    next: &'a mut DMatrix<f64>,
     rows: &'a mut [f64],
     dense: &'a mut [f64],
     cross: &'a mut [f64],
@@ -825,22 +812,18 @@ impl pulp::WithSimd for GramBlock<'_> {
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _simd: S) {
         let Self {
-            a_t,
-            starts,
-            c_t,
+            responses,
             u,
             y,
             k0,
             len,
-            zt,
-            next,
             rows,
             dense,
             cross,
             inputs,
         } = self;
-        let (m, r) = (c_t.ncols(), u.ncols());
-        let d = zt.nrows() + 1;
+        let (m, r) = (responses.c_t.ncols(), u.ncols());
+        let d = responses.zt.nrows() + 1;
         let dp = padded(d);
         let cap = (rows.len() / (m * dp).max(1)).max(1);
         let mut weights = vec![0.0; cap * m];
@@ -853,10 +836,10 @@ impl pulp::WithSimd for GramBlock<'_> {
                 let k = b0 + t;
                 for l in 0..m {
                     let row = &mut rows[(t * m + l) * dp..(t * m + l + 1) * dp];
-                    combine_columns(zt, c_t.column(l).as_slice(), row);
+                    responses.output_row(l, row);
                     row[d - 1] = y[(k, l)];
                 }
-                state_step(a_t, starts, u, k, zt, next);
+                responses.step(u, k);
             }
             let used = &rows[..batch * m * dp];
             for j in 0..d {
@@ -992,24 +975,16 @@ fn regressor_blocks(
     let (n, m, (samples, r)) = (a.nrows(), c.nrows(), u.shape());
     let w = n + n * r;
     let p = w + m * r;
-    let (a_t, c_t) = (a.transpose(), c.transpose());
-    let starts = leading_zeros(a);
-    let mut zt = DMatrix::zeros(w, n);
-    zt.view_mut((0, 0), (n, n)).fill_with_identity();
-    let mut next = DMatrix::zeros(w, n);
+    let mut responses = StateResponses::new(a, c, r);
     let mut k0 = 0;
     while k0 < samples {
         let len = REGRESSOR_BLOCK.min(samples - k0);
         let mut block_t = DMatrix::zeros(p + 1, len * m);
         pulp::Arch::new().dispatch(FillBlock {
-            a_t: &a_t,
-            starts: &starts,
-            c_t: &c_t,
+            responses: &mut responses,
             u,
             y,
             k0,
-            zt: &mut zt,
-            next: &mut next,
             block_t: &mut block_t,
         });
         // Every value checked without an early exit (the block is almost always finite): the
@@ -1035,14 +1010,10 @@ fn regressor_blocks(
 /// responses `zt` carried on to the block's end; under [`pulp::Arch::dispatch`], so the column
 /// combinations use the processor's widest vectors (element by element: the same numbers).
 struct FillBlock<'a> {
-    a_t: &'a DMatrix<f64>,
-    starts: &'a [usize],
-    c_t: &'a DMatrix<f64>,
+    responses: &'a mut StateResponses,
     u: &'a DMatrix<f64>,
     y: &'a DMatrix<f64>,
     k0: usize,
-    zt: &'a mut DMatrix<f64>,
-    next: &'a mut DMatrix<f64>,
     block_t: &'a mut DMatrix<f64>,
 }
 
@@ -1052,17 +1023,13 @@ impl pulp::WithSimd for FillBlock<'_> {
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _simd: S) {
         let Self {
-            a_t,
-            starts,
-            c_t,
+            responses,
             u,
             y,
             k0,
-            zt,
-            next,
             block_t,
         } = self;
-        let (n, m, r) = (a_t.nrows(), c_t.ncols(), u.ncols());
+        let (n, m, r) = (responses.a_t.nrows(), responses.c_t.ncols(), u.ncols());
         let w = n + n * r;
         let rows = block_t.nrows();
         let p = rows - 1;
@@ -1072,38 +1039,65 @@ impl pulp::WithSimd for FillBlock<'_> {
             for l in 0..m {
                 let col = t * m + l;
                 let out = &mut block_t.as_mut_slice()[col * rows..(col + 1) * rows];
-                combine_columns(zt, c_t.column(l).as_slice(), out);
+                responses.output_row(l, out);
                 for q in 0..r {
                     out[w + q * m + l] = u[(k, q)];
                 }
                 out[p] = y[(k, l)];
             }
-            state_step(a_t, starts, u, k, zt, next);
+            responses.step(u, k);
         }
     }
 }
 
-/// Zᵀ_{k+1} = Zᵀ_k Aᵀ + [0, u_1(k) I, …]ᵀ into `zt` (`next` a buffer of its size): column j of
-/// Zᵀ_k Aᵀ is Σ_q a_jq (Zᵀ_k)_{:,q}, from q = `starts[j]` (row j of A is zero before it).
-#[inline(always)]
-fn state_step(
-    a_t: &DMatrix<f64>,
-    starts: &[usize],
-    u: &DMatrix<f64>,
-    k: usize,
-    zt: &mut DMatrix<f64>,
-    next: &mut DMatrix<f64>,
-) {
-    let (n, r, w) = (a_t.nrows(), u.ncols(), zt.nrows());
-    for (j, &q0) in starts.iter().enumerate() {
-        let out = &mut next.as_mut_slice()[j * w..(j + 1) * w];
-        let coef = &a_t.as_slice()[j * n + q0..(j + 1) * n];
-        combine_slices(&zt.as_slice()[q0 * w..], w, coef, out);
-        for q in 0..r {
-            out[n + q * n + j] += u[(k, q)];
+/// The state responses Zᵀ_k = [A^k, S_1(k), …, S_r(k)]ᵀ (w × n, w = n + nr) of the fit of
+/// B, D and x₀, and the matrices they are made of.
+struct StateResponses {
+    a_t: DMatrix<f64>,
+    c_t: DMatrix<f64>,
+    /// Per row j of A, the first column where it is not zero.
+    starts: Vec<usize>,
+    zt: DMatrix<f64>,
+    next: DMatrix<f64>,
+}
+
+impl StateResponses {
+    /// Zᵀ_0 = [I, 0, …]ᵀ for A, C and `r` inputs.
+    fn new(a: &DMatrix<f64>, c: &DMatrix<f64>, r: usize) -> Self {
+        let n = a.nrows();
+        let w = n + n * r;
+        let mut zt = DMatrix::zeros(w, n);
+        zt.view_mut((0, 0), (n, n)).fill_with_identity();
+        Self {
+            a_t: a.transpose(),
+            c_t: c.transpose(),
+            starts: leading_zeros(a),
+            next: DMatrix::zeros(w, n),
+            zt,
         }
     }
-    std::mem::swap(zt, next);
+
+    /// out[..w] = (Z_k)ᵀ c_l, the regressor row of output l without its D and y entries.
+    #[inline(always)]
+    fn output_row(&self, l: usize, out: &mut [f64]) {
+        combine_columns(&self.zt, self.c_t.column(l).as_slice(), out);
+    }
+
+    /// Zᵀ_{k+1} = Zᵀ_k Aᵀ + [0, u_1(k) I, …]ᵀ: column j of Zᵀ_k Aᵀ is Σ_q a_jq (Zᵀ_k)_{:,q}, from
+    /// q = `starts[j]`.
+    #[inline(always)]
+    fn step(&mut self, u: &DMatrix<f64>, k: usize) {
+        let (n, r, w) = (self.a_t.nrows(), u.ncols(), self.zt.nrows());
+        for (j, &q0) in self.starts.iter().enumerate() {
+            let out = &mut self.next.as_mut_slice()[j * w..(j + 1) * w];
+            let coef = &self.a_t.as_slice()[j * n + q0..(j + 1) * n];
+            combine_slices(&self.zt.as_slice()[q0 * w..], w, coef, out);
+            for q in 0..r {
+                out[n + q * n + j] += u[(k, q)];
+            }
+        }
+        std::mem::swap(&mut self.zt, &mut self.next);
+    }
 }
 
 /// Per row of `a`, the column of its first non-zero entry (its order where the row is zero).
