@@ -4,8 +4,9 @@
 //! simulator connecting), and serial (`serial:/dev/pts/N:2000000` through a pty pair the test
 //! opens). Each flight must complete with the dataset of the UDP flight: same columns, same
 //! rows, the same response to the same setpoints. Then a serial link throttled to 57,600 baud
-//! (a pty behind a relay that passes 5,760 bytes per second each way): the default rates are
-//! refused with the numbers before anything is armed, and the budgeted rates fly to the end.
+//! (a pty behind a relay that passes 5,760 bytes per second each way): rates the link cannot
+//! carry are refused with the numbers before anything is armed, and the budgeted rates fly to
+//! the end.
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -300,6 +301,9 @@ async fn fly_throttled(plan: Plan, name: &str) -> (FlightResult, bool) {
     r
 }
 
+/// An ATTITUDE rate that, with 50 Hz of ATTITUDE_TARGET, is more than 57,600 baud carries.
+const OVER_BUDGET_ATTITUDE_HZ: f64 = 100.0;
+
 /// `attitude-prbs`, 8 s of excitation, at `setpoint_hz` with the given telemetry rates.
 fn radio_plan(setpoint_hz: f64, attitude_hz: Option<f64>, target_hz: Option<f64>) -> Plan {
     let mut raw = common::plan("attitude-prbs", Some(3), Some(8.0)).raw;
@@ -310,9 +314,12 @@ fn radio_plan(setpoint_hz: f64, attitude_hz: Option<f64>, target_hz: Option<f64>
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_57600_baud_link_refuses_the_default_rates_before_arming() {
+async fn a_57600_baud_link_refuses_rates_it_cannot_carry_before_arming() {
     let _one = SERIAL.lock().await;
-    let (r, armed) = fly_throttled(radio_plan(50.0, None, None), "radio-refused").await;
+    // 100 Hz ATTITUDE and 50 Hz ATTITUDE_TARGET ask about 6,450 B/s of a 5,760 B/s link (the
+    // plain 50 Hz defaults fit the simulator's few streams, at about 80 % of their rates).
+    let plan = radio_plan(50.0, Some(OVER_BUDGET_ATTITUDE_HZ), None);
+    let (r, armed) = fly_throttled(plan, "radio-refused").await;
     let budget = r.record.end.as_ref().unwrap().link_budget.clone().unwrap();
     println!("{budget:#?}");
     assert_eq!(r.outcome, Outcome::Refused, "{:?}", r.abort_reason);
@@ -465,9 +472,9 @@ async fn a_serial_link_at_the_wrong_baud_says_so() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_congested_radio_aborts_on_its_radio_status() {
     let _one = SERIAL.lock().await;
-    // The default rates over 57,600 baud fill the radio's buffer (RADIO_STATUS txbuf near 0);
+    // Rates over what 57,600 baud carries fill the radio's buffer (RADIO_STATUS txbuf near 0);
     // flown anyway, the plan's min_radio_txbuf_pct stops the excitation at the next report.
-    let mut raw = radio_plan(50.0, None, None).raw;
+    let mut raw = radio_plan(50.0, Some(OVER_BUDGET_ATTITUDE_HZ), None).raw;
     raw.safety.min_radio_txbuf_pct = 30.0;
     // A full buffer drops frames, heartbeats among them: several in a row can trip the
     // heartbeat watch before the excitation starts (where the radio check begins). This test

@@ -13,9 +13,11 @@
 //! address a valid MAVLink frame arrived from (like a SITL serial port with `--out`, plus
 //! `udpin` reply semantics); or over a byte stream ([`SimTransport`]): a TCP server on
 //! `listen` (as ArduPilot SITL's port 5760), a TCP client, or a serial port / pty handed in. A
-//! stream with a baud rate is sent no more than baud / 10 bytes per wall second: what does not
-//! fit a 1 KiB transmit buffer is dropped, as an autopilot's UART does, and a SiK-like radio
-//! (system 51, component 68) reports RADIO_STATUS every wall second.
+//! stream with a baud rate is sent no more than baud / 10 bytes per wall second: a telemetry
+//! stream that does not fit a 1 KiB transmit buffer waits, longest-waiting first (as
+//! ArduPilot's deferred-message scheduler), an answer that does not fit waits ahead of the
+//! streams for up to 0.5 s and is then dropped, and a SiK-like radio (system 51, component 68) reports
+//! RADIO_STATUS every wall second.
 
 pub mod stack;
 mod stream;
@@ -209,8 +211,12 @@ pub struct LinkStats {
     pub send_errors: u64,
     /// Bytes sent.
     pub bytes_sent: u64,
-    /// Frames dropped because a baud-limited stream's transmit buffer was full.
+    /// Frames dropped because a baud-limited stream's transmit buffer was full (or the stream
+    /// not connected): answers and other one-off messages.
     pub tx_overflow: u64,
+    /// Passes in which a due telemetry stream waited for room in a baud-limited transmit
+    /// buffer (or for a connection); it is sent at a later pass, not dropped.
+    pub tx_deferred: u64,
     /// Decoding counters.
     pub decode: DecodeStats,
     /// Flight-stack counters.
@@ -344,6 +350,9 @@ async fn bind(addr: SocketAddr) -> Result<UdpSocket, EndpointError> {
 
 /// System id of the simulated telemetry radio (SiK radios use 51, '3').
 pub const RADIO_SYSTEM_ID: u8 = 51;
+
+/// Wall time an answer waits for room in a baud-limited transmit buffer before it is dropped.
+const ANSWER_WAIT: Duration = Duration::from_millis(500);
 /// Component id of the simulated telemetry radio (SiK: 68, 'D').
 pub const RADIO_COMPONENT_ID: u8 = 68;
 
@@ -370,7 +379,10 @@ struct Sim {
     snapshot_tx: watch::Sender<VehicleSnapshot>,
     snapshot_rx: watch::Receiver<VehicleSnapshot>,
     next_snapshot: f64,
-    pending: Vec<MavMessage>,
+    /// Reused buffer of the streams due in a step.
+    due: Vec<(usize, MavMessage)>,
+    /// Answers waiting for room in a baud-limited transmit buffer, with their deadline.
+    answers: VecDeque<(Instant, MavMessage)>,
 }
 
 impl Sim {
@@ -417,7 +429,8 @@ impl Sim {
             snapshot_tx,
             snapshot_rx,
             next_snapshot: 0.0,
-            pending: Vec::new(),
+            due: Vec::new(),
+            answers: VecDeque::new(),
         })
     }
 
@@ -570,18 +583,49 @@ impl Sim {
         }
     }
 
+    /// Send an answer (an ACK, a reply): one that finds no room in a baud-limited transmit
+    /// buffer waits, ahead of the telemetry streams, for up to [`ANSWER_WAIT`] of wall time,
+    /// then is dropped.
     fn send(&mut self, msg: &MavMessage) {
+        if self.answers.is_empty() && self.try_send(msg) {
+            return;
+        }
+        if matches!(self.io, Io::Stream(_)) {
+            self.answers
+                .push_back((Instant::now() + ANSWER_WAIT, msg.clone()));
+        } else {
+            self.stats.tx_overflow += 1;
+        }
+    }
+
+    /// Send the waiting answers that fit, oldest first; drop the expired ones.
+    fn flush_answers(&mut self) {
+        while let Some((deadline, msg)) = self.answers.pop_front() {
+            if Instant::now() > deadline {
+                self.stats.tx_overflow += 1;
+                continue;
+            }
+            if !self.try_send(&msg) {
+                self.answers.push_front((deadline, msg));
+                return;
+            }
+        }
+    }
+
+    /// Send `msg` if it fits; false (nothing sent) when a baud-limited stream's transmit
+    /// buffer has no room for it.
+    fn try_send(&mut self, msg: &MavMessage) -> bool {
         let bytes = self.codec.encode(msg);
         if let Io::Stream(s) = &mut self.io {
             // As an autopilot checks its UART's free space before sending a message: a message
             // that does not fit is not sent and uses no sequence number.
             if !s.has_room(bytes.len()) {
                 self.codec.unsend();
-                self.stats.tx_overflow += 1;
-                return;
+                return false;
             }
         }
         self.queue_bytes(bytes);
+        true
     }
 
     fn queue_bytes(&mut self, bytes: Vec<u8>) {
@@ -666,12 +710,28 @@ impl Sim {
             .unwrap_or(0) as u16;
         let errors = self.codec.stats.malformed + self.codec.stats.undecodable;
         self.stack.set_link_quality(errors, drop_rate);
-        let mut out = std::mem::take(&mut self.pending);
-        self.stack.step(&mut out);
-        for m in out.drain(..) {
-            self.send(&m);
+        self.stack.advance();
+        self.flush_answers();
+        if !self.answers.is_empty() {
+            return self.after_streams();
         }
-        self.pending = out;
+        let mut due = std::mem::take(&mut self.due);
+        self.stack.due(&mut due);
+        for (i, m) in due.drain(..) {
+            // A stream that does not fit stays due (and so do the ones after it) until the
+            // buffer has room: the longest-waiting is first then.
+            if !self.try_send(&m) {
+                self.stats.tx_deferred += 1;
+                break;
+            }
+            self.stack.sent(i);
+        }
+        due.clear();
+        self.due = due;
+        self.after_streams();
+    }
+
+    fn after_streams(&mut self) {
         let now = self.now();
         while self.out_q.front().is_some_and(|d| d.due <= now) {
             if let Some(d) = self.out_q.pop_front() {

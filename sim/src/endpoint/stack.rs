@@ -704,8 +704,21 @@ impl FlightStack {
         }
     }
 
-    /// Advance one controller period; returns the telemetry that fell due.
+    /// Advance one controller period and emit every stream that fell due (an unlimited link:
+    /// everything due is sent). A baud-limited link uses [`advance`](Self::advance),
+    /// [`due`](Self::due) and [`sent`](Self::sent) instead.
     pub fn step(&mut self, out: &mut Vec<MavMessage>) {
+        self.advance();
+        let mut due = Vec::new();
+        self.due(&mut due);
+        for (i, m) in due {
+            self.sent(i);
+            out.push(m);
+        }
+    }
+
+    /// Advance one controller period (the vehicle, the landing auto-disarm); no telemetry.
+    pub fn advance(&mut self) {
         let d = self.demand();
         self.last_demand = d;
         self.quad.step(&d);
@@ -724,21 +737,38 @@ impl FlightStack {
         } else {
             self.landed_since = None;
         }
-        for i in 0..self.intervals.len() {
-            let (id, interval, next) = self.intervals[i];
+    }
+
+    /// The streams due now, most overdue first, as (stream, message) in `out`. A stream stays
+    /// due until [`sent`](Self::sent) is called for it: as ArduPilot's deferred-message
+    /// scheduler, a message that finds no room in the transmit buffer waits for the next pass
+    /// (it is not dropped), and the longest-waiting goes first, so a congested link slows
+    /// every stream instead of starving the low-rate ones.
+    pub fn due(&self, out: &mut Vec<(usize, MavMessage)>) {
+        let now = self.now();
+        let start = out.len();
+        for (i, &(id, interval, next)) in self.intervals.iter().enumerate() {
             if interval <= 0.0 || now + 1e-9 < next {
                 continue;
             }
-            let next = if now - next > interval {
-                now + interval
-            } else {
-                next + interval
-            };
-            self.intervals[i].2 = next;
             if let Some(m) = self.telemetry(id) {
-                out.push(m);
+                out.push((i, m));
             }
         }
+        out[start..].sort_by(|a, b| self.intervals[a.0].2.total_cmp(&self.intervals[b.0].2));
+    }
+
+    /// Stream `i` (an index from [`due`](Self::due)) was sent now: schedule its next one.
+    pub fn sent(&mut self, i: usize) {
+        let now = self.now();
+        let Some((_, interval, next)) = self.intervals.get(i).copied() else {
+            return;
+        };
+        self.intervals[i].2 = if now - next > interval {
+            now + interval
+        } else {
+            next + interval
+        };
     }
 
     /// Ground-truth snapshot.
@@ -894,4 +924,64 @@ fn msg_target(msg: &MavMessage) -> Option<u8> {
 fn msg_target_component(msg: &MavMessage) -> Option<u8> {
     use mavlink::Message;
     msg.target_component_id()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Airframe, Environment};
+    use mavlink::Message;
+
+    fn stack() -> FlightStack {
+        let quad = Quadrotor::new(Airframe::default(), Environment::default()).unwrap();
+        FlightStack::new(Personality::ArduPilot, quad, 1, 1, 0)
+    }
+
+    fn ids(due: &[(usize, MavMessage)]) -> Vec<u32> {
+        due.iter().map(|(_, m)| m.message_id()).collect()
+    }
+
+    #[test]
+    fn a_stream_not_sent_stays_due_and_goes_first_once_it_waited_longest() {
+        let mut s = stack();
+        let mut due = Vec::new();
+        s.due(&mut due);
+        // At boot every stream with a rate is due; send all but LOCAL_POSITION_NED (32).
+        assert!(ids(&due).contains(&32), "{:?}", ids(&due));
+        for (i, m) in due.drain(..) {
+            if m.message_id() != 32 {
+                s.sent(i);
+            }
+        }
+        // A quarter second on, ATTITUDE (4 Hz) is due again, and the waiting position first.
+        let steps = (0.25 / CONTROL_DT).round() as usize;
+        for _ in 0..steps {
+            s.advance();
+        }
+        s.due(&mut due);
+        let order = ids(&due);
+        assert_eq!(order.first(), Some(&32), "{order:?}");
+        assert!(order.contains(&30), "{order:?}");
+        // Sent now, it is not due again until its interval has passed.
+        for (i, _) in due.drain(..) {
+            s.sent(i);
+        }
+        s.advance();
+        s.due(&mut due);
+        assert!(!ids(&due).contains(&32), "{:?}", ids(&due));
+    }
+
+    #[test]
+    fn step_sends_everything_due() {
+        let mut s = stack();
+        let mut out = Vec::new();
+        s.step(&mut out);
+        assert_eq!(
+            out.len(),
+            STREAMS.iter().filter(|(_, hz)| *hz > 0.0).count()
+        );
+        out.clear();
+        s.step(&mut out);
+        assert!(out.is_empty(), "{} frames due again one step on", out.len());
+    }
 }

@@ -16,6 +16,10 @@ use crate::link::telemetry::mode_number;
 /// than 2 Hz for over 1 s, docs/fly.md).
 const PRE_STREAM_S: f64 = 1.5;
 
+/// Vehicle-time age (s) beyond which the last LOCAL_POSITION_NED counts as stale when a
+/// takeoff does not settle.
+const TAKEOFF_HEIGHT_STALE_S: f64 = 2.0;
+
 impl Flight<'_> {
     /// Everything before the schedule: stream rates, mode/arming, state check, trim.
     pub(super) async fn prepare(&mut self) -> Result<(), AbortReason> {
@@ -243,8 +247,19 @@ impl Flight<'_> {
             true,
         )
         .await?;
+        let now = self.vehicle_now();
         match self.height {
             Some((_, h, _)) if (h - alt).abs() < 0.2 => Ok(()),
+            // The height stream stopped (a saturated downlink, or a stream turned off): the
+            // vehicle may well be at its height; say what is missing rather than "not settled".
+            Some((t, h, _)) if now - t > TAKEOFF_HEIGHT_STALE_S => {
+                Err(AbortReason::VehicleNotReady {
+                    message: format!(
+                        "takeoff to {alt} m: no LOCAL_POSITION_NED for the last {:.1} s (last height {h:.2} m); check the link carries the position stream (its rate, the radio's bandwidth)",
+                        now - t
+                    ),
+                })
+            }
             h => Err(AbortReason::VehicleNotReady {
                 message: format!(
                     "takeoff to {alt} m did not settle (height now {}); check the vehicle accepts NAV_TAKEOFF in this mode",
