@@ -10,6 +10,8 @@
 //! (Ljung, *System Identification*, 2nd ed., ch. 10; MATLAB `ssest`/`pem` refine a subspace
 //! initial model the same way), applied to the TS model with its antecedent kept fixed.
 //!
+//! - A linear model with x̃_0 estimated is refined as a separable problem ([`Separable`]):
+//!   B, D and x̃_0 are solved by least squares at every point, the search runs over A and C.
 //! - The Jacobian is taken by forward differences, one simulation per parameter, in parallel.
 //! - Steps solve (JᵀJ + λ·diag(JᵀJ)) δ = −Jᵀr (Marquardt scaling: the similarity-transform
 //!   directions of a full state-space parametrisation, where JᵀJ is singular, are damped).
@@ -464,7 +466,13 @@ pub fn refine(
     let start = starting_iterate(&prob, &x0_start)?;
     let ridge = Ridge::new(&prob, &start.theta, settings.ridge);
     let initial_cost = start.fit;
-    let (last, iterations, stopped) = minimise(&prob, start, &ridge, &x0_start, settings);
+    let separable = (prob.rules == 1 && prob.estimate_x0 && settings.ridge == 0.0)
+        .then(|| Separable::new(&prob))
+        .and_then(|sep| sep.project(&prob, &start.theta, false).map(|it| (sep, it)));
+    let (last, iterations, stopped) = match separable {
+        Some((sep, projected)) => minimise_separable(&prob, &sep, projected, settings),
+        None => minimise(&prob, start, &ridge, &x0_start, settings),
+    };
     let p = prob.len();
     let per_sample = |c: f64| c / prob.samples as f64;
     tracing::debug!(
@@ -682,6 +690,289 @@ fn minimise(
         }
     }
     (it, iterations, stopped)
+}
+
+/// Separable least squares (variable projection) for a linear model with x̃_0 estimated: the
+/// free run is linear in (B, D, x̃_0) given (A, C), so those are eliminated — solved exactly
+/// by weighted least squares at every point ([`subspace::fit_input_matrices`]) — and
+/// Levenberg–Marquardt runs over (A, C) alone, modulo the similarity transforms: m·n
+/// directions instead of the n² + 2nr … of the full parametrisation less n² (Golub & Pereyra
+/// 1973; for state-space models Bruls, Chou, Haverkamp & Verhaegen 1999). The Gauss–Newton
+/// system is the full one with (B, D, x̃_0) eliminated (its Schur complement; Kaufman's
+/// approximation of the projected Jacobian), so each step is the best one over (A, C) with the
+/// linear parameters following.
+struct Separable {
+    /// N × r inputs.
+    u: DMatrix<f64>,
+    /// N × m outputs, each times its weight.
+    yw: DMatrix<f64>,
+}
+
+impl Separable {
+    fn new(prob: &Problem) -> Self {
+        let (n_s, r, m) = (prob.samples, prob.r, prob.m);
+        Self {
+            u: DMatrix::from_row_slice(n_s, r, &prob.u),
+            yw: DMatrix::from_fn(n_s, m, |k, o| prob.w[o] * prob.y[k * m + o]),
+        }
+    }
+
+    /// `theta` with (B, D, x̃_0) replaced by the weighted least squares given its (A, C), and
+    /// its residuals; `None` when the fit fails or the free run leaves the finite numbers (at
+    /// the start the full refinement is used then). Never a higher cost than `theta`'s own.
+    fn project(&self, prob: &Problem, theta: &[f64], polish: bool) -> Option<Iterate> {
+        let (n, r, m) = (prob.n, prob.r, prob.m);
+        let (ob, oc, od, ox) = (n * n, n * n + n * r, n * n + n * r + m * n, prob.per_rule());
+        let a = DMatrix::from_row_slice(n, n, &theta[..ob]);
+        let cw = DMatrix::from_fn(m, n, |o, l| prob.w[o] * theta[oc + o * n + l]);
+        let (b, dw, x0) =
+            super::subspace::fit_input_matrices_with(&a, &cw, &self.u, &self.yw, polish).ok()?;
+        let mut theta = theta.to_vec();
+        for i in 0..n {
+            for q in 0..r {
+                theta[ob + i * r + q] = b[(i, q)];
+            }
+        }
+        for o in 0..m {
+            for q in 0..r {
+                theta[od + o * r + q] = dw[(o, q)] / prob.w[o];
+            }
+        }
+        theta[ox..ox + n].copy_from_slice(x0.as_slice());
+        if !theta.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        let mut residuals = vec![0.0; prob.samples * m];
+        if !prob.residuals(&theta, &[], &mut residuals) {
+            return None;
+        }
+        let fit = sum_sq(&residuals);
+        Some(Iterate {
+            theta,
+            residuals,
+            fit,
+            cost: fit,
+        })
+    }
+
+    /// Directions of the separable problem in θ (p × (q_a + p_lin)) and q_a: first an
+    /// orthonormal basis of the (A, C) directions orthogonal to the similarity orbit's tangent
+    /// δA = EA − AE, δC = −CE (m·n of them when (C, A) is observable), then the unit vectors
+    /// of the linear parameters (B, D, x̃_0).
+    fn directions(prob: &Problem, theta: &[f64]) -> (DMatrix<f64>, usize) {
+        let (n, r, m) = (prob.n, prob.r, prob.m);
+        let (oc, od) = (n * n + n * r, n * n + n * r + m * n);
+        let p = prob.len();
+        let k = n * n;
+        let ac = n * n + m * n;
+        // (A, C) index → θ index
+        let at = |i: usize| if i < k { i } else { oc + (i - k) };
+        let mut wide = DMatrix::zeros(ac, k + ac);
+        for i in 0..n {
+            for j in 0..n {
+                let col = i * n + j;
+                for b in 0..n {
+                    wide[(i * n + b, col)] += theta[j * n + b];
+                }
+                for a in 0..n {
+                    wide[(a * n + j, col)] -= theta[a * n + i];
+                }
+                for o in 0..m {
+                    wide[(k + o * n + j, col)] -= theta[oc + o * n + i];
+                }
+            }
+        }
+        for i in 0..ac {
+            wide[(i, k + i)] = 1.0;
+        }
+        let q = wide.qr().q();
+        let qa = ac - k;
+        let linear: Vec<usize> = (n * n..oc).chain(od..p).collect();
+        let mut basis = DMatrix::zeros(p, qa + linear.len());
+        for c in 0..qa {
+            for i in 0..ac {
+                basis[(at(i), c)] = q[(i, k + c)];
+            }
+        }
+        for (c, &i) in linear.iter().enumerate() {
+            basis[(i, qa + c)] = 1.0;
+        }
+        (basis, qa)
+    }
+}
+
+/// Levenberg–Marquardt over (A, C) of the separable problem ([`Separable`]), from a projected
+/// start, until two small gains in a row, no step lowers the cost, or the iteration limit; a
+/// step is accepted as in [`minimise`] (lower cost, spectral radius below its limit).
+fn minimise_separable(
+    prob: &Problem,
+    sep: &Separable,
+    start: Iterate,
+    settings: &RefineSettings,
+) -> (Iterate, usize, String) {
+    let mut it = start;
+    let limits: Vec<f64> = prob
+        .radii(&it.theta)
+        .into_iter()
+        .map(|rho| if rho < 1.0 { 1.0 } else { rho })
+        .collect();
+    let mut lambda = 1e-3;
+    let mut iterations = 0;
+    let mut small = 0;
+    let mut stopped = "iteration limit".to_string();
+    let (basis, _) = Separable::directions(prob, &it.theta);
+    let mut jac = DMatrix::zeros(prob.samples * prob.m, basis.ncols());
+    while iterations < settings.max_iterations {
+        iterations += 1;
+        let (basis, qa) = Separable::directions(prob, &it.theta);
+        jacobian(prob, &basis, &it, &[], &mut jac);
+        let (h, g) = normal_equations(&jac, &it.residuals);
+        let Some((s, gr)) = eliminate_linear(&h, &g, qa) else {
+            stopped = "no further decrease".into();
+            break;
+        };
+        let dmax = s.diagonal().iter().copied().fold(0.0, f64::max);
+        if dmax <= 0.0 || !dmax.is_finite() {
+            stopped = "no further decrease".into();
+            break;
+        }
+        let reduced = basis.columns(0, qa).into_owned();
+        let Some((next, gain)) = separable_step(
+            prob,
+            sep,
+            (&s, &gr, &reduced, dmax),
+            &mut lambda,
+            &it,
+            &limits,
+        ) else {
+            stopped = "no further decrease".into();
+            break;
+        };
+        it = next;
+        small = if gain < settings.tolerance {
+            small + 1
+        } else {
+            0
+        };
+        if small >= 2 {
+            stopped = "converged".into();
+            break;
+        }
+    }
+    // The search's candidates solve the linear part to the normal equations' accuracy; the
+    // result gets the refined least squares.
+    if let Some(polished) = sep.project(prob, &it.theta, true) {
+        if polished.cost <= it.cost {
+            it = polished;
+        }
+    }
+    (it, iterations, stopped)
+}
+
+/// The Gauss–Newton system over the first `qa` coordinates with the rest eliminated: the Schur
+/// complement H_aa − H_ab H_bb⁺ H_ba and g_a − H_ab H_bb⁺ g_b, with H_bb equilibrated and its
+/// pseudo-inverse from its eigendecomposition (eigenvalues below 10⁻¹⁰ of the largest
+/// dropped): the linear parameters can be exactly dependent — an affine input's B column, its
+/// D column and x̃_0 trade a constant between them — and their redundant directions then carry
+/// no information about A and C. `None` when H_bb has no positive eigenvalue or a result is
+/// not finite.
+fn eliminate_linear(
+    h: &DMatrix<f64>,
+    g: &DVector<f64>,
+    qa: usize,
+) -> Option<(DMatrix<f64>, DVector<f64>)> {
+    let q = h.nrows();
+    let lin = q - qa;
+    let scale: Vec<f64> = (0..lin)
+        .map(|i| {
+            let v = h[(qa + i, qa + i)];
+            if v > 0.0 && v.is_finite() {
+                v.sqrt()
+            } else {
+                1.0
+            }
+        })
+        .collect();
+    let hbb = DMatrix::from_fn(lin, lin, |i, j| {
+        h[(qa + i, qa + j)] / (scale[i] * scale[j])
+    });
+    if !hbb.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let eig = nalgebra::SymmetricEigen::new(hbb);
+    let top = eig.eigenvalues.iter().copied().fold(0.0, f64::max);
+    if top <= 0.0 || !top.is_finite() {
+        return None;
+    }
+    // [H_ba g_b] in the scaled coordinates, then Vᵀ·, Λ⁺·, V·
+    let rhs = DMatrix::from_fn(lin, qa + 1, |i, j| {
+        let v = if j < qa { h[(qa + i, j)] } else { g[qa + i] };
+        v / scale[i]
+    });
+    let mut coef = eig.eigenvectors.tr_mul(&rhs);
+    for (k, &ev) in eig.eigenvalues.iter().enumerate() {
+        let inv = if ev > 1e-10 * top { 1.0 / ev } else { 0.0 };
+        coef.row_mut(k).scale_mut(inv);
+    }
+    let sol = &eig.eigenvectors * coef;
+    let mut s = h.view((0, 0), (qa, qa)).into_owned();
+    let mut gr = g.rows(0, qa).into_owned();
+    for i in 0..qa {
+        for t in 0..lin {
+            let hit = h[(i, qa + t)] / scale[t];
+            for j in 0..qa {
+                s[(i, j)] -= hit * sol[(t, j)];
+            }
+            gr[i] -= hit * sol[(t, qa)];
+        }
+    }
+    let s = (&s + s.transpose()) * 0.5;
+    (s.iter().chain(gr.iter()).all(|v| v.is_finite())).then_some((s, gr))
+}
+
+/// Raise λ until a step over (A, C) with the linear parameters re-solved lowers the cost and
+/// keeps the spectral radius below its limit ([`damped_step`]'s rule); the accepted iterate and
+/// its relative gain, or `None` once λ reaches 10¹².
+fn separable_step(
+    prob: &Problem,
+    sep: &Separable,
+    (s, gr, reduced, dmax): (&DMatrix<f64>, &DVector<f64>, &DMatrix<f64>, f64),
+    lambda: &mut f64,
+    it: &Iterate,
+    limits: &[f64],
+) -> Option<(Iterate, f64)> {
+    let qa = s.nrows();
+    while *lambda < 1e12 {
+        let mut h = s.clone();
+        for i in 0..qa {
+            h[(i, i)] += *lambda * h[(i, i)].max(1e-12 * dmax);
+        }
+        let Some(ch) = h.cholesky() else {
+            *lambda *= 4.0;
+            continue;
+        };
+        let step = reduced * ch.solve(&(-gr));
+        let cand: Vec<f64> = it
+            .theta
+            .iter()
+            .zip(step.iter())
+            .map(|(a, b)| a + b)
+            .collect();
+        let stable = prob
+            .radii(&cand)
+            .iter()
+            .zip(limits)
+            .all(|(rho, lim)| rho < lim);
+        if let Some(next) = stable.then(|| sep.project(prob, &cand, false)).flatten() {
+            if next.cost < it.cost {
+                let gain = (it.cost - next.cost) / it.cost;
+                *lambda = (*lambda / 3.0).max(1e-9);
+                return Some((next, gain));
+            }
+        }
+        *lambda *= 4.0;
+    }
+    None
 }
 
 /// Forward-difference Jacobian (N·m × q) of the residuals along each column of `basis`, one
@@ -1056,5 +1347,68 @@ pub(crate) mod tests {
             let v = jac.rows(r0, len);
             assert_eq!(gram(&jac, r0, len), v.tr_mul(&v), "rows {r0}..{}", r0 + len);
         }
+    }
+
+    #[test]
+    fn the_separable_step_is_the_full_gauss_newton_step_over_a_and_c() {
+        // Eliminating the linear parameters must give the (A, C) part of the full solution.
+        let q = 7;
+        let qa = 3;
+        let m = DMatrix::from_fn(12, q, |i, j| (((i * 7 + j * 5) % 11) as f64 - 5.0) / 3.0);
+        let h = m.tr_mul(&m) + DMatrix::identity(q, q) * 0.1;
+        let g = DVector::from_fn(q, |i, _| (i as f64 - 2.5) * 0.7);
+        let full = h.clone().cholesky().unwrap().solve(&(-&g));
+        let (s, gr) = eliminate_linear(&h, &g, qa).unwrap();
+        let reduced = s.cholesky().unwrap().solve(&(-gr));
+        for i in 0..qa {
+            assert!((reduced[i] - full[i]).abs() < 1e-10, "{reduced} vs {full}");
+        }
+        // Linear parameters that are exactly dependent (a repeated column of the Jacobian):
+        // the step over the first block is the full minimum-norm solution's.
+        let dep = DMatrix::from_fn(12, q + 1, |i, j| m[(i, j.min(q - 1))]);
+        let hd = dep.tr_mul(&dep) + {
+            let mut d = DMatrix::zeros(q + 1, q + 1);
+            for i in 0..qa {
+                d[(i, i)] = 0.1;
+            }
+            d
+        };
+        let gd = dep.tr_mul(&DVector::from_fn(12, |i, _| (i as f64 * 0.37).sin()));
+        let full = hd.clone().svd(true, true).solve(&(-&gd), 1e-12).unwrap();
+        let (s, gr) = eliminate_linear(&hd, &gd, qa).unwrap();
+        let reduced = s.cholesky().unwrap().solve(&(-gr));
+        for i in 0..qa {
+            assert!((reduced[i] - full[i]).abs() < 1e-8, "{reduced} vs {full}");
+        }
+    }
+
+    #[test]
+    fn the_separable_refinement_forgets_the_rounding_of_its_start() {
+        // From a start 3 % off in A, the refinement of a linear model must reach at least the
+        // full parametrisation's cost, and starts 10⁻¹⁰ apart must end at the same model.
+        let (mut model, io) = linear_second_order(400, 7);
+        model.rules[0].state_space.a *= 0.97;
+        let settings = RefineSettings::default();
+        let (a, sa) = refine(&model, &io, &settings).unwrap();
+        let prob = Problem::new(&model, &io, true).unwrap();
+        let x0 = vec![0.0; prob.n];
+        let start = starting_iterate(&prob, &x0).unwrap();
+        let ridge = Ridge::new(&prob, &start.theta, 0.0);
+        let (full, _, _) = minimise(&prob, start, &ridge, &x0, &settings);
+        let full_cost = full.fit / prob.samples as f64;
+        assert!(
+            sa.final_cost <= full_cost * (1.0 + 1e-6),
+            "{} vs {full_cost}",
+            sa.final_cost
+        );
+        let mut nudged = model.clone();
+        nudged.rules[0].state_space.a[(0, 0)] *= 1.0 + 1e-10;
+        let (b, sb) = refine(&nudged, &io, &settings).unwrap();
+        assert!((sa.final_cost - sb.final_cost).abs() <= 1e-9 * sa.final_cost);
+        let (pa, pb) = (
+            a.rules[0].state_space.spectral_radius(),
+            b.rules[0].state_space.spectral_radius(),
+        );
+        assert!((pa - pb).abs() < 1e-7, "{pa} vs {pb}");
     }
 }

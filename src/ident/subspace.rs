@@ -657,11 +657,25 @@ fn sorted_left_svd(mat: DMatrix<f64>) -> Result<(DMatrix<f64>, Vec<f64>)> {
 /// accuracy while κ(Φ) ≪ 10⁸, and the order in which the products were summed does not show in
 /// the result). When a pivot of the equilibrated factor is below [`NORMAL_PIVOT`] the problem is
 /// solved by block Householder QR of [Φ y] instead (minimum norm, [`regressor_blocks`]).
-fn fit_input_matrices(
+pub(crate) fn fit_input_matrices(
     a: &DMatrix<f64>,
     c: &DMatrix<f64>,
     u: &DMatrix<f64>,
     y: &DMatrix<f64>,
+) -> Result<(DMatrix<f64>, DMatrix<f64>, DVector<f64>)> {
+    fit_input_matrices_with(a, c, u, y, true)
+}
+
+/// [`fit_input_matrices`]; without `polish` the refinement from the simulated residual is made
+/// only where the equilibrated factor's smallest pivot is below 10⁻⁴ (a well-conditioned
+/// problem is then solved to the normal equations' accuracy, κ(Φ)²ε — what a search that
+/// evaluates many candidates and judges each by its simulated cost needs).
+pub(crate) fn fit_input_matrices_with(
+    a: &DMatrix<f64>,
+    c: &DMatrix<f64>,
+    u: &DMatrix<f64>,
+    y: &DMatrix<f64>,
+    polish: bool,
 ) -> Result<(DMatrix<f64>, DMatrix<f64>, DVector<f64>)> {
     let (n, r, m) = (a.nrows(), u.ncols(), c.nrows());
     let p = n + n * r + m * r;
@@ -676,7 +690,11 @@ fn fit_input_matrices(
     let theta = match chol {
         Some(ch) => {
             let pivot = ch.l_dirty().diagonal().min();
-            let steps = if pivot >= 1e-4 { 1 } else { 3 };
+            let steps = match (pivot >= 1e-4, polish) {
+                (true, true) => 1,
+                (true, false) => 0,
+                (false, _) => 3,
+            };
             let mut ts = ch.solve(&DVector::from_fn(p, |k, _| gram[(k, p)] / d[k]));
             for _ in 0..steps {
                 let theta = DVector::from_fn(p, |k, _| ts[k] / d[k]);
