@@ -628,6 +628,42 @@ impl Ridge {
     }
 }
 
+/// Each rule's spectral-radius limit for accepted steps: 1, or where it started when it
+/// started at or above 1.
+fn radius_limits(prob: &Problem, theta: &[f64]) -> Vec<f64> {
+    prob.radii(theta)
+        .into_iter()
+        .map(|rho| if rho < 1.0 { 1.0 } else { rho })
+        .collect()
+}
+
+/// The stopping rule of both searches: converged after two accepted steps in a row that each
+/// gain less than the tolerance (one small step can be followed by larger ones, e.g. when
+/// rules that start equal begin to separate).
+struct Convergence {
+    small: usize,
+    tolerance: f64,
+}
+
+impl Convergence {
+    fn new(tolerance: f64) -> Self {
+        Self {
+            small: 0,
+            tolerance,
+        }
+    }
+
+    /// Record an accepted step's relative gain; true once converged.
+    fn converged(&mut self, gain: f64) -> bool {
+        self.small = if gain < self.tolerance {
+            self.small + 1
+        } else {
+            0
+        };
+        self.small >= 2
+    }
+}
+
 /// Levenberg–Marquardt from `start` until convergence (two small gains in a row), no step
 /// lowers the cost, or the iteration limit; returns the last accepted iterate, the Jacobian
 /// evaluations made and why it stopped.
@@ -639,14 +675,10 @@ fn minimise(
     settings: &RefineSettings,
 ) -> (Iterate, usize, String) {
     let mut it = start;
-    let limits: Vec<f64> = prob
-        .radii(&it.theta)
-        .into_iter()
-        .map(|rho| if rho < 1.0 { 1.0 } else { rho })
-        .collect();
+    let limits = radius_limits(prob, &it.theta);
     let mut lambda = 1e-3;
     let mut iterations = 0;
-    let mut small = 0;
+    let mut small = Convergence::new(settings.tolerance);
     let mut stopped = "iteration limit".to_string();
     // The Jacobian's buffer, reused: q = p − n² (or p) directions every iteration.
     let q = prob.output_directions(&it.theta).ncols();
@@ -677,14 +709,7 @@ fn minimise(
             break;
         };
         it = next;
-        // Converged after two small gains in a row (one small step can be followed by
-        // larger ones, e.g. when rules that start equal begin to separate).
-        small = if gain < settings.tolerance {
-            small + 1
-        } else {
-            0
-        };
-        if small >= 2 {
+        if small.converged(gain) {
             stopped = "converged".into();
             break;
         }
@@ -811,14 +836,10 @@ fn minimise_separable(
     settings: &RefineSettings,
 ) -> (Iterate, usize, String) {
     let mut it = start;
-    let limits: Vec<f64> = prob
-        .radii(&it.theta)
-        .into_iter()
-        .map(|rho| if rho < 1.0 { 1.0 } else { rho })
-        .collect();
+    let limits = radius_limits(prob, &it.theta);
     let mut lambda = 1e-3;
     let mut iterations = 0;
-    let mut small = 0;
+    let mut small = Convergence::new(settings.tolerance);
     let mut stopped = "iteration limit".to_string();
     let (basis, _) = Separable::directions(prob, &it.theta);
     let mut jac = DMatrix::zeros(prob.samples * prob.m, basis.ncols());
@@ -849,12 +870,7 @@ fn minimise_separable(
             break;
         };
         it = next;
-        small = if gain < settings.tolerance {
-            small + 1
-        } else {
-            0
-        };
-        if small >= 2 {
+        if small.converged(gain) {
             stopped = "converged".into();
             break;
         }
@@ -893,9 +909,7 @@ fn eliminate_linear(
             }
         })
         .collect();
-    let hbb = DMatrix::from_fn(lin, lin, |i, j| {
-        h[(qa + i, qa + j)] / (scale[i] * scale[j])
-    });
+    let hbb = DMatrix::from_fn(lin, lin, |i, j| h[(qa + i, qa + j)] / (scale[i] * scale[j]));
     if !hbb.iter().all(|v| v.is_finite()) {
         return None;
     }
