@@ -468,7 +468,9 @@ pub fn refine(
     let initial_cost = start.fit;
     let separable = (prob.rules == 1 && prob.estimate_x0 && settings.ridge == 0.0)
         .then(|| Separable::new(&prob))
-        .and_then(|sep| sep.project(&prob, &start.theta, false).map(|it| (sep, it)));
+        .and_then(|sep| sep.project(&prob, &start.theta, false).map(|it| (sep, it)))
+        // a least squares that cannot improve on the start's own B, D, x̃_0: the full one
+        .filter(|(_, projected)| projected.cost <= start.cost);
     let (last, iterations, stopped) = match separable {
         Some((sep, projected)) => minimise_separable(&prob, &sep, projected, settings),
         None => minimise(&prob, start, &ridge, &x0_start, settings),
@@ -721,11 +723,11 @@ fn minimise(
 /// free run is linear in (B, D, x̃_0) given (A, C), so those are eliminated — solved exactly
 /// by weighted least squares at every point ([`subspace::fit_input_matrices`]) — and
 /// Levenberg–Marquardt runs over (A, C) alone, modulo the similarity transforms: m·n
-/// directions instead of the n² + 2nr … of the full parametrisation less n² (Golub & Pereyra
-/// 1973; for state-space models Bruls, Chou, Haverkamp & Verhaegen 1999). The Gauss–Newton
-/// system is the full one with (B, D, x̃_0) eliminated (its Schur complement; Kaufman's
-/// approximation of the projected Jacobian), so each step is the best one over (A, C) with the
-/// linear parameters following.
+/// nonlinear directions instead of the full parametrisation's n² + nr + mn + mr + n less n²
+/// (Golub & Pereyra 1973; for state-space models Bruls, Chou, Haverkamp & Verhaegen 1999). The
+/// Gauss–Newton system is the full one with (B, D, x̃_0) eliminated (its Schur complement;
+/// Kaufman's approximation of the projected Jacobian), so each step is the best one over
+/// (A, C) with the linear parameters following.
 struct Separable {
     /// N × r inputs.
     u: DMatrix<f64>,
@@ -744,7 +746,8 @@ impl Separable {
 
     /// `theta` with (B, D, x̃_0) replaced by the weighted least squares given its (A, C), and
     /// its residuals; `None` when the fit fails or the free run leaves the finite numbers (at
-    /// the start the full refinement is used then). Never a higher cost than `theta`'s own.
+    /// the start the full refinement is used then). `polish`: the fit's refinement from the
+    /// simulated residual even where it is well conditioned.
     fn project(&self, prob: &Problem, theta: &[f64], polish: bool) -> Option<Iterate> {
         let (n, r, m) = (prob.n, prob.r, prob.m);
         let (ob, oc, od, ox) = (n * n, n * n + n * r, n * n + n * r + m * n, prob.per_rule());
