@@ -666,6 +666,28 @@ impl Convergence {
     }
 }
 
+/// The state both searches start with: each rule's spectral-radius limit, the damping λ, the
+/// iterations made, the stopping rule and the reason given if the iteration limit ends it.
+struct Search {
+    limits: Vec<f64>,
+    lambda: f64,
+    iterations: usize,
+    small: Convergence,
+    stopped: String,
+}
+
+impl Search {
+    fn new(prob: &Problem, theta: &[f64], settings: &RefineSettings) -> Self {
+        Self {
+            limits: radius_limits(prob, theta),
+            lambda: 1e-3,
+            iterations: 0,
+            small: Convergence::new(settings.tolerance),
+            stopped: "iteration limit".to_string(),
+        }
+    }
+}
+
 /// Levenberg–Marquardt from `start` until convergence (two small gains in a row), no step
 /// lowers the cost, or the iteration limit; returns the last accepted iterate, the Jacobian
 /// evaluations made and why it stopped.
@@ -677,11 +699,13 @@ fn minimise(
     settings: &RefineSettings,
 ) -> (Iterate, usize, String) {
     let mut it = start;
-    let limits = radius_limits(prob, &it.theta);
-    let mut lambda = 1e-3;
-    let mut iterations = 0;
-    let mut small = Convergence::new(settings.tolerance);
-    let mut stopped = "iteration limit".to_string();
+    let Search {
+        limits,
+        mut lambda,
+        mut iterations,
+        mut small,
+        mut stopped,
+    } = Search::new(prob, &it.theta, settings);
     // The Jacobian's buffer, reused: q = p − n² (or p) directions every iteration.
     let q = prob.output_directions(&it.theta).ncols();
     let mut jac = DMatrix::zeros(prob.samples * prob.m, q);
@@ -839,13 +863,15 @@ fn minimise_separable(
     settings: &RefineSettings,
 ) -> (Iterate, usize, String) {
     let mut it = start;
-    let limits = radius_limits(prob, &it.theta);
-    let mut lambda = 1e-3;
-    let mut iterations = 0;
-    let mut small = Convergence::new(settings.tolerance);
-    let mut stopped = "iteration limit".to_string();
-    let (basis, _) = Separable::directions(prob, &it.theta);
-    let mut jac = DMatrix::zeros(prob.samples * prob.m, basis.ncols());
+    let Search {
+        limits,
+        mut lambda,
+        mut iterations,
+        mut small,
+        mut stopped,
+    } = Search::new(prob, &it.theta, settings);
+    // m·n directions of (A, C) and the linear parameters': p − n² in all
+    let mut jac = DMatrix::zeros(prob.samples * prob.m, prob.len() - prob.n * prob.n);
     while iterations < settings.max_iterations {
         iterations += 1;
         let (basis, qa) = Separable::directions(prob, &it.theta);
