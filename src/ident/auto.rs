@@ -599,7 +599,10 @@ pub fn auto_identify_with(
     )?;
     let auto = &within_data(auto, &f, inputs.len(), outputs.len(), progress);
     let mut trials = delivered(search(&f, inputs, outputs, auto, progress)?, &f, auto);
-    let (model, passed) = chosen_model(data, inputs, outputs, auto, &trials, &f, true)?;
+    let (model, winner, passed) = chosen_model(data, inputs, outputs, auto, &trials, &f, true)?;
+    if let Some(note) = winner.and_then(|w| folds::worse_than_block_mean(&w, outputs, auto.x0)) {
+        progress.note(note);
+    }
     for (i, why) in passed {
         trials[i].passed_over = Some(why);
     }
@@ -635,7 +638,10 @@ pub fn auto_identify_selected_with(
     let f = folds::separate_fold(data, selection, inputs, outputs, auto.x0, &signals)?;
     let auto = &within_data(auto, &f, inputs.len(), outputs.len(), progress);
     let mut trials = delivered(search(&f, inputs, outputs, auto, progress)?, &f, auto);
-    let (model, passed) = chosen_model(data, inputs, outputs, auto, &trials, &f, false)?;
+    let (model, winner, passed) = chosen_model(data, inputs, outputs, auto, &trials, &f, false)?;
+    if let Some(note) = winner.and_then(|w| folds::worse_than_block_mean(&w, outputs, auto.x0)) {
+        progress.note(note);
+    }
     for (i, why) in passed {
         trials[i].passed_over = Some(why);
     }
@@ -724,8 +730,10 @@ fn delivered(mut trials: Vec<Trial>, f: &[Fold], auto: &AutoSettings) -> Vec<Tri
 
 /// The winner of `trials` identified on all of `data` (`warm`: [`finalise`]'s warm start from
 /// the last fold; else identified from scratch), with the trivial model on the outputs where
-/// it does as well on the folds (when [`AutoSettings::trivial_fallback`]); and the trials
-/// passed over on the way, with why (their model on all the data leaves its envelope).
+/// it does as well on the folds (when [`AutoSettings::trivial_fallback`]); the winner's trial
+/// as delivered (its fold errors the trivial model's where that replaces it; `None` when
+/// nothing was scored); and the trials passed over on the way, with why (their model on all
+/// the data leaves its envelope).
 fn chosen_model(
     data: &Dataset,
     inputs: &[&str],
@@ -734,7 +742,7 @@ fn chosen_model(
     trials: &[Trial],
     f: &[Fold],
     warm: bool,
-) -> Result<(FuzzyModel, Vec<(usize, String)>)> {
+) -> Result<Chosen> {
     // With the fallback, each trial is judged as what it would deliver: the trivial model on
     // the outputs where it does not beat it.
     // The flags were set on the trials when they were ranked ([`delivered`]).
@@ -780,7 +788,7 @@ fn chosen_model(
                         trials[i].describe()
                     );
                 }
-                return Ok((model, passed));
+                return Ok((model, Some(scored[i].clone()), passed));
             }
             Some(why) => {
                 passed.push((i, why));
@@ -793,6 +801,7 @@ fn chosen_model(
         let t = first_finished(trials)?;
         return Ok((
             delivered_model(data, inputs, outputs, auto, &t, f, warm)?,
+            None,
             passed,
         ));
     }
@@ -804,6 +813,10 @@ fn chosen_model(
         described(&passed)
     )))
 }
+
+/// What [`chosen_model`] gives: the model, the winner's trial as delivered, and the trials
+/// passed over (index, why).
+type Chosen = (FuzzyModel, Option<Trial>, Vec<(usize, String)>);
 
 /// How many of the best structures [`chosen_model`] identifies on all the data before it
 /// gives up (each one whose free run there leaves its range is passed over).

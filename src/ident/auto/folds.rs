@@ -531,6 +531,45 @@ pub fn delivered_with(t: &Trial, folds: &[Fold], trivial: &[bool]) -> Trial {
     t
 }
 
+/// A note when the delivered winner `t` predicts an output it models (not one left to the
+/// trivial model) worse on some fold than the constant mean of that block would (a relative
+/// error of at least 100 %, [`relative_errors`]): there the folds could barely rank the
+/// candidates, and the result should be checked on other data. `None` otherwise. `x0` is how
+/// the folds' free runs started (the note suggests `estimate` unless they already did).
+pub fn worse_than_block_mean(t: &Trial, outputs: &[&str], x0: InitialState) -> Option<String> {
+    let folds = t.fold_errors_pct.len();
+    let each: Vec<String> = (0..outputs.len())
+        .filter(|j| !t.trivial_outputs.contains(j))
+        .filter_map(|j| {
+            let worst = (0..folds)
+                .filter_map(|f| t.fold_errors_pct[f].get(j).map(|&e| (f, e)))
+                .filter(|&(_, e)| e >= 100.0)
+                .max_by(|a, b| a.1.total_cmp(&b.1))?;
+            Some(format!(
+                "`{}` on fold {} of {folds} (relative error {:.1} %)",
+                outputs[j],
+                worst.0 + 1,
+                worst.1
+            ))
+        })
+        .collect();
+    let hint = match x0 {
+        InitialState::Estimate => "",
+        _ => {
+            "; where free runs drift (an integrating or slowly drifting plant), --auto-x0 \
+             estimate scores each block from a state fitted on it, as the validation figures are"
+        }
+    };
+    (!each.is_empty()).then(|| {
+        format!(
+            "the chosen structure's free run is no better than the block's own mean on {}: \
+             the selection folds barely rank the candidates there, so check the model on other \
+             data (--validate-on){hint}",
+            each.join(", ")
+        )
+    })
+}
+
 /// The trivial model's mean fold error per output (`None`: no setpoint).
 pub fn trivial_means(folds: &[Fold]) -> Vec<Option<f64>> {
     let m = folds.first().map_or(0, |f| f.trivial.len());
@@ -595,6 +634,37 @@ mod tests {
         t.fold_errors_pct = vec![errors.to_vec(); 3];
         t.holdout_error_pct = Some((errors[0] + errors[1]) / 2.0);
         t
+    }
+
+    #[test]
+    fn a_winner_worse_than_a_block_mean_on_a_modelled_output_is_noted() {
+        let outputs = ["roll", "pitch"];
+        let mut t = trial(2, [40.0, 60.0]);
+        assert_eq!(
+            worse_than_block_mean(&t, &outputs, InitialState::Model),
+            None
+        );
+        // Pitch worse than its block mean on the second fold: named, with the hint.
+        t.fold_errors_pct[1][1] = 130.0;
+        t.fold_errors_pct[2][1] = 100.0;
+        let note = worse_than_block_mean(&t, &outputs, InitialState::Model).unwrap();
+        assert!(
+            note.contains("`pitch` on fold 2 of 3 (relative error 130.0 %)"),
+            "{note}"
+        );
+        assert!(
+            !note.contains("`roll`") && note.contains("--auto-x0 estimate"),
+            "{note}"
+        );
+        // Folds that already start from a fitted state get no hint to do so.
+        let note = worse_than_block_mean(&t, &outputs, InitialState::Estimate).unwrap();
+        assert!(!note.contains("--auto-x0"), "{note}");
+        // An output left to the trivial model is the trivial model's concern, not noted.
+        t.trivial_outputs = vec![1];
+        assert_eq!(
+            worse_than_block_mean(&t, &outputs, InitialState::Model),
+            None
+        );
     }
 
     #[test]
