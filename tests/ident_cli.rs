@@ -780,6 +780,31 @@ fn auto_records_the_in_sample_fit_that_the_information_criteria_weigh() {
 }
 
 #[test]
+fn the_report_carries_the_warnings_of_the_search() {
+    // The short record of the test below: its search warns that the grid was capped, and the
+    // HTML report says so at the top of the page, as the terminal and --json do.
+    let (dir, data) = linear_csv("short-record-report", 50);
+    let out = mavid()
+        .arg("identify")
+        .arg(&data)
+        .args(["--inputs", "u1,u2", "--outputs", "y1,y2", "--auto", "-o"])
+        .arg(dir.join("m.json"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("warning: the shortest fitting part"),
+        "{stderr}"
+    );
+    let html = std::fs::read_to_string(dir.join("m.report.html")).unwrap();
+    assert!(
+        html.contains("Warning: The shortest fitting part of the --auto folds has 28 samples"),
+        "the report does not carry the warning"
+    );
+}
+
+#[test]
 fn a_record_too_short_for_the_grid_gets_a_search_within_it() {
     // 50 samples: the folds' shortest fitting part (28 samples) cannot hold the grid's
     // α = β = 15 (30 Markov parameters), so every candidate failed before; the grid is capped

@@ -870,6 +870,7 @@ fn write_identify_report(
     let ctx = ReportContext {
         model_path: args.output.as_ref().map(|p| p.display().to_string()),
         generated_at: Some(utc_timestamp_now()),
+        notes: mavid::job::report::warning_notes(&result.data_warnings),
         x0: args.x0,
         ..Default::default()
     };

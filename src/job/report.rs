@@ -25,18 +25,26 @@ pub fn write_report(
     write_page(&input, options)
 }
 
+/// `warnings` (the job's `data_warnings`, the baselines' warnings) as notes for the top of the
+/// page: "Warning: …." with a capital first letter.
+pub fn warning_notes(warnings: &[String]) -> Vec<String> {
+    warnings
+        .iter()
+        .map(|w| {
+            let mut w = w.clone();
+            if let Some(c) = w.get(..1).map(str::to_ascii_uppercase) {
+                w.replace_range(..1, &c);
+            }
+            format!("Warning: {w}.")
+        })
+        .collect()
+}
+
 /// Put the baselines `b` of the model's free run on the dataset named `dataset` into `input`:
 /// their warnings first among the notes at the top of the page, their rows in the baselines
 /// table beside the metrics.
 pub fn add_baselines(input: &mut ReportInput, b: &Baselines, dataset: &str) {
-    let warnings = b.warnings.iter().map(|w| {
-        let mut w = w.clone();
-        if let Some(c) = w.get(..1).map(str::to_ascii_uppercase) {
-            w.replace_range(..1, &c);
-        }
-        format!("Warning: {w}.")
-    });
-    input.notes.splice(0..0, warnings);
+    input.notes.splice(0..0, warning_notes(&b.warnings));
     for r in &b.rows {
         let model = b.model.iter().find(|m| m.name == r.output);
         let output = input

@@ -188,6 +188,7 @@ fn write_flight_report(
         model_path: Some(first.run_dir.join("model.json").display().to_string()),
         generated_at: Some(utc_timestamp_now()),
         run_summary: serde_json::to_value(&first.record).ok(),
+        notes: mavid::job::report::warning_notes(&fm.identified.data_warnings),
         x0,
         ..Default::default()
     };
