@@ -90,6 +90,9 @@ pub struct DaisyRow {
     pub offset_share_pct: Option<f64>,
     /// The structure chosen.
     pub structure: String,
+    /// `--auto` warned that its folds barely ranked the candidates
+    /// ([`Identified::selection_unranked`]).
+    pub selection_warned: bool,
     /// Seconds of the identification.
     pub seconds: f64,
 }
@@ -109,6 +112,9 @@ pub struct AxisRow {
     pub residual_ratio: Option<f64>,
     /// The result is the trivial model on this axis (the search found nothing better).
     pub trivial_chosen: bool,
+    /// `--auto` warned that its folds barely ranked the candidates on this axis
+    /// ([`Identified::selection_unranked_on`]).
+    pub selection_warned: bool,
 }
 
 /// One flight log.
@@ -222,6 +228,7 @@ pub fn daisy_row(dir: &Path, set: &Set) -> Result<DaisyRow> {
         published_error_pct: set.best_published,
         offset_share_pct,
         structure: structure(&r),
+        selection_warned: r.selection_unranked(),
         seconds,
     })
 }
@@ -331,6 +338,7 @@ fn axes(r: &Identified) -> Vec<AxisRow> {
                     _ => None,
                 },
                 trivial_chosen: trivial.iter().any(|t| t == out),
+                selection_warned: r.selection_unranked_on(out),
             }
         })
         .collect()

@@ -250,6 +250,25 @@ fn either(
 }
 
 impl Identified {
+    /// Whether `--auto` warned that its folds barely ranked the candidates: the chosen
+    /// structure is no better than a block's own mean on some fold
+    /// ([`crate::ident::auto::folds::worse_than_block_mean`]).
+    pub fn selection_unranked(&self) -> bool {
+        self.unranked_notes().next().is_some()
+    }
+
+    /// [`Self::selection_unranked`] on output `name`.
+    pub fn selection_unranked_on(&self, name: &str) -> bool {
+        let named = format!("`{name}` on fold");
+        self.unranked_notes().any(|w| w.contains(&named))
+    }
+
+    fn unranked_notes(&self) -> impl Iterator<Item = &String> {
+        self.data_warnings
+            .iter()
+            .filter(|w| w.starts_with(crate::ident::auto::folds::UNRANKED_NOTE))
+    }
+
     /// Per output on which the model is the trivial one (its setpoint, delayed) because no
     /// identified structure beat it on the selection folds: (output, setpoint, delay samples).
     pub fn trivial_outputs(&self) -> Vec<(String, String, usize)> {

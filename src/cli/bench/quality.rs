@@ -80,7 +80,7 @@ fn print_generalise((daisy, logs): &GeneraliseRows) {
             for r in rows {
                 let below = r.mavid_error_pct.is_some_and(|e| e < r.published_error_pct);
                 say!(
-                    "  {:<22} {:>9} {:>12} {:>8} {:>10.2} {:>7}  {}{}",
+                    "  {:<22} {:>9} {:>12} {:>8} {:>10.2} {:>7}  {}{}{}",
                     r.set.trim_end_matches(".csv"),
                     opt(r.mavid_error_pct),
                     opt(r.best_linear_error_pct),
@@ -89,7 +89,12 @@ fn print_generalise((daisy, logs): &GeneraliseRows) {
                     r.offset_share_pct
                         .map_or_else(|| "-".to_string(), |v| format!("{v:.0} %")),
                     r.structure,
-                    if below { "" } else { "  (not below published)" }
+                    if below { "" } else { "  (not below published)" },
+                    if r.selection_warned {
+                        "  (selection warned)"
+                    } else {
+                        ""
+                    }
                 );
             }
         }
@@ -115,7 +120,7 @@ fn print_generalise((daisy, logs): &GeneraliseRows) {
                 }
                 for a in &r.axes {
                     say!(
-                        "  {:<22} {:<10} {:>9} {:>12} {:>8} {:>6}  {}",
+                        "  {:<22} {:<10} {:>9} {:>12} {:>8} {:>6}  {}{}",
                         name,
                         a.output.trim_start_matches("ATT."),
                         opt(a.mavid_vaf_pct),
@@ -127,6 +132,11 @@ fn print_generalise((daisy, logs): &GeneraliseRows) {
                             "trivial"
                         } else {
                             r.structure.as_str()
+                        },
+                        if a.selection_warned {
+                            "  (selection warned)"
+                        } else {
+                            ""
                         }
                     );
                 }

@@ -531,6 +531,10 @@ pub fn delivered_with(t: &Trial, folds: &[Fold], trivial: &[bool]) -> Trial {
     t
 }
 
+/// How [`worse_than_block_mean`]'s note begins.
+pub const UNRANKED_NOTE: &str =
+    "the chosen structure's free run is no better than the block's own mean";
+
 /// A note when the delivered winner `t` predicts an output it models (not one left to the
 /// trivial model) worse on some fold than the constant mean of that block would (a relative
 /// error of at least 100 %, [`relative_errors`]): there the folds could barely rank the
@@ -562,9 +566,8 @@ pub fn worse_than_block_mean(t: &Trial, outputs: &[&str], x0: InitialState) -> O
     };
     (!each.is_empty()).then(|| {
         format!(
-            "the chosen structure's free run is no better than the block's own mean on {}: \
-             the selection folds barely rank the candidates there, so check the model on other \
-             data (--validate-on){hint}",
+            "{UNRANKED_NOTE} on {}: the selection folds barely rank the candidates there, so \
+             check the model on other data (--validate-on){hint}",
             each.join(", ")
         )
     })
