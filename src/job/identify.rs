@@ -254,19 +254,16 @@ impl Identified {
     /// structure is no better than a block's own mean on some fold
     /// ([`crate::ident::auto::folds::worse_than_block_mean`]).
     pub fn selection_unranked(&self) -> bool {
-        self.unranked_notes().next().is_some()
+        use crate::ident::auto::folds::UNRANKED_NOTE;
+        self.data_warnings
+            .iter()
+            .any(|w| w.starts_with(UNRANKED_NOTE))
     }
 
     /// [`Self::selection_unranked`] on output `name`.
     pub fn selection_unranked_on(&self, name: &str) -> bool {
-        let named = format!("`{name}` on fold");
-        self.unranked_notes().any(|w| w.contains(&named))
-    }
-
-    fn unranked_notes(&self) -> impl Iterator<Item = &String> {
-        self.data_warnings
-            .iter()
-            .filter(|w| w.starts_with(crate::ident::auto::folds::UNRANKED_NOTE))
+        use crate::ident::auto::folds::unranked_on;
+        self.data_warnings.iter().any(|w| unranked_on(w, name))
     }
 
     /// Per output on which the model is the trivial one (its setpoint, delayed) because no

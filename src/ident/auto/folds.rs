@@ -550,8 +550,8 @@ pub fn worse_than_block_mean(t: &Trial, outputs: &[&str], x0: InitialState) -> O
                 .filter(|&(_, e)| e >= 100.0)
                 .max_by(|a, b| a.1.total_cmp(&b.1))?;
             Some(format!(
-                "`{}` on fold {} of {folds} (relative error {:.1} %)",
-                outputs[j],
+                "{} {} of {folds} (relative error {:.1} %)",
+                output_on_fold(outputs[j]),
                 worst.0 + 1,
                 worst.1
             ))
@@ -571,6 +571,16 @@ pub fn worse_than_block_mean(t: &Trial, outputs: &[&str], x0: InitialState) -> O
             each.join(", ")
         )
     })
+}
+
+/// Whether `note` is a [`worse_than_block_mean`] note that names output `output`.
+pub fn unranked_on(note: &str, output: &str) -> bool {
+    note.starts_with(UNRANKED_NOTE) && note.contains(&output_on_fold(output))
+}
+
+/// How [`worse_than_block_mean`] names an output.
+fn output_on_fold(output: &str) -> String {
+    format!("`{output}` on fold")
 }
 
 /// The trivial model's mean fold error per output (`None`: no setpoint).
@@ -659,6 +669,12 @@ mod tests {
             !note.contains("`roll`") && note.contains("--auto-x0 estimate"),
             "{note}"
         );
+        // The bench's per-axis mark reads the note back.
+        assert!(unranked_on(&note, "pitch") && !unranked_on(&note, "roll"));
+        assert!(!unranked_on(
+            "output `pitch` on fold 2 sits at 49.9",
+            "pitch"
+        ));
         // Folds that already start from a fitted state get no hint to do so.
         let note = worse_than_block_mean(&t, &outputs, InitialState::Estimate).unwrap();
         assert!(!note.contains("--auto-x0"), "{note}");
