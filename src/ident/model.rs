@@ -619,18 +619,9 @@ impl FuzzyModel {
     /// [`SimulationMode::SharedState`] only the first is used).
     pub fn simulate_from(&self, u: &DMatrix<f64>, x0: &[DVector<f64>]) -> Result<DMatrix<f64>> {
         let run = FreeRun::new(self, u, x0)?;
-        let mut ev = self.antecedent.evaluator();
-        let mut t = run.start(x0);
-        let mut uk = vec![0.0; run.r];
-        let mut out = DMatrix::zeros(u.nrows(), run.m);
-        for k in 0..u.nrows() {
-            row_into(u, k, &mut uk);
-            run.step(&mut ev, &mut t, k, &uk)?;
-            for (j, y) in t.y.iter().enumerate() {
-                out[(k, j)] = *y;
-            }
-        }
-        Ok(out)
+        // Compiled for the widest vectors the processor has (the same operations in the same
+        // order: the same numbers).
+        pulp::Arch::new().dispatch(SimulateFrom { run: &run, u, x0 })
     }
 
     /// The free runs from `x0` and from `reference` side by side, both exactly as
@@ -811,6 +802,7 @@ impl<'a> FreeRun<'a> {
     /// Where the antecedent contains outputs, the output is first computed with the
     /// activations of step k−1, the activations of step k are computed from it, and the output
     /// is recomputed with them.
+    #[inline(always)]
     fn step(
         &self,
         ev: &mut super::antecedent::ActivationEvaluator,
@@ -892,6 +884,34 @@ impl<'a> FreeRun<'a> {
             }
         }
         Ok(())
+    }
+}
+
+/// [`FuzzyModel::simulate_from`]'s run under [`pulp::Arch::dispatch`].
+struct SimulateFrom<'a> {
+    run: &'a FreeRun<'a>,
+    u: &'a DMatrix<f64>,
+    x0: &'a [DVector<f64>],
+}
+
+impl pulp::WithSimd for SimulateFrom<'_> {
+    type Output = Result<DMatrix<f64>>;
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) -> Self::Output {
+        let Self { run, u, x0 } = self;
+        let mut ev = run.model.antecedent.evaluator();
+        let mut t = run.start(x0);
+        let mut uk = vec![0.0; run.r];
+        let mut out = DMatrix::zeros(u.nrows(), run.m);
+        for k in 0..u.nrows() {
+            row_into(u, k, &mut uk);
+            run.step(&mut ev, &mut t, k, &uk)?;
+            for (j, y) in t.y.iter().enumerate() {
+                out[(k, j)] = *y;
+            }
+        }
+        Ok(out)
     }
 }
 

@@ -552,6 +552,8 @@ struct Iterate {
     residuals: Vec<f64>,
     fit: f64,
     cost: f64,
+    /// ΦᵀΦ of the separable least squares at θ's (A, C) ([`Separable::project`]).
+    gram: Option<DMatrix<f64>>,
 }
 
 /// The model's own parameters as the first iterate (cost = data term: the penalty is zero
@@ -570,6 +572,7 @@ fn starting_iterate(prob: &Problem, x0_start: &[f64]) -> Result<Iterate> {
         residuals: r0,
         fit,
         cost: fit,
+        gram: None,
     })
 }
 
@@ -777,8 +780,8 @@ impl Separable {
         let (ob, oc, od, ox) = (n * n, n * n + n * r, n * n + n * r + m * n, prob.per_rule());
         let a = DMatrix::from_row_slice(n, n, &theta[..ob]);
         let cw = DMatrix::from_fn(m, n, |o, l| prob.w[o] * theta[oc + o * n + l]);
-        let (b, dw, x0) =
-            super::subspace::fit_input_matrices_with(&a, &cw, &self.u, &self.yw, polish).ok()?;
+        let ((b, dw, x0), gram) =
+            super::subspace::fit_input_matrices_gram(&a, &cw, &self.u, &self.yw, polish).ok()?;
         let mut theta = theta.to_vec();
         for i in 0..n {
             for q in 0..r {
@@ -804,7 +807,63 @@ impl Separable {
             residuals,
             fit,
             cost: fit,
+            gram: Some(gram),
         })
+    }
+
+    /// The Gauss–Newton system (JᵀJ, Jᵀr) of [`Separable::directions`]' basis at `it` (a
+    /// projected iterate, its ΦᵀΦ `gram`), from the Jacobian `jac_a` of the (A, C) directions
+    /// alone: the residual r = w(y − ŷ) is linear in (B, D, x̃_0) with regressor Φ (weighted
+    /// outputs), so their columns of J are −Φ (a D entry's scaled by its output's weight), their
+    /// block of JᵀJ is the least squares' own ΦᵀΦ and the cross block and their part of Jᵀr are
+    /// −Φᵀ[J_a r] by the adjoint recursion ([`super::subspace::adjoint_products`]) — instead of
+    /// simulating and multiplying out a column per linear parameter.
+    fn normal_equations(
+        &self,
+        prob: &Problem,
+        it: &Iterate,
+        gram: &DMatrix<f64>,
+        jac_a: &DMatrix<f64>,
+    ) -> (DMatrix<f64>, DVector<f64>) {
+        let (n, r, m) = (prob.n, prob.r, prob.m);
+        let (ob, oc, od, ox) = (n * n, n * n + n * r, n * n + n * r + m * n, prob.per_rule());
+        let qa = jac_a.ncols();
+        // per linear parameter in the basis' order (B, D, x̃_0): its Φ column and scale
+        let linear: Vec<(usize, f64)> = (ob..oc)
+            .map(|t| {
+                let (i, q) = ((t - ob) / r, (t - ob) % r);
+                (n + q * n + i, 1.0)
+            })
+            .chain((od..od + m * r).map(|t| {
+                let (o, q) = ((t - od) / r, (t - od) % r);
+                (n + n * r + q * m + o, prob.w[o])
+            }))
+            .chain((ox..ox + n).map(|t| (t - ox, 1.0)))
+            .collect();
+        let (jtj, jtr) = normal_equations(jac_a, &it.residuals);
+        let a = DMatrix::from_row_slice(n, n, &it.theta[..ob]);
+        let cw = DMatrix::from_fn(m, n, |o, l| prob.w[o] * it.theta[oc + o * n + l]);
+        let mut v = DMatrix::zeros(jac_a.nrows(), qa + 1);
+        v.columns_mut(0, qa).copy_from(jac_a);
+        v.column_mut(qa).copy_from_slice(&it.residuals);
+        let phi_v = super::subspace::adjoint_products(&a, &cw, &self.u, &v);
+        let q = qa + linear.len();
+        let mut h = DMatrix::zeros(q, q);
+        let mut g = DVector::zeros(q);
+        h.view_mut((0, 0), (qa, qa)).copy_from(&jtj);
+        g.rows_mut(0, qa).copy_from(&jtr);
+        for (c, &(pc, sc)) in linear.iter().enumerate() {
+            for j in 0..qa {
+                let v = -sc * phi_v[(pc, j)];
+                h[(j, qa + c)] = v;
+                h[(qa + c, j)] = v;
+            }
+            for (c2, &(pc2, sc2)) in linear.iter().enumerate() {
+                h[(qa + c, qa + c2)] = sc * sc2 * gram[(pc, pc2)];
+            }
+            g[qa + c] = -sc * phi_v[(pc, qa)];
+        }
+        (h, g)
     }
 
     /// Directions of the separable problem in θ (p × (q_a + p_lin)) and q_a: first an
@@ -870,13 +929,27 @@ fn minimise_separable(
         mut small,
         mut stopped,
     } = Search::new(prob, &it.theta, settings);
-    // m·n directions of (A, C) and the linear parameters': p − n² in all
-    let mut jac = DMatrix::zeros(prob.samples * prob.m, prob.len() - prob.n * prob.n);
+    let rows = prob.samples * prob.m;
+    let mut jac_a = DMatrix::zeros(rows, prob.m * prob.n);
     while iterations < settings.max_iterations {
         iterations += 1;
         let (basis, qa) = Separable::directions(prob, &it.theta);
-        jacobian(prob, &basis, &it, &[], &mut jac);
-        let (h, g) = normal_equations(&jac, &it.residuals);
+        let reduced = basis.columns(0, qa).into_owned();
+        let (h, g) = match it.gram.as_ref() {
+            Some(gram) => {
+                if jac_a.ncols() != qa {
+                    jac_a = DMatrix::zeros(rows, qa);
+                }
+                jacobian(prob, &reduced, &it, &[], &mut jac_a);
+                sep.normal_equations(prob, &it, gram, &jac_a)
+            }
+            None => {
+                // m·n directions of (A, C) and the linear parameters': p − n² in all
+                let mut jac = DMatrix::zeros(rows, basis.ncols());
+                jacobian(prob, &basis, &it, &[], &mut jac);
+                normal_equations(&jac, &it.residuals)
+            }
+        };
         let Some((s, gr)) = eliminate_linear(&h, &g, qa) else {
             stopped = "no further decrease".into();
             break;
@@ -886,7 +959,6 @@ fn minimise_separable(
             stopped = "no further decrease".into();
             break;
         }
-        let reduced = basis.columns(0, qa).into_owned();
         let Some((next, gain)) = separable_step(
             prob,
             sep,
@@ -1231,6 +1303,7 @@ fn damped_step(
                 residuals: rc,
                 fit: f,
                 cost: c,
+                gram: None,
             };
             return Some((next, gain));
         }
@@ -1390,6 +1463,92 @@ pub(crate) mod tests {
             let v = jac.rows(r0, len);
             assert_eq!(gram(&jac, r0, len), v.tr_mul(&v), "rows {r0}..{}", r0 + len);
         }
+    }
+
+    /// A two-input, two-output third-order plant under random steps, outputs of different
+    /// scales (so the residual weights differ), identified as a linear model of order 3.
+    fn linear_mimo(n: usize, seed: u64) -> (FuzzyModel, IoData) {
+        let mut s = seed;
+        let mut next = move || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let mut v = DMatrix::zeros(n, 4);
+        let (mut x, mut u) = ([0.0f64; 3], [0.0f64; 2]);
+        for k in 0..n {
+            if k % 7 == 0 {
+                u = [next().signum(), next()];
+            }
+            v[(k, 0)] = u[0];
+            v[(k, 1)] = u[1];
+            v[(k, 2)] = x[0] + 0.2 * x[2] + 0.05 * next();
+            v[(k, 3)] = 30.0 * (x[1] - 0.1 * u[1]) + 0.5 * next();
+            x = [
+                0.8 * x[0] + 0.1 * x[1] + 0.5 * u[0],
+                -0.2 * x[0] + 0.7 * x[1] + 0.3 * u[1],
+                0.5 * x[2] + 0.4 * u[0] - 0.2 * u[1],
+            ];
+        }
+        let channel = |name: &str| crate::data::Channel {
+            name: name.into(),
+            unit: String::new(),
+        };
+        let data = crate::data::Dataset {
+            sample_time: 1.0,
+            start_time: 0.0,
+            channels: ["u1", "u2", "y1", "y2"].map(channel).to_vec(),
+            values: v,
+            provenance: "test".into(),
+        };
+        let mut settings = IdentifySettings {
+            s: 2,
+            alpha: 6,
+            beta: 6,
+            order: Some(3),
+            ..IdentifySettings::default()
+        };
+        settings.antecedent.structure = AntecedentStructure::Linear;
+        let model = ident::identify(&data, &["u1", "u2"], &["y1", "y2"], &settings).unwrap();
+        let io = model.io_data(&data).unwrap();
+        (model, io)
+    }
+
+    #[test]
+    fn the_separable_normal_equations_are_the_finite_difference_ones() {
+        // The linear parameters' columns of J taken from the least squares' regressor (its
+        // ΦᵀΦ and the adjoint products) must give the system the simulated differences give.
+        let (mut model, io) = linear_mimo(700, 11);
+        model.rules[0].state_space.a *= 0.98;
+        let prob = Problem::new(&model, &io, true).unwrap();
+        assert!(prob.w[0] != prob.w[1], "weights {:?}", prob.w);
+        let sep = Separable::new(&prob);
+        let start = starting_iterate(&prob, &[0.0; 3]).unwrap();
+        let it = sep.project(&prob, &start.theta, false).unwrap();
+        let (basis, qa) = Separable::directions(&prob, &it.theta);
+        let rows = prob.samples * prob.m;
+        let mut full = DMatrix::zeros(rows, basis.ncols());
+        jacobian(&prob, &basis, &it, &[], &mut full);
+        let (h0, g0) = normal_equations(&full, &it.residuals);
+        let mut jac_a = DMatrix::zeros(rows, qa);
+        jacobian(
+            &prob,
+            &basis.columns(0, qa).into_owned(),
+            &it,
+            &[],
+            &mut jac_a,
+        );
+        let (h, g) = sep.normal_equations(&prob, &it, it.gram.as_ref().unwrap(), &jac_a);
+        let dh = (&h - &h0).abs().max() / h0.abs().max();
+        let dg = (&g - &g0).abs().max() / g0.abs().max();
+        assert!(
+            dh < 1e-6 && dg < 1e-6,
+            "relative differences {dh:e}, {dg:e}"
+        );
+        // at the projected least squares the linear parameters' gradient vanishes
+        let lin = g.rows(qa, g.len() - qa).abs().max();
+        assert!(lin < 1e-6 * g.abs().max(), "{lin:e}");
     }
 
     #[test]

@@ -677,6 +677,20 @@ pub(crate) fn fit_input_matrices_with(
     y: &DMatrix<f64>,
     polish: bool,
 ) -> Result<(DMatrix<f64>, DMatrix<f64>, DVector<f64>)> {
+    fit_input_matrices_gram(a, c, u, y, polish).map(|(fit, _)| fit)
+}
+
+/// [`fit_input_matrices_with`] and the products ΦᵀΦ (p × p, θ = (x₀, vec B, vec D)) of its
+/// regressor, which are also the Gauss–Newton matrix of the fitted parameters in an
+/// output-error search ([`super::refine`]).
+#[allow(clippy::type_complexity)]
+pub(crate) fn fit_input_matrices_gram(
+    a: &DMatrix<f64>,
+    c: &DMatrix<f64>,
+    u: &DMatrix<f64>,
+    y: &DMatrix<f64>,
+    polish: bool,
+) -> Result<((DMatrix<f64>, DMatrix<f64>, DVector<f64>), DMatrix<f64>)> {
     let (n, r, m) = (a.nrows(), u.ncols(), c.nrows());
     let p = n + n * r + m * r;
     let gram = normal_matrix(a, c, u, y)?;
@@ -713,7 +727,10 @@ pub(crate) fn fit_input_matrices_with(
         }
         None => least_squares_qr(a, c, u, y, &d)?,
     };
-    Ok(unpack(&theta, n, r, m))
+    Ok((
+        unpack(&theta, n, r, m),
+        gram.view((0, 0), (p, p)).into_owned(),
+    ))
 }
 
 /// [Φ y]ᵀ[Φ y] of [`regressor_blocks`]'s regressor without forming it: per sample the rows
@@ -959,23 +976,122 @@ fn adjoint_gradient(
 ) -> DVector<f64> {
     let (n, m, (samples, r)) = (a.nrows(), c.nrows(), u.shape());
     let (a_t, c_t) = (a.transpose(), c.transpose());
-    let mut lambda = DVector::zeros(n);
-    let mut next = DVector::zeros(n);
+    let mut lambda = vec![0.0; n];
+    let mut next = vec![0.0; n];
+    let mut rk = vec![0.0; m];
     let mut gb = DMatrix::zeros(n, r);
     for k in (0..samples).rev() {
-        // here `lambda` is λ_{k+1}
-        let uk = u.row(k).transpose();
-        gb.ger(1.0, &lambda, &uk, 1.0);
-        next.gemv(1.0, &a_t, &lambda, 0.0);
-        next.gemv(1.0, &c_t, &residual.row(k).transpose(), 1.0);
+        // here `lambda` is λ_{k+1}; each sum in the order nalgebra's ger and gemv take
+        for (q, col) in gb
+            .as_mut_slice()
+            .chunks_exact_mut(n.max(1))
+            .enumerate()
+            .take(r)
+        {
+            let uq = u[(k, q)];
+            for (g, l) in col.iter_mut().zip(&lambda) {
+                *g += l * uq;
+            }
+        }
+        for (l, v) in rk.iter_mut().enumerate() {
+            *v = residual[(k, l)];
+        }
+        matrix_vector(&a_t, &lambda, &mut next, false);
+        matrix_vector(&c_t, &rk, &mut next, true);
         std::mem::swap(&mut lambda, &mut next);
     }
+    let lambda = DVector::from_vec(lambda);
     let gd = residual.transpose() * u;
     let mut g = DVector::zeros(n + n * r + m * r);
     g.rows_mut(0, n).copy_from(&lambda);
     g.rows_mut(n, n * r).copy_from_slice(gb.as_slice());
     g.rows_mut(n + n * r, m * r).copy_from_slice(gd.as_slice());
     g
+}
+
+/// Φᵀ V (p × q, rows in θ = (x₀, vec B, vec D) order) for the q columns of `v` (N·m rows,
+/// row k·m + l: sample k, output l) by [`adjoint_gradient`]'s recursion, all columns side by
+/// side: Λ_N = 0, Λ_k = Aᵀ Λ_{k+1} + Cᵀ V_k; x₀ part Λ_0, B part Σ_t Λ_{t+1} u_t, D part
+/// Σ_k V_k u_k.
+pub(crate) fn adjoint_products(
+    a: &DMatrix<f64>,
+    c: &DMatrix<f64>,
+    u: &DMatrix<f64>,
+    v: &DMatrix<f64>,
+) -> DMatrix<f64> {
+    let (n, m, (samples, r)) = (a.nrows(), c.nrows(), u.shape());
+    let q = v.ncols();
+    debug_assert_eq!(v.nrows(), samples * m);
+    let p = n + n * r + m * r;
+    // row-major copies: the inner loops run along the q columns
+    let vt = v.transpose();
+    let mut out = vec![0.0; p * q];
+    pulp::Arch::new().dispatch(Adjoint {
+        a,
+        c,
+        u,
+        vt: vt.as_slice(),
+        q,
+        out: &mut out,
+    });
+    DMatrix::from_row_slice(p, q, &out)
+}
+
+/// [`adjoint_products`]' recursion under [`pulp::Arch::dispatch`] (out: p × q row-major).
+struct Adjoint<'a> {
+    a: &'a DMatrix<f64>,
+    c: &'a DMatrix<f64>,
+    u: &'a DMatrix<f64>,
+    vt: &'a [f64],
+    q: usize,
+    out: &'a mut [f64],
+}
+
+impl pulp::WithSimd for Adjoint<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        let Self {
+            a,
+            c,
+            u,
+            vt,
+            q,
+            out,
+        } = self;
+        let (n, m, (samples, r)) = (a.nrows(), c.nrows(), u.shape());
+        // [A; C]: column i holds the coefficients of Λ_{k+1}'s and V_k's rows in Λ_k's row i
+        let mut stack = DMatrix::zeros(n + m, n);
+        stack.rows_mut(0, n).copy_from(a);
+        stack.rows_mut(n, m).copy_from(c);
+        // [Λ_{k+1}; V_k] (row-major, rows of q)
+        let mut lv = vec![0.0; (n + m) * q];
+        let mut next = vec![0.0; n * q];
+        for k in (0..samples).rev() {
+            lv[n * q..].copy_from_slice(&vt[k * m * q..(k + 1) * m * q]);
+            let (lambda, vk) = lv.split_at(n * q);
+            let (b_part, d_part) = out[n * q..].split_at_mut(n * r * q);
+            for qi in 0..r {
+                let uq = u[(k, qi)];
+                axpy(&mut b_part[qi * n * q..(qi + 1) * n * q], uq, lambda);
+                axpy(&mut d_part[qi * m * q..(qi + 1) * m * q], uq, vk);
+            }
+            for i in 0..n {
+                combine_slices(&lv, q, stack.column(i).as_slice(), &mut next[i * q..]);
+            }
+            lv[..n * q].copy_from_slice(&next);
+        }
+        out[..n * q].copy_from_slice(&lv[..n * q]);
+    }
+}
+
+/// dst += k · src (element by element).
+#[inline(always)]
+fn axpy(dst: &mut [f64], k: f64, src: &[f64]) {
+    for (d, s) in dst.iter_mut().zip(src) {
+        *d += k * s;
+    }
 }
 
 /// Hand `f` the rows of [Φ y] block by block ([`REGRESSOR_BLOCK`] samples, row t·m + l for
@@ -1233,22 +1349,63 @@ pub fn simulate(ss: &StateSpace, x0: &DVector<f64>, u: &DMatrix<f64>) -> Result<
     check_sizes(ss, x0, u)?;
     let (samples, m) = (u.nrows(), ss.c.nrows());
     let mut out = DMatrix::zeros(samples, m);
-    let mut x = x0.clone();
-    let mut next = DVector::zeros(x.len());
-    let mut yk = DVector::zeros(m);
+    let mut x = x0.as_slice().to_vec();
+    let mut next = vec![0.0; x.len()];
+    let mut yk = vec![0.0; m];
     for k in 0..samples {
-        let uk = u.row(k).transpose();
-        yk.gemv(1.0, &ss.c, &x, 0.0);
-        yk.gemv(1.0, &ss.d, &uk, 1.0);
+        // y = C x + D u and x⁺ = A x + B u, each sum in order of the columns (as nalgebra's
+        // gemv sums them: the same numbers)
+        matrix_vector(&ss.c, &x, &mut yk, false);
+        matrix_input(&ss.d, u, k, &mut yk);
         if yk.iter().any(|v| !v.is_finite()) {
             return Err(diverged("free run of the subspace model", k, &ss.a));
         }
-        out.row_mut(k).copy_from(&yk.transpose());
-        next.gemv(1.0, &ss.a, &x, 0.0);
-        next.gemv(1.0, &ss.b, &uk, 1.0);
+        for (j, y) in yk.iter().enumerate() {
+            out[(k, j)] = *y;
+        }
+        matrix_vector(&ss.a, &x, &mut next, false);
+        matrix_input(&ss.b, u, k, &mut next);
         std::mem::swap(&mut x, &mut next);
     }
     Ok(out)
+}
+
+/// out = M v (`add`: out += M v), the sum over M's columns in order.
+#[inline(always)]
+fn matrix_vector(mat: &DMatrix<f64>, v: &[f64], out: &mut [f64], add: bool) {
+    let rows = mat.nrows();
+    let cols = mat.as_slice().chunks_exact(rows.max(1)).take(v.len());
+    if !add {
+        out.fill(0.0);
+    }
+    for (j, (col, &vj)) in cols.zip(v).enumerate() {
+        if j == 0 && !add {
+            for (o, a) in out.iter_mut().zip(col) {
+                *o = a * vj;
+            }
+        } else {
+            for (o, a) in out.iter_mut().zip(col) {
+                *o += a * vj;
+            }
+        }
+    }
+}
+
+/// out += M u_k (u_k: row `k` of `u`), the sum over M's columns in order.
+#[inline(always)]
+fn matrix_input(mat: &DMatrix<f64>, u: &DMatrix<f64>, k: usize, out: &mut [f64]) {
+    let rows = mat.nrows();
+    for (q, col) in mat
+        .as_slice()
+        .chunks_exact(rows.max(1))
+        .enumerate()
+        .take(u.ncols())
+    {
+        let uq = u[(k, q)];
+        for (o, a) in out.iter_mut().zip(col) {
+            *o += a * uq;
+        }
+    }
 }
 
 fn check_sizes(ss: &StateSpace, x0: &DVector<f64>, u: &DMatrix<f64>) -> Result<()> {
@@ -1511,6 +1668,40 @@ mod tests {
                 worst < 1e-12,
                 "n {n} r {r} m {m}: relative difference {worst:e}"
             );
+        }
+    }
+
+    /// Φᵀ V by the adjoint recursion, all columns side by side, is the product with the formed
+    /// regressor, and its one-column form is [`adjoint_gradient`]'s.
+    #[test]
+    fn the_adjoint_products_are_the_formed_regressor_times_the_columns() {
+        let mut rng = Rng(9);
+        for (n, r, m, samples, q) in [(4, 2, 3, 1_300, 5), (2, 1, 1, 40, 1), (3, 3, 2, 200, 9)] {
+            let a = rng.matrix(n, n) * (0.9 / n as f64);
+            let (c, u) = (rng.matrix(m, n), rng.matrix(samples, r));
+            let y = DMatrix::zeros(samples, m);
+            let v = rng.matrix(samples * m, q);
+            let p = n + n * r + m * r;
+            let mut phi = DMatrix::zeros(0, p);
+            regressor_blocks(&a, &c, &u, &y, &mut |block| {
+                let rows = phi.nrows();
+                phi = phi.clone().insert_rows(rows, block.nrows(), 0.0);
+                phi.rows_mut(rows, block.nrows())
+                    .copy_from(&block.columns(0, p));
+                Ok(())
+            })
+            .unwrap();
+            let formed = phi.tr_mul(&v);
+            let got = adjoint_products(&a, &c, &u, &v);
+            let worst = (&got - &formed).abs().max() / formed.abs().max();
+            assert!(
+                worst < 1e-12,
+                "n {n} r {r} m {m}: relative difference {worst:e}"
+            );
+            let residual = DMatrix::from_fn(samples, m, |k, l| v[(k * m + l, 0)]);
+            let one = adjoint_gradient(&a, &c, &u, &residual);
+            let worst = (&one - got.column(0)).abs().max() / one.abs().max();
+            assert!(worst < 1e-12, "one column: relative difference {worst:e}");
         }
     }
 
