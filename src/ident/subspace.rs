@@ -988,10 +988,7 @@ fn adjoint_gradient(
             .enumerate()
             .take(r)
         {
-            let uq = u[(k, q)];
-            for (g, l) in col.iter_mut().zip(&lambda) {
-                *g += l * uq;
-            }
+            axpy(col, u[(k, q)], &lambda);
         }
         for (l, v) in rk.iter_mut().enumerate() {
             *v = residual[(k, l)];
@@ -1384,9 +1381,7 @@ fn matrix_vector(mat: &DMatrix<f64>, v: &[f64], out: &mut [f64], add: bool) {
                 *o = a * vj;
             }
         } else {
-            for (o, a) in out.iter_mut().zip(col) {
-                *o += a * vj;
-            }
+            axpy(out, vj, col);
         }
     }
 }
@@ -1401,10 +1396,7 @@ fn matrix_input(mat: &DMatrix<f64>, u: &DMatrix<f64>, k: usize, out: &mut [f64])
         .enumerate()
         .take(u.ncols())
     {
-        let uq = u[(k, q)];
-        for (o, a) in out.iter_mut().zip(col) {
-            *o += a * uq;
-        }
+        axpy(out, u[(k, q)], col);
     }
 }
 
