@@ -126,6 +126,56 @@ fn angles_unwrap_across_pi() {
 }
 
 #[test]
+fn a_heading_setpoint_is_put_on_its_headings_turn() {
+    // The heading starts just below +π, its setpoint 0.03 rad ahead, already past it (logged
+    // as −π + 0.01): unwrapped on its own, the setpoint would sit a turn below the heading.
+    let wrap = |a: f64| {
+        (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+    };
+    let mut text = String::from("time,ATT.DesYaw [rad],ATT.Yaw [rad],ATT.DesRoll [rad]\n");
+    for k in 0..40 {
+        let y = 3.12 + 0.01 * k as f64;
+        text += &format!(
+            "{},{},{},{}\n",
+            k as f64 * 0.1,
+            wrap(y + 0.03),
+            wrap(y),
+            wrap(y + 0.03)
+        );
+    }
+    let p = temp_csv("heading.csv", &text);
+    let o = open(
+        &p,
+        &opts(&["ATT.DesYaw", "ATT.DesRoll"], &["ATT.Yaw"], 10.0),
+    )
+    .unwrap();
+    let d = &o.dataset;
+    for k in 0..d.len() {
+        let (sp, yaw) = (d.values[(k, 0)], d.values[(k, 2)]);
+        assert!(
+            (sp - yaw - 0.03).abs() < 1e-9,
+            "sample {k}: setpoint {sp}, heading {yaw}"
+        );
+    }
+    assert!(
+        o.notes
+            .iter()
+            .any(|n| n.starts_with("ATT.DesYaw: shifted by +360°")),
+        "{:?}",
+        o.notes
+    );
+    // a channel that is not the heading's setpoint keeps its own turn
+    assert!(d.values[(0, 1)] < 0.0);
+    // without unwrapping nothing is moved
+    let raw = OpenOptions {
+        unwrap_yaw: false,
+        ..opts(&["ATT.DesYaw"], &["ATT.Yaw"], 10.0)
+    };
+    let r = open(&p, &raw).unwrap();
+    assert!(r.dataset.values[(0, 0)] < 0.0);
+}
+
+#[test]
 fn bad_settings_and_names_give_typed_errors() {
     let p = temp_csv("e.csv", "time,u,y\n0,0,0\n1,1,1\n");
     assert!(matches!(

@@ -61,6 +61,7 @@ pub mod error;
 pub mod log;
 pub mod open;
 pub mod resample;
+pub mod setpoint;
 pub mod sysid;
 pub mod table;
 pub mod tlog;

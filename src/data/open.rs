@@ -416,7 +416,10 @@ pub fn dataset_from_log(
     let (lo, hi) = common_window(log, &sels, opts, &mut notes)?;
     let (lo, hi) = handle_gaps(&sels, lo, hi, opts, log_start, &mut notes)?;
     let dt = 1.0 / opts.rate;
-    let values = sample_on_grid(&sels, lo, hi, dt, opts.min_samples)?;
+    let mut values = sample_on_grid(&sels, lo, hi, dt, opts.min_samples)?;
+    if opts.unwrap_yaw {
+        align_heading_turns(&mut values, &sels, inputs.len(), &mut notes);
+    }
     let keep = values.nrows();
     let channels = sels
         .iter()
@@ -1066,6 +1069,54 @@ fn sample_on_grid(
         });
     }
     Ok(values.rows(0, keep).into_owned())
+}
+
+/// Put every unwrapped heading setpoint on the turn of the heading it is the setpoint of
+/// ([`crate::data::setpoint::paired_input`]): each series is unwrapped on its own from its
+/// first sample, so a setpoint and its attitude can start a turn apart (a DataFlash log that
+/// starts at 359° and 1°, a tlog whose NAV_CONTROLLER_OUTPUT.nav_bearing has a history of its
+/// own) and then differ by 2π throughout — which no controller sees, as it tracks the
+/// shortest angle. The setpoint is shifted by the multiple of 2π that brings the median of
+/// setpoint − heading over the window within π; each shift is noted.
+fn align_heading_turns(
+    values: &mut DMatrix<f64>,
+    sels: &[Sel],
+    n_inputs: usize,
+    notes: &mut Vec<String>,
+) {
+    let unwrapped = |s: &Sel| s.unit == "rad" && is_yaw_like(&s.name);
+    let inputs: Vec<&str> = sels[..n_inputs].iter().map(|s| s.name.as_str()).collect();
+    for (j, out) in sels.iter().enumerate().skip(n_inputs) {
+        if !unwrapped(out) {
+            continue;
+        }
+        let Some(i) = crate::data::setpoint::paired_input(&out.name, &inputs)
+            .and_then(|name| inputs.iter().position(|x| *x == name))
+        else {
+            continue;
+        };
+        if !unwrapped(&sels[i]) {
+            continue;
+        }
+        let two_pi = 2.0 * std::f64::consts::PI;
+        let mut diff: Vec<f64> = (0..values.nrows())
+            .map(|k| values[(k, i)] - values[(k, j)])
+            .collect();
+        let mid = diff.len() / 2;
+        let (_, median, _) = diff.select_nth_unstable_by(mid, f64::total_cmp);
+        let turns = (*median / two_pi).round();
+        if turns != 0.0 {
+            values.column_mut(i).add_scalar_mut(-turns * two_pi);
+            notes.push(format!(
+                "{}: shifted by {:+.0}° onto the turn of {} (the two were unwrapped from \
+                 different turns; the median difference is now {:.1}°)",
+                sels[i].name,
+                -turns * 360.0,
+                out.name,
+                (*median - turns * two_pi).to_degrees()
+            ));
+        }
+    }
 }
 
 /// A note on what the reader skipped, if it skipped anything.
