@@ -825,6 +825,22 @@ fn print_trials(t: &[ident::auto::Trial]) {
     if failed > 0 {
         say!("    ({failed} structures failed, e.g. order above the Hankel rank or a diverging simulation)");
     }
+    if let Some((w, sel)) = t.iter().find_map(|x| x.selection.as_ref().map(|s| (x, s))) {
+        let folds: Vec<String> = sel
+            .fold_means_pct
+            .iter()
+            .map(|e| format!("{e:.2}"))
+            .collect();
+        say!(
+            "  delivered: {} — fold errors {} % (mean {:.2} ± {:.2}, one standard error); {} of the {} other scored structures lie within that band, so the folds cannot tell them from it, and the error on new data can be off the folds' mean by about as much as the folds differ",
+            w.describe(),
+            folds.join(" / "),
+            w.score().unwrap_or(f64::NAN),
+            sel.standard_error_pct,
+            sel.within_one_se,
+            sel.scored
+        );
+    }
 }
 
 /// The report file of this run: `--report`, else `<model stem>.report.html` beside `-o`, else none.

@@ -256,6 +256,23 @@ pub struct Trial {
     /// data leaves the data's envelope (the next choice was taken).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub passed_over: Option<String>,
+    /// Present on the delivered trial only: how sharply the folds chose it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub selection: Option<Selection>,
+}
+
+/// How sharply the folds chose the delivered trial ([`folds::ties`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Selection {
+    /// Its mean error per fold (mean over outputs, as delivered), percent.
+    pub fold_means_pct: Vec<f64>,
+    /// The standard error of their mean, percent.
+    pub standard_error_pct: f64,
+    /// Other scored trials whose mean fold error is within one standard error of its own:
+    /// structures the folds' spread cannot tell from it.
+    pub within_one_se: usize,
+    /// Other scored trials.
+    pub scored: usize,
 }
 
 impl Trial {
@@ -373,6 +390,7 @@ impl Trial {
             axis_methods: Vec::new(),
             error: None,
             passed_over: None,
+            selection: None,
         }
     }
 
@@ -387,6 +405,7 @@ impl Trial {
             trivial_outputs: Vec::new(),
             error: None,
             passed_over: None,
+            selection: None,
             ..self.clone()
         }
     }
@@ -598,15 +617,12 @@ pub fn auto_identify_with(
         &signals,
     )?;
     let auto = &within_data(auto, &f, inputs.len(), outputs.len(), progress);
-    let mut trials = delivered(search(&f, inputs, outputs, auto, progress)?, &f, auto);
+    let trials = delivered(search(&f, inputs, outputs, auto, progress)?, &f, auto);
     let (model, winner, passed) = chosen_model(data, inputs, outputs, auto, &trials, &f, true)?;
-    if let Some(note) = winner.and_then(|w| folds::worse_than_block_mean(&w, outputs, auto.x0)) {
-        progress.note(note);
-    }
-    for (i, why) in passed {
-        trials[i].passed_over = Some(why);
-    }
-    Ok((model, trials))
+    Ok((
+        model,
+        noted(trials, winner, passed, outputs, auto, progress),
+    ))
 }
 
 /// [`auto_identify`] with a separate selection data set instead of the training folds: every
@@ -637,15 +653,35 @@ pub fn auto_identify_selected_with(
     let signals = folds::offered(&auto.signals, inputs, outputs);
     let f = folds::separate_fold(data, selection, inputs, outputs, auto.x0, &signals)?;
     let auto = &within_data(auto, &f, inputs.len(), outputs.len(), progress);
-    let mut trials = delivered(search(&f, inputs, outputs, auto, progress)?, &f, auto);
+    let trials = delivered(search(&f, inputs, outputs, auto, progress)?, &f, auto);
     let (model, winner, passed) = chosen_model(data, inputs, outputs, auto, &trials, &f, false)?;
-    if let Some(note) = winner.and_then(|w| folds::worse_than_block_mean(&w, outputs, auto.x0)) {
-        progress.note(note);
+    Ok((
+        model,
+        noted(trials, winner, passed, outputs, auto, progress),
+    ))
+}
+
+/// `trials` with the choice written on them: the delivered trial's [`Selection`], why earlier
+/// choices were passed over; a note to `progress` where the folds could barely rank the winner
+/// ([`folds::worse_than_block_mean`]).
+fn noted(
+    mut trials: Vec<Trial>,
+    winner: Option<(usize, Trial, Selection)>,
+    passed: Vec<(usize, String)>,
+    outputs: &[&str],
+    auto: &AutoSettings,
+    progress: &Progress,
+) -> Vec<Trial> {
+    if let Some((i, w, selection)) = winner {
+        if let Some(note) = folds::worse_than_block_mean(&w, outputs, auto.x0) {
+            progress.note(note);
+        }
+        trials[i].selection = Some(selection);
     }
     for (i, why) in passed {
         trials[i].passed_over = Some(why);
     }
-    Ok((model, trials))
+    trials
 }
 
 /// `auto` with its Hankel sizes α = β and subspace block rows i capped to what the shortest
@@ -788,7 +824,8 @@ fn chosen_model(
                         trials[i].describe()
                     );
                 }
-                return Ok((model, Some(scored[i].clone()), passed));
+                let selection = folds::ties(i, &scored);
+                return Ok((model, Some((i, scored[i].clone(), selection)), passed));
             }
             Some(why) => {
                 passed.push((i, why));
@@ -816,7 +853,13 @@ fn chosen_model(
 
 /// What [`chosen_model`] gives: the model, the winner's trial as delivered, and the trials
 /// passed over (index, why).
-type Chosen = (FuzzyModel, Option<Trial>, Vec<(usize, String)>);
+/// The delivered model, the trial it was chosen as (index into the trials, as scored, and how
+/// sharply), and the trials passed over before it.
+type Chosen = (
+    FuzzyModel,
+    Option<(usize, Trial, Selection)>,
+    Vec<(usize, String)>,
+);
 
 /// How many of the best structures [`chosen_model`] identifies on all the data before it
 /// gives up (each one whose free run there leaves its range is passed over).

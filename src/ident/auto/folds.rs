@@ -62,6 +62,28 @@ pub fn beats(a: &Trial, b: &Trial) -> bool {
     !d.is_empty() && mean > 0.0 && mean > se
 }
 
+/// How sharply the folds chose `trials[winner]` (trials as scored, as delivered where the
+/// trivial fallback is on): its mean error per fold, their standard error, and how many of
+/// the other scored trials have a mean fold error within one standard error of its own (the
+/// band of [`Choice::OneSe`]).
+pub fn ties(winner: usize, trials: &[Trial]) -> super::Selection {
+    let w = &trials[winner];
+    let fold_means = w.fold_means();
+    let (mean, se) = mean_se(&fold_means);
+    let others: Vec<f64> = trials
+        .iter()
+        .enumerate()
+        .filter(|(j, _)| *j != winner)
+        .filter_map(|(_, t)| t.score())
+        .collect();
+    super::Selection {
+        within_one_se: others.iter().filter(|&&e| e <= mean + se).count(),
+        scored: others.len(),
+        standard_error_pct: se,
+        fold_means_pct: fold_means,
+    }
+}
+
 impl std::str::FromStr for Choice {
     type Err = String;
     fn from_str(s: &str) -> std::result::Result<Self, String> {
@@ -730,6 +752,41 @@ mod tests {
         assert_eq!(delivered[0].fold_errors_pct[2], vec![20.0, 10.0]);
         assert_eq!(delivered[1], trials[1]);
         assert_eq!(choose_index(&delivered, Choice::Best, 2, 2), Some(0));
+    }
+
+    #[test]
+    fn the_selection_counts_the_trials_within_one_standard_error_of_the_winner() {
+        // Winner: fold means 8, 10, 12 (mean 10, standard error 2/√3 ≈ 1.155).
+        let mut w = trial(2, [0.0, 0.0]);
+        w.fold_errors_pct = vec![vec![8.0, 8.0], vec![10.0, 10.0], vec![12.0, 12.0]];
+        w.holdout_error_pct = Some(10.0);
+        let mut failed = trial(4, [0.0, 0.0]);
+        failed.holdout_error_pct = None;
+        // 11.1 is inside the band, 11.2 outside; a trial as delivered counts by that error.
+        let mut delivered = trial(5, [30.0, 30.0]);
+        delivered.delivered_error_pct = Some(10.5);
+        let trials = vec![
+            trial(1, [11.1, 11.1]),
+            w,
+            trial(3, [11.2, 11.2]),
+            failed,
+            delivered,
+        ];
+        let s = ties(1, &trials);
+        assert_eq!(s.fold_means_pct, vec![8.0, 10.0, 12.0]);
+        assert!((s.standard_error_pct - 2.0 / 3f64.sqrt()).abs() < 1e-12);
+        assert_eq!((s.within_one_se, s.scored), (2, 3));
+        // Folds that agree leave no band: only an equal error ties.
+        let sharp = vec![
+            trial(1, [10.0, 10.0]),
+            trial(2, [10.0, 10.0]),
+            trial(3, [10.01, 10.0]),
+        ];
+        let s = ties(0, &sharp);
+        assert_eq!(
+            (s.standard_error_pct, s.within_one_se, s.scored),
+            (0.0, 1, 2)
+        );
     }
 
     #[test]
