@@ -198,12 +198,51 @@ fn sections_without_data_say_so() {
     input.memberships.clear();
     input.activations.clear();
     input.run_summary = None;
+    input.selection = None;
     let html = render_html(&input).unwrap();
     for s in Section::ALL {
         assert!(html.contains(&format!("<section id=\"{}\">", s.id())));
     }
     assert!(html.contains("No membership functions"));
     assert!(html.contains("there is no run summary"));
+    assert!(html.contains("The structure was given, not searched for"));
+}
+
+#[test]
+fn the_selection_section_lists_the_candidates_and_marks_the_delivered_one() {
+    let html = render_html(&sample_input(false)).unwrap();
+    let start = html.find("<section id=\"selection\">").unwrap();
+    let section = &html[start..start + html[start..].find("</section>").unwrap()];
+    assert!(
+        section
+            .contains("12 structures tried on 3 time-blocked folds of the training data; 2 failed"),
+        "{section}"
+    );
+    // three fold columns, the delivered row in bold with its mean, the passed-over one noted
+    assert!(
+        section.contains("<th class=\"num\">fold 3 %</th>"),
+        "{section}"
+    );
+    assert!(!section.contains("fold 4 %"), "{section}");
+    assert!(
+        section.contains(
+            "<td><strong>1 rule(s), s 2, alpha=beta 20, n 4, shared-state, MOESP</strong></td>"
+        ),
+        "{section}"
+    );
+    assert!(
+        section.contains("<strong>10.00</strong></td><td>delivered</td>"),
+        "{section}"
+    );
+    assert!(
+        section
+            .contains("<td>passed over: its model on all the training data leaves its range</td>"),
+        "{section}"
+    );
+    assert!(
+        section.contains("1 of the 9 other scored structures"),
+        "{section}"
+    );
 }
 
 #[test]

@@ -825,21 +825,11 @@ fn print_trials(t: &[ident::auto::Trial]) {
     if failed > 0 {
         say!("    ({failed} structures failed, e.g. order above the Hankel rank or a diverging simulation)");
     }
-    if let Some((w, sel)) = t.iter().find_map(|x| x.selection.as_ref().map(|s| (x, s))) {
-        let folds: Vec<String> = sel
-            .fold_means_pct
-            .iter()
-            .map(|e| format!("{e:.2}"))
-            .collect();
-        say!(
-            "  delivered: {} — fold errors {} % (mean {:.2} ± {:.2}, one standard error); {} of the {} other scored structures lie within that band, so the folds cannot tell them from it, and the error on new data can be off the folds' mean by about as much as the folds differ",
-            w.describe(),
-            folds.join(" / "),
-            w.score().unwrap_or(f64::NAN),
-            sel.standard_error_pct,
-            sel.within_one_se,
-            sel.scored
-        );
+    if let (Some(w), Some(st)) = (
+        t.iter().find(|x| x.selection.is_some()),
+        mavid::job::report::selection_statement(t),
+    ) {
+        say!("  delivered: {} — {st}", w.describe());
     }
 }
 
@@ -888,6 +878,17 @@ fn write_identify_report(
         generated_at: Some(utc_timestamp_now()),
         notes: mavid::job::report::warning_notes(&result.data_warnings),
         x0: args.x0,
+        selection: result.trials.as_deref().map(|t| {
+            let on = match &args.auto_select {
+                Some(p) => format!("the selection data {}", p.display()),
+                None => mavid::job::report::folds_description(
+                    args.auto_folds,
+                    args.auto_holdout,
+                    "training data",
+                ),
+            };
+            mavid::job::report::selection_summary(t, &on)
+        }),
         ..Default::default()
     };
     let options = ReportOptions {

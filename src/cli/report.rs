@@ -209,6 +209,7 @@ fn evaluate(
         extra_provenance: Vec::new(),
         notes: Vec::new(),
         x0: args.x0,
+        selection: None,
     };
     let mut input = from_model(model, &datasets, &ctx)?;
     add_baselines(model, owned, args.x0, &mut input)?;

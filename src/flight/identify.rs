@@ -106,6 +106,11 @@ pub fn identify_and_validate(
     })
 }
 
+/// Time-blocked folds of `fly`'s structure search ([`fly_auto_settings`]).
+pub const FOLDS: usize = 3;
+/// The fraction of the training flight, at its end, those folds cover.
+pub const HOLDOUT: f64 = 0.45;
+
 /// The structure search of `mavid fly` around the base `settings`.
 ///
 /// The structure (s, α = β, n, and linear or fuzzy) is chosen by free-run error on three
@@ -137,7 +142,7 @@ pub fn fly_auto_settings(settings: &IdentifySettings) -> ident::auto::AutoSettin
         fuzziness: Vec::new(),
         // Three time-blocked folds over the last 45 %, as `identify --auto`: against one block
         // of the last 25 %, every held-out simulator figure but one rose (docs/fly.md).
-        holdout: 0.45,
+        holdout: HOLDOUT,
         base: settings.clone(),
         // The fuzzy models start from the best refined linear one, with a small ridge toward
         // it (without it a 3-rule model could score best on the hold-out and then diverge on
@@ -150,7 +155,7 @@ pub fn fly_auto_settings(settings: &IdentifySettings) -> ident::auto::AutoSettin
         // OKID/ERA only: fuzzy models refined from a subspace (CVA) linear start won on the
         // flight's own hold-out and generalised worse to another flight (tests/fly_e2e.rs).
         methods: vec![ident::Method::Okid],
-        folds: 3,
+        folds: FOLDS,
         signals: vec![ident::tracking::Signals::Plain],
         ..Default::default()
     }

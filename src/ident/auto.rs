@@ -268,8 +268,10 @@ pub struct Selection {
     pub fold_means_pct: Vec<f64>,
     /// The standard error of their mean, percent.
     pub standard_error_pct: f64,
-    /// Other scored trials whose mean fold error is within one standard error of its own:
-    /// structures the folds' spread cannot tell from it.
+    /// Other scored trials it does not beat by one standard error of the paired fold
+    /// differences ([`folds::beats`]): the folds cannot rank them below it.
+    pub not_beaten: usize,
+    /// Other scored trials whose mean fold error is within one standard error of its own.
     pub within_one_se: usize,
     /// Other scored trials.
     pub scored: usize,

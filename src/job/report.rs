@@ -1,8 +1,9 @@
 //! The report of an identification job: the report of its model ([`crate::report`]) with the
 //! baselines of the job beside the model's metrics and their warnings at the top.
 
+use crate::ident::auto::Trial;
 use crate::ident::FuzzyModel;
-use crate::report::input::{BaselineRow, ReportInput, Signal};
+use crate::report::input::{BaselineRow, ReportInput, SelectionRow, SelectionSummary, Signal};
 use crate::report::{
     from_model::from_model, write_report as write_page, ReportContext, ReportDataset, ReportError,
     ReportOptions, ReportOutput,
@@ -80,5 +81,98 @@ pub fn add_baselines(input: &mut ReportInput, b: &Baselines, dataset: &str) {
             model_fit_pct: model.map(|m| m.fit_pct),
             as_good_as_model: model.is_none_or(|m| r.does_as_well(m)),
         });
+    }
+}
+
+/// "3 time-blocked fold(s) over the last 45 % of the `data`": what a search's candidates were
+/// scored on.
+pub fn folds_description(folds: usize, holdout: f64, data: &str) -> String {
+    format!(
+        "{folds} time-blocked fold(s) over the last {:.0} % of the {data}",
+        100.0 * holdout
+    )
+}
+
+/// How many of the best trials the selection section lists.
+pub const SELECTION_ROWS: usize = 10;
+
+/// How sharply the folds chose the delivered trial of `trials` (the one with a
+/// [`crate::ident::auto::Selection`]): its fold errors and their mean ± one standard error
+/// (how much the error level varies from block to block), how many other scored structures
+/// the folds cannot rank below it (paired), and how many lie within that band. `None` when no
+/// trial was delivered from the folds' ranking.
+pub fn selection_statement(trials: &[Trial]) -> Option<String> {
+    let (w, sel) = trials
+        .iter()
+        .find_map(|t| t.selection.as_ref().map(|s| (t, s)))?;
+    let folds: Vec<String> = sel
+        .fold_means_pct
+        .iter()
+        .map(|e| format!("{e:.2}"))
+        .collect();
+    let mean = w.score().unwrap_or(f64::NAN);
+    Some(format!(
+        "fold errors {} % (mean {mean:.2} ± {:.2}, one standard error): the error on new data \
+         can differ from {mean:.2} % by about that much or more; {} of the {} other scored \
+         structures are not beaten by it by one standard error of the paired fold differences \
+         (the folds cannot rank them below it), {} lie within {mean:.2} ± {:.2} %",
+        folds.join(" / "),
+        sel.standard_error_pct,
+        sel.not_beaten,
+        sel.scored,
+        sel.within_one_se,
+        sel.standard_error_pct,
+    ))
+}
+
+/// The report's selection section from a search's `trials` (ranked, best first) scored on
+/// `scored_on`: the best [`SELECTION_ROWS`] scored trials and the delivered one (and any passed
+/// over) where they are not among them.
+pub fn selection_summary(trials: &[Trial], scored_on: &str) -> SelectionSummary {
+    let row = |t: &Trial| {
+        // The delivered trial's folds as delivered; another trial's fold columns are its own
+        // model's errors, its mean as delivered (ranked so).
+        let as_delivered = (t.delivered_error_pct.is_some() && t.selection.is_none()).then(|| {
+            let outs: Vec<String> = t
+                .trivial_outputs
+                .iter()
+                .map(|j| (j + 1).to_string())
+                .collect();
+            format!(
+                "mean as delivered, with the trivial model on output(s) {}; the fold columns are \
+                 the structure's own errors",
+                outs.join(", ")
+            )
+        });
+        SelectionRow {
+            structure: t.describe(),
+            fold_errors_pct: t
+                .selection
+                .as_ref()
+                .map_or_else(|| t.fold_means(), |s| s.fold_means_pct.clone()),
+            mean_pct: t.score().unwrap_or(f64::NAN),
+            delivered: t.selection.is_some(),
+            note: t
+                .passed_over
+                .as_ref()
+                .map(|why| format!("passed over: {why}"))
+                .or(as_delivered),
+        }
+    };
+    let scored: Vec<&Trial> = trials.iter().filter(|t| t.score().is_some()).collect();
+    let mut rows: Vec<SelectionRow> = scored.iter().take(SELECTION_ROWS).map(|t| row(t)).collect();
+    rows.extend(
+        scored
+            .iter()
+            .skip(SELECTION_ROWS)
+            .filter(|t| t.selection.is_some() || t.passed_over.is_some())
+            .map(|t| row(t)),
+    );
+    SelectionSummary {
+        scored_on: scored_on.to_string(),
+        tried: trials.len(),
+        failed: trials.len() - scored.len(),
+        rows,
+        statement: selection_statement(trials).map(|st| format!("The delivered structure's {st}.")),
     }
 }

@@ -50,6 +50,8 @@ pub struct ReportContext {
     /// Initial state of every free run the report shows (the same rule as the figures the
     /// command printed, so the numbers agree).
     pub x0: crate::ident::initial::InitialState,
+    /// How a structure search chose the model's structure (`identify --auto`, `fly`).
+    pub selection: Option<super::input::SelectionSummary>,
 }
 
 /// `n` in Unicode superscript digits (F¹, F²).
@@ -414,6 +416,7 @@ pub fn from_model(
         notes,
         baselines: Vec::new(),
         frequency,
+        selection: ctx.selection.clone(),
     })
 }
 

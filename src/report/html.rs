@@ -635,6 +635,7 @@ pub(crate) fn page(input: &ReportInput, figs: &[Figure]) -> String {
     metrics(&mut out, input);
     figure_sections(&mut out, input, &ordered);
     settings_section(&mut out, input);
+    selection_section(&mut out, input);
     provenance_section(&mut out, input);
     run_section(&mut out, input);
     out.push_str(
@@ -773,6 +774,74 @@ fn settings_section(out: &mut String, input: &ReportInput) {
         none(out, "No settings were recorded.");
     } else {
         kv_table(out, &input.settings);
+    }
+    out.push_str("</section>\n");
+}
+
+/// The structure-selection section: the best candidates of the search with their fold errors,
+/// the delivered one marked, and how sharply the folds chose.
+fn selection_section(out: &mut String, input: &ReportInput) {
+    section_open(
+        out,
+        Section::Selection,
+        "How the structure was chosen: each candidate identified on the data before a \
+         time-blocked fold and scored by its free run's relative error on the fold \
+         (100 = the fold's own mean; lower is better).",
+    );
+    let Some(sel) = &input.selection else {
+        none(
+            out,
+            "The structure was given, not searched for (no --auto); there is no selection to show.",
+        );
+        out.push_str("</section>\n");
+        return;
+    };
+    let _ = writeln!(
+        out,
+        "<p>{} structures tried on {}; {} failed or were skipped. The best, best first:</p>",
+        sel.tried,
+        escape(&sel.scored_on),
+        sel.failed
+    );
+    let folds = sel
+        .rows
+        .iter()
+        .map(|r| r.fold_errors_pct.len())
+        .max()
+        .unwrap_or(0);
+    out.push_str("<table>\n<tr><th>structure</th>");
+    for f in 1..=folds {
+        let _ = write!(out, "<th class=\"num\">fold {f} %</th>");
+    }
+    out.push_str("<th class=\"num\">mean %</th><th></th></tr>\n");
+    for r in &sel.rows {
+        let (open, close) = if r.delivered {
+            ("<strong>", "</strong>")
+        } else {
+            ("", "")
+        };
+        let _ = write!(out, "<tr><td>{open}{}{close}</td>", escape(&r.structure));
+        for f in 0..folds {
+            let _ = write!(
+                out,
+                "<td class=\"num\">{}</td>",
+                r.fold_errors_pct.get(f).map_or("—".into(), |&e| pct(e))
+            );
+        }
+        let mark = match (&r.note, r.delivered) {
+            (Some(n), _) => escape(n),
+            (None, true) => "delivered".into(),
+            (None, false) => String::new(),
+        };
+        let _ = writeln!(
+            out,
+            "<td class=\"num\">{open}{}{close}</td><td>{mark}</td></tr>",
+            pct(r.mean_pct)
+        );
+    }
+    out.push_str("</table>\n");
+    if let Some(st) = &sel.statement {
+        let _ = writeln!(out, "<p>{}</p>", escape(st));
     }
     out.push_str("</section>\n");
 }

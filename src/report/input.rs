@@ -335,6 +335,43 @@ pub struct ReportInput {
     /// an analysis was made.
     #[serde(default)]
     pub frequency: Option<super::frequency::FrequencySection>,
+    /// How a structure search chose the model's structure, when one did.
+    #[serde(default)]
+    pub selection: Option<SelectionSummary>,
+}
+
+/// How a structure search (`--auto`) chose the structure: the best candidates with their
+/// errors on the selection folds, the delivered one marked.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SelectionSummary {
+    /// What the candidates were scored on, e.g. "3 time-blocked folds of the training data".
+    pub scored_on: String,
+    /// Structures tried.
+    pub tried: usize,
+    /// Of them, failed or skipped (not scored).
+    pub failed: usize,
+    /// The best scored structures, best first, and the delivered one where it is not among them.
+    pub rows: Vec<SelectionRow>,
+    /// How sharply the folds chose (the delivered structure's fold errors, their standard
+    /// error, how many structures lie within it), as `identify` prints it.
+    pub statement: Option<String>,
+}
+
+/// One candidate of [`SelectionSummary`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SelectionRow {
+    /// One-line structure, e.g. "1 rule(s), s 2, alpha=beta 20, n 5, shared-state, MOESP".
+    pub structure: String,
+    /// Mean over outputs of its error on each fold, percent (as delivered for the delivered
+    /// structure, else the structure's own).
+    pub fold_errors_pct: Vec<f64>,
+    /// Its mean fold error, percent (as ranked: as delivered, with the trivial model's errors
+    /// on the outputs it leaves to it).
+    pub mean_pct: f64,
+    /// The structure the search delivered.
+    pub delivered: bool,
+    /// A remark shown beside it: why it was passed over, or that its mean is as delivered.
+    pub note: Option<String>,
 }
 
 /// One row of the baselines table: a trivial model of one output, scored like the model's free

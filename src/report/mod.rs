@@ -67,6 +67,8 @@ pub enum Section {
     Eigenvalues,
     /// Identification settings.
     Settings,
+    /// How a structure search chose the structure.
+    Selection,
     /// Data provenance.
     Provenance,
     /// Flight run summary.
@@ -75,7 +77,7 @@ pub enum Section {
 
 impl Section {
     /// All sections in page order.
-    pub const ALL: [Section; 12] = [
+    pub const ALL: [Section; 13] = [
         Section::Summary,
         Section::Metrics,
         Section::Memberships,
@@ -86,6 +88,7 @@ impl Section {
         Section::Frequency,
         Section::Eigenvalues,
         Section::Settings,
+        Section::Selection,
         Section::Provenance,
         Section::Run,
     ];
@@ -103,6 +106,7 @@ impl Section {
             Section::Frequency => "frequency",
             Section::Eigenvalues => "eigenvalues",
             Section::Settings => "settings",
+            Section::Selection => "selection",
             Section::Provenance => "provenance",
             Section::Run => "run",
         }
@@ -121,6 +125,7 @@ impl Section {
             Section::Frequency => "Frequency response",
             Section::Eigenvalues => "Eigenvalues of A",
             Section::Settings => "Settings",
+            Section::Selection => "Structure selection",
             Section::Provenance => "Data provenance",
             Section::Run => "Flight run",
         }

@@ -227,5 +227,31 @@ pub fn sample_input(diverge: bool) -> ReportInput {
         notes: vec!["Synthetic data made by the report tests, not an identified model.".into()],
         baselines: Vec::new(),
         frequency: None,
+        selection: Some(mavid::report::input::SelectionSummary {
+            scored_on: "3 time-blocked folds of the training data".into(),
+            tried: 12,
+            failed: 2,
+            rows: vec![
+                mavid::report::input::SelectionRow {
+                    structure: "1 rule(s), s 2, alpha=beta 20, n 4, shared-state, MOESP".into(),
+                    fold_errors_pct: vec![8.0, 10.0, 12.0],
+                    mean_pct: 10.0,
+                    delivered: true,
+                    note: None,
+                },
+                mavid::report::input::SelectionRow {
+                    structure: "2 rule(s), s 2, alpha=beta 20, n 4, shared-state".into(),
+                    fold_errors_pct: vec![9.0, 10.5, 11.5],
+                    mean_pct: 10.33,
+                    delivered: false,
+                    note: Some(
+                        "passed over: its model on all the training data leaves its range".into(),
+                    ),
+                },
+            ],
+            statement: Some(
+                "1 of the 9 other scored structures lie within one standard error".into(),
+            ),
+        }),
     }
 }

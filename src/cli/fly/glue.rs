@@ -190,6 +190,14 @@ fn write_flight_report(
         run_summary: serde_json::to_value(&first.record).ok(),
         notes: mavid::job::report::warning_notes(&fm.identified.data_warnings),
         x0,
+        selection: fm.identified.trials.as_deref().map(|t| {
+            let on = mavid::job::report::folds_description(
+                mavid::flight::identify::FOLDS,
+                mavid::flight::identify::HOLDOUT,
+                "training flight",
+            );
+            mavid::job::report::selection_summary(t, &on)
+        }),
         ..Default::default()
     };
     let options = ReportOptions {

@@ -63,21 +63,23 @@ pub fn beats(a: &Trial, b: &Trial) -> bool {
 }
 
 /// How sharply the folds chose `trials[winner]` (trials as scored, as delivered where the
-/// trivial fallback is on): its mean error per fold, their standard error, and how many of
-/// the other scored trials have a mean fold error within one standard error of its own (the
-/// band of [`Choice::OneSe`]).
+/// trivial fallback is on): its mean error per fold and their standard error (how much the
+/// error level varies from block to block), how many of the other scored trials it does not
+/// [`beats`] (paired fold differences: the folds cannot rank them below it), and how many have
+/// a mean fold error within one standard error of its own (the band of [`Choice::OneSe`]).
 pub fn ties(winner: usize, trials: &[Trial]) -> super::Selection {
     let w = &trials[winner];
     let fold_means = w.fold_means();
     let (mean, se) = mean_se(&fold_means);
-    let others: Vec<f64> = trials
+    let others: Vec<(&Trial, f64)> = trials
         .iter()
         .enumerate()
         .filter(|(j, _)| *j != winner)
-        .filter_map(|(_, t)| t.score())
+        .filter_map(|(_, t)| t.score().map(|e| (t, e)))
         .collect();
     super::Selection {
-        within_one_se: others.iter().filter(|&&e| e <= mean + se).count(),
+        not_beaten: others.iter().filter(|(t, _)| !beats(w, t)).count(),
+        within_one_se: others.iter().filter(|(_, e)| *e <= mean + se).count(),
         scored: others.len(),
         standard_error_pct: se,
         fold_means_pct: fold_means,
@@ -776,6 +778,10 @@ mod tests {
         assert_eq!(s.fold_means_pct, vec![8.0, 10.0, 12.0]);
         assert!((s.standard_error_pct - 2.0 / 3f64.sqrt()).abs() < 1e-12);
         assert_eq!((s.within_one_se, s.scored), (2, 3));
+        // Paired: against the constant 11.1 the differences 3.1, 1.1, −0.9 have mean 1.1, below
+        // their standard error 2/√3 ≈ 1.155 (not beaten); against 11.2 the mean is 1.2 (beaten),
+        // against the delivered one (its own errors 30) 20.
+        assert_eq!(s.not_beaten, 1);
         // Folds that agree leave no band: only an equal error ties.
         let sharp = vec![
             trial(1, [10.0, 10.0]),
@@ -787,6 +793,8 @@ mod tests {
             (s.standard_error_pct, s.within_one_se, s.scored),
             (0.0, 1, 2)
         );
+        // paired: the equal trial is not beaten, the one worse on every fold is
+        assert_eq!(s.not_beaten, 1);
     }
 
     #[test]
