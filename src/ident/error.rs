@@ -35,7 +35,8 @@ pub enum IdentError {
     /// A channel that does not vary: VAF/fit are undefined and z-scores divide by zero.
     #[error(
         "channel `{channel}` is constant (value {value}) in {context}: {why}; \
-         use a channel that varies or a longer/other window"
+         use a channel that varies, leave this one out (with a preset, name the other \
+         channels with --inputs and --outputs), or choose a longer or other window"
     )]
     ConstantChannel {
         /// Channel name.
