@@ -176,3 +176,61 @@ pub fn selection_summary(trials: &[Trial], scored_on: &str) -> SelectionSummary 
         statement: selection_statement(trials).map(|st| format!("The delivered structure's {st}.")),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A scored linear trial of order `n` with fold errors `folds` (one output).
+    fn trial(n: usize, folds: &[f64]) -> Trial {
+        let mean = folds.iter().sum::<f64>() / folds.len() as f64;
+        serde_json::from_value(serde_json::json!({
+            "rules": 1, "s": 2, "hankel": 10, "order": n, "simulation": "shared-state",
+            "holdout_error_pct": mean, "error": null,
+            "fold_errors_pct": folds.iter().map(|e| vec![*e]).collect::<Vec<_>>(),
+        }))
+        .unwrap()
+    }
+
+    #[test]
+    fn the_selection_section_keeps_the_best_and_the_delivered_one() {
+        // 14 scored trials, best first; the delivered one is 13th (the fuzzy-over-linear rule
+        // or a passed-over winner can put it below the best), the 12th was passed over; one
+        // trial failed.
+        let mut trials: Vec<Trial> = (0..14)
+            .map(|i| trial(i + 1, &[10.0 + i as f64, 11.0 + i as f64]))
+            .collect();
+        trials[11].passed_over = Some("its free run leaves its range".into());
+        trials[12].selection = Some(crate::ident::auto::Selection {
+            fold_means_pct: vec![22.0, 23.0],
+            standard_error_pct: 0.5,
+            not_beaten: 1,
+            within_one_se: 2,
+            scored: 13,
+        });
+        let mut failed = trial(20, &[1.0]);
+        failed.holdout_error_pct = None;
+        failed.error = Some("diverged".into());
+        trials.push(failed);
+        let s = selection_summary(&trials, "3 folds");
+        assert_eq!((s.tried, s.failed), (15, 1));
+        let orders: Vec<&str> = s.rows.iter().map(|r| r.structure.as_str()).collect();
+        assert_eq!(s.rows.len(), SELECTION_ROWS + 2, "{orders:?}");
+        assert!(s.rows[..SELECTION_ROWS].iter().all(|r| !r.delivered));
+        let (passed, delivered) = (&s.rows[SELECTION_ROWS], &s.rows[SELECTION_ROWS + 1]);
+        assert!(passed.structure.contains("n 12"), "{}", passed.structure);
+        assert_eq!(
+            passed.note.as_deref(),
+            Some("passed over: its free run leaves its range")
+        );
+        assert!(delivered.delivered && delivered.structure.contains("n 13"));
+        // the delivered row carries its fold errors as delivered, and the statement
+        assert_eq!(delivered.fold_errors_pct, vec![22.0, 23.0]);
+        let st = s.statement.unwrap();
+        assert!(
+            st.starts_with("The delivered structure's fold errors 22.00 / 23.00 %"),
+            "{st}"
+        );
+        assert!(st.contains("1 of the 13 other scored structures"), "{st}");
+    }
+}
