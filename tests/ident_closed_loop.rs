@@ -299,3 +299,92 @@ fn check_decoupled(r: &Identified) {
         assert!(m >= tr - 1e-9, "{out}: model {m:.3} vs trivial {tr:.3}");
     }
 }
+
+/// `data` with `yaw_cmd` held at `value` (and `yaw` at it plus the same noise) on rows
+/// `0..until`: a flight that was not yawed until then.
+fn yaw_held(mut data: Dataset, until: usize, value: f64) -> Dataset {
+    let mut rng = Rng(99);
+    for k in 0..until {
+        data.values[(k, 2)] = value;
+        data.values[(k, 5)] = value + 0.01 * rng.next();
+    }
+    data
+}
+
+#[test]
+fn a_setpoint_that_never_moves_is_left_out_and_its_output_given_the_trivial_model() {
+    // Never yawed on the training data: how yaw follows its setpoint cannot be identified
+    // (and a constant regressor column is singular). Roll and pitch are identified from their
+    // setpoints; yaw is its setpoint, so it follows the heading commanded on the held-out part.
+    let data = closed_loop(2400, 0.9, 2, 0.01, 5);
+    let data = yaw_held(data, 1680, 0.7);
+    let (train, held) = split(&data, 1680);
+    let r = job(vec![Signals::Plain, Signals::Increments])
+        .run(&train, Some(&held))
+        .unwrap();
+    assert_eq!(r.model.inputs.len(), 3);
+    assert_eq!(r.model.outputs.len(), 3);
+    assert!(
+        r.trivial_by_constant_setpoint("yaw"),
+        "{:?}",
+        r.data_warnings
+    );
+    assert!(!r.trivial_by_constant_setpoint("roll") && !r.trivial_by_constant_setpoint("pitch"));
+    assert!(r
+        .trivial_outputs()
+        .contains(&("yaw".into(), "yaw_cmd".into(), 0)));
+    for rule in &r.model.rules {
+        assert!(rule.state_space.b.column(2).iter().all(|v| *v == 0.0));
+        assert!(rule.state_space.d.column(2).iter().all(|v| *v == 0.0));
+    }
+    let p = r
+        .held_out
+        .as_ref()
+        .unwrap()
+        .validation
+        .free_run_prediction
+        .as_ref()
+        .unwrap();
+    for k in 0..held.len() {
+        assert_eq!(p[(k, 2)], held.values[(k, 2)], "yaw at held-out sample {k}");
+    }
+    for out in ["roll", "pitch"] {
+        let (m, tr) = (vaf(&r, out), trivial_vaf(&r, out));
+        assert!(m > tr + 5.0, "{out}: model {m:.2} % vs trivial {tr:.2} %");
+    }
+    // Every scored trial delivers the trivial model on yaw.
+    let trials = r.trials.as_ref().unwrap();
+    assert!(trials
+        .iter()
+        .filter(|t| t.holdout_error_pct.is_some())
+        .all(|t| t.trivial_outputs.contains(&2)));
+}
+
+#[test]
+fn a_fold_fitted_where_a_setpoint_has_not_moved_yet_is_left_out() {
+    // Yaw first commanded after sample 1000 of 1680: the first fold (fitted on the first 924
+    // samples) cannot identify anything, the other two can — and the model uses yaw_cmd.
+    let data = closed_loop(2400, 0.9, 2, 0.01, 5);
+    let data = yaw_held(data, 1000, 0.0);
+    let (train, held) = split(&data, 1680);
+    let r = job(vec![Signals::Increments])
+        .run(&train, Some(&held))
+        .unwrap();
+    assert!(
+        r.data_warnings
+            .iter()
+            .any(|w| w.starts_with("selection fold 1 of 3 is left out: `yaw_cmd`")),
+        "{:?}",
+        r.data_warnings
+    );
+    assert!(!r.trivial_by_constant_setpoint("yaw"));
+    let trials = r.trials.as_ref().unwrap();
+    assert!(trials
+        .iter()
+        .filter(|t| t.holdout_error_pct.is_some())
+        .all(|t| t.fold_errors_pct.len() == 2));
+    for out in ATTITUDES {
+        let (m, tr) = (vaf(&r, out), trivial_vaf(&r, out));
+        assert!(m >= tr - 1e-9, "{out}: model {m:.3} vs trivial {tr:.3}");
+    }
+}

@@ -667,6 +667,7 @@ fn identify_json(
         }),
         "auto_holdout_input_period": result.holdout_input_period,
         "trivial_outputs": result.trivial_outputs().into_iter().map(|(o, i, d)| json!({
+            "reason": if result.trivial_by_constant_setpoint(&o) { "constant_setpoint" } else { "folds" },
             "output": o, "setpoint": i, "delay_samples": d,
         })).collect::<Vec<_>>(),
         "baselines": result.baselines.to_json(),
@@ -706,7 +707,12 @@ fn print_identified(args: &Args, result: &Identified, report_file: Option<&Path>
                 .count(),
             _ => 0,
         };
-        let why = if beaten == 0 {
+        let why = if result.trivial_by_constant_setpoint(&o) {
+            format!(
+                "its setpoint {i} does not vary where the selection folds are fitted, so how it \
+                 follows it cannot be identified (see the warning above)"
+            )
+        } else if beaten == 0 {
             "no identified structure beats the trivial model on the selection folds".to_string()
         } else {
             format!(

@@ -14,6 +14,7 @@
 //! it where it does not beat that model on every fold and by a margin on their mean
 //! ([`folds::trivial_outputs`]).
 
+pub mod constant;
 pub mod folds;
 
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -608,8 +609,17 @@ pub fn auto_identify_with(
     auto: &AutoSettings,
     progress: &Progress,
 ) -> Result<(FuzzyModel, Vec<Trial>)> {
+    let fitted = fitted_rows(data, auto, true);
+    if let Some(r) = constant::Reduction::of(&fitted, inputs, outputs)? {
+        progress.note(r.note(&format!(
+            "the first {:.0} % of the training data, where every selection fold is fitted",
+            100.0 * fitted.len() as f64 / data.len().max(1) as f64
+        )));
+        let (model, trials) = auto_identify_with(data, &r.inputs(), &r.outputs(), auto, progress)?;
+        return Ok((r.embed(model, data)?, r.trials(trials)));
+    }
     let signals = folds::offered(&auto.signals, inputs, outputs);
-    let f = folds::training_folds(
+    let (f, left_out) = folds::training_folds(
         data,
         inputs,
         outputs,
@@ -618,6 +628,9 @@ pub fn auto_identify_with(
         auto.x0,
         &signals,
     )?;
+    for note in left_out {
+        progress.note(note);
+    }
     let auto = &within_data(auto, &f, inputs.len(), outputs.len(), progress);
     let trials = delivered(search(&f, inputs, outputs, auto, progress)?, &f, auto);
     let (model, winner, passed) = chosen_model(data, inputs, outputs, auto, &trials, &f, true)?;
@@ -652,6 +665,18 @@ pub fn auto_identify_selected_with(
     auto: &AutoSettings,
     progress: &Progress,
 ) -> Result<(FuzzyModel, Vec<Trial>)> {
+    if let Some(r) = constant::Reduction::of(data, inputs, outputs)? {
+        progress.note(r.note("the training data"));
+        let (model, trials) = auto_identify_selected_with(
+            data,
+            selection,
+            &r.inputs(),
+            &r.outputs(),
+            auto,
+            progress,
+        )?;
+        return Ok((r.embed(model, data)?, r.trials(trials)));
+    }
     let signals = folds::offered(&auto.signals, inputs, outputs);
     let f = folds::separate_fold(data, selection, inputs, outputs, auto.x0, &signals)?;
     let auto = &within_data(auto, &f, inputs.len(), outputs.len(), progress);
@@ -958,6 +983,11 @@ pub fn identify_trial(
     trial: &Trial,
     warm: bool,
 ) -> Result<FuzzyModel> {
+    // The search's channels: an input constant where it fitted was left out of it.
+    if let Some(r) = constant::Reduction::of(&fitted_rows(data, auto, warm), inputs, outputs)? {
+        let m = identify_trial(data, &r.inputs(), &r.outputs(), auto, trial, warm)?;
+        return r.embed(m, data);
+    }
     if warm || trial.refined.is_none() {
         // Unrefined (coupled or decoupled), finalise identifies from scratch.
         return finalise(data, inputs, outputs, auto, trial);
@@ -966,6 +996,16 @@ pub fn identify_trial(
     let mut m = super::identify(&core, inputs, outputs, &candidate_settings(auto, trial))?;
     m.tracking = (!tr.is_identity()).then_some(tr);
     Ok(m)
+}
+
+/// The rows of `data` every selection fold is fitted on: the fitting part of the last (largest)
+/// training fold with `training_folds`, else all of `data` (a separate selection set).
+fn fitted_rows(data: &Dataset, auto: &AutoSettings, training_folds: bool) -> Dataset {
+    if !training_folds {
+        return data.clone();
+    }
+    let len = folds::last_fitted_len(data.len(), auto.folds, auto.holdout);
+    folds::rows(data, 0, len.clamp(1, data.len().max(1)).min(data.len()))
 }
 
 /// The tracking transform of `signals` fitted on all of `data`, and `data` in the core's

@@ -266,6 +266,13 @@ impl Identified {
         self.data_warnings.iter().any(|w| unranked_on(w, name))
     }
 
+    /// Whether output `name` is the trivial model because its setpoint does not vary where
+    /// the search fits ([`crate::ident::auto::constant`]), not by the folds' comparison.
+    pub fn trivial_by_constant_setpoint(&self, name: &str) -> bool {
+        use crate::ident::auto::constant::left_out_output;
+        self.data_warnings.iter().any(|w| left_out_output(w, name))
+    }
+
     /// Per output on which the model is the trivial one (its setpoint, delayed) because no
     /// identified structure beat it on the selection folds: (output, setpoint, delay samples).
     pub fn trivial_outputs(&self) -> Vec<(String, String, usize)> {

@@ -323,8 +323,35 @@ pub fn relative_errors(y: &DMatrix<f64>, yhat: &DMatrix<f64>, from: usize) -> Ve
         .collect()
 }
 
+/// The first sample of the hold-out and the length of each of its `folds` blocks in `n`
+/// samples (the last block also takes the remainder).
+fn blocks(n: usize, folds: usize, holdout: f64) -> (usize, usize) {
+    let start = ((n as f64) * (1.0 - holdout)).round() as usize;
+    (start, (n - start.min(n)) / folds.max(1))
+}
+
+/// How many of `n` samples the last training fold is fitted on: every fold is fitted on a
+/// prefix of them ([`training_folds`]).
+pub fn last_fitted_len(n: usize, folds: usize, holdout: f64) -> usize {
+    let (start, block) = blocks(n, folds, holdout);
+    start + folds.saturating_sub(1) * block
+}
+
+/// The first channel of `names` that is constant over the rows of `data` (not the affine
+/// input), with its value.
+fn constant_channel<'a>(data: &Dataset, names: &[&'a str]) -> Option<(&'a str, f64)> {
+    names.iter().find_map(|name| {
+        let col = data.values.column(data.index_of(name)?);
+        let first = *col.iter().next()?;
+        col.iter().all(|v| *v == first).then_some((*name, first))
+    })
+}
+
 /// The folds of a training set: the last `holdout` of `data` in `folds` contiguous blocks,
-/// fold f fitted on everything before block f.
+/// fold f fitted on everything before block f. A fold whose fitting part has a constant
+/// input or output (a setpoint that starts moving only later) is left out — nothing can be
+/// identified there — with a note (the second value); when that leaves none, the constant
+/// channel's error.
 pub fn training_folds(
     data: &Dataset,
     inputs: &[&str],
@@ -333,7 +360,7 @@ pub fn training_folds(
     holdout: f64,
     x0: InitialState,
     signals: &[Signals],
-) -> Result<Vec<Fold>> {
+) -> Result<(Vec<Fold>, Vec<String>)> {
     if folds == 0 || !(holdout > 0.0 && holdout < 1.0) {
         return Err(IdentError::InvalidSetting(format!(
             "--auto needs at least one fold and a hold-out fraction strictly between 0 and 1 \
@@ -341,8 +368,7 @@ pub fn training_folds(
         )));
     }
     let n = data.len();
-    let start = ((n as f64) * (1.0 - holdout)).round() as usize;
-    let block = (n - start.min(n)) / folds;
+    let (start, block) = blocks(n, folds, holdout);
     if start < 2 || block < 2 {
         return Err(IdentError::TooFewSamples {
             what: format!("{folds} selection folds over the last {holdout} of the data"),
@@ -351,18 +377,45 @@ pub fn training_folds(
         });
     }
     let io = io_of(data, inputs, outputs)?;
-    (0..folds)
-        .map(|f| {
-            let from = start + f * block;
-            let to = if f + 1 == folds { n } else { from + block };
-            let fit = rows(data, 0, from);
-            let score = IoData {
-                u: io.u.rows(0, to).into_owned(),
-                y: io.y.rows(0, to).into_owned(),
-            };
-            Fold::new(&fit, score, from, true, x0, inputs, outputs, signals)
-        })
-        .collect()
+    let channels: Vec<&str> = inputs
+        .iter()
+        .chain(outputs)
+        .copied()
+        .filter(|c| *c != super::super::AFFINE_INPUT)
+        .collect();
+    let mut kept = Vec::with_capacity(folds);
+    let mut left_out = Vec::new();
+    let mut constant = None;
+    for f in 0..folds {
+        let from = start + f * block;
+        let to = if f + 1 == folds { n } else { from + block };
+        let fit = rows(data, 0, from);
+        if let Some((name, value)) = constant_channel(&fit, &channels) {
+            left_out.push(format!(
+                "selection fold {} of {folds} is left out: `{name}` does not vary over the \
+                 {from} samples it would be fitted on (value {value:.6})",
+                f + 1
+            ));
+            constant = Some((name, value));
+            continue;
+        }
+        let score = IoData {
+            u: io.u.rows(0, to).into_owned(),
+            y: io.y.rows(0, to).into_owned(),
+        };
+        kept.push(Fold::new(
+            &fit, score, from, true, x0, inputs, outputs, signals,
+        )?);
+    }
+    match constant {
+        Some((name, value)) if kept.is_empty() => Err(IdentError::ConstantChannel {
+            channel: name.to_string(),
+            value,
+            context: "the fitting part of every selection fold".into(),
+            why: "no fold can identify a model there".into(),
+        }),
+        _ => Ok((kept, left_out)),
+    }
 }
 
 /// One fold: candidates fitted on all of `data`, scored on all of `selection` (a separate
