@@ -326,4 +326,39 @@ async fn roll_chirp_flown_over_udp_matches_the_simulators_linearised_closed_loop
         1e3 * offset as f64 * CONTROL_DT
     );
     check(&c, "flown over UDP");
+    identified_on_roll_alone(&data);
+}
+
+/// `fly`'s identification of a one-axis flight (the run's first 70 %, validated on the rest,
+/// as `fly` does): roll is identified, and pitch and yaw, whose setpoints the plan held, are
+/// the trivial model "attitude = its setpoint" — not an error about a constant input.
+fn identified_on_roll_alone(data: &Dataset) {
+    use mavid::flight::identify::{deviations_from_trim, fly_settings, identify_and_validate};
+    let whole = deviations_from_trim(data);
+    let k = (whole.len() as f64 * 0.7).round() as usize;
+    let part = |r0: usize, len: usize| Dataset {
+        values: whole.values.rows(r0, len).into_owned(),
+        start_time: whole.start_time + r0 as f64 * whole.sample_time,
+        ..whole.clone()
+    };
+    let (train, validation) = (part(0, k), part(k, whole.len() - k));
+    let fm = identify_and_validate(
+        &train,
+        &validation,
+        &fly_settings(0),
+        ident::initial::InitialState::Estimate,
+    )
+    .expect("a one-axis flight is identified");
+    let r = &fm.identified;
+    for held in ["pitch", "yaw"] {
+        assert!(
+            r.trivial_by_constant_setpoint(held),
+            "{held}: {:?}",
+            r.data_warnings
+        );
+    }
+    assert!(!r.trivial_by_constant_setpoint("roll"));
+    let vaf = r.held_out.as_ref().unwrap().free_run_vaf_pct();
+    println!("one-axis flight: held-out free-run VAF {vaf:?} %");
+    assert!(vaf[0] > 90.0, "roll VAF {} %", vaf[0]);
 }

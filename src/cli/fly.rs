@@ -695,7 +695,13 @@ fn print_identification(ident: Option<&Result<glue::FlightIdentification, String
                 .outputs
                 .iter()
                 .zip(&v.free_run_vaf_pct)
-                .map(|(o, f)| format!("{o} {f:.2} %"))
+                .map(|(o, f)| {
+                    if v.not_excited.iter().any(|n| n == o) {
+                        format!("{o} {f:.2} % (its setpoint, not excited)")
+                    } else {
+                        format!("{o} {f:.2} %")
+                    }
+                })
                 .collect();
             say!(
                 "  free-run VAF on {} (from x0 = {}): {}",

@@ -111,6 +111,9 @@ pub struct FlightIdentification {
     /// well as the model on the validation data, one plain sentence each (docs/identification.md,
     /// "Baselines").
     pub baseline_warnings: Vec<String>,
+    /// Outputs whose setpoint the plan did not move: they are the trivial model "attitude =
+    /// its setpoint" (docs/identification.md, "A setpoint that never moves").
+    pub not_excited: Vec<String>,
 }
 
 /// Identify from the first run; validate on the second run when there is one, else on the
@@ -156,6 +159,11 @@ pub fn identify_runs(runs: &[FlightResult]) -> Result<FlightIdentification, Stri
         x0,
         settings: model.settings.clone(),
         baseline_warnings: fm.identified.baselines.warnings.clone(),
+        not_excited: OUTPUTS
+            .iter()
+            .filter(|o| fm.identified.trivial_by_constant_setpoint(o))
+            .map(|o| o.to_string())
+            .collect(),
     })
 }
 
