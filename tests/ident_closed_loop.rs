@@ -388,3 +388,37 @@ fn a_fold_fitted_where_a_setpoint_has_not_moved_yet_is_left_out() {
         assert!(m >= tr - 1e-9, "{out}: model {m:.3} vs trivial {tr:.3}");
     }
 }
+
+#[test]
+fn a_setpoint_first_moved_after_the_folds_fitting_parts_gets_the_trivial_models_best_delay() {
+    // Yaw held for the first 1500 of 1680 training samples (every fold is fitted on at most
+    // the first 1428): left out of the search, but it moves at the end of the training data,
+    // where the trivial model's delay is fitted — as the trivial baseline's is.
+    let data = closed_loop(2400, 0.9, 2, 0.01, 5);
+    let heading = data.values[(1500, 2)];
+    let data = yaw_held(data, 1500, heading);
+    let (train, held) = split(&data, 1680);
+    let r = job(vec![Signals::Increments])
+        .run(&train, Some(&held))
+        .unwrap();
+    assert!(
+        r.trivial_by_constant_setpoint("yaw"),
+        "{:?}",
+        r.data_warnings
+    );
+    let col = |j: usize| -> Vec<f64> { train.values.column(j).iter().copied().collect() };
+    let best = mavid::ident::tracking::choose_delay(
+        &col(2),
+        &col(5),
+        mavid::ident::tracking::max_delay(train.sample_time),
+    );
+    assert!(best > 0);
+    let (_, _, delay) = r
+        .trivial_outputs()
+        .into_iter()
+        .find(|t| t.0 == "yaw")
+        .unwrap();
+    assert_eq!(delay, best);
+    let (m, tr) = (vaf(&r, "yaw"), trivial_vaf(&r, "yaw"));
+    assert!((m - tr).abs() < 1e-9, "yaw: model {m} vs trivial {tr}");
+}

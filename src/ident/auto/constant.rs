@@ -4,7 +4,8 @@
 //!
 //! Such an input is left out of the search ([`Reduction::of`]); an output whose setpoint it is
 //! ([`super::tracking::paired_input`]) is left out with it and delivered as the trivial model
-//! "output = its setpoint" — the closed loop's unity gain, the one thing known about it — and
+//! "output = its setpoint, delayed" — the closed loop's unity gain, the one thing known about
+//! it (the delay is the best fit on all the data, 0 where the setpoint never moves) — and
 //! the other outputs are identified from the inputs that vary. [`Reduction::embed`] puts the
 //! searched model back on every channel: zero input columns for the left-out inputs, the
 //! trivial model on the left-out outputs.
@@ -158,8 +159,9 @@ impl Reduction {
 
     /// `model`, identified on [`Self::inputs`] and [`Self::outputs`], on every channel: zero
     /// columns of B and D (and of the observer) for the left-out inputs, zero rows of C and D
-    /// for the left-out outputs, which are given the trivial model (delay 0). `data` is the
-    /// data it was identified on (channel units; the trivial model's training figures).
+    /// for the left-out outputs, which are given the trivial model (its delay the best fit on
+    /// `data`, the data it was identified on; also the channel units and the trivial model's
+    /// training figures).
     pub fn embed(&self, model: FuzzyModel, data: &Dataset) -> Result<FuzzyModel> {
         let (r, m) = (self.inputs.len(), self.outputs.len());
         let (ri, mo) = (&self.kept_inputs, &self.kept_outputs);
@@ -193,11 +195,17 @@ impl Reduction {
                 ..t
             });
         }
+        // The trivial model's delay is the best fit on `data` (0 where the setpoint never
+        // moves there; it may move after the rows the folds fit).
+        let mut delays = vec![0; m];
         for l in &self.left_out {
             if let Some(j) = l.output {
+                let u = column(data, &self.inputs[l.input])?;
+                let y = column(data, &self.outputs[j])?;
+                delays[j] = tracking::choose_delay(&u, &y, tracking::max_delay(data.sample_time));
                 outputs[j] = Some(TrackedOutput {
                     input: l.input,
-                    delay: 0,
+                    delay: delays[j],
                     offset: 0.0,
                     trivial: true,
                 });
@@ -217,10 +225,11 @@ impl Reduction {
             for j in 0..m {
                 match self.left_out.iter().find(|l| l.output == Some(j)) {
                     Some(l) => {
+                        let u = column(data, &self.inputs[l.input])?;
                         let y = column(data, &self.outputs[j])?;
                         all.push(metrics::output_metrics(
                             &y,
-                            &vec![l.value; y.len()],
+                            &tracking::delayed(&u, delays[j]),
                             &self.outputs[j],
                         )?);
                     }
