@@ -222,15 +222,15 @@ impl Reduction {
             }
             let mut all = Vec::with_capacity(m);
             let mut kept = figures.drain(..);
-            for j in 0..m {
+            for (j, (name, &delay)) in self.outputs.iter().zip(&delays).enumerate() {
                 match self.left_out.iter().find(|l| l.output == Some(j)) {
                     Some(l) => {
                         let u = column(data, &self.inputs[l.input])?;
-                        let y = column(data, &self.outputs[j])?;
+                        let y = column(data, name)?;
                         all.push(metrics::output_metrics(
                             &y,
-                            &tracking::delayed(&u, delays[j]),
-                            &self.outputs[j],
+                            &tracking::delayed(&u, delay),
+                            name,
                         )?);
                     }
                     None => all.extend(kept.next()),
