@@ -45,6 +45,16 @@ pub struct Reduction {
     left_out: Vec<LeftOut>,
 }
 
+/// `v` to six decimals without trailing zeros ("0.25", "0", "1.322261").
+pub fn short(v: f64) -> String {
+    let s = format!("{v:.6}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    match s {
+        "" | "-" | "-0" => "0".to_string(),
+        s => s.to_string(),
+    }
+}
+
 /// Whether every value of `col` is its first one.
 fn is_constant(col: &[f64]) -> bool {
     col.first().is_some_and(|&v| col.iter().all(|x| *x == v))
@@ -132,8 +142,7 @@ impl Reduction {
             .iter()
             .map(|l| {
                 let input = &self.inputs[l.input];
-                let value = format!("{:.6}", l.value);
-                let value = value.trim_end_matches('0').trim_end_matches('.');
+                let value = short(l.value);
                 match l.output {
                     Some(j) => {
                         let o = &self.outputs[j];

@@ -393,8 +393,9 @@ pub fn training_folds(
         if let Some((name, value)) = constant_channel(&fit, &channels) {
             left_out.push(format!(
                 "selection fold {} of {folds} is left out: `{name}` does not vary over the \
-                 {from} samples it would be fitted on (value {value:.6})",
-                f + 1
+                 {from} samples it would be fitted on (value {})",
+                f + 1,
+                super::constant::short(value)
             ));
             constant = Some((name, value));
             continue;
