@@ -709,7 +709,7 @@ fn print_identification(ident: Option<&Result<glue::FlightIdentification, String
                 v.x0.as_str(),
                 parts.join(", ")
             );
-            for w in &v.baseline_warnings {
+            for w in v.data_warnings.iter().chain(&v.baseline_warnings) {
                 say!("  warning: {w}");
             }
             say!("report: {}", v.report_file);

@@ -98,7 +98,14 @@ pub fn identify_and_validate(
     };
     let train = deviations_from_trim(train);
     let validation = deviations_from_trim(validation);
-    let identified = job.run(&train, Some(&validation))?;
+    // The search's notes about the data go to `data_warnings` (the caller prints them), not
+    // to the log.
+    let quiet = |_: ident::auto::ProgressState| {};
+    let identified = job.run_with(
+        &train,
+        Some(&validation),
+        &ident::auto::Progress::to(&quiet),
+    )?;
     Ok(FlightModel {
         identified,
         train,

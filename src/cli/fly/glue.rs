@@ -114,6 +114,9 @@ pub struct FlightIdentification {
     /// Outputs whose setpoint the plan did not move: they are the trivial model "attitude =
     /// its setpoint" (docs/identification.md, "A setpoint that never moves").
     pub not_excited: Vec<String>,
+    /// What the structure search noted about the data (a setpoint left out because it did not
+    /// move, a fold left out, a grid capped to short data, …), one sentence each.
+    pub data_warnings: Vec<String>,
 }
 
 /// Identify from the first run; validate on the second run when there is one, else on the
@@ -164,6 +167,7 @@ pub fn identify_runs(runs: &[FlightResult]) -> Result<FlightIdentification, Stri
             .filter(|o| fm.identified.trivial_by_constant_setpoint(o))
             .map(|o| o.to_string())
             .collect(),
+        data_warnings: fm.identified.data_warnings.clone(),
     })
 }
 
