@@ -434,7 +434,8 @@ fn check_varies(m: &DMatrix<f64>, names: &[&str], role: &str) -> Result<()> {
                     if role == "output" {
                         " (its VAF is undefined)"
                     } else {
-                        ""
+                        " (`identify --auto` leaves such an input out, and gives the output \
+                         whose setpoint it is the trivial model)"
                     }
                 ),
             });
