@@ -18,7 +18,7 @@ use super::super::{error::Result, metrics, FuzzyModel, IdentError, AFFINE_INPUT}
 use super::Trial;
 use crate::data::Dataset;
 
-/// How the note of a left-out input starts ([`Reduction::note`]).
+/// The phrase that says an input was left out ([`Reduction::note`]).
 pub const CONSTANT_NOTE: &str = "does not vary over";
 
 /// Whether `note` is a [`Reduction::note`] that gives output `output` the trivial model.
