@@ -609,11 +609,11 @@ pub fn auto_identify_with(
     auto: &AutoSettings,
     progress: &Progress,
 ) -> Result<(FuzzyModel, Vec<Trial>)> {
-    let fitted = fitted_rows(data, auto, true);
-    if let Some(r) = constant::Reduction::of(&fitted, inputs, outputs)? {
+    let fitted = fitted_len(data, auto, true);
+    if let Some(r) = constant::Reduction::of(data, fitted, inputs, outputs)? {
         progress.note(r.note(&format!(
             "the first {:.0} % of the training data, where every selection fold is fitted",
-            100.0 * fitted.len() as f64 / data.len().max(1) as f64
+            100.0 * fitted as f64 / data.len().max(1) as f64
         )));
         let (model, trials) = auto_identify_with(data, &r.inputs(), &r.outputs(), auto, progress)?;
         return Ok((r.embed(model, data)?, r.trials(trials)));
@@ -665,7 +665,7 @@ pub fn auto_identify_selected_with(
     auto: &AutoSettings,
     progress: &Progress,
 ) -> Result<(FuzzyModel, Vec<Trial>)> {
-    if let Some(r) = constant::Reduction::of(data, inputs, outputs)? {
+    if let Some(r) = constant::Reduction::of(data, data.len(), inputs, outputs)? {
         progress.note(r.note("the training data"));
         let (model, trials) = auto_identify_selected_with(
             data,
@@ -984,7 +984,7 @@ pub fn identify_trial(
     warm: bool,
 ) -> Result<FuzzyModel> {
     // The search's channels: an input constant where it fitted was left out of it.
-    if let Some(r) = constant::Reduction::of(&fitted_rows(data, auto, warm), inputs, outputs)? {
+    if let Some(r) = constant::Reduction::of(data, fitted_len(data, auto, warm), inputs, outputs)? {
         let m = identify_trial(data, &r.inputs(), &r.outputs(), auto, trial, warm)?;
         return r.embed(m, data);
     }
@@ -998,14 +998,14 @@ pub fn identify_trial(
     Ok(m)
 }
 
-/// The rows of `data` every selection fold is fitted on: the fitting part of the last (largest)
-/// training fold with `training_folds`, else all of `data` (a separate selection set).
-fn fitted_rows(data: &Dataset, auto: &AutoSettings, training_folds: bool) -> Dataset {
+/// How many of the first rows of `data` every selection fold is fitted on: the fitting part of
+/// the last (largest) training fold with `training_folds`, else all of `data` (a separate
+/// selection set).
+fn fitted_len(data: &Dataset, auto: &AutoSettings, training_folds: bool) -> usize {
     if !training_folds {
-        return data.clone();
+        return data.len();
     }
-    let len = folds::last_fitted_len(data.len(), auto.folds, auto.holdout);
-    folds::rows(data, 0, len.clamp(1, data.len().max(1)).min(data.len()))
+    folds::last_fitted_len(data.len(), auto.folds, auto.holdout).min(data.len())
 }
 
 /// The tracking transform of `signals` fitted on all of `data`, and `data` in the core's

@@ -55,19 +55,32 @@ pub fn short(v: f64) -> String {
     }
 }
 
-/// Whether every value of `col` is its first one.
-fn is_constant(col: &[f64]) -> bool {
+/// Whether every value of `col` is its first one (false when it is empty).
+pub(crate) fn is_constant(col: &[f64]) -> bool {
     col.first().is_some_and(|&v| col.iter().all(|x| *x == v))
 }
 
 impl Reduction {
-    /// The reduction for the inputs of `fitted` (the rows every fold is fitted on) that are
-    /// constant there; `None` when every input varies. An error when nothing would be left to
-    /// identify (every input, or every output, left out) — the constant channel's error.
-    pub fn of(fitted: &Dataset, inputs: &[&str], outputs: &[&str]) -> Result<Option<Self>> {
+    /// The reduction for the inputs of `data` that are constant over its first `rows` rows
+    /// (those every fold is fitted on); `None` when every input varies there. An error when
+    /// nothing would be left to identify (every input, or every output, left out) — the
+    /// constant channel's error.
+    pub fn of(
+        data: &Dataset,
+        rows: usize,
+        inputs: &[&str],
+        outputs: &[&str],
+    ) -> Result<Option<Self>> {
+        let rows = rows.min(data.len());
         let column = |name: &str| -> Option<Vec<f64>> {
-            let j = fitted.index_of(name)?;
-            Some(fitted.values.column(j).iter().copied().collect())
+            let j = data.index_of(name)?;
+            Some(
+                data.values
+                    .view((0, j), (rows, 1))
+                    .iter()
+                    .copied()
+                    .collect(),
+            )
         };
         let pairing = tracking::pairing(inputs, outputs);
         let mut left_out = Vec::new();
@@ -426,10 +439,10 @@ mod tests {
     #[test]
     fn only_a_constant_input_and_the_output_it_is_the_setpoint_of_are_left_out() {
         assert_eq!(
-            Reduction::of(&axes(300, false), &INPUTS, &OUTPUTS).unwrap(),
+            Reduction::of(&axes(300, false), 300, &INPUTS, &OUTPUTS).unwrap(),
             None
         );
-        let r = Reduction::of(&axes(300, true), &INPUTS, &OUTPUTS)
+        let r = Reduction::of(&axes(300, true), 300, &INPUTS, &OUTPUTS)
             .unwrap()
             .unwrap();
         assert_eq!(r.inputs(), ["a_cmd", "b_cmd"]);
@@ -441,14 +454,17 @@ mod tests {
         );
         assert!(note.contains("value 0.25)"), "{note}");
         // With the affine pseudo-input: it is kept, and it alone is nothing to identify from.
-        let r = Reduction::of(&axes(300, true), &["c_cmd", AFFINE_INPUT], &["a", "c"]).unwrap_err();
+        let r = Reduction::of(&axes(300, true), 300, &["c_cmd", AFFINE_INPUT], &["a", "c"])
+            .unwrap_err();
         assert!(matches!(r, IdentError::ConstantChannel { ref channel, .. } if channel == "c_cmd"));
     }
 
     #[test]
     fn the_embedded_model_predicts_the_kept_outputs_as_the_searched_one_and_the_others_trivially() {
         let held = axes(600, true);
-        let r = Reduction::of(&held, &INPUTS, &OUTPUTS).unwrap().unwrap();
+        let r = Reduction::of(&held, 600, &INPUTS, &OUTPUTS)
+            .unwrap()
+            .unwrap();
         let mut s = IdentifySettings {
             s: 3,
             alpha: 8,

@@ -342,8 +342,8 @@ pub fn last_fitted_len(n: usize, folds: usize, holdout: f64) -> usize {
 fn constant_channel<'a>(data: &Dataset, names: &[&'a str]) -> Option<(&'a str, f64)> {
     names.iter().find_map(|name| {
         let col = data.values.column(data.index_of(name)?);
-        let first = *col.iter().next()?;
-        col.iter().all(|v| *v == first).then_some((*name, first))
+        let col = col.as_slice();
+        super::constant::is_constant(col).then_some((*name, col[0]))
     })
 }
 
