@@ -331,7 +331,8 @@ async fn roll_chirp_flown_over_udp_matches_the_simulators_linearised_closed_loop
 
 /// `fly`'s identification of a one-axis flight (the run's first 70 %, validated on the rest,
 /// as `fly` does): roll is identified, and pitch and yaw, whose setpoints the plan held, are
-/// the trivial model "attitude = its setpoint" — not an error about a constant input.
+/// the trivial model "attitude = its setpoint" — not an error about a constant input, and not
+/// a warning that the mean or zero does as well as that constant.
 fn identified_on_roll_alone(data: &Dataset) {
     use mavid::flight::identify::{deviations_from_trim, fly_settings, identify_and_validate};
     let whole = deviations_from_trim(data);
@@ -358,6 +359,15 @@ fn identified_on_roll_alone(data: &Dataset) {
         );
     }
     assert!(!r.trivial_by_constant_setpoint("roll"));
+    // The held axes are their (constant) setpoints: no verdict that a constant baseline does
+    // as well as that.
+    let warnings = &r.baselines.warnings;
+    assert!(
+        !warnings
+            .iter()
+            .any(|w| w.starts_with("on pitch") || w.starts_with("on yaw")),
+        "{warnings:?}"
+    );
     let vaf = r.held_out.as_ref().unwrap().free_run_vaf_pct();
     println!("one-axis flight: held-out free-run VAF {vaf:?} %");
     assert!(vaf[0] > 90.0, "roll VAF {} %", vaf[0]);

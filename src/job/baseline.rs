@@ -299,13 +299,17 @@ pub fn simple(
 /// One warning per baseline that does at least as well as the model's free run on an output
 /// (`model`: its metrics; empty with `model_error` when it gave none): by VAF against
 /// `trivial` and `linear`, by fit % against `mean` and `zero`. On the outputs in `trivial`
-/// the model *is* the trivial model ([`trivial_outputs`]), so that baseline is not compared.
+/// the model *is* the trivial model ([`trivial_outputs`]), so that baseline is not compared;
+/// where it is the trivial model of a setpoint that does not move on these data (`held`, from
+/// [`held_setpoints`]) its prediction is that constant, and no baseline is compared: a
+/// constant against the mean or zero says nothing about the model (a plan that holds an axis,
+/// or a log where its setpoint never moves, says so in the search's notes).
 pub fn verdicts(
     data: BaselineData,
     model: &[OutputMetrics],
     model_error: Option<&str>,
     rows: &[BaselineRow],
-    trivial: &[String],
+    (trivial, held): (&[String], &[String]),
 ) -> Vec<String> {
     let mut out = Vec::new();
     let mut outputs: Vec<&str> = Vec::new();
@@ -332,6 +336,9 @@ pub fn verdicts(
             continue;
         };
         let is_trivial = trivial.iter().any(|t| t == name);
+        if is_trivial && held.iter().any(|h| h == name) {
+            continue;
+        }
         for r in mine.filter(|r| !(is_trivial && r.baseline == Baseline::Trivial)) {
             let (what, theirs, ours) = r.compared(m);
             if r.does_as_well(m) {
@@ -349,6 +356,19 @@ pub fn verdicts(
         }
     }
     out
+}
+
+/// The outputs of `outputs` whose setpoint (by name, among `inputs`) does not vary over `eval`.
+pub fn held_setpoints(eval: &Dataset, inputs: &[&str], outputs: &[&str]) -> Vec<String> {
+    outputs
+        .iter()
+        .filter(|o| {
+            paired_input(o, inputs)
+                .and_then(|i| column(eval, i))
+                .is_some_and(|u| crate::ident::auto::constant::is_constant(&u))
+        })
+        .map(|o| o.to_string())
+        .collect()
 }
 
 /// The outputs on which `model` is the trivial model (its setpoint, delayed; the `--auto`
@@ -373,7 +393,7 @@ pub fn assemble(
     (model, v): (&FuzzyModel, &Validation),
     outputs: &[&str],
     mut rows: Vec<BaselineRow>,
-    notes: Vec<String>,
+    (notes, held): (Vec<String>, &[String]),
 ) -> Baselines {
     rows.sort_by_key(|r| {
         (
@@ -386,7 +406,7 @@ pub fn assemble(
         &v.free_run,
         v.free_run_error.as_deref(),
         &rows,
-        &trivial_outputs(model),
+        (&trivial_outputs(model), held),
     );
     Baselines {
         data,
@@ -541,7 +561,7 @@ pub fn of_job(
         (model, &eval.validation),
         &outputs,
         rows,
-        notes,
+        (notes, &held_setpoints(eval_data, &inputs, &outputs)),
     )
 }
 
@@ -611,7 +631,7 @@ pub fn of_validation(
         (model, v),
         outputs,
         rows,
-        notes,
+        (notes, &held_setpoints(data, inputs, outputs)),
     )
 }
 
@@ -752,7 +772,7 @@ mod tests {
             &[metrics("pitch", 46.7, 20.0)],
             None,
             &rows,
-            &[],
+            (&[], &[]),
         );
         assert_eq!(
             w,
@@ -767,11 +787,36 @@ mod tests {
             &[metrics("pitch", 46.7, 20.0)],
             None,
             &same,
-            &["pitch".to_string()],
+            (&["pitch".to_string()], &[]),
         );
         assert_eq!(w.len(), 1, "{w:?}");
         assert!(w[0].contains("the mean"), "{w:?}");
-        let w = verdicts(BaselineData::Training, &[], Some("diverged"), &rows, &[]);
+        // The trivial model of a setpoint that does not move there: no verdict at all (a
+        // setpoint that does not move elsewhere, or a model that is not trivial: as before).
+        let pitch = ["pitch".to_string()];
+        let w = verdicts(
+            BaselineData::HeldOut,
+            &[metrics("pitch", 46.7, 20.0)],
+            None,
+            &same,
+            (&pitch, &pitch),
+        );
+        assert!(w.is_empty(), "{w:?}");
+        let w = verdicts(
+            BaselineData::HeldOut,
+            &[metrics("pitch", 46.7, 20.0)],
+            None,
+            &rows,
+            (&[], &pitch),
+        );
+        assert_eq!(w.len(), 1, "{w:?}");
+        let w = verdicts(
+            BaselineData::Training,
+            &[],
+            Some("diverged"),
+            &rows,
+            (&[], &[]),
+        );
         assert_eq!(w.len(), 1);
         assert!(
             w[0].contains("gave no figures on the training data"),
