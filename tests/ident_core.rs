@@ -236,6 +236,15 @@ fn bad_input_gives_typed_errors() {
         ident::identify(&nan, io.0, io.1, &settings()),
         Err(IdentError::NonFinite { sample: 17, .. })
     ));
+    // a value whose square's sums overflow (the search reported a zero regressor column)
+    let mut huge = data.clone();
+    huge.values[(23, 0)] = 3e200;
+    match ident::identify(&huge, io.0, io.1, &settings()) {
+        Err(e @ IdentError::TooLarge { sample: 23, .. }) => {
+            assert!(e.to_string().contains("`u1` has the value 3e200"), "{e}")
+        }
+        other => panic!("{other:?}"),
+    }
     // constant channel
     let mut cst = data.clone();
     cst.values.column_mut(3).fill(1.5);

@@ -32,6 +32,22 @@ pub enum IdentError {
         /// The value as printed.
         value: String,
     },
+    /// A value so large that the sums of products identification forms would overflow.
+    #[error(
+        "channel `{channel}` has the value {value} at sample {sample}, beyond ±{limit:e}: the \
+         sums of products of such values overflow; rescale the channel (other units) or \
+         remove the bad samples before identification"
+    )]
+    TooLarge {
+        /// Channel name.
+        channel: String,
+        /// Sample (row) index, 0-based.
+        sample: usize,
+        /// The value as printed.
+        value: String,
+        /// The largest magnitude accepted ([`super::MAX_MAGNITUDE`]).
+        limit: f64,
+    },
     /// A channel that does not vary: VAF/fit are undefined and z-scores divide by zero.
     #[error(
         "channel `{channel}` is constant (value {value}) in {context}: {why}; \

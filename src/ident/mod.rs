@@ -364,8 +364,13 @@ fn fit_antecedent_of(
 /// reached by blending. `mavid identify --affine` adds it.
 pub const AFFINE_INPUT: &str = "1";
 
+/// The largest magnitude a data value may have: squares and sums of products of values up
+/// to 10¹⁰⁰ over millions of samples stay far from overflow (10³⁰⁸); beyond it they need not.
+pub const MAX_MAGNITUDE: f64 = 1e100;
+
 /// Columns of `data` named `names`, as an N × names.len() matrix; errors on unknown names
-/// (listing the channels that exist) and on non-finite values. Among inputs (`role` starting
+/// (listing the channels that exist), on non-finite values and on values beyond
+/// ±[`MAX_MAGNITUDE`]. Among inputs (`role` starting
 /// with `input`), [`AFFINE_INPUT`] is a column of ones when `data` has no channel of that name.
 pub fn select_columns(data: &Dataset, names: &[&str], role: &str) -> Result<DMatrix<f64>> {
     let mut idx = Vec::with_capacity(names.len());
@@ -395,6 +400,14 @@ pub fn select_columns(data: &Dataset, names: &[&str], role: &str) -> Result<DMat
                 channel: names[j].to_string(),
                 sample: k,
                 value: format!("{}", src[k]),
+            });
+        }
+        if let Some(k) = src.iter().position(|x| x.abs() > MAX_MAGNITUDE) {
+            return Err(IdentError::TooLarge {
+                channel: names[j].to_string(),
+                sample: k,
+                value: format!("{:e}", src[k]),
+                limit: MAX_MAGNITUDE,
             });
         }
         out.column_mut(j).copy_from(&src);
