@@ -466,3 +466,46 @@ fn flight_mode_window_on_the_dataflash_log() {
     o.window = Window::Mode("AUTO".into());
     assert!(matches!(open(&p, &o), Err(DataError::ModeNotFound { .. })));
 }
+
+/// `--preset attitude` on a CSV: the names of a `fly` dataset, or those `import --preset
+/// attitude` writes from a log (a header with units); a CSV with neither names what it
+/// looks for.
+#[test]
+fn attitude_preset_on_csv_datasets() {
+    let rows: String = (0..40)
+        .map(|k| {
+            let t = k as f64 * 0.05;
+            let (a, b, c) = ((t * 3.0).sin(), (t * 2.0).cos(), t);
+            format!("{t},{a},{b},{c},{},{},{}\n", 0.9 * a, 0.9 * b, c)
+        })
+        .collect();
+    let fly = temp_csv(
+        "fly-preset.csv",
+        &format!("time,roll_cmd,pitch_cmd,yaw_cmd,roll,pitch,yaw\n{rows}"),
+    );
+    let imported = temp_csv(
+        "import-preset.csv",
+        &format!(
+            "time,ATT.DesRoll [rad],ATT.DesPitch [rad],ATT.DesYaw [rad],ATT.Roll [rad],\
+             ATT.Pitch [rad],ATT.Yaw [rad]\n{rows}"
+        ),
+    );
+    let with_preset = OpenOptions {
+        preset: Some("attitude".into()),
+        ..opts(&[], &[], 20.0)
+    };
+    let o = open(&fly, &with_preset).unwrap();
+    assert_eq!(o.inputs, vec!["roll_cmd", "pitch_cmd", "yaw_cmd"]);
+    assert_eq!(o.outputs, vec!["roll", "pitch", "yaw"]);
+    let o = open(&imported, &with_preset).unwrap();
+    assert_eq!(o.inputs, vec!["ATT.DesRoll", "ATT.DesPitch", "ATT.DesYaw"]);
+    assert_eq!(o.outputs, vec!["ATT.Roll", "ATT.Pitch", "ATT.Yaw"]);
+    assert_eq!(o.dataset.len(), 40);
+    let other = temp_csv("other-preset.csv", "time,u,y\n0,0,0\n1,1,1\n");
+    match open(&other, &with_preset) {
+        Err(e @ DataError::PresetUnavailable { .. }) => {
+            assert!(e.to_string().contains("roll_cmd"), "{e}")
+        }
+        other => panic!("{other:?}"),
+    }
+}

@@ -296,7 +296,18 @@ fn attitude_preset(format: Format) -> Vec<([&'static str; 3], [&'static str; 3])
             ["ATT.DesRoll", "ATT.DesPitch", "ATT.DesYaw"],
             ["ATT.Roll", "ATT.Pitch", "ATT.Yaw"],
         )],
-        Format::Csv => Vec::new(),
+        // A CSV: the dataset `mavid fly` records, then the names `mavid import --preset
+        // attitude` writes from each log format.
+        Format::Csv => std::iter::once((
+            ["roll_cmd", "pitch_cmd", "yaw_cmd"],
+            ["roll", "pitch", "yaw"],
+        ))
+        .chain(
+            [Format::Dataflash, Format::Ulog, Format::Tlog]
+                .map(attitude_preset)
+                .concat(),
+        )
+        .collect(),
     }
 }
 
@@ -503,6 +514,16 @@ fn preset_channels(log: &Log, p: &str) -> Result<(Vec<String>, Vec<String>), Dat
             i.iter().map(|s| s.to_string()).collect(),
             o.iter().map(|s| s.to_string()).collect(),
         ));
+    }
+    if log.format == Format::Csv {
+        return Err(DataError::PresetUnavailable {
+            preset: p.to_string(),
+            format: log.format.name(),
+            missing: "setpoint and attitude columns under one of the names it knows (roll_cmd, \
+                      pitch_cmd, yaw_cmd and roll, pitch, yaw; or those of a log: \
+                      ATT.DesRoll … and ATT.Roll …, see docs/data.md)"
+                .into(),
+        });
     }
     let missing: Vec<&str> = cands
         .first()
