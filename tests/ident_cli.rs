@@ -406,6 +406,25 @@ fn gustafson_kessel_derived_antecedent_and_a_separate_selection_set() {
     );
     let (vaf, av) = validate_vaf(&amodel);
     assert!(vaf > 95.0, "{av}");
+    // A linear subspace model with the affine term (the constant is kept out of the block
+    // Hankel matrix, its B and D columns fitted with the rest) validates as well.
+    let smodel = dir.join("s.json");
+    let out = mavid()
+        .args(["identify"])
+        .arg(&data)
+        .args(["--inputs", "u1,u2", "--outputs", "y1,y2", "--rules", "1"])
+        .args(["--method", "moesp", "--alpha", "10", "--order", "2", "--affine"])
+        .args(["-q", "--no-report", "-o"])
+        .arg(&smodel)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let (vaf, sv) = validate_vaf(&smodel);
+    assert!(vaf > 95.0, "{sv}");
     // An unknown clustering and an unresolvable derived variable are clear errors.
     for (ante, needle) in [
         ("joint:y1@kmeans", "unknown clustering"),

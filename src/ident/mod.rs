@@ -698,7 +698,13 @@ fn prepare_from(
         )?,
     };
     let subspace = match (rules, settings.method.subspace()) {
-        (1, Some(method)) => vec![subspace::decompose(&io.u, &io.y, method, settings.alpha)?],
+        (1, Some(method)) => vec![subspace::decompose_with_offsets(
+            &io.u,
+            &io.y,
+            method,
+            settings.alpha,
+            &offset_columns(&model),
+        )?],
         _ => Vec::new(),
     };
     Ok(Prepared {
@@ -861,9 +867,13 @@ fn realize_subspace(
             // Another method's decomposition of the same block rows has the LQ factor.
             fresh = match prepared.subspace.iter().find(rows) {
                 Some(d) => d.with_method(method)?,
-                None => {
-                    subspace::decompose(&prepared.io.u, &prepared.io.y, method, settings.alpha)?
-                }
+                None => subspace::decompose_with_offsets(
+                    &prepared.io.u,
+                    &prepared.io.y,
+                    method,
+                    settings.alpha,
+                    &offset_columns(&prepared.skeleton),
+                )?,
             };
             &fresh
         }
@@ -1024,6 +1034,17 @@ pub(crate) fn summarise_training(model: &mut FuzzyModel, io: &IoData) -> Result<
         model.training.free_run = metrics_of(model, &io.y, &sim, model.s())?;
     }
     Ok(())
+}
+
+/// The input columns of `model` that are the affine pseudo-input [`AFFINE_INPUT`].
+fn offset_columns(model: &FuzzyModel) -> Vec<usize> {
+    model
+        .inputs
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| c.name == AFFINE_INPUT)
+        .map(|(i, _)| i)
+        .collect()
 }
 
 fn channels(data: &Dataset, names: &[&str]) -> Vec<crate::data::Channel> {

@@ -147,6 +147,9 @@ pub struct SubspaceDecomposition {
     /// The channel scales the decomposition works in ([`super::scale`]; all ones: the signals
     /// as measured).
     scales: ChannelScales,
+    /// How many of the inputs are in the block Hankel matrix when some are constant offsets
+    /// ([`decompose_with_offsets`]; `None`: all).
+    dynamic_inputs: Option<usize>,
     /// The inputs and outputs divided by their scales.
     u: DMatrix<f64>,
     y: DMatrix<f64>,
@@ -165,13 +168,64 @@ pub fn decompose(
     method: SubspaceMethod,
     block_rows: usize,
 ) -> Result<SubspaceDecomposition> {
-    check_data(u, y, block_rows)?;
+    decompose_with_offsets(u, y, method, block_rows, &[])
+}
+
+/// [`decompose`] where the input columns `offsets` are constant pseudo-inputs (the affine
+/// term, [`super::AFFINE_INPUT`]). A constant has no place in a block Hankel matrix (its 2i
+/// rows would be equal): A and C come from the block Hankel matrix of the other inputs and
+/// the outputs with every row made orthogonal to the constant row (the LQ factor of the rest
+/// of [1ᵀ; H]; the offset's terms of the data equation are multiples of 1ᵀ, so nothing of the
+/// dynamics is lost), and the constant's columns of B and D are fitted with the rest of B, D
+/// and x₀ by least squares on the data as given ([`SubspaceDecomposition::realize`]). Without
+/// `offsets` it is [`decompose`]. An offset column that is not constant is an error.
+pub fn decompose_with_offsets(
+    u: &DMatrix<f64>,
+    y: &DMatrix<f64>,
+    method: SubspaceMethod,
+    block_rows: usize,
+    offsets: &[usize],
+) -> Result<SubspaceDecomposition> {
+    if offsets.is_empty() {
+        check_data(u, y, block_rows)?;
+        let scales = ChannelScales::where_needed(u, y);
+        let (u, y) = scales.scaled_signals(u, y);
+        let ht = block_hankel_transposed(&u, &y, block_rows);
+        let lq = lq_factor(&ht, hankel_gram(&u, &y, block_rows))?;
+        check_input_excitation(&lq, block_rows, u.ncols())?;
+        return SubspaceDecomposition::from_factor(lq, scales, u, y, method, block_rows, None);
+    }
+    if let Some(&c) = offsets
+        .iter()
+        .find(|&&c| c >= u.ncols() || !is_constant_column(u, c))
+    {
+        return Err(IdentError::InvalidSetting(format!(
+            "subspace input {} is given as the constant (affine) input but is not constant",
+            c + 1
+        )));
+    }
+    let dynamic: Vec<usize> = (0..u.ncols()).filter(|c| !offsets.contains(c)).collect();
+    check_data(&u.select_columns(&dynamic), y, block_rows)?;
     let scales = ChannelScales::where_needed(u, y);
     let (u, y) = scales.scaled_signals(u, y);
-    let ht = block_hankel_transposed(&u, &y, block_rows);
-    let lq = lq_factor(&ht, hankel_gram(&u, &y, block_rows))?;
-    check_input_excitation(&lq, block_rows, u.ncols())?;
-    SubspaceDecomposition::from_factor(lq, scales, u, y, method, block_rows)
+    let ud = u.select_columns(&dynamic);
+    // Each row of H made orthogonal to the constant row: the LQ factor of the rest of
+    // [1ᵀ; H] (the offset's terms of the data equation are multiples of 1ᵀ, so this is exact).
+    let mut ht = block_hankel_transposed(&ud, &y, block_rows);
+    for mut col in ht.column_iter_mut() {
+        let mean = col.mean();
+        col.add_scalar_mut(-mean);
+    }
+    let gram = ht.tr_mul(&ht);
+    let lq = lq_factor(&ht, gram)?;
+    check_input_excitation(&lq, block_rows, ud.ncols())?;
+    SubspaceDecomposition::from_factor(lq, scales, u, y, method, block_rows, Some(ud.ncols()))
+}
+
+/// True when every value of column `c` of `mat` equals its first.
+fn is_constant_column(mat: &DMatrix<f64>, c: usize) -> bool {
+    let col = mat.column(c);
+    col.iter().all(|&v| v == col[0])
 }
 
 impl SubspaceDecomposition {
@@ -182,8 +236,9 @@ impl SubspaceDecomposition {
         y: DMatrix<f64>,
         method: SubspaceMethod,
         block_rows: usize,
+        dynamic_inputs: Option<usize>,
     ) -> Result<Self> {
-        let (r, m) = (u.ncols(), y.ncols());
+        let (r, m) = (dynamic_inputs.unwrap_or(u.ncols()), y.ncols());
         let (weighted, left) = weighted_projection(&lq, block_rows, r, m, method)?;
         let (rows, cols) = weighted.shape();
         let (uu, sv) = sorted_left_svd(weighted)?;
@@ -200,6 +255,7 @@ impl SubspaceDecomposition {
             basis,
             rank,
             scales,
+            dynamic_inputs,
             u,
             y,
         })
@@ -215,6 +271,7 @@ impl SubspaceDecomposition {
             self.y.clone(),
             method,
             self.block_rows,
+            self.dynamic_inputs,
         )
     }
 
@@ -1564,6 +1621,41 @@ mod tests {
                 "{method}: estimate_x0"
             );
         }
+    }
+
+    #[test]
+    fn an_output_offset_is_fitted_as_the_columns_of_a_constant_input() {
+        // y = G u + 2.5 from x₀ ≠ 0: the offset enters through a constant input column (the
+        // affine term). The constant is no part of the block Hankel matrix (it would make the
+        // input rows dependent); its B, D columns are fitted with the rest, and the noise-free
+        // system is recovered exactly.
+        let truth = second_order();
+        let mut rng = Rng(11);
+        let u = rng.matrix(600, 1);
+        let x0 = DVector::from_vec(vec![0.8, -0.4]);
+        let y = simulate(&truth, &x0, &u).unwrap().add_scalar(2.5);
+        let with_one = DMatrix::from_fn(600, 2, |k, c| if c == 0 { u[(k, 0)] } else { 1.0 });
+        assert!(matches!(
+            decompose(&with_one, &y, SubspaceMethod::Moesp, 6),
+            Err(IdentError::ConstantChannel { .. })
+        ));
+        for method in SubspaceMethod::ALL {
+            let dec = decompose_with_offsets(&with_one, &y, method, 6, &[1]).unwrap();
+            assert_eq!(dec.max_order(), 2, "{method}");
+            let (ss, x0_hat) = dec.realize_with_initial_state(2).unwrap();
+            assert_eq!(ss.b.ncols(), 2);
+            let dc = dc_gain(&ss);
+            assert!((dc[(0, 0)] - 4.1).abs() < 1e-8, "{method}: DC {dc}");
+            assert!((dc[(0, 1)] - 2.5).abs() < 1e-8, "{method}: offset {dc}");
+            let yhat = simulate(&ss, &x0_hat, &with_one).unwrap();
+            assert!((&yhat - &y).norm() < 1e-10 * y.norm(), "{method}: free run");
+
+        }
+        // Only a constant column can be an offset.
+        assert!(matches!(
+            decompose_with_offsets(&with_one, &y, SubspaceMethod::Moesp, 6, &[0]),
+            Err(IdentError::InvalidSetting(_))
+        ));
     }
 
     /// A stable 4th-order system with 2 inputs and 3 outputs, and a little output noise.
