@@ -413,7 +413,9 @@ fn gustafson_kessel_derived_antecedent_and_a_separate_selection_set() {
         .args(["identify"])
         .arg(&data)
         .args(["--inputs", "u1,u2", "--outputs", "y1,y2", "--rules", "1"])
-        .args(["--method", "moesp", "--alpha", "10", "--order", "2", "--affine"])
+        .args([
+            "--method", "moesp", "--alpha", "10", "--order", "2", "--affine",
+        ])
         .args(["-q", "--no-report", "-o"])
         .arg(&smodel)
         .output()

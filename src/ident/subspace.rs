@@ -1649,7 +1649,6 @@ mod tests {
             assert!((dc[(0, 1)] - 2.5).abs() < 1e-8, "{method}: offset {dc}");
             let yhat = simulate(&ss, &x0_hat, &with_one).unwrap();
             assert!((&yhat - &y).norm() < 1e-10 * y.norm(), "{method}: free run");
-
         }
         // Only a constant column can be an offset.
         assert!(matches!(
