@@ -509,3 +509,57 @@ fn attitude_preset_on_csv_datasets() {
         other => panic!("{other:?}"),
     }
 }
+
+#[test]
+fn a_preset_leaves_out_the_axes_a_flight_held() {
+    // A roll-only flight of a simulator: pitch and yaw setpoints and attitudes exactly 0.
+    let rows: String = (0..40)
+        .map(|k| {
+            let t = k as f64 * 0.05;
+            let a = (t * 3.0).sin();
+            format!("{t},{a},-0,0,{},0,0\n", 0.9 * a)
+        })
+        .collect();
+    let path = temp_csv(
+        "held-axes.csv",
+        &format!("time,roll_cmd,pitch_cmd,yaw_cmd,roll,pitch,yaw\n{rows}"),
+    );
+    let with_preset = OpenOptions {
+        preset: Some("attitude".into()),
+        ..opts(&[], &[], 20.0)
+    };
+    let loaded = mavid::job::Source::new(&path, with_preset.clone())
+        .load()
+        .unwrap();
+    assert_eq!(loaded.inputs, vec!["roll_cmd"]);
+    assert_eq!(loaded.outputs, vec!["roll"]);
+    let said: Vec<&String> = loaded
+        .warnings
+        .iter()
+        .filter(|w| w.contains("left out"))
+        .collect();
+    assert_eq!(said.len(), 2, "{:?}", loaded.warnings);
+    assert!(said[0].contains("`pitch_cmd` → `pitch`"), "{said:?}");
+    // Channels named by the user are kept as named (the identification then says which one
+    // is constant), and a pair whose attitude moves stays.
+    let named = mavid::job::Source::new(
+        &path,
+        opts(&["roll_cmd", "pitch_cmd"], &["roll", "pitch"], 20.0),
+    )
+    .load()
+    .unwrap();
+    assert_eq!(named.outputs, vec!["roll", "pitch"]);
+    let moving: String = (0..40)
+        .map(|k| {
+            let t = k as f64 * 0.05;
+            let a = (t * 3.0).sin();
+            format!("{t},{a},0,0,{},{},0\n", 0.9 * a, 0.01 * a)
+        })
+        .collect();
+    let path = temp_csv(
+        "pitch-moves.csv",
+        &format!("time,roll_cmd,pitch_cmd,yaw_cmd,roll,pitch,yaw\n{moving}"),
+    );
+    let loaded = mavid::job::Source::new(&path, with_preset).load().unwrap();
+    assert_eq!(loaded.outputs, vec!["roll", "pitch"]);
+}

@@ -200,7 +200,8 @@ pub fn decompose_with_offsets(
         .find(|&&c| c >= u.ncols() || !is_constant_column(u, c))
     {
         return Err(IdentError::InvalidSetting(format!(
-            "subspace input {} is given as the constant (affine) input but is not constant",
+            "subspace input {} is given as a constant offset input (`--affine`'s `1`) but it \
+             varies: if the data have a channel named `1`, rename it",
             c + 1
         )));
     }

@@ -98,13 +98,17 @@ impl Source {
         }
         let opened = crate::data::open(&self.path, &self.log_options(&o.inputs))
             .map_err(|source| SourceError::Data { path: name, source })?;
-        Ok(warned(Loaded {
+        let mut loaded = Loaded {
             dataset: opened.dataset,
             inputs: opened.inputs,
             outputs: opened.outputs,
             notes: opened.notes,
             warnings: opened.warnings,
-        }))
+        };
+        if o.preset.is_some() && o.outputs.is_empty() {
+            leave_out_still_pairs(&mut loaded);
+        }
+        Ok(warned(loaded))
     }
 
     /// Read another data file (held-out or selection data) for a model with these channels:
@@ -161,6 +165,39 @@ impl Source {
             return Ok(self.options.format);
         }
         Ok(sniff(&self.path, &head(&self.path)?))
+    }
+}
+
+/// Leave out of a preset's channels every setpoint → attitude pair (input j → output j) that
+/// does not vary at all over the data — an axis the flight held, on a simulator whose attitude
+/// is exactly the trim — with a warning, as long as one pair is left (else the identification's
+/// own error says which channel is constant). Nothing can be identified on such a pair, and a
+/// fit figure of a constant signal is undefined. A pair where either channel varies stays.
+fn leave_out_still_pairs(loaded: &mut Loaded) {
+    let d = &loaded.dataset;
+    let still = |name: &str| {
+        d.index_of(name).is_some_and(|c| {
+            let col = d.values.column(c);
+            col.iter().all(|&v| v == col[0])
+        })
+    };
+    let pairs = loaded.outputs.len().min(loaded.inputs.len());
+    let held: Vec<usize> = (0..pairs)
+        .filter(|&j| still(&loaded.inputs[j]) && still(&loaded.outputs[j]))
+        .collect();
+    if held.is_empty() || held.len() == loaded.outputs.len() {
+        return;
+    }
+    for &j in &held {
+        loaded.warnings.push(format!(
+            "`{}` → `{}` left out: neither varies in the data (an axis the flight held); name \
+             the channels with --inputs and --outputs to choose others",
+            loaded.inputs[j], loaded.outputs[j]
+        ));
+    }
+    for &j in held.iter().rev() {
+        loaded.inputs.remove(j);
+        loaded.outputs.remove(j);
     }
 }
 
