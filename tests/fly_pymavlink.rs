@@ -411,19 +411,34 @@ async fn signing_interoperates_and_rejects_a_wrong_key() {
 
 /// Fly the short plan over `link` against the vehicle `child`; check it completed with every
 /// setpoint delivered and nothing lost.
+/// Fly the short plan over `link` and check the run against the vehicle's report. `drain`: our
+/// end of a serial line, read and discarded once the flight is over — the vehicle streams
+/// until its duration ends, and with nobody reading, the line's buffers fill and its writes
+/// block, so it would never exit and report. The report is waited for off the runtime's
+/// workers, which keep the relay and the drain running.
 async fn fly_and_check(
     link: Link,
     mut rx: tokio::sync::mpsc::UnboundedReceiver<mavid::link::Received>,
     child: Child,
     name: &str,
     capacity: Option<f64>,
+    drain: Option<tokio_serial::SerialStream>,
 ) {
     let (_tx, stop) = watch::channel(false);
     let mut o = options(plan(4.0), name);
     o.capacity_bytes_per_s = capacity;
     let r = fly(o, link.clone(), &mut rx, None, stop).await.unwrap();
     link.close();
-    let v = vehicle_report(child);
+    if let Some(mut line) = drain {
+        tokio::spawn(async move {
+            use tokio::io::AsyncReadExt;
+            let mut buf = [0u8; 1024];
+            while matches!(line.read(&mut buf).await, Ok(n) if n > 0) {}
+        });
+    }
+    let v = tokio::task::spawn_blocking(move || vehicle_report(child))
+        .await
+        .unwrap();
     assert_eq!(r.outcome, Outcome::Completed, "{:?}", r.abort_reason);
     assert_eq!(
         (r.link.packets_lost, r.link.crc_errors),
@@ -469,7 +484,7 @@ async fn tcp_client_to_a_pymavlink_tcp_server() {
             Err(e) => panic!("{e}"),
         }
     };
-    fly_and_check(link, rx, child, "tcp", None).await;
+    fly_and_check(link, rx, child, "tcp", None, None).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -506,8 +521,8 @@ async fn serial_link_to_a_pymavlink_vehicle_through_ptys() {
     };
     let capacity = address.capacity_bytes_per_s();
     let (link, rx) = Link::open(LinkConfig::new(address)).await.unwrap();
-    fly_and_check(link, rx, child, "serial", capacity).await;
-    drop((our_slave, their_slave));
+    fly_and_check(link, rx, child, "serial", capacity, Some(our_slave)).await;
+    drop(their_slave);
 }
 
 /// The run's `run.json` as written to its folder.
