@@ -635,52 +635,19 @@ impl FuzzyModel {
         u: &DMatrix<f64>,
         x0: &[DVector<f64>],
         reference: &[DVector<f64>],
-        mut on_reference: impl FnMut(usize, &[f64]),
+        on_reference: impl FnMut(usize, &[f64]),
     ) -> Result<RunsBeside> {
         let run = FreeRun::new(self, u, x0)?;
         check_states(self, reference)?;
-        let n = u.nrows();
-        let mut ev = self.antecedent.evaluator();
-        let (mut a, mut b) = (run.start(x0), run.start(reference));
-        let mut uk = vec![0.0; run.r];
-        let mut out_a = Ok(DMatrix::zeros(n, run.m));
-        let mut out_b = Ok(());
-        // The reference's last stepped sample + 1; n when it never meets the main run.
-        let mut same_from = n;
-        let mut beside = true;
-        for k in 0..n {
-            row_into(u, k, &mut uk);
-            if beside && out_a.is_ok() && a.v == b.v && a.gamma == b.gamma {
-                same_from = k;
-                beside = false;
-            }
-            if let Ok(o) = &mut out_a {
-                match run.step(&mut ev, &mut a, k, &uk) {
-                    Ok(()) => a.y.iter().enumerate().for_each(|(j, y)| o[(k, j)] = *y),
-                    Err(e) => out_a = Err(e),
-                }
-            }
-            if beside && out_b.is_ok() {
-                match run.step(&mut ev, &mut b, k, &uk) {
-                    Ok(()) => on_reference(k, &b.y),
-                    Err(e) => out_b = Err(e),
-                }
-            }
-            if out_a.is_err() && (!beside || out_b.is_err()) {
-                break;
-            }
-        }
-        let reference = match (out_b, &out_a) {
-            // Met the main run, which then failed: so would the reference, at the same sample.
-            (Ok(_), Err(e)) if same_from < n => Err(e.clone()),
-            (Ok(()), _) => Ok(()),
-            (Err(e), _) => Err(e),
-        };
-        Ok(RunsBeside {
-            main: out_a,
+        // Compiled for the widest vectors the processor has, as [`Self::simulate_from`] (the
+        // same operations in the same order: the same numbers).
+        Ok(pulp::Arch::new().dispatch(SimulateBeside {
+            run: &run,
+            u,
+            x0,
             reference,
-            same_from,
-        })
+            on_reference,
+        }))
     }
 
     fn check_io(&self, io: &IoData) -> Result<()> {
@@ -912,6 +879,71 @@ impl pulp::WithSimd for SimulateFrom<'_> {
             }
         }
         Ok(out)
+    }
+}
+
+struct SimulateBeside<'a, F> {
+    run: &'a FreeRun<'a>,
+    u: &'a DMatrix<f64>,
+    x0: &'a [DVector<f64>],
+    reference: &'a [DVector<f64>],
+    on_reference: F,
+}
+
+impl<F: FnMut(usize, &[f64])> pulp::WithSimd for SimulateBeside<'_, F> {
+    type Output = RunsBeside;
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) -> Self::Output {
+        let Self {
+            run,
+            u,
+            x0,
+            reference,
+            mut on_reference,
+        } = self;
+        let n = u.nrows();
+        let mut ev = run.model.antecedent.evaluator();
+        let (mut a, mut b) = (run.start(x0), run.start(reference));
+        let mut uk = vec![0.0; run.r];
+        let mut out_a = Ok(DMatrix::zeros(n, run.m));
+        let mut out_b = Ok(());
+        // The reference's last stepped sample + 1; n when it never meets the main run.
+        let mut same_from = n;
+        let mut beside = true;
+        for k in 0..n {
+            row_into(u, k, &mut uk);
+            if beside && out_a.is_ok() && a.v == b.v && a.gamma == b.gamma {
+                same_from = k;
+                beside = false;
+            }
+            if let Ok(o) = &mut out_a {
+                match run.step(&mut ev, &mut a, k, &uk) {
+                    Ok(()) => a.y.iter().enumerate().for_each(|(j, y)| o[(k, j)] = *y),
+                    Err(e) => out_a = Err(e),
+                }
+            }
+            if beside && out_b.is_ok() {
+                match run.step(&mut ev, &mut b, k, &uk) {
+                    Ok(()) => on_reference(k, &b.y),
+                    Err(e) => out_b = Err(e),
+                }
+            }
+            if out_a.is_err() && (!beside || out_b.is_err()) {
+                break;
+            }
+        }
+        let reference = match (out_b, &out_a) {
+            // Met the main run, which then failed: so would the reference, at the same sample.
+            (Ok(_), Err(e)) if same_from < n => Err(e.clone()),
+            (Ok(()), _) => Ok(()),
+            (Err(e), _) => Err(e),
+        };
+        RunsBeside {
+            main: out_a,
+            reference,
+            same_from,
+        }
     }
 }
 
