@@ -540,6 +540,8 @@ fn a_preset_leaves_out_the_axes_a_flight_held() {
         .collect();
     assert_eq!(said.len(), 2, "{:?}", loaded.warnings);
     assert!(said[0].contains("`pitch_cmd` → `pitch`"), "{said:?}");
+    // The reader's "does not vary" warnings for the left-out inputs are said by these.
+    assert_eq!(loaded.warnings.len(), 2, "{:?}", loaded.warnings);
     // Channels named by the user are kept as named (the identification then says which one
     // is constant), and a pair whose attitude moves stays.
     let named = mavid::job::Source::new(

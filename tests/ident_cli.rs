@@ -840,6 +840,8 @@ fn a_record_too_short_for_the_grid_gets_a_search_within_it() {
     assert!(out.status.success(), "{stderr}");
     let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let warnings = j["data_warnings"].as_array().unwrap();
+    // The reader found nothing to warn of in this CSV (the key is there, empty).
+    assert_eq!(j["reader_warnings"], serde_json::json!([]));
     assert_eq!(warnings.len(), 1, "{warnings:?}");
     assert!(
         warnings[0]

@@ -562,6 +562,7 @@ pub fn run(args: Args, global: Global) -> anyhow::Result<()> {
         inputs.push(ident::AFFINE_INPUT.to_string());
     }
     let outputs = loaded.outputs.clone();
+    let reader_warnings = loaded.warnings.clone();
     let (train, held) = split_or_load_held_out(&args, &source, loaded)?;
     let t_load = t0.elapsed().as_secs_f64();
     let search = if args.auto {
@@ -615,7 +616,8 @@ pub fn run(args: Args, global: Global) -> anyhow::Result<()> {
         write_identify_report(&result, &train, held.as_ref(), &args, html)?;
     }
     if args.json {
-        let out = identify_json(&args, &result, report_file.as_deref(), (t_load, t_ident));
+        let mut out = identify_json(&args, &result, report_file.as_deref(), (t_load, t_ident));
+        out["reader_warnings"] = json!(reader_warnings);
         say!("{}", serde_json::to_string_pretty(&out)?);
         return Ok(());
     }

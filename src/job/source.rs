@@ -189,6 +189,9 @@ fn leave_out_still_pairs(loaded: &mut Loaded) {
         return;
     }
     for &j in &held {
+        // The reader's warning that this input does not vary is said by this one instead.
+        let about = format!("input {} ", loaded.inputs[j]);
+        loaded.warnings.retain(|w| !w.starts_with(&about));
         loaded.warnings.push(format!(
             "`{}` → `{}` left out: neither varies in the data (an axis the flight held); name \
              the channels with --inputs and --outputs to choose others",
