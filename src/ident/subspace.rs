@@ -197,7 +197,7 @@ pub fn decompose_with_offsets(
     }
     if let Some(&c) = offsets
         .iter()
-        .find(|&&c| c >= u.ncols() || !is_constant_column(u, c))
+        .find(|&&c| c >= u.ncols() || !super::auto::constant::is_constant(u.column(c).as_slice()))
     {
         return Err(IdentError::InvalidSetting(format!(
             "subspace input {} is given as a constant offset input (`--affine`'s `1`) but it \
@@ -221,12 +221,6 @@ pub fn decompose_with_offsets(
     let lq = lq_factor(&ht, gram)?;
     check_input_excitation(&lq, block_rows, ud.ncols())?;
     SubspaceDecomposition::from_factor(lq, scales, u, y, method, block_rows, Some(ud.ncols()))
-}
-
-/// True when every value of column `c` of `mat` equals its first.
-fn is_constant_column(mat: &DMatrix<f64>, c: usize) -> bool {
-    let col = mat.column(c);
-    col.iter().all(|&v| v == col[0])
 }
 
 impl SubspaceDecomposition {

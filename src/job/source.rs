@@ -176,10 +176,8 @@ impl Source {
 fn leave_out_still_pairs(loaded: &mut Loaded) {
     let d = &loaded.dataset;
     let still = |name: &str| {
-        d.index_of(name).is_some_and(|c| {
-            let col = d.values.column(c);
-            col.iter().all(|&v| v == col[0])
-        })
+        d.index_of(name)
+            .is_some_and(|c| ident::auto::constant::is_constant(d.values.column(c).as_slice()))
     };
     let pairs = loaded.outputs.len().min(loaded.inputs.len());
     let held: Vec<usize> = (0..pairs)
